@@ -1,0 +1,12 @@
+# Every third-party package is a Debian package (scripts/install-deps); see third_party_notes.md.
+find_package(OpenCV 4.5 REQUIRED COMPONENTS core imgproc imgcodecs videoio features2d calib3d)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(yaml-cpp 0.7 REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(fmt REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(TBB REQUIRED)
+if(QDSLAM_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+endif()

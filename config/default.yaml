@@ -1,0 +1,1 @@
+# qdslam default configuration: every key at its default (the paper's Table I).

@@ -1,0 +1,76 @@
+// Quasi-dense reconstruction parameters. Defaults are the paper's Table I:
+// alpha = [0.05, 0.09], N = 19, tau = 0.3, gamma = [2.14 deg, 90 deg], beta = 1.5, rho = 4, kappa = 40, eta = 40.
+#pragma once
+
+#include <string>
+
+#include "core/base/config.hpp"
+
+namespace qdslam {
+
+// Keyframe neighbourhood graph (§II-C) and the pair matching (§II-D, §II-E).
+struct DensifyConfig {
+  bool enabled = true;
+  // Edge (i, j) when baseline / median scene depth lies in [alpha_min, alpha_max].
+  double alpha_min = 0.05;
+  double alpha_max = 0.09;
+  int max_neighbours = 3;           // best neighbours per keyframe: keeps G sparse, O(#keyframes) edges
+  int window = 19;                  // N: NCC window side (px), odd
+  double tau = 0.3;                 // minimum matching score
+  double parallax_min_deg = 2.14;   // gamma_0
+  double parallax_max_deg = 90.0;   // gamma_1
+  double epipolar_band_px = 10.0;   // margin around the epipolar segment
+  double depth_min_factor = 0.5;    // segment from median/2 ...
+  double depth_max_factor = 2.0;    // ... to 2 x median depth of j's visible points
+  int propagation_window = 6;       // neighbourhood of a seed, 6 x 6 in the paper
+  double beta = 1.5;                // disparity smoothness bound (px)
+  std::string matcher = "ncc";      // plugin name
+
+  template <class V>
+  void visit(V& v) {
+    v("enabled", enabled, "densify keyframe pairs");
+    v("alpha_min", alpha_min, "alpha_0: minimum baseline / median depth of a pair", in_range(0.0, 10.0));
+    v("alpha_max", alpha_max, "alpha_1: maximum baseline / median depth of a pair", in_range(0.0, 10.0));
+    v("max_neighbours", max_neighbours, "pairs per keyframe in the neighbourhood graph", in_range(1, 20));
+    v("window", window, "N: matching window side (px, odd)", in_range(3, 51));
+    v("tau", tau, "tau: minimum matching score", in_range(-1.0, 1.0));
+    v("parallax_min_deg", parallax_min_deg, "gamma_0: minimum parallax (deg)", in_range(0.0, 180.0));
+    v("parallax_max_deg", parallax_max_deg, "gamma_1: maximum parallax (deg)", in_range(0.0, 180.0));
+    v("epipolar_band_px", epipolar_band_px, "search margin around the epipolar segment (px)", in_range(0.0, 100.0));
+    v("depth_min_factor", depth_min_factor, "near end of the segment, x median depth", in_range(0.01, 1.0));
+    v("depth_max_factor", depth_max_factor, "far end of the segment, x median depth", in_range(1.0, 100.0));
+    v("propagation_window", propagation_window, "seed neighbourhood in propagation (px)", in_range(1, 25));
+    v("beta", beta, "beta: disparity smoothness bound (px)", in_range(0.0, 20.0));
+    v("matcher", matcher, "matcher plugin name");
+  }
+  void check() const {
+    if (alpha_min > alpha_max)
+      throw ConfigError("config key 'alpha_min' (" + std::to_string(alpha_min) + ") must not exceed 'alpha_max' (" +
+                        std::to_string(alpha_max) + ")");
+    if (parallax_min_deg > parallax_max_deg)
+      throw ConfigError("config key 'parallax_min_deg' (" + std::to_string(parallax_min_deg) +
+                        ") must not exceed 'parallax_max_deg' (" + std::to_string(parallax_max_deg) + ")");
+    if (window % 2 == 0)
+      throw ConfigError("config key 'window': value " + std::to_string(window) + " must be odd");
+  }
+};
+
+// Post-processing (§II-F): statistical outlier removal, then MLS denoising.
+struct PostprocessConfig {
+  std::string outlier_filter = "sor";  // plugin name, or "none"
+  int kappa = 40;                      // SOR neighbours
+  double rho = 4.0;                    // SOR threshold in standard deviations
+  std::string denoiser = "mls";        // plugin name, or "none"
+  int eta = 40;                        // MLS neighbours
+
+  template <class V>
+  void visit(V& v) {
+    v("outlier_filter", outlier_filter, "outlier filter plugin name (none = off)");
+    v("kappa", kappa, "kappa: neighbours of the statistical outlier filter", in_range(1, 1000));
+    v("rho", rho, "rho: outlier threshold in standard deviations", in_range(0.0, 100.0));
+    v("denoiser", denoiser, "denoiser plugin name (none = off)");
+    v("eta", eta, "eta: neighbours of the MLS plane fit", in_range(3, 1000));
+  }
+};
+
+}  // namespace qdslam

@@ -1,0 +1,51 @@
+// Pinhole camera with OpenCV's radial-tangential (plumb_bob) distortion k1 k2 p1 p2 k3.
+// Pixel convention: OpenCV's (pixel centres at integer coordinates, origin top-left).
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+#include <optional>
+#include <string>
+
+namespace qdslam {
+
+struct CameraIntrinsics {
+  int width = 0;
+  int height = 0;
+  double fx = 0, fy = 0, cx = 0, cy = 0;
+  // OpenCV order: k1, k2, p1, p2, k3.
+  std::array<double, 5> dist{0, 0, 0, 0, 0};
+
+  bool has_distortion() const;
+};
+
+class PinholeCamera {
+ public:
+  // Throws InputError when sizes or focal lengths are not positive / finite.
+  explicit PinholeCamera(const CameraIntrinsics& k);
+
+  const CameraIntrinsics& intrinsics() const { return k_; }
+  int width() const { return k_.width; }
+  int height() const { return k_.height; }
+
+  // Normalised undistorted (x/z, y/z) -> distorted normalised coordinates.
+  Eigen::Vector2d distort(const Eigen::Vector2d& xn) const;
+  // Inverse of distort() (iterative); nullopt if it does not converge.
+  std::optional<Eigen::Vector2d> undistort(const Eigen::Vector2d& xd) const;
+  // d distort / d xn.
+  Eigen::Matrix2d distort_jacobian(const Eigen::Vector2d& xn) const;
+
+  // Camera point -> pixel (with distortion). nullopt when z <= 0.
+  std::optional<Eigen::Vector2d> project(const Eigen::Vector3d& p_c) const;
+  // d pixel / d p_c, analytic; p_c.z() must be > 0.
+  Eigen::Matrix<double, 2, 3> project_jacobian(const Eigen::Vector3d& p_c) const;
+  // Pixel -> ray direction (x, y, 1) in the camera frame; nullopt if undistortion fails.
+  std::optional<Eigen::Vector3d> unproject(const Eigen::Vector2d& px) const;
+
+  bool in_image(const Eigen::Vector2d& px, double border = 0.0) const;
+
+ private:
+  CameraIntrinsics k_;
+};
+
+}  // namespace qdslam

@@ -1,0 +1,40 @@
+// Frame pre-processing parameters (paper §II-B): specular mask, monochrome conversion,
+// endoscope field-of-view mask.
+#pragma once
+
+#include <string>
+
+#include "core/base/config.hpp"
+
+namespace qdslam {
+
+struct PreprocessConfig {
+  // Specular highlights: HSV saturation low AND value high (OpenCV 8-bit HSV scale, 0..255).
+  int specular_max_saturation = 40;   // pixels with S <= this ...
+  int specular_min_value = 220;       // ... and V >= this are specular
+  int specular_dilation_px = 5;       // grow the mask: features near a highlight are unreliable too
+  // Monochrome = (G + B) / 2: highest tissue contrast (paper §II-B); "bgr_gray" = OpenCV's luma.
+  std::string monochrome = "green_blue";
+  // Field of view: pixels darker than this (max of B,G,R) belong to the endoscope's black border;
+  // the mask keeps the largest bright connected region and is eroded by fov_erosion_px.
+  bool fov_mask = true;
+  int fov_dark_threshold = 12;
+  int fov_erosion_px = 8;
+
+  template <class V>
+  void visit(V& v) {
+    v("specular_max_saturation", specular_max_saturation, "HSV saturation at or below which a bright pixel is specular",
+      in_range(0, 255));
+    v("specular_min_value", specular_min_value, "HSV value at or above which a low-saturation pixel is specular",
+      in_range(0, 255));
+    v("specular_dilation_px", specular_dilation_px, "dilation radius of the specular mask (px)", in_range(0, 50));
+    v("monochrome", monochrome, "grey conversion: mean of green and blue (paper) or OpenCV luma",
+      OneOf{"green_blue", "bgr_gray"});
+    v("fov_mask", fov_mask, "mask the endoscope's dark border / circular field of view");
+    v("fov_dark_threshold", fov_dark_threshold, "max(B,G,R) below which a pixel is outside the field of view",
+      in_range(0, 254));
+    v("fov_erosion_px", fov_erosion_px, "erosion of the field-of-view mask (px)", in_range(0, 100));
+  }
+};
+
+}  // namespace qdslam

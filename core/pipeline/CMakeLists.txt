@@ -1,0 +1,3 @@
+qdslam_module(pipeline
+  SOURCES system_config.cpp
+  PUBLIC_DEPS qdslam::base)

@@ -1,0 +1,36 @@
+# One GoogleTest executable per module: tests/<module>/*_test.cpp -> qdslam_<module>_tests.
+include(GoogleTest)
+
+function(qdslam_test module)
+  cmake_parse_arguments(T "" "" "LIBS" ${ARGN})
+  foreach(_l ${T_LIBS})  # TEMP-GUARD
+    if(NOT TARGET ${_l})
+      return()
+    endif()
+  endforeach()
+  file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/*_test.cpp)
+  if(NOT _srcs)
+    message(FATAL_ERROR "tests/${module} has no *_test.cpp")
+  endif()
+  add_executable(qdslam_${module}_tests ${_srcs})
+  target_link_libraries(qdslam_${module}_tests PRIVATE qdslam::options ${T_LIBS} GTest::gtest_main GTest::gmock)
+  target_include_directories(qdslam_${module}_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(qdslam_${module}_tests PRIVATE
+    QDSLAM_DATA_DIR="${QDSLAM_DATA_DIR}"
+    QDSLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    QDSLAM_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  gtest_discover_tests(qdslam_${module}_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS ${module})
+endfunction()
+
+qdslam_test(base LIBS qdslam::base)
+qdslam_test(geometry LIBS qdslam::geometry)
+qdslam_test(image LIBS qdslam::image)
+qdslam_test(io LIBS qdslam::io)
+qdslam_test(eval LIBS qdslam::eval qdslam::io)
+qdslam_test(pipeline LIBS qdslam::pipeline)
+if(QDSLAM_BUILD_TOOLS)
+  qdslam_test(synth LIBS qdslam_synth qdslam::io qdslam::eval)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/integration/CMakeLists.txt)  # TEMP-GUARD
+    add_subdirectory(integration)
+  endif()
+endif()
