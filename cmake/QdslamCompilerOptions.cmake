@@ -46,6 +46,12 @@ endfunction()
 # qdslam_program(NAME SOURCES... LIBS ...) — an installed command-line program.
 function(qdslam_program name)
   cmake_parse_arguments(P "" "" "SOURCES;LIBS" ${ARGN})
+  foreach(_l ${P_LIBS})  # TEMP-GUARD
+    if(_l MATCHES "^qdslam" AND NOT TARGET ${_l})
+      message(STATUS "program ${name}: ${_l} not there yet")
+      return()
+    endif()
+  endforeach()
   add_executable(${name} ${P_SOURCES})
   target_link_libraries(${name} PRIVATE qdslam::options ${P_LIBS})
   install(TARGETS ${name} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

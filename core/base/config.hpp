@@ -13,6 +13,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <charconv>
 #include <concepts>
 #include <initializer_list>
 #include <limits>
@@ -217,8 +218,18 @@ class YamlConfigWriter {
   explicit YamlConfigWriter(YAML::Emitter& out) : out_(out) {}
   template <class T, class C = Unconstrained>
   void operator()(std::string_view name, T& value, std::string_view doc, const C& c = {}) {
-    out_ << YAML::Key << std::string(name) << YAML::Value << value;
-    out_ << YAML::Comment(std::string(doc) + " — allowed " + config_detail::describe(c));
+    out_ << YAML::Key << std::string(name) << YAML::Value;
+    if constexpr (std::floating_point<T>) {
+      // Shortest text that reads back to the same double (0.05, not 0.050000000000000003).
+      char buf[64];
+      const auto res = std::to_chars(buf, buf + sizeof buf, value);
+      out_ << std::string(buf, res.ptr);
+    } else {
+      out_ << value;
+    }
+    std::string allowed = config_detail::describe(c);
+    if constexpr (std::same_as<T, bool>) allowed = "true/false";
+    out_ << YAML::Comment(std::string(doc) + " — allowed " + allowed);
   }
   template <class S>
   void section(std::string_view name, S& sub) {

@@ -62,3 +62,16 @@ TEST(SystemConfig, ShippedConfigsLoad) {
 
 }  // namespace
 }  // namespace qdslam
+
+namespace qdslam {
+namespace {
+
+// config/default.yaml documents the defaults; it must stay in step with the structs.
+TEST(SystemConfig, ShippedDefaultFileEqualsBuiltInDefaults) {
+  const std::string path = std::string(QDSLAM_SOURCE_DIR) + "/config/default.yaml";
+  EXPECT_EQ(print_system_config(load_system_config(path)), print_system_config(SystemConfig{}))
+      << "regenerate with: qdslam-config > config/default.yaml";
+}
+
+}  // namespace
+}  // namespace qdslam
