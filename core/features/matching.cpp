@@ -1,0 +1,123 @@
+// Hamming matching and the keypoint grid (see matching.hpp).
+#include "core/features/matching.hpp"
+
+#include <algorithm>
+#include <array>
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <limits>
+
+namespace qdslam {
+
+int orb_distance(const std::uint8_t* a, const std::uint8_t* b) {
+  int d = 0;
+  for (int i = 0; i < 32; i += 8) {
+    std::uint64_t x, y;
+    std::memcpy(&x, a + i, 8);
+    std::memcpy(&y, b + i, 8);
+    d += std::popcount(x ^ y);
+  }
+  return d;
+}
+
+void filter_by_orientation(std::vector<FeatureMatch>& matches, const std::vector<cv::KeyPoint>& query_kps,
+                           const std::vector<cv::KeyPoint>& train_kps) {
+  constexpr int kBins = 30;
+  std::array<std::vector<size_t>, kBins> hist;
+  for (size_t i = 0; i < matches.size(); ++i) {
+    float rot = query_kps[static_cast<size_t>(matches[i].query)].angle -
+                train_kps[static_cast<size_t>(matches[i].train)].angle;
+    if (rot < 0) rot += 360.0f;
+    if (rot >= 360.0f) rot -= 360.0f;
+    const int bin = std::min(kBins - 1, static_cast<int>(rot * kBins / 360.0f));
+    hist[static_cast<size_t>(bin)].push_back(i);
+  }
+  std::array<int, kBins> order;
+  for (int i = 0; i < kBins; ++i) order[static_cast<size_t>(i)] = i;
+  std::sort(order.begin(), order.end(),
+            [&](int a, int b) { return hist[static_cast<size_t>(a)].size() > hist[static_cast<size_t>(b)].size(); });
+  // A secondary bin is kept only if it holds a real share of the votes (not just noise).
+  const size_t top = hist[static_cast<size_t>(order[0])].size();
+  std::vector<char> keep(matches.size(), 0);
+  for (int k = 0; k < 3; ++k) {
+    const auto& bin = hist[static_cast<size_t>(order[static_cast<size_t>(k)])];
+    if (k > 0 && bin.size() * 10 < top) break;
+    for (size_t i : bin) keep[i] = 1;
+  }
+  std::vector<FeatureMatch> out;
+  for (size_t i = 0; i < matches.size(); ++i)
+    if (keep[i]) out.push_back(matches[i]);
+  matches.swap(out);
+}
+
+std::vector<FeatureMatch> match_brute_force(const std::vector<cv::KeyPoint>& query_kps, const cv::Mat& query_desc,
+                                            const std::vector<cv::KeyPoint>& train_kps, const cv::Mat& train_desc,
+                                            const MatchOptions& options) {
+  std::vector<FeatureMatch> best_for_train(static_cast<size_t>(train_desc.rows));
+  for (auto& m : best_for_train) m.distance = std::numeric_limits<int>::max();
+  for (int q = 0; q < query_desc.rows; ++q) {
+    int best = std::numeric_limits<int>::max(), second = best, best_t = -1;
+    for (int t = 0; t < train_desc.rows; ++t) {
+      const int d = orb_distance(query_desc, q, train_desc, t);
+      if (d < best) {
+        second = best;
+        best = d;
+        best_t = t;
+      } else if (d < second) {
+        second = d;
+      }
+    }
+    if (best_t < 0 || best > options.max_distance) continue;
+    if (second != std::numeric_limits<int>::max() && best >= options.ratio * second) continue;
+    auto& slot = best_for_train[static_cast<size_t>(best_t)];
+    if (best < slot.distance) slot = {q, best_t, best};
+  }
+  std::vector<FeatureMatch> matches;
+  for (const auto& m : best_for_train)
+    if (m.query >= 0) matches.push_back(m);
+  if (options.mutual) {
+    std::erase_if(matches, [&](const FeatureMatch& m) {
+      for (int q = 0; q < query_desc.rows; ++q)
+        if (q != m.query && orb_distance(query_desc, q, train_desc, m.train) < m.distance) return true;
+      return false;
+    });
+  }
+  if (options.check_orientation) filter_by_orientation(matches, query_kps, train_kps);
+  return matches;
+}
+
+FeatureGrid::FeatureGrid(const std::vector<cv::KeyPoint>& kps, int width, int height, int cell_px)
+    : kps_(&kps),
+      cell_(std::max(1, cell_px)),
+      cols_(std::max(1, (width + cell_ - 1) / cell_)),
+      rows_(std::max(1, (height + cell_ - 1) / cell_)),
+      cells_(static_cast<size_t>(cols_) * static_cast<size_t>(rows_)) {
+  for (size_t i = 0; i < kps.size(); ++i) {
+    const int cx = std::clamp(static_cast<int>(kps[i].pt.x) / cell_, 0, cols_ - 1);
+    const int cy = std::clamp(static_cast<int>(kps[i].pt.y) / cell_, 0, rows_ - 1);
+    cells_[static_cast<size_t>(cy * cols_ + cx)].push_back(static_cast<int>(i));
+  }
+}
+
+std::vector<int> FeatureGrid::query(cv::Point2f center, float radius, int min_level, int max_level) const {
+  std::vector<int> out;
+  const int x0 = std::max(0, static_cast<int>(std::floor((center.x - radius) / cell_)));
+  const int x1 = std::min(cols_ - 1, static_cast<int>(std::floor((center.x + radius) / cell_)));
+  const int y0 = std::max(0, static_cast<int>(std::floor((center.y - radius) / cell_)));
+  const int y1 = std::min(rows_ - 1, static_cast<int>(std::floor((center.y + radius) / cell_)));
+  const float r2 = radius * radius;
+  for (int cy = y0; cy <= y1; ++cy) {
+    for (int cx = x0; cx <= x1; ++cx) {
+      for (int i : cells_[static_cast<size_t>(cy * cols_ + cx)]) {
+        const cv::KeyPoint& kp = (*kps_)[static_cast<size_t>(i)];
+        if (kp.octave < min_level || kp.octave > max_level) continue;
+        const cv::Point2f d = kp.pt - center;
+        if (d.x * d.x + d.y * d.y <= r2) out.push_back(i);
+      }
+    }
+  }
+  return out;
+}
+
+}  // namespace qdslam

@@ -1,0 +1,52 @@
+// Descriptor matching: Hamming distance, brute force with ratio and orientation-consistency
+// checks, and a grid index for projection-guided (windowed) search.
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <vector>
+
+namespace qdslam {
+
+// Hamming distance of two 32-byte ORB descriptors.
+int orb_distance(const std::uint8_t* a, const std::uint8_t* b);
+inline int orb_distance(const cv::Mat& a, int ia, const cv::Mat& b, int ib) {
+  return orb_distance(a.ptr<std::uint8_t>(ia), b.ptr<std::uint8_t>(ib));
+}
+
+struct FeatureMatch {
+  int query = -1;  // index in the first set
+  int train = -1;  // index in the second set
+  int distance = 0;
+};
+
+struct MatchOptions {
+  int max_distance = 64;           // Hamming, of 256 bits
+  double ratio = 0.8;              // best / second best must be below this (1 = off)
+  bool check_orientation = true;   // keep the 3 dominant bins of the rotation histogram
+  bool mutual = false;             // also require query to be the best for train
+};
+
+// Every query descriptor against every train descriptor; one match per train index at most.
+std::vector<FeatureMatch> match_brute_force(const std::vector<cv::KeyPoint>& query_kps, const cv::Mat& query_desc,
+                                            const std::vector<cv::KeyPoint>& train_kps, const cv::Mat& train_desc,
+                                            const MatchOptions& options = {});
+
+// Removes matches whose keypoint rotation difference falls outside the 3 most populated of 30 bins:
+// a rigid camera motion rotates all features alike.
+void filter_by_orientation(std::vector<FeatureMatch>& matches, const std::vector<cv::KeyPoint>& query_kps,
+                           const std::vector<cv::KeyPoint>& train_kps);
+
+// Buckets keypoints into cells for radius queries.
+class FeatureGrid {
+ public:
+  FeatureGrid(const std::vector<cv::KeyPoint>& kps, int width, int height, int cell_px = 16);
+  // Indices of keypoints within `radius` (px) of `center` whose octave is in [min_level, max_level].
+  std::vector<int> query(cv::Point2f center, float radius, int min_level = 0, int max_level = 1 << 20) const;
+
+ private:
+  const std::vector<cv::KeyPoint>* kps_;
+  int cell_, cols_, rows_;
+  std::vector<std::vector<int>> cells_;
+};
+
+}  // namespace qdslam

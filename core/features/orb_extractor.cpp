@@ -1,0 +1,205 @@
+// ORB extraction with our own keypoint distribution (see orb_extractor.hpp).
+#include "core/features/orb_extractor.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <list>
+#include <numbers>
+#include <opencv2/imgproc.hpp>
+
+#include "core/base/error.hpp"
+
+namespace qdslam {
+namespace {
+
+// rBRIEF samples a 31x31 patch; OpenCV rejects keypoints closer than this to the level border.
+constexpr int kPatchSize = 31;
+constexpr int kHalfPatch = kPatchSize / 2;
+constexpr int kEdge = 19;  // >= half patch plus the rotation margin (15 * sqrt(2) ~ 21 is covered by OpenCV's reflect border)
+
+// Orientation by the intensity centroid of a circular patch (Rublee et al. 2011).
+float centroid_angle_deg(const cv::Mat& img, cv::Point2f pt) {
+  const int cx = cvRound(pt.x), cy = cvRound(pt.y);
+  double m01 = 0, m10 = 0;
+  for (int dy = -kHalfPatch; dy <= kHalfPatch; ++dy) {
+    const int y = cy + dy;
+    if (y < 0 || y >= img.rows) continue;
+    const int half_w = static_cast<int>(std::sqrt(static_cast<double>(kHalfPatch * kHalfPatch - dy * dy)));
+    const std::uint8_t* row = img.ptr<std::uint8_t>(y);
+    for (int dx = -half_w; dx <= half_w; ++dx) {
+      const int x = cx + dx;
+      if (x < 0 || x >= img.cols) continue;
+      m10 += dx * row[x];
+      m01 += dy * row[x];
+    }
+  }
+  float a = static_cast<float>(std::atan2(m01, m10) * 180.0 / std::numbers::pi);
+  if (a < 0) a += 360.0f;
+  return a;
+}
+
+struct QuadNode {
+  cv::Point2f lo, hi;
+  std::vector<cv::KeyPoint> kps;
+  bool splittable() const { return kps.size() > 1 && (hi.x - lo.x) > 1.0f && (hi.y - lo.y) > 1.0f; }
+};
+
+}  // namespace
+
+std::vector<cv::KeyPoint> spread_keypoints(std::vector<cv::KeyPoint> keypoints, int width, int height, int target) {
+  if (target <= 0 || keypoints.empty()) return {};
+  if (static_cast<int>(keypoints.size()) <= target) return keypoints;
+
+  // Root nodes: square-ish cells over the region so the tree splits evenly in x and y.
+  const int roots = std::max(1, static_cast<int>(std::lround(static_cast<double>(width) / height)));
+  const float root_w = static_cast<float>(width) / roots;
+  std::list<QuadNode> nodes;
+  for (int r = 0; r < roots; ++r) {
+    nodes.push_back({{r * root_w, 0.0f}, {(r + 1) * root_w, static_cast<float>(height)}, {}});
+  }
+  for (auto& kp : keypoints) {
+    const int r = std::clamp(static_cast<int>(kp.pt.x / root_w), 0, roots - 1);
+    std::next(nodes.begin(), r)->kps.push_back(kp);
+  }
+  nodes.remove_if([](const QuadNode& n) { return n.kps.empty(); });
+
+  // Split the most populated nodes first until there are enough leaves.
+  while (static_cast<int>(nodes.size()) < target) {
+    std::vector<std::list<QuadNode>::iterator> order;
+    for (auto it = nodes.begin(); it != nodes.end(); ++it)
+      if (it->splittable()) order.push_back(it);
+    if (order.empty()) break;
+    std::sort(order.begin(), order.end(), [](auto a, auto b) { return a->kps.size() > b->kps.size(); });
+    for (auto it : order) {
+      const cv::Point2f mid = (it->lo + it->hi) * 0.5f;
+      QuadNode child[4] = {{it->lo, mid, {}},
+                           {{mid.x, it->lo.y}, {it->hi.x, mid.y}, {}},
+                           {{it->lo.x, mid.y}, {mid.x, it->hi.y}, {}},
+                           {mid, it->hi, {}}};
+      for (auto& kp : it->kps) {
+        const int idx = (kp.pt.x >= mid.x ? 1 : 0) + (kp.pt.y >= mid.y ? 2 : 0);
+        child[idx].kps.push_back(kp);
+      }
+      for (auto& c : child)
+        if (!c.kps.empty()) nodes.push_back(std::move(c));
+      nodes.erase(it);
+      if (static_cast<int>(nodes.size()) >= target) break;
+    }
+  }
+
+  std::vector<cv::KeyPoint> out;
+  out.reserve(nodes.size());
+  for (const auto& n : nodes) {
+    out.push_back(*std::max_element(n.kps.begin(), n.kps.end(),
+                                    [](const cv::KeyPoint& a, const cv::KeyPoint& b) { return a.response < b.response; }));
+  }
+  if (static_cast<int>(out.size()) > target) {
+    std::nth_element(out.begin(), out.begin() + target, out.end(),
+                     [](const cv::KeyPoint& a, const cv::KeyPoint& b) { return a.response > b.response; });
+    out.resize(static_cast<size_t>(target));
+  }
+  return out;
+}
+
+OrbExtractor::OrbExtractor(const FeatureConfig& config) : config_(config) {
+  validate_config(config_);
+  const int n = config_.pyramid_levels;
+  scales_.resize(static_cast<size_t>(n));
+  for (int l = 0; l < n; ++l) scales_[static_cast<size_t>(l)] = std::pow(config_.scale_factor, l);
+  // Features per level follow a geometric series of ratio 1/s (the level's linear size rather than its
+  // area), which keeps more features on coarse levels and so more robustness to scale change.
+  const double ratio = 1.0 / config_.scale_factor;
+  const double first = config_.num_features * (1.0 - ratio) / (1.0 - std::pow(ratio, n));
+  int assigned = 0;
+  targets_.resize(static_cast<size_t>(n));
+  for (int l = 0; l < n - 1; ++l) {
+    targets_[static_cast<size_t>(l)] = static_cast<int>(std::lround(first * std::pow(ratio, l)));
+    assigned += targets_[static_cast<size_t>(l)];
+  }
+  targets_[static_cast<size_t>(n - 1)] = std::max(0, config_.num_features - assigned);
+  descriptor_ = cv::ORB::create(config_.num_features, static_cast<float>(config_.scale_factor), n, kEdge, 0, 2,
+                                cv::ORB::HARRIS_SCORE, kPatchSize, config_.fast_threshold);
+}
+
+std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const cv::Mat& mask, const cv::Mat& full_mask,
+                                                     int level) const {
+  const float s = static_cast<float>(scales_[static_cast<size_t>(level)]);
+  const int cell = config_.grid_cell_px;
+  const int x0 = kEdge, y0 = kEdge, x1 = img.cols - kEdge, y1 = img.rows - kEdge;
+  std::vector<cv::KeyPoint> all;
+  if (x1 - x0 < 8 || y1 - y0 < 8) return all;
+  const int nx = std::max(1, (x1 - x0) / cell), ny = std::max(1, (y1 - y0) / cell);
+  const float cw = static_cast<float>(x1 - x0) / nx, ch = static_cast<float>(y1 - y0) / ny;
+  std::vector<cv::KeyPoint> found;
+  for (int gy = 0; gy < ny; ++gy) {
+    for (int gx = 0; gx < nx; ++gx) {
+      // FAST needs a 3 px ring around the cell to test its border pixels.
+      const int cx0 = x0 + static_cast<int>(gx * cw), cy0 = y0 + static_cast<int>(gy * ch);
+      const int cx1 = (gx == nx - 1) ? x1 : x0 + static_cast<int>((gx + 1) * cw);
+      const int cy1 = (gy == ny - 1) ? y1 : y0 + static_cast<int>((gy + 1) * ch);
+      const cv::Rect roi(cx0 - 3, cy0 - 3, cx1 - cx0 + 6, cy1 - cy0 + 6);
+      if (!mask.empty() && cv::countNonZero(mask(roi)) == 0) continue;
+      found.clear();
+      cv::FAST(img(roi), found, config_.fast_threshold, true);
+      if (found.empty()) cv::FAST(img(roi), found, config_.fast_min_threshold, true);
+      for (auto& kp : found) {
+        kp.pt.x += static_cast<float>(roi.x);
+        kp.pt.y += static_cast<float>(roi.y);
+        if (kp.pt.x < cx0 || kp.pt.x >= cx1 || kp.pt.y < cy0 || kp.pt.y >= cy1) continue;
+        // The level-0 mask decides: a coarse level's nearest-neighbour mask is too blunt at the edges.
+        if (!full_mask.empty()) {
+          const int u = std::min(full_mask.cols - 1, cvRound(kp.pt.x * s));
+          const int v = std::min(full_mask.rows - 1, cvRound(kp.pt.y * s));
+          if (full_mask.at<std::uint8_t>(v, u) == 0) continue;
+        }
+        all.push_back(kp);
+      }
+    }
+  }
+  for (auto& kp : all) kp.pt -= cv::Point2f(static_cast<float>(x0), static_cast<float>(y0));
+  auto kept = spread_keypoints(std::move(all), x1 - x0, y1 - y0, targets_[static_cast<size_t>(level)]);
+  for (auto& kp : kept) {
+    kp.pt += cv::Point2f(static_cast<float>(x0), static_cast<float>(y0));
+    kp.angle = centroid_angle_deg(img, kp.pt);
+    kp.octave = level;
+    kp.size = kPatchSize * s;
+    kp.pt *= s;  // to level-0 coordinates
+  }
+  return kept;
+}
+
+FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_mask) const {
+  if (gray.empty()) throw InputError("ORB extraction: empty image");
+  if (gray.type() != CV_8UC1)
+    throw InputError("ORB extraction: expected an 8-bit single-channel image, got type " + std::to_string(gray.type()));
+  if (!valid_mask.empty() && (valid_mask.size() != gray.size() || valid_mask.type() != CV_8UC1))
+    throw InputError("ORB extraction: mask must be 8-bit and " + std::to_string(gray.cols) + "x" +
+                     std::to_string(gray.rows));
+  FrameFeatures out;
+  cv::Mat level_img = gray, level_mask = valid_mask;
+  for (int l = 0; l < config_.pyramid_levels; ++l) {
+    if (l > 0) {
+      const double s = scales_[static_cast<size_t>(l)];
+      const cv::Size sz(cvRound(gray.cols / s), cvRound(gray.rows / s));
+      if (sz.width < 2 * kEdge + 8 || sz.height < 2 * kEdge + 8) break;
+      // Same pyramid as OpenCV's ORB builds for the descriptors: each level from the previous one.
+      cv::Mat next_img, next_mask;
+      cv::resize(level_img, next_img, sz, 0, 0, cv::INTER_LINEAR_EXACT);
+      if (!valid_mask.empty()) cv::resize(valid_mask, next_mask, sz, 0, 0, cv::INTER_NEAREST);
+      level_img = next_img;
+      level_mask = next_mask;
+    }
+    auto kps = detect_level(level_img, level_mask, valid_mask, l);
+    out.keypoints.insert(out.keypoints.end(), kps.begin(), kps.end());
+  }
+  if (out.keypoints.empty()) {
+    out.descriptors = cv::Mat(0, 32, CV_8U);
+    return out;
+  }
+  // Keypoints are ordered by level, as OpenCV expects, so compute() keeps their order; it may drop
+  // ones it considers too close to the border, and updates the vector accordingly.
+  descriptor_->compute(gray, out.keypoints, out.descriptors);
+  return out;
+}
+
+}  // namespace qdslam

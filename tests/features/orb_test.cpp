@@ -1,0 +1,182 @@
+// ORB extraction and matching on synthetic textured images with known geometry.
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "core/base/error.hpp"
+#include "core/features/matching.hpp"
+#include "core/features/orb_extractor.hpp"
+
+namespace qdslam {
+namespace {
+
+// Blob texture: random discs and rectangles of random grey on a noise background, smoothed a little.
+cv::Mat textured_image(int w, int h, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> gx(0, w - 1), gy(0, h - 1), gr(3, 14), gv(0, 255);
+  cv::Mat img(h, w, CV_8UC1);
+  cv::randu(img, 90, 160);
+  for (int i = 0; i < w * h / 300; ++i) {
+    const cv::Point c(gx(rng), gy(rng));
+    if (i % 2) {
+      cv::circle(img, c, gr(rng), cv::Scalar(gv(rng)), cv::FILLED);
+    } else {
+      cv::rectangle(img, c, c + cv::Point(gr(rng), gr(rng)), cv::Scalar(gv(rng)), cv::FILLED);
+    }
+  }
+  cv::GaussianBlur(img, img, cv::Size(3, 3), 0.8);
+  return img;
+}
+
+FeatureConfig small_config() {
+  FeatureConfig c;
+  c.num_features = 1000;
+  return c;
+}
+
+TEST(Orb, ExtractsAboutTheRequestedNumber) {
+  const OrbExtractor orb(small_config());
+  const FrameFeatures f = orb.extract(textured_image(640, 480, 1));
+  EXPECT_LE(f.keypoints.size(), 1000u);
+  EXPECT_GE(f.keypoints.size(), 700u);
+  ASSERT_EQ(f.descriptors.rows, static_cast<int>(f.keypoints.size()));
+  EXPECT_EQ(f.descriptors.cols, 32);
+  std::set<int> levels;
+  for (const auto& kp : f.keypoints) levels.insert(kp.octave);
+  EXPECT_EQ(levels.size(), 8u);  // every pyramid level contributes
+}
+
+TEST(Orb, LevelTargetsSumToTheTotal) {
+  const OrbExtractor orb(small_config());
+  int sum = 0;
+  for (int t : orb.level_targets()) sum += t;
+  EXPECT_EQ(sum, 1000);
+  EXPECT_GT(orb.level_targets().front(), orb.level_targets().back());
+  EXPECT_NEAR(orb.level_scale(7), std::pow(1.2, 7), 1e-12);
+}
+
+TEST(Orb, KeypointsAreSpreadOverTheImage) {
+  const OrbExtractor orb(small_config());
+  const FrameFeatures f = orb.extract(textured_image(640, 480, 2));
+  int cells[4][4] = {};
+  for (const auto& kp : f.keypoints) cells[std::min(3, static_cast<int>(kp.pt.y / 120))][std::min(3, static_cast<int>(kp.pt.x / 160))]++;
+  for (auto& row : cells)
+    for (int c : row) EXPECT_GE(c, 20) << "a 160x120 cell of a uniformly textured image got few keypoints";
+}
+
+TEST(Orb, NoKeypointInsideTheMask) {
+  const OrbExtractor orb(small_config());
+  const cv::Mat img = textured_image(640, 480, 3);
+  cv::Mat mask(img.size(), CV_8UC1, cv::Scalar(255));
+  cv::circle(mask, {320, 240}, 120, cv::Scalar(0), cv::FILLED);  // a "specular highlight"
+  mask(cv::Rect(0, 0, 640, 60)).setTo(0);                           // a dark border
+  const FrameFeatures f = orb.extract(img, mask);
+  ASSERT_GT(f.keypoints.size(), 300u);
+  for (const auto& kp : f.keypoints) {
+    ASSERT_GT(mask.at<std::uint8_t>(cvRound(kp.pt.y), cvRound(kp.pt.x)), 0) << kp.pt << " level " << kp.octave;
+  }
+}
+
+TEST(Orb, FlatImageGivesNoFeaturesAndNoCrash) {
+  const OrbExtractor orb(small_config());
+  const FrameFeatures f = orb.extract(cv::Mat(480, 640, CV_8UC1, cv::Scalar(128)));
+  EXPECT_TRUE(f.keypoints.empty());
+  EXPECT_EQ(f.descriptors.rows, 0);
+}
+
+TEST(Orb, BadInputIsAnError) {
+  const OrbExtractor orb(small_config());
+  EXPECT_THROW(orb.extract(cv::Mat()), InputError);
+  EXPECT_THROW(orb.extract(cv::Mat(100, 100, CV_8UC3)), InputError);
+  EXPECT_THROW(orb.extract(cv::Mat(100, 100, CV_8UC1), cv::Mat(50, 50, CV_8UC1)), InputError);
+}
+
+// Matching a rotated and scaled copy: most matches must agree with the known similarity.
+void expect_matches_follow(double angle_deg, double scale) {
+  const OrbExtractor orb(small_config());
+  const cv::Mat a = textured_image(640, 480, 4);
+  const cv::Mat M = cv::getRotationMatrix2D({320, 240}, angle_deg, scale);
+  cv::Mat b;
+  cv::warpAffine(a, b, M, a.size(), cv::INTER_LINEAR, cv::BORDER_REFLECT);
+  const FrameFeatures fa = orb.extract(a), fb = orb.extract(b);
+  const auto matches = match_brute_force(fa.keypoints, fa.descriptors, fb.keypoints, fb.descriptors);
+  ASSERT_GE(matches.size(), 150u);
+  int good = 0;
+  for (const auto& m : matches) {
+    const cv::Point2f p = fa.keypoints[static_cast<size_t>(m.query)].pt;
+    const cv::Point2f expected(static_cast<float>(M.at<double>(0, 0) * p.x + M.at<double>(0, 1) * p.y + M.at<double>(0, 2)),
+                               static_cast<float>(M.at<double>(1, 0) * p.x + M.at<double>(1, 1) * p.y + M.at<double>(1, 2)));
+    if (cv::norm(expected - fb.keypoints[static_cast<size_t>(m.train)].pt) < 4.0) ++good;
+  }
+  EXPECT_GE(good, 0.9 * matches.size()) << good << " of " << matches.size();
+}
+
+TEST(Orb, MatchesSurviveRotation) { expect_matches_follow(35.0, 1.0); }
+TEST(Orb, MatchesSurviveScaleChange) { expect_matches_follow(0.0, 1.3); }
+
+TEST(Spread, KeepsTheStrongestPerRegionAndRespectsTheTarget) {
+  std::vector<cv::KeyPoint> kps;
+  // A tight cluster of 50 weak corners plus one strong corner in it, and 10 isolated corners.
+  for (int i = 0; i < 50; ++i) kps.emplace_back(cv::Point2f(10.0f + i * 0.1f, 10.0f), 7.0f, -1.0f, 1.0f);
+  kps.emplace_back(cv::Point2f(12.0f, 10.5f), 7.0f, -1.0f, 100.0f);
+  for (int i = 0; i < 10; ++i) kps.emplace_back(cv::Point2f(100.0f + i * 50.0f, 200.0f), 7.0f, -1.0f, 5.0f);
+  const auto kept = spread_keypoints(kps, 640, 480, 11);
+  EXPECT_LE(kept.size(), 11u);
+  EXPECT_GE(kept.size(), 10u);
+  bool strong = false;
+  int isolated = 0;
+  for (const auto& k : kept) {
+    strong |= k.response == 100.0f;
+    isolated += k.pt.y == 200.0f;
+  }
+  EXPECT_TRUE(strong);
+  EXPECT_GE(isolated, 9);
+}
+
+TEST(Matching, OrientationFilterDropsInconsistentRotations) {
+  std::vector<cv::KeyPoint> q, t;
+  std::vector<FeatureMatch> m;
+  for (int i = 0; i < 40; ++i) {
+    q.emplace_back(cv::Point2f(i, 0), 31, static_cast<float>(i * 7 % 360));
+    t.emplace_back(cv::Point2f(i, 0), 31, static_cast<float>((i * 7 + 350) % 360));  // all rotated by 10 deg
+    m.push_back({i, i, 10});
+  }
+  q.emplace_back(cv::Point2f(0, 0), 31, 0.0f);
+  t.emplace_back(cv::Point2f(0, 0), 31, 180.0f);  // the outlier
+  m.push_back({40, 40, 10});
+  filter_by_orientation(m, q, t);
+  EXPECT_EQ(m.size(), 40u);
+  for (const auto& x : m) EXPECT_NE(x.query, 40);
+}
+
+TEST(Matching, HammingDistance) {
+  std::uint8_t a[32] = {}, b[32] = {};
+  EXPECT_EQ(orb_distance(a, b), 0);
+  b[0] = 0xFF;
+  b[31] = 0x01;
+  EXPECT_EQ(orb_distance(a, b), 9);
+}
+
+TEST(Matching, GridQueryEqualsBruteForce) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> ux(0, 639), uy(0, 479);
+  std::vector<cv::KeyPoint> kps;
+  for (int i = 0; i < 2000; ++i) kps.emplace_back(cv::Point2f(ux(rng), uy(rng)), 31, -1, 0, i % 8);
+  const FeatureGrid grid(kps, 640, 480, 20);
+  for (int trial = 0; trial < 50; ++trial) {
+    const cv::Point2f c(ux(rng), uy(rng));
+    const float r = 5.0f + trial;
+    auto got = grid.query(c, r, 2, 5);
+    std::sort(got.begin(), got.end());
+    std::vector<int> want;
+    for (int i = 0; i < 2000; ++i) {
+      const cv::Point2f d = kps[static_cast<size_t>(i)].pt - c;
+      if (d.dot(d) <= r * r && kps[static_cast<size_t>(i)].octave >= 2 && kps[static_cast<size_t>(i)].octave <= 5) want.push_back(i);
+    }
+    EXPECT_EQ(got, want);
+  }
+}
+
+}  // namespace
+}  // namespace qdslam
