@@ -9,7 +9,7 @@ add_library(qdslam_options INTERFACE)
 add_library(qdslam::options ALIAS qdslam_options)
 target_compile_options(qdslam_options INTERFACE
   -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast -Wcast-align
-  -Woverloaded-virtual -Wnull-dereference -Wimplicit-fallthrough)
+  -Woverloaded-virtual -Wimplicit-fallthrough)
 if(QDSLAM_NATIVE)
   target_compile_options(qdslam_options INTERFACE -march=native)
 endif()

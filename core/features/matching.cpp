@@ -88,12 +88,15 @@ std::vector<FeatureMatch> match_brute_force(const std::vector<cv::KeyPoint>& que
 }
 
 FeatureGrid::FeatureGrid(const std::vector<cv::KeyPoint>& kps, int width, int height, int cell_px)
-    : kps_(&kps),
-      cell_(std::max(1, cell_px)),
+    : cell_(std::max(1, cell_px)),
       cols_(std::max(1, (width + cell_ - 1) / cell_)),
       rows_(std::max(1, (height + cell_ - 1) / cell_)),
       cells_(static_cast<size_t>(cols_) * static_cast<size_t>(rows_)) {
+  pts_.reserve(kps.size());
+  levels_.reserve(kps.size());
   for (size_t i = 0; i < kps.size(); ++i) {
+    pts_.push_back(kps[i].pt);
+    levels_.push_back(kps[i].octave);
     const int cx = std::clamp(static_cast<int>(kps[i].pt.x) / cell_, 0, cols_ - 1);
     const int cy = std::clamp(static_cast<int>(kps[i].pt.y) / cell_, 0, rows_ - 1);
     cells_[static_cast<size_t>(cy * cols_ + cx)].push_back(static_cast<int>(i));
@@ -110,9 +113,9 @@ std::vector<int> FeatureGrid::query(cv::Point2f center, float radius, int min_le
   for (int cy = y0; cy <= y1; ++cy) {
     for (int cx = x0; cx <= x1; ++cx) {
       for (int i : cells_[static_cast<size_t>(cy * cols_ + cx)]) {
-        const cv::KeyPoint& kp = (*kps_)[static_cast<size_t>(i)];
-        if (kp.octave < min_level || kp.octave > max_level) continue;
-        const cv::Point2f d = kp.pt - center;
+        const int level = levels_[static_cast<size_t>(i)];
+        if (level < min_level || level > max_level) continue;
+        const cv::Point2f d = pts_[static_cast<size_t>(i)] - center;
         if (d.x * d.x + d.y * d.y <= r2) out.push_back(i);
       }
     }

@@ -36,16 +36,19 @@ std::vector<FeatureMatch> match_brute_force(const std::vector<cv::KeyPoint>& que
 void filter_by_orientation(std::vector<FeatureMatch>& matches, const std::vector<cv::KeyPoint>& query_kps,
                            const std::vector<cv::KeyPoint>& train_kps);
 
-// Buckets keypoints into cells for radius queries.
+// Buckets keypoints into cells for radius queries. Holds its own copy of positions and levels, so it
+// may outlive or move with the keypoint vector it was built from.
 class FeatureGrid {
  public:
+  FeatureGrid() = default;
   FeatureGrid(const std::vector<cv::KeyPoint>& kps, int width, int height, int cell_px = 16);
   // Indices of keypoints within `radius` (px) of `center` whose octave is in [min_level, max_level].
   std::vector<int> query(cv::Point2f center, float radius, int min_level = 0, int max_level = 1 << 20) const;
 
  private:
-  const std::vector<cv::KeyPoint>* kps_;
-  int cell_, cols_, rows_;
+  std::vector<cv::Point2f> pts_;
+  std::vector<int> levels_;
+  int cell_ = 1, cols_ = 1, rows_ = 1;
   std::vector<std::vector<int>> cells_;
 };
 

@@ -1,0 +1,44 @@
+// The features of one pre-processed frame, built once by tracking and then shared, immutable,
+// by the tracker, the map's keyframe and the densifier (std::shared_ptr<const FrameData>).
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "core/features/matching.hpp"
+
+namespace qdslam {
+
+using KeyframeId = std::uint32_t;
+using LandmarkId = std::uint32_t;
+inline constexpr std::uint32_t kNoId = std::numeric_limits<std::uint32_t>::max();
+
+struct FrameData {
+  std::size_t frame_index = 0;
+  double timestamp = 0.0;
+  int width = 0;
+  int height = 0;
+  std::vector<cv::KeyPoint> keypoints;       // level-0 distorted pixel positions
+  cv::Mat descriptors;                       // N x 32 CV_8U
+  std::vector<Eigen::Vector2d> normalized;   // undistorted normalised coordinates (x/z, y/z) per keypoint
+  std::vector<double> level_scales;          // scale_factor^level
+  FeatureGrid grid;                          // over `keypoints`
+  cv::Mat gray;                              // pre-processed monochrome image (kept for densification)
+  cv::Mat valid_mask;                        // 255 = usable pixel (inside view, not specular)
+  cv::Mat color;                             // BGR image if the source had colour (for coloured clouds)
+  cv::Mat thumbnail;                         // small blurred zero-mean image for relocalisation, CV_32F
+
+  std::size_t size() const { return keypoints.size(); }
+  double sigma2(std::size_t i) const {
+    const double s = level_scales[static_cast<std::size_t>(keypoints[i].octave)];
+    return s * s;
+  }
+};
+
+using FrameDataPtr = std::shared_ptr<const FrameData>;
+
+}  // namespace qdslam

@@ -1,0 +1,132 @@
+// The map store: the single owner of keyframes, landmarks and their graphs (DESIGN.md rule 1).
+// Only the local-mapping stage mutates it; every other reader gets an immutable MapSnapshot.
+// Edges are ids, never pointers: keyframe -> landmark per keypoint, landmark -> (keyframe, keypoint)
+// observations, the covisibility graph (shared landmarks) and the spanning tree (strongest parent).
+#pragma once
+
+#include <Eigen/Core>
+#include <map>
+#include <memory>
+#include <optional>
+#include <unordered_map>
+#include <vector>
+
+#include "core/base/error.hpp"
+#include "core/geometry/pose.hpp"
+#include "core/map/frame_data.hpp"
+
+namespace qdslam {
+
+struct Keyframe {
+  KeyframeId id = kNoId;
+  FrameDataPtr frame;
+  SE3d T_w_c = SE3d::Identity();
+  std::vector<LandmarkId> landmarks;  // per keypoint, kNoId where unmatched
+  KeyframeId parent = kNoId;          // spanning tree
+
+  Eigen::Vector3d center() const { return T_w_c.translation(); }
+  SE3d T_c_w() const { return T_w_c.inverse(); }
+};
+
+struct Landmark {
+  LandmarkId id = kNoId;
+  Eigen::Vector3d p_w = Eigen::Vector3d::Zero();
+  cv::Mat descriptor;                        // 1 x 32, the observation with the least median distance
+  std::map<KeyframeId, int> observations;    // keyframe -> keypoint index
+  KeyframeId reference = kNoId;              // keyframe that created it
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  // mean viewing direction
+  double min_distance = 0.0, max_distance = 0.0;      // scale-invariance range of the descriptor
+  int visible = 1;                           // times it was predicted in view by tracking
+  int found = 1;                             // times tracking matched it
+  std::size_t created_at_keyframe = 0;       // map keyframe count when created (for culling recent ones)
+
+  double found_ratio() const { return static_cast<double>(found) / std::max(1, visible); }
+};
+
+// Immutable copy of what tracking and the publishers need; cheap enough to take after each update.
+struct MapSnapshot {
+  struct KeyframeView {
+    KeyframeId id = kNoId;
+    SE3d T_w_c;
+    FrameDataPtr frame;
+    std::vector<LandmarkId> landmarks;
+    std::vector<std::pair<KeyframeId, int>> covisible;  // by decreasing weight
+  };
+  struct LandmarkView {
+    LandmarkId id = kNoId;
+    Eigen::Vector3d p_w;
+    cv::Mat descriptor;
+    Eigen::Vector3d normal;
+    double min_distance = 0, max_distance = 0;
+    int observations = 0;
+  };
+  std::uint64_t version = 0;
+  std::unordered_map<KeyframeId, KeyframeView> keyframes;
+  std::unordered_map<LandmarkId, LandmarkView> landmarks;
+  std::vector<KeyframeId> keyframe_order;  // by id (creation order)
+
+  const KeyframeView* keyframe(KeyframeId id) const {
+    auto it = keyframes.find(id);
+    return it == keyframes.end() ? nullptr : &it->second;
+  }
+  const LandmarkView* landmark(LandmarkId id) const {
+    auto it = landmarks.find(id);
+    return it == landmarks.end() ? nullptr : &it->second;
+  }
+};
+using MapSnapshotPtr = std::shared_ptr<const MapSnapshot>;
+
+class Map {
+ public:
+  KeyframeId add_keyframe(FrameDataPtr frame, const SE3d& T_w_c);
+  LandmarkId add_landmark(const Eigen::Vector3d& p_w, KeyframeId reference);
+
+  // Links keypoint `kp` of keyframe `kf` with landmark `lm` (replaces an earlier link of that keypoint).
+  void add_observation(LandmarkId lm, KeyframeId kf, int kp);
+  void erase_observation(LandmarkId lm, KeyframeId kf);
+  // Removes the landmark and every link to it.
+  void erase_landmark(LandmarkId lm);
+  // Removes the keyframe and its observations; children in the spanning tree are re-parented.
+  void erase_keyframe(KeyframeId kf);
+  // Merges `from` into `into` (duplicate fusion): observations move, `from` is erased.
+  void merge_landmarks(LandmarkId from, LandmarkId into);
+
+  // Recomputes the descriptor, normal and distance range of a landmark from its observations.
+  void update_landmark_appearance(LandmarkId lm);
+  // Recounts the covisibility weights of kf with every keyframe sharing landmarks; sets its parent.
+  void update_covisibility(KeyframeId kf);
+  // Neighbours of kf by decreasing shared-landmark count; at most n (0 = all) with weight >= min_weight.
+  std::vector<KeyframeId> covisible(KeyframeId kf, std::size_t n = 0, int min_weight = 1) const;
+  int covisibility_weight(KeyframeId a, KeyframeId b) const;
+
+  Keyframe* keyframe(KeyframeId id);
+  const Keyframe* keyframe(KeyframeId id) const;
+  Landmark* landmark(LandmarkId id);
+  const Landmark* landmark(LandmarkId id) const;
+  const std::map<KeyframeId, Keyframe>& keyframes() const { return keyframes_; }
+  const std::unordered_map<LandmarkId, Landmark>& landmarks() const { return landmarks_; }
+  std::size_t keyframe_count() const { return keyframes_.size(); }
+  std::size_t landmark_count() const { return landmarks_.size(); }
+  // Median depth of the landmarks seen by kf (in kf's camera); nullopt when it sees none.
+  std::optional<double> median_depth(KeyframeId kf) const;
+
+  MapSnapshotPtr snapshot() const;
+  void clear();
+
+  // Ids continue across erase; exposed for map files.
+  KeyframeId next_keyframe_id() const { return next_kf_; }
+  LandmarkId next_landmark_id() const { return next_lm_; }
+  // Restores a keyframe / landmark with a given id (map loading). Throws InputError on a duplicate id.
+  Keyframe& restore_keyframe(KeyframeId id, FrameDataPtr frame, const SE3d& T_w_c);
+  Landmark& restore_landmark(LandmarkId id, const Eigen::Vector3d& p_w);
+
+ private:
+  std::map<KeyframeId, Keyframe> keyframes_;  // ordered: creation order = id order
+  std::unordered_map<LandmarkId, Landmark> landmarks_;
+  std::unordered_map<KeyframeId, std::unordered_map<KeyframeId, int>> covis_;
+  KeyframeId next_kf_ = 0;
+  LandmarkId next_lm_ = 0;
+  std::uint64_t version_ = 0;
+};
+
+}  // namespace qdslam
