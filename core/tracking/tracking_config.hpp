@@ -1,0 +1,53 @@
+// Tracking parameters: two-view initialisation, frame-to-map tracking, keyframe decision, relocalisation.
+#pragma once
+
+#include "core/base/config.hpp"
+
+namespace qdslam {
+
+struct TrackingConfig {
+  // Initialisation.
+  int init_min_matches = 100;           // matches reference -> current before trying a model
+  double init_min_parallax_deg = 1.0;   // median parallax of the triangulated points
+  int init_min_points = 60;             // triangulated points the chosen solution must have
+  int init_max_reference_age = 30;      // frames before the reference is replaced when nothing succeeds
+  double init_search_radius_px = 100.0; // matching window around the reference position
+  // Frame-to-frame and local-map tracking.
+  double search_radius_px = 15.0;       // projection-guided window (scaled by the keypoint level)
+  int min_tracked = 30;                 // inlier matches after local-map tracking, else LOST
+  int local_keyframes = 20;             // covisible keyframes whose landmarks form the local map
+  // Keyframe decision (ORB-SLAM-like).
+  int keyframe_max_gap = 20;            // frames: insert at least this often while tracking
+  int keyframe_min_gap = 0;             // frames since the last keyframe before another may be inserted
+  double keyframe_tracked_ratio = 0.9;  // insert when tracked < ratio x landmarks of the reference keyframe
+  int keyframe_min_tracked = 15;
+  // Relocalisation.
+  int reloc_candidates = 5;             // keyframes tried per lost frame
+  int reloc_min_inliers = 30;
+  unsigned ransac_seed = 42;            // deterministic RANSAC
+
+  template <class V>
+  void visit(V& v) {
+    v("init_min_matches", init_min_matches, "matches needed to attempt two-view initialisation", in_range(8, 5000));
+    v("init_min_parallax_deg", init_min_parallax_deg, "median parallax required to accept an initial map (deg)",
+      in_range(0.0, 30.0));
+    v("init_min_points", init_min_points, "triangulated points required to accept an initial map", in_range(8, 5000));
+    v("init_max_reference_age", init_max_reference_age, "frames before the initialisation reference is replaced",
+      in_range(1, 10000));
+    v("init_search_radius_px", init_search_radius_px, "initialisation matching window (px)", in_range(5.0, 1000.0));
+    v("search_radius_px", search_radius_px, "projection-guided search radius (px at level 0)", in_range(1.0, 200.0));
+    v("min_tracked", min_tracked, "inliers below which tracking is LOST", in_range(6, 1000));
+    v("local_keyframes", local_keyframes, "covisible keyframes forming the local map", in_range(1, 200));
+    v("keyframe_max_gap", keyframe_max_gap, "insert a keyframe at least every N frames", in_range(1, 1000));
+    v("keyframe_min_gap", keyframe_min_gap, "frames between keyframes at least", in_range(0, 1000));
+    v("keyframe_tracked_ratio", keyframe_tracked_ratio,
+      "insert a keyframe when tracked landmarks fall below this fraction of the reference keyframe's",
+      in_range(0.1, 1.0));
+    v("keyframe_min_tracked", keyframe_min_tracked, "tracked landmarks a new keyframe needs", in_range(6, 1000));
+    v("reloc_candidates", reloc_candidates, "keyframes tried by relocalisation per frame", in_range(1, 100));
+    v("reloc_min_inliers", reloc_min_inliers, "PnP inliers needed to relocalise", in_range(6, 1000));
+    v("ransac_seed", ransac_seed, "seed of every RANSAC in tracking (determinism)");
+  }
+};
+
+}  // namespace qdslam
