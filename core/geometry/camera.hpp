@@ -21,16 +21,20 @@ struct CameraIntrinsics {
 
 class PinholeCamera {
  public:
-  // Throws InputError when sizes or focal lengths are not positive / finite.
+  // Throws InputError (naming the value) when sizes or focal lengths are not positive / finite or
+  // the principal point or a distortion coefficient is not finite.
   explicit PinholeCamera(const CameraIntrinsics& k);
 
   const CameraIntrinsics& intrinsics() const { return k_; }
   int width() const { return k_.width; }
   int height() const { return k_.height; }
+  // The 3x3 matrix K = [fx 0 cx; 0 fy cy; 0 0 1].
+  Eigen::Matrix3d camera_matrix() const;
 
   // Normalised undistorted (x/z, y/z) -> distorted normalised coordinates.
   Eigen::Vector2d distort(const Eigen::Vector2d& xn) const;
-  // Inverse of distort() (iterative); nullopt if it does not converge.
+  // Inverse of distort() (Newton's method with the analytic Jacobian); nullopt if it does not
+  // converge or lands where the distortion folds over (not a physical preimage).
   std::optional<Eigen::Vector2d> undistort(const Eigen::Vector2d& xd) const;
   // d distort / d xn.
   Eigen::Matrix2d distort_jacobian(const Eigen::Vector2d& xn) const;
@@ -42,6 +46,8 @@ class PinholeCamera {
   // Pixel -> ray direction (x, y, 1) in the camera frame; nullopt if undistortion fails.
   std::optional<Eigen::Vector3d> unproject(const Eigen::Vector2d& px) const;
 
+  // True when px rounds to a pixel at least `border` pixels inside the image (pixel i spans
+  // [i - 0.5, i + 0.5)).
   bool in_image(const Eigen::Vector2d& px, double border = 0.0) const;
 
  private:

@@ -1,0 +1,136 @@
+// Frame pre-processing: specular mask (HSV thresholds), green/blue monochrome and the endoscope's
+// field-of-view mask.
+#include "core/image/preprocess.hpp"
+
+#include <opencv2/imgproc.hpp>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/base/config.hpp"
+#include "core/base/error.hpp"
+
+namespace qdslam {
+namespace {
+
+// Disc of the given radius (px); empty for radius 0.
+cv::Mat disc(int radius) {
+  if (radius <= 0) return {};
+  return cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * radius + 1, 2 * radius + 1));
+}
+
+std::string describe(const cv::Mat& image) {
+  return cv::typeToString(image.type()) + " " + std::to_string(image.cols) + "x" + std::to_string(image.rows);
+}
+
+void require_bgr(const cv::Mat& bgr, const char* who) {
+  if (bgr.empty() || bgr.type() != CV_8UC3) {
+    throw InputError(std::string(who) + ": expected a non-empty CV_8UC3 (BGR) image, got " +
+                     (bgr.empty() ? std::string("an empty image") : describe(bgr)));
+  }
+}
+
+}  // namespace
+
+cv::Mat green_blue_gray(const cv::Mat& bgr) {
+  require_bgr(bgr, "green_blue_gray");
+  cv::Mat gray(bgr.size(), CV_8UC1);
+  for (int y = 0; y < bgr.rows; ++y) {
+    const uchar* in = bgr.ptr<uchar>(y);
+    uchar* out = gray.ptr<uchar>(y);
+    for (int x = 0; x < bgr.cols; ++x) {
+      out[x] = static_cast<uchar>((in[3 * x] + in[3 * x + 1] + 1) >> 1);
+    }
+  }
+  return gray;
+}
+
+cv::Mat specular_highlights(const cv::Mat& bgr, int max_saturation, int min_value) {
+  require_bgr(bgr, "specular_highlights");
+  cv::Mat hsv, mask;
+  cv::cvtColor(bgr, hsv, cv::COLOR_BGR2HSV);
+  cv::inRange(hsv, cv::Scalar(0, 0, min_value), cv::Scalar(255, max_saturation, 255), mask);
+  return mask;
+}
+
+cv::Mat field_of_view_mask(const cv::Mat& brightness, int dark_threshold, int erosion_px) {
+  if (brightness.empty() || brightness.type() != CV_8UC1) {
+    throw InputError("field_of_view_mask: expected a non-empty CV_8UC1 brightness image, got " +
+                     (brightness.empty() ? std::string("an empty image") : describe(brightness)));
+  }
+  const cv::Mat bright = brightness > dark_threshold;
+  // The outer borders of the bright regions; filling the one that encloses the most area gives the
+  // largest region with its holes filled in one step (and is ~50x faster than labelling with stats).
+  std::vector<std::vector<cv::Point>> contours;
+  cv::findContours(bright, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+  cv::Mat fov = cv::Mat::zeros(brightness.size(), CV_8UC1);
+  if (contours.empty()) return fov;  // all dark: nothing is in view
+  size_t best = 0;
+  double best_area = -1.0;
+  for (size_t i = 0; i < contours.size(); ++i) {
+    const double area = cv::contourArea(contours[i]);
+    if (area > best_area) {
+      best_area = area;
+      best = i;
+    }
+  }
+  cv::drawContours(fov, contours, static_cast<int>(best), cv::Scalar(255), cv::FILLED, cv::LINE_8);
+  if (erosion_px > 0) cv::erode(fov, fov, disc(erosion_px));
+  return fov;
+}
+
+Preprocessor::Preprocessor(PreprocessConfig config) : config_(std::move(config)) {
+  validate_config(config_);
+  green_blue_ = config_.monochrome == "green_blue";
+  specular_kernel_ = disc(config_.specular_dilation_px);
+  fov_kernel_ = disc(config_.fov_erosion_px);
+}
+
+PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
+  if (image.empty()) throw InputError("Preprocessor: received an empty image");
+  if (image.depth() != CV_8U) {
+    throw InputError("Preprocessor: expected an 8-bit image, received " + describe(image));
+  }
+  const int channels = image.channels();
+  if (channels != 1 && channels != 3 && channels != 4) {
+    throw InputError("Preprocessor: expected 1 (grey), 3 (BGR) or 4 (BGRA) channels, received " + describe(image));
+  }
+
+  PreprocessedFrame out;
+  cv::Mat brightness;  // max(B, G, R), i.e. HSV value
+  if (channels == 1) {
+    out.gray = image.clone();
+    brightness = out.gray;
+    // Without colour there is no saturation: brightness alone marks a highlight.
+    out.specular_mask = image >= config_.specular_min_value;
+  } else {
+    cv::Mat bgr;
+    if (channels == 4) {
+      cv::cvtColor(image, bgr, cv::COLOR_BGRA2BGR);
+    } else {
+      bgr = image;
+    }
+    if (green_blue_) {
+      out.gray = green_blue_gray(bgr);
+    } else {
+      cv::cvtColor(bgr, out.gray, cv::COLOR_BGR2GRAY);
+    }
+    cv::Mat hsv;
+    cv::cvtColor(bgr, hsv, cv::COLOR_BGR2HSV);
+    cv::inRange(hsv, cv::Scalar(0, 0, config_.specular_min_value),
+                cv::Scalar(255, config_.specular_max_saturation, 255), out.specular_mask);
+    cv::extractChannel(hsv, brightness, 2);
+  }
+  if (!specular_kernel_.empty()) cv::dilate(out.specular_mask, out.specular_mask, specular_kernel_);
+
+  if (config_.fov_mask) {
+    out.fov_mask = field_of_view_mask(brightness, config_.fov_dark_threshold, 0);
+    if (!fov_kernel_.empty()) cv::erode(out.fov_mask, out.fov_mask, fov_kernel_);
+  } else {
+    out.fov_mask = cv::Mat(image.size(), CV_8UC1, cv::Scalar(255));
+  }
+  cv::bitwise_and(out.fov_mask, ~out.specular_mask, out.valid_mask);
+  return out;
+}
+
+}  // namespace qdslam

@@ -1,0 +1,55 @@
+// Frame pre-processing (paper §II-B): specular-highlight mask, monochrome conversion and the
+// endoscope's field-of-view mask, computed once per frame before feature extraction.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include "core/image/preprocess_config.hpp"
+
+namespace qdslam {
+
+// All masks are CV_8U, the size of the input, 0 or 255.
+struct PreprocessedFrame {
+  cv::Mat gray;           // CV_8U monochrome image for feature detection
+  cv::Mat specular_mask;  // 255 = specular highlight (dilated)
+  cv::Mat fov_mask;       // 255 = inside the endoscope's field of view
+  cv::Mat valid_mask;     // fov_mask & ~specular_mask: where features may be used
+};
+
+class Preprocessor {
+ public:
+  // Throws ConfigError (key, value, allowed range) for an invalid configuration.
+  explicit Preprocessor(PreprocessConfig config);
+
+  // Accepts 8-bit BGR, BGRA (alpha ignored) or single-channel images. The outputs never share
+  // memory with the input. Throws InputError for an empty image, a depth other than 8 bits or a
+  // channel count other than 1, 3 or 4.
+  PreprocessedFrame process(const cv::Mat& image) const;
+
+  const PreprocessConfig& config() const { return config_; }
+
+ private:
+  PreprocessConfig config_;
+  bool green_blue_ = true;
+  cv::Mat specular_kernel_;  // empty when no dilation
+  cv::Mat fov_kernel_;       // empty when no erosion
+};
+
+// The building blocks of Preprocessor::process, for tools and tests. `bgr` is CV_8UC3.
+
+// (G + B) / 2 rounded half up: green and blue carry the most tissue contrast (paper §II-B).
+cv::Mat green_blue_gray(const cv::Mat& bgr);
+
+// 255 where HSV saturation <= max_saturation and value >= min_value (OpenCV 8-bit HSV), before
+// any dilation.
+cv::Mat specular_highlights(const cv::Mat& bgr, int max_saturation, int min_value);
+
+// Field of view from a brightness image (max(B,G,R), or the grey image of a monochrome camera):
+// of the 8-connected regions brighter than dark_threshold, the one whose outer border encloses
+// the largest area, with its holes filled (dark tissue inside the view is still inside it),
+// eroded by a disc of radius erosion_px. All zero when no
+// pixel is brighter than the threshold. The image border does not erode the mask: a view clipped
+// by the sensor has no dark rim there.
+cv::Mat field_of_view_mask(const cv::Mat& brightness, int dark_threshold, int erosion_px);
+
+}  // namespace qdslam

@@ -1,0 +1,279 @@
+// Frame pre-processing on synthetic images with known highlights and fields of view.
+#include "core/image/preprocess.hpp"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+#include <string>
+#include <vector>
+
+#include "core/base/error.hpp"
+
+namespace qdslam {
+namespace {
+
+using ::testing::HasSubstr;
+
+// Reddish, textured "tissue" with every pixel clearly saturated (S well above 40).
+cv::Mat tissue(int width, int height, unsigned seed = 7) {
+  cv::Mat img(height, width, CV_8UC3);
+  cv::RNG rng(seed);
+  for (int y = 0; y < height; ++y) {
+    for (int x = 0; x < width; ++x) {
+      const double shade = 0.8 + 0.2 * std::sin(x * 0.05) * std::cos(y * 0.07);
+      const int n = rng.uniform(-6, 7);
+      img.at<cv::Vec3b>(y, x) =
+          cv::Vec3b(cv::saturate_cast<uchar>(60 * shade + n), cv::saturate_cast<uchar>(75 * shade + n),
+                    cv::saturate_cast<uchar>(190 * shade + n));
+    }
+  }
+  return img;
+}
+
+double distance(int x, int y, cv::Point2d c) { return std::hypot(x - c.x, y - c.y); }
+
+double iou(const cv::Mat& a, const cv::Mat& b) {
+  const double inter = cv::countNonZero(a & b);
+  const double uni = cv::countNonZero(a | b);
+  return uni > 0 ? inter / uni : 1.0;
+}
+
+// A circular view of radius `radius` on black, as seen through an endoscope.
+cv::Mat endoscope_frame(int width, int height, cv::Point2d centre, double radius) {
+  cv::Mat img = tissue(width, height);
+  cv::RNG rng(3);
+  for (int y = 0; y < height; ++y) {
+    for (int x = 0; x < width; ++x) {
+      if (distance(x, y, centre) > radius) {
+        const auto n = static_cast<uchar>(rng.uniform(0, 9));  // sensor noise in the black border
+        img.at<cv::Vec3b>(y, x) = cv::Vec3b(n, n, n);
+      }
+    }
+  }
+  return img;
+}
+
+cv::Mat disc_mask(cv::Size size, cv::Point2d centre, double radius) {
+  cv::Mat m(size, CV_8UC1);
+  for (int y = 0; y < size.height; ++y) {
+    for (int x = 0; x < size.width; ++x) m.at<uchar>(y, x) = distance(x, y, centre) <= radius ? 255 : 0;
+  }
+  return m;
+}
+
+TEST(Preprocess, SpecularMaskCoversHighlightsAndTheirDilationOnly) {
+  PreprocessConfig cfg;  // paper defaults: S <= 40, V >= 220, dilation 5 px
+  cfg.fov_mask = false;
+  cv::Mat img = tissue(320, 240);
+  const std::vector<cv::Point> centres = {{60, 60}, {250, 80}, {150, 190}};
+  const int r = 9;
+  cv::circle(img, centres[0], r, cv::Scalar(255, 255, 255), cv::FILLED);
+  cv::circle(img, centres[1], r, cv::Scalar(236, 240, 252), cv::FILLED);  // slightly pink: S = 16
+  cv::circle(img, centres[2], r, cv::Scalar(230, 230, 230), cv::FILLED);
+  // Bright but saturated red: V = 255, S = 235, not a highlight.
+  cv::rectangle(img, cv::Rect(120, 40, 50, 40), cv::Scalar(20, 20, 255), cv::FILLED);
+
+  const PreprocessedFrame f = Preprocessor(cfg).process(img);
+  ASSERT_EQ(f.specular_mask.type(), CV_8UC1);
+  ASSERT_EQ(f.specular_mask.size(), img.size());
+  const double reach = r + cfg.specular_dilation_px;
+  int far_flagged = 0, near_missed = 0;
+  for (int y = 0; y < img.rows; ++y) {
+    for (int x = 0; x < img.cols; ++x) {
+      double d = 1e9;
+      for (const auto& c : centres) d = std::min(d, distance(x, y, c));
+      const uchar m = f.specular_mask.at<uchar>(y, x);
+      if (d <= reach - 1.0 && m != 255) ++near_missed;
+      if (d > reach + 1.0 && m != 0) ++far_flagged;
+    }
+  }
+  EXPECT_EQ(near_missed, 0) << "highlight or its dilation ring not covered";
+  EXPECT_EQ(far_flagged, 0) << "mask reaches beyond the dilated highlights";
+  EXPECT_EQ(cv::countNonZero(f.specular_mask(cv::Rect(125, 45, 40, 30))), 0) << "saturated red marked specular";
+  // Without a field-of-view mask the valid mask is the complement of the specular one.
+  EXPECT_EQ(cv::countNonZero(f.fov_mask), img.rows * img.cols);
+  EXPECT_EQ(cv::countNonZero(f.valid_mask ^ ~f.specular_mask), 0);
+}
+
+TEST(Preprocess, SpecularThresholdsAreInclusive) {
+  PreprocessConfig cfg;
+  cfg.fov_mask = false;
+  cfg.specular_dilation_px = 0;
+  cv::Mat img(1, 4, CV_8UC3);
+  img.at<cv::Vec3b>(0, 0) = cv::Vec3b(220, 220, 220);  // S = 0, V = 220: on the value threshold
+  img.at<cv::Vec3b>(0, 1) = cv::Vec3b(219, 219, 219);  // V = 219: too dark
+  img.at<cv::Vec3b>(0, 2) = cv::Vec3b(215, 255, 255);  // S = round(255 * 40 / 255) = 40: on the threshold
+  img.at<cv::Vec3b>(0, 3) = cv::Vec3b(214, 255, 255);  // S = 41
+  const PreprocessedFrame f = Preprocessor(cfg).process(img);
+  EXPECT_EQ(f.specular_mask.at<uchar>(0, 0), 255);
+  EXPECT_EQ(f.specular_mask.at<uchar>(0, 1), 0);
+  EXPECT_EQ(f.specular_mask.at<uchar>(0, 2), 255);
+  EXPECT_EQ(f.specular_mask.at<uchar>(0, 3), 0);
+  EXPECT_EQ(cv::countNonZero(specular_highlights(img, 40, 220) ^ f.specular_mask), 0);
+}
+
+TEST(Preprocess, GreenBlueMonochromeIsExact) {
+  PreprocessConfig cfg;
+  cfg.fov_mask = false;
+  cv::Mat img = tissue(64, 48);
+  img.at<cv::Vec3b>(10, 20) = cv::Vec3b(101, 50, 7);   // (101 + 50) / 2 = 75.5 -> 76
+  img.at<cv::Vec3b>(11, 20) = cv::Vec3b(255, 254, 0);  // 254.5 -> 255
+  img.at<cv::Vec3b>(12, 20) = cv::Vec3b(0, 0, 255);    // red does not count
+  const PreprocessedFrame f = Preprocessor(cfg).process(img);
+  ASSERT_EQ(f.gray.type(), CV_8UC1);
+  EXPECT_EQ(f.gray.at<uchar>(10, 20), 76);
+  EXPECT_EQ(f.gray.at<uchar>(11, 20), 255);
+  EXPECT_EQ(f.gray.at<uchar>(12, 20), 0);
+  for (int y = 0; y < img.rows; ++y) {
+    for (int x = 0; x < img.cols; ++x) {
+      const auto p = img.at<cv::Vec3b>(y, x);
+      ASSERT_EQ(f.gray.at<uchar>(y, x), (p[0] + p[1] + 1) / 2) << "at " << x << "," << y;
+    }
+  }
+}
+
+TEST(Preprocess, BgrGrayIsOpenCvLuma) {
+  PreprocessConfig cfg;
+  cfg.monochrome = "bgr_gray";
+  const cv::Mat img = tissue(64, 48);
+  cv::Mat expected;
+  cv::cvtColor(img, expected, cv::COLOR_BGR2GRAY);
+  const PreprocessedFrame f = Preprocessor(cfg).process(img);
+  EXPECT_EQ(cv::norm(f.gray, expected, cv::NORM_INF), 0.0);
+}
+
+TEST(Preprocess, CircularFieldOfViewMatchesTheDisc) {
+  const PreprocessConfig cfg;  // dark threshold 12, erosion 8 px
+  const cv::Point2d centre(322.3, 236.8);
+  const double radius = 200.0;
+  cv::Mat img = endoscope_frame(640, 480, centre, radius);
+  // A bright blob and an overlay box in the black border (both large enough to survive the
+  // erosion) must not count as field of view.
+  cv::circle(img, cv::Point(40, 40), 18, cv::Scalar(200, 200, 200), cv::FILLED);
+  cv::rectangle(img, cv::Rect(520, 435, 110, 40), cv::Scalar(90, 90, 90), cv::FILLED);
+  cv::putText(img, "ENDO 1", cv::Point(528, 463), cv::FONT_HERSHEY_SIMPLEX, 0.6, cv::Scalar(255, 255, 255), 2);
+
+  const PreprocessedFrame f = Preprocessor(cfg).process(img);
+  const cv::Mat expected = disc_mask(img.size(), centre, radius - cfg.fov_erosion_px);
+  const double overlap = iou(f.fov_mask, expected);
+  EXPECT_GT(overlap, 0.97) << "IoU " << overlap;
+  EXPECT_EQ(cv::countNonZero(f.fov_mask & ~disc_mask(img.size(), centre, radius)), 0) << "mask outside the view";
+  EXPECT_EQ(cv::countNonZero(f.fov_mask(cv::Rect(500, 430, 140, 50))), 0) << "overlay box is in the mask";
+  EXPECT_EQ(cv::countNonZero(f.fov_mask(cv::Rect(0, 0, 80, 80))), 0) << "border blob is in the mask";
+  // valid = fov & ~specular
+  EXPECT_EQ(cv::countNonZero(f.valid_mask ^ (f.fov_mask & ~f.specular_mask)), 0);
+}
+
+TEST(Preprocess, DarkTissueInsideTheViewStaysInside) {
+  PreprocessConfig cfg;
+  const cv::Point2d centre(320, 240);
+  cv::Mat img = endoscope_frame(640, 480, centre, 200.0);
+  cv::circle(img, cv::Point(300, 220), 40, cv::Scalar(0, 0, 0), cv::FILLED);  // a dark cavity
+  cv::circle(img, cv::Point(400, 300), 6, cv::Scalar(3, 2, 4), cv::FILLED);
+  const PreprocessedFrame f = Preprocessor(cfg).process(img);
+  EXPECT_EQ(cv::countNonZero(f.fov_mask(cv::Rect(270, 190, 60, 60))), 60 * 60);
+  EXPECT_EQ(f.fov_mask.at<uchar>(300, 400), 255);
+  EXPECT_GT(iou(f.fov_mask, disc_mask(img.size(), centre, 200.0 - cfg.fov_erosion_px)), 0.97);
+}
+
+TEST(Preprocess, FieldOfViewClippedByTheImageBorder) {
+  // A view wider than the sensor: the mask is not eroded along the image border.
+  PreprocessConfig cfg;
+  const cv::Point2d centre(320, 240);
+  const cv::Mat img = endoscope_frame(640, 480, centre, 300.0);
+  const PreprocessedFrame f = Preprocessor(cfg).process(img);
+  EXPECT_EQ(f.fov_mask.at<uchar>(0, 320), 255);
+  EXPECT_EQ(f.fov_mask.at<uchar>(479, 320), 255);
+  EXPECT_EQ(f.fov_mask.at<uchar>(0, 0), 0);
+  EXPECT_GT(iou(f.fov_mask, disc_mask(img.size(), centre, 300.0 - cfg.fov_erosion_px)), 0.97);
+}
+
+TEST(Preprocess, AllBlackFrameHasAnEmptyFieldOfView) {
+  const cv::Mat black(120, 160, CV_8UC3, cv::Scalar(0, 0, 0));
+  const PreprocessedFrame f = Preprocessor(PreprocessConfig{}).process(black);
+  EXPECT_EQ(f.fov_mask.size(), black.size());
+  EXPECT_EQ(cv::countNonZero(f.fov_mask), 0);
+  EXPECT_EQ(cv::countNonZero(f.valid_mask), 0);
+  EXPECT_EQ(cv::countNonZero(f.specular_mask), 0);
+  EXPECT_EQ(cv::countNonZero(f.gray), 0);
+}
+
+TEST(Preprocess, FieldOfViewMaskCanBeDisabled) {
+  PreprocessConfig cfg;
+  cfg.fov_mask = false;
+  const cv::Mat img = endoscope_frame(320, 240, {160, 120}, 80.0);
+  const PreprocessedFrame f = Preprocessor(cfg).process(img);
+  EXPECT_EQ(cv::countNonZero(f.fov_mask), 320 * 240);
+}
+
+TEST(Preprocess, GrayscaleInput) {
+  PreprocessConfig cfg;
+  cv::Mat gray(240, 320, CV_8UC1, cv::Scalar(0));
+  cv::circle(gray, cv::Point(160, 120), 100, cv::Scalar(120), cv::FILLED);
+  cv::circle(gray, cv::Point(150, 110), 6, cv::Scalar(240), cv::FILLED);  // highlight
+  const PreprocessedFrame f = Preprocessor(cfg).process(gray);
+  EXPECT_EQ(cv::norm(f.gray, gray, cv::NORM_INF), 0.0);
+  EXPECT_NE(f.gray.data, gray.data) << "output must not alias the caller's buffer";
+
+  cv::Mat expected_spec = gray >= cfg.specular_min_value;
+  cv::dilate(expected_spec, expected_spec,
+             cv::getStructuringElement(cv::MORPH_ELLIPSE,
+                                       cv::Size(2 * cfg.specular_dilation_px + 1, 2 * cfg.specular_dilation_px + 1)));
+  EXPECT_EQ(cv::countNonZero(f.specular_mask ^ expected_spec), 0);
+  EXPECT_EQ(f.specular_mask.at<uchar>(110, 150 + 6 + cfg.specular_dilation_px - 1), 255);
+  EXPECT_GT(iou(f.fov_mask, disc_mask(gray.size(), {160, 120}, 100.0 - cfg.fov_erosion_px)), 0.97);
+}
+
+TEST(Preprocess, BgraInputIgnoresAlpha) {
+  const PreprocessConfig cfg;
+  cv::Mat bgr = endoscope_frame(320, 240, {160, 120}, 90.0);
+  cv::circle(bgr, cv::Point(150, 110), 6, cv::Scalar(255, 255, 255), cv::FILLED);
+  cv::Mat bgra;
+  cv::cvtColor(bgr, bgra, cv::COLOR_BGR2BGRA);
+  cv::Mat alpha(bgr.size(), CV_8UC1);
+  cv::randu(alpha, 0, 256);
+  cv::insertChannel(alpha, bgra, 3);
+  const Preprocessor p(cfg);
+  const PreprocessedFrame a = p.process(bgr);
+  const PreprocessedFrame b = p.process(bgra);
+  EXPECT_EQ(cv::norm(a.gray, b.gray, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::countNonZero(a.specular_mask ^ b.specular_mask), 0);
+  EXPECT_EQ(cv::countNonZero(a.fov_mask ^ b.fov_mask), 0);
+  EXPECT_GT(cv::countNonZero(b.specular_mask), 0);
+}
+
+void expect_input_error(const cv::Mat& img, const std::string& needle) {
+  try {
+    Preprocessor(PreprocessConfig{}).process(img);
+    ADD_FAILURE() << "accepted a bad image; expected an error mentioning " << needle;
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr(needle));
+  }
+}
+
+TEST(Preprocess, BadInputIsRejectedSayingWhatWasReceived) {
+  expect_input_error(cv::Mat(), "empty");
+  expect_input_error(cv::Mat(10, 10, CV_16UC3, cv::Scalar(0)), "16UC3");
+  expect_input_error(cv::Mat(10, 10, CV_32FC1, cv::Scalar(0)), "32FC1");
+  expect_input_error(cv::Mat(10, 10, CV_8UC2, cv::Scalar(0)), "8UC2");
+}
+
+TEST(Preprocess, InvalidConfigIsRejected) {
+  PreprocessConfig cfg;
+  cfg.monochrome = "luma";
+  EXPECT_THROW(Preprocessor{cfg}, ConfigError);
+  cfg = PreprocessConfig{};
+  cfg.specular_dilation_px = -1;
+  EXPECT_THROW(Preprocessor{cfg}, ConfigError);
+}
+
+TEST(Preprocess, BuildingBlocksRejectWrongTypes) {
+  EXPECT_THROW(green_blue_gray(cv::Mat(4, 4, CV_8UC1)), InputError);
+  EXPECT_THROW(specular_highlights(cv::Mat(), 40, 220), InputError);
+  EXPECT_THROW(field_of_view_mask(cv::Mat(4, 4, CV_8UC3), 12, 0), InputError);
+}
+
+}  // namespace
+}  // namespace qdslam
