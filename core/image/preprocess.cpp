@@ -2,6 +2,7 @@
 // field-of-view mask.
 #include "core/image/preprocess.hpp"
 
+#include <algorithm>
 #include <opencv2/imgproc.hpp>
 #include <string>
 #include <utility>
@@ -110,16 +111,27 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     } else {
       bgr = image;
     }
-    if (green_blue_) {
-      out.gray = green_blue_gray(bgr);
-    } else {
-      cv::cvtColor(bgr, out.gray, cv::COLOR_BGR2GRAY);
+    // One pass instead of a full HSV conversion (which cost 25-90 ms per HD frame): V = max(B,G,R),
+    // and OpenCV's rounded S = 255 (V - min) / V <= s_max  <=>  510 (V - min) < (2 s_max + 1) V.
+    out.gray.create(bgr.size(), CV_8UC1);
+    out.specular_mask.create(bgr.size(), CV_8UC1);
+    brightness.create(bgr.size(), CV_8UC1);
+    const int s_max2 = 2 * config_.specular_max_saturation + 1;
+    const int v_min = config_.specular_min_value;
+    for (int y = 0; y < bgr.rows; ++y) {
+      const uchar* in = bgr.ptr<uchar>(y);
+      uchar* g = out.gray.ptr<uchar>(y);
+      uchar* m = out.specular_mask.ptr<uchar>(y);
+      uchar* v = brightness.ptr<uchar>(y);
+      for (int x = 0; x < bgr.cols; ++x) {
+        const int b = in[3 * x], gr = in[3 * x + 1], r = in[3 * x + 2];
+        const int hi = std::max(b, std::max(gr, r)), lo = std::min(b, std::min(gr, r));
+        v[x] = static_cast<uchar>(hi);
+        m[x] = (hi >= v_min && 510 * (hi - lo) < s_max2 * hi) ? 255 : 0;
+        if (green_blue_) g[x] = static_cast<uchar>((b + gr + 1) >> 1);
+      }
     }
-    cv::Mat hsv;
-    cv::cvtColor(bgr, hsv, cv::COLOR_BGR2HSV);
-    cv::inRange(hsv, cv::Scalar(0, 0, config_.specular_min_value),
-                cv::Scalar(255, config_.specular_max_saturation, 255), out.specular_mask);
-    cv::extractChannel(hsv, brightness, 2);
+    if (!green_blue_) cv::cvtColor(bgr, out.gray, cv::COLOR_BGR2GRAY);
   }
   if (!specular_kernel_.empty()) cv::dilate(out.specular_mask, out.specular_mask, specular_kernel_);
 

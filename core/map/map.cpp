@@ -2,10 +2,16 @@
 #include "core/map/map.hpp"
 
 #include <algorithm>
+#include <atomic>
 
 #include "core/base/error.hpp"
 
 namespace qdslam {
+
+Map::Map() {
+  static std::atomic<std::uint64_t> next_id{1};
+  id_ = next_id++;
+}
 
 KeyframeId Map::add_keyframe(FrameDataPtr frame, const SE3d& T_w_c) {
   const KeyframeId id = next_kf_;
@@ -259,6 +265,7 @@ std::optional<double> Map::median_depth(KeyframeId kf_id) const {
 
 MapSnapshotPtr Map::snapshot() const {
   auto s = std::make_shared<MapSnapshot>();
+  s->map_id = id_;
   s->version = version_;
   s->keyframes.reserve(keyframes_.size());
   for (const auto& [id, kf] : keyframes_) {

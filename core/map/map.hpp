@@ -60,7 +60,8 @@ struct MapSnapshot {
     double min_distance = 0, max_distance = 0;
     int observations = 0;
   };
-  std::uint64_t version = 0;
+  std::uint64_t map_id = 0;   // which Map object this is a copy of (a reset makes a new map)
+  std::uint64_t version = 0;  // increases with every change of that map
   std::unordered_map<KeyframeId, KeyframeView> keyframes;
   std::unordered_map<LandmarkId, LandmarkView> landmarks;
   std::vector<KeyframeId> keyframe_order;  // by id (creation order)
@@ -78,6 +79,8 @@ using MapSnapshotPtr = std::shared_ptr<const MapSnapshot>;
 
 class Map {
  public:
+  Map();
+  std::uint64_t id() const { return id_; }
   KeyframeId add_keyframe(FrameDataPtr frame, const SE3d& T_w_c);
   LandmarkId add_landmark(const Eigen::Vector3d& p_w, KeyframeId reference);
 
@@ -121,6 +124,7 @@ class Map {
   Landmark& restore_landmark(LandmarkId id, const Eigen::Vector3d& p_w);
 
  private:
+  std::uint64_t id_;
   std::map<KeyframeId, Keyframe> keyframes_;  // ordered: creation order = id order
   std::unordered_map<LandmarkId, Landmark> landmarks_;
   std::unordered_map<KeyframeId, std::unordered_map<KeyframeId, int>> covis_;

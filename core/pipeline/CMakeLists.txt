@@ -1,3 +1,5 @@
+# Sources are globbed so that new files join the module without editing this list.
+file(GLOB _sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 qdslam_module(pipeline
-  SOURCES system_config.cpp
-  PUBLIC_DEPS qdslam::base)
+  SOURCES ${_sources}
+  PUBLIC_DEPS qdslam::base qdslam::tracking qdslam::mapping Threads::Threads)

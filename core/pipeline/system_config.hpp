@@ -8,6 +8,8 @@
 #include "core/dense/dense_config.hpp"
 #include "core/features/feature_config.hpp"
 #include "core/image/preprocess_config.hpp"
+#include "core/mapping/mapping_config.hpp"
+#include "core/tracking/tracking_config.hpp"
 
 namespace qdslam {
 
@@ -15,6 +17,8 @@ struct SystemConfig {
   std::string log_level = "info";
   PreprocessConfig preprocess;
   FeatureConfig features;
+  TrackingConfig tracking;
+  MappingConfig mapping;
   DensifyConfig densify;
   PostprocessConfig postprocess;
 
@@ -23,6 +27,8 @@ struct SystemConfig {
     v("log_level", log_level, "stderr log level", OneOf{"trace", "debug", "info", "warn", "error", "off"});
     v.section("preprocess", preprocess);
     v.section("features", features);
+    v.section("tracking", tracking);
+    v.section("mapping", mapping);
     v.section("densify", densify);
     v.section("postprocess", postprocess);
   }

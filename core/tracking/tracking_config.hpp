@@ -25,6 +25,7 @@ struct TrackingConfig {
   int reloc_candidates = 5;             // keyframes tried per lost frame
   int reloc_min_inliers = 30;
   unsigned ransac_seed = 42;            // deterministic RANSAC
+  bool localization_only = false;       // track against the map without adding keyframes
 
   template <class V>
   void visit(V& v) {
@@ -47,6 +48,7 @@ struct TrackingConfig {
     v("reloc_candidates", reloc_candidates, "keyframes tried by relocalisation per frame", in_range(1, 100));
     v("reloc_min_inliers", reloc_min_inliers, "PnP inliers needed to relocalise", in_range(6, 1000));
     v("ransac_seed", ransac_seed, "seed of every RANSAC in tracking (determinism)");
+    v("localization_only", localization_only, "track a loaded map without adding keyframes");
   }
 };
 

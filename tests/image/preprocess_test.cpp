@@ -114,6 +114,25 @@ TEST(Preprocess, SpecularThresholdsAreInclusive) {
   EXPECT_EQ(cv::countNonZero(specular_highlights(img, 40, 220) ^ f.specular_mask), 0);
 }
 
+// The fused single-pass threshold must agree with OpenCV's HSV conversion on every colour.
+TEST(Preprocess, FastSpecularTestEqualsHsvReference) {
+  PreprocessConfig cfg;
+  cfg.fov_mask = false;
+  cfg.specular_dilation_px = 0;
+  cv::Mat img(512, 512, CV_8UC3);
+  cv::randu(img, 0, 256);
+  img(cv::Rect(0, 0, 512, 256)) += cv::Scalar(150, 150, 150);  // many bright, weakly saturated pixels
+  for (int s_max : {0, 17, 40, 128, 255}) {
+    for (int v_min : {0, 200, 220, 255}) {
+      cfg.specular_max_saturation = s_max;
+      cfg.specular_min_value = v_min;
+      const PreprocessedFrame f = Preprocessor(cfg).process(img);
+      EXPECT_EQ(cv::countNonZero(specular_highlights(img, s_max, v_min) ^ f.specular_mask), 0)
+          << "S <= " << s_max << ", V >= " << v_min;
+    }
+  }
+}
+
 TEST(Preprocess, GreenBlueMonochromeIsExact) {
   PreprocessConfig cfg;
   cfg.fov_mask = false;

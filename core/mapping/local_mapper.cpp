@@ -1,0 +1,182 @@
+// Local mapping stage (see local_mapper.hpp).
+#include "core/mapping/local_mapper.hpp"
+
+#include <algorithm>
+#include <set>
+
+#include "core/mapping/landmark_creation.hpp"
+
+namespace qdslam {
+
+LocalMapper::LocalMapper(const MappingConfig& config, const PinholeCamera& camera) : config_(config), camera_(camera) {
+  validate_config(config_);
+}
+
+void LocalMapper::set_map(std::shared_ptr<Map> map) {
+  map_ = std::move(map);
+  recent_.clear();
+}
+
+MappingOutput LocalMapper::process(MappingRequest request, const std::atomic<bool>* abort_ba) {
+  MappingOutput out;
+  if (auto* init = std::get_if<InitialMapRequest>(&request)) {
+    set_map(init->map);
+    for (const auto& [id, lm] : map_->landmarks()) recent_.push_back(id);
+    out.snapshot = map_->snapshot();
+    out.message = "initial map: " + std::to_string(map_->keyframe_count()) + " keyframes, " +
+                  std::to_string(map_->landmark_count()) + " landmarks";
+    return out;
+  }
+  if (auto* reset = std::get_if<ResetRequest>(&request)) {
+    map_.reset();
+    recent_.clear();
+    out.message = "map reset: " + reset->reason;
+    return out;
+  }
+  auto& kreq = std::get<KeyframeRequest>(request);
+  if (!map_) {
+    out.message = "keyframe dropped: there is no map (tracking reset before it arrived)";
+    return out;
+  }
+  return insert_keyframe(kreq, abort_ba);
+}
+
+MappingOutput LocalMapper::insert_keyframe(KeyframeRequest& req, const std::atomic<bool>* abort_ba) {
+  MappingOutput out;
+  Map& map = *map_;
+  for (const auto& [id, visible, found] : req.visibility) {
+    if (Landmark* lm = map.landmark(id)) {
+      lm->visible += visible;
+      lm->found += found;
+    }
+  }
+  const KeyframeId kf = map.add_keyframe(req.frame, req.T_w_c);
+  out.keyframe = kf;
+  for (size_t k = 0; k < req.landmarks.size(); ++k) {
+    const LandmarkId l = req.landmarks[k];
+    if (l == kNoId || !map.landmark(l)) continue;  // culled since tracking matched it
+    map.add_observation(l, kf, static_cast<int>(k));
+    map.update_landmark_appearance(l);
+  }
+  map.update_covisibility(kf);
+
+  out.culled_landmarks = cull_recent_landmarks();
+  out.new_landmarks = triangulate_new_landmarks(kf);
+  out.fused = fuse_duplicates(kf);
+  map.update_covisibility(kf);
+
+  if (config_.ba_iterations > 0 && map.keyframe_count() > 2) {
+    BundleAdjustmentOptions o;
+    o.iterations = config_.ba_iterations;
+    out.ba = local_bundle_adjustment(map, kf, camera_, o, abort_ba);
+  }
+  out.culled_keyframes = cull_redundant_keyframes(kf);
+  out.snapshot = map.snapshot();
+  out.message = "keyframe " + std::to_string(kf) + ": +" + std::to_string(out.new_landmarks) + " landmarks, " +
+                std::to_string(out.fused) + " fused, -" + std::to_string(out.culled_landmarks) + " culled, -" +
+                std::to_string(out.culled_keyframes) + " keyframes";
+  return out;
+}
+
+int LocalMapper::cull_recent_landmarks() {
+  Map& map = *map_;
+  const std::size_t now = map.keyframe_count();
+  int culled = 0;
+  std::vector<LandmarkId> still_recent;
+  for (LandmarkId l : recent_) {
+    const Landmark* lm = map.landmark(l);
+    if (!lm) continue;
+    const std::size_t age = now - std::min(now, lm->created_at_keyframe);
+    if (lm->found_ratio() < config_.culling_min_found_ratio || (age >= 2 && lm->observations.size() <= 2)) {
+      map.erase_landmark(l);
+      ++culled;
+    } else if (age < 3) {
+      still_recent.push_back(l);
+    }
+  }
+  recent_ = std::move(still_recent);
+  return culled;
+}
+
+int LocalMapper::triangulate_new_landmarks(KeyframeId kf) {
+  Map& map = *map_;
+  const Keyframe* k = map.keyframe(kf);
+  int created = 0;
+  for (KeyframeId n : map.covisible(kf, static_cast<std::size_t>(config_.triangulation_neighbours))) {
+    const Keyframe* nk = map.keyframe(n);
+    const auto depth = map.median_depth(n);
+    if (!nk || !depth || *depth <= 0) continue;
+    if ((k->center() - nk->center()).norm() / *depth < config_.min_baseline_ratio) continue;
+    const auto ids = triangulate_pair(map, kf, n, camera_, config_);
+    recent_.insert(recent_.end(), ids.begin(), ids.end());
+    created += static_cast<int>(ids.size());
+    k = map.keyframe(kf);
+  }
+  return created;
+}
+
+int LocalMapper::fuse_duplicates(KeyframeId kf) {
+  Map& map = *map_;
+  std::vector<KeyframeId> targets = map.covisible(kf, static_cast<std::size_t>(config_.fusion_neighbours));
+  std::set<KeyframeId> in(targets.begin(), targets.end());
+  const size_t first = targets.size();
+  for (size_t i = 0; i < first; ++i) {
+    for (KeyframeId second : map.covisible(targets[i], 5)) {
+      if (second != kf && in.insert(second).second) targets.push_back(second);
+    }
+  }
+  auto landmarks_of = [&](KeyframeId id) {
+    std::vector<LandmarkId> v;
+    if (const Keyframe* k = map.keyframe(id))
+      for (LandmarkId l : k->landmarks)
+        if (l != kNoId) v.push_back(l);
+    return v;
+  };
+  int fused = 0;
+  const std::vector<LandmarkId> own = landmarks_of(kf);
+  for (KeyframeId t : targets) fused += fuse_into_keyframe(map, t, own, camera_);
+  std::vector<LandmarkId> theirs;
+  std::set<LandmarkId> seen;
+  for (KeyframeId t : targets)
+    for (LandmarkId l : landmarks_of(t))
+      if (seen.insert(l).second) theirs.push_back(l);
+  fused += fuse_into_keyframe(map, kf, theirs, camera_);
+  // Merges changed observation sets: refresh appearance and the graph around kf.
+  for (LandmarkId l : landmarks_of(kf)) map.update_landmark_appearance(l);
+  for (KeyframeId t : targets) map.update_covisibility(t);
+  return fused;
+}
+
+int LocalMapper::cull_redundant_keyframes(KeyframeId kf) {
+  if (config_.redundant_keyframe_ratio >= 1.0) return 0;
+  Map& map = *map_;
+  const KeyframeId first = map.keyframes().begin()->first;
+  int culled = 0;
+  for (KeyframeId n : map.covisible(kf)) {
+    if (n == first || n == kf) continue;
+    const Keyframe* k = map.keyframe(n);
+    if (!k) continue;
+    int total = 0, redundant = 0;
+    for (size_t i = 0; i < k->landmarks.size(); ++i) {
+      const Landmark* lm = map.landmark(k->landmarks[i]);
+      if (!lm) continue;
+      ++total;
+      if (lm->observations.size() <= 3) continue;
+      const int level = k->frame->keypoints[i].octave;
+      int others = 0;
+      for (const auto& [oid, okp] : lm->observations) {
+        if (oid == n) continue;
+        const Keyframe* o = map.keyframe(oid);
+        if (o && o->frame->keypoints[static_cast<size_t>(okp)].octave <= level + 1 && ++others >= 3) break;
+      }
+      if (others >= 3) ++redundant;
+    }
+    if (total > 0 && redundant > config_.redundant_keyframe_ratio * total) {
+      map.erase_keyframe(n);
+      ++culled;
+    }
+  }
+  return culled;
+}
+
+}  // namespace qdslam

@@ -1,0 +1,54 @@
+// The local-mapping stage: owns the map (DESIGN.md rule 1). For each keyframe request it inserts the
+// keyframe, culls doubtful recent landmarks, triangulates new ones with covisible keyframes, fuses
+// duplicates, runs local bundle adjustment and culls redundant keyframes; then publishes a snapshot.
+#pragma once
+
+#include <atomic>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/geometry/camera.hpp"
+#include "core/map/map_messages.hpp"
+#include "core/mapping/bundle_adjustment.hpp"
+#include "core/mapping/mapping_config.hpp"
+
+namespace qdslam {
+
+struct MappingOutput {
+  MapSnapshotPtr snapshot;         // the map after this request (null if there is no map)
+  KeyframeId keyframe = kNoId;     // inserted keyframe, if any
+  int new_landmarks = 0;
+  int fused = 0;
+  int culled_landmarks = 0;
+  int culled_keyframes = 0;
+  BundleAdjustmentReport ba;
+  std::string message;
+};
+
+class LocalMapper {
+ public:
+  LocalMapper(const MappingConfig& config, const PinholeCamera& camera);
+
+  // `abort_ba` may be set by the scheduler when another request is waiting (cuts local BA short).
+  MappingOutput process(MappingRequest request, const std::atomic<bool>* abort_ba = nullptr);
+
+  const Map* map() const { return map_.get(); }
+  // For map files: replace the map (loading) or read it (saving) between requests.
+  void set_map(std::shared_ptr<Map> map);
+  std::shared_ptr<const Map> shared_map() const { return map_; }
+
+ private:
+  MappingOutput insert_keyframe(KeyframeRequest& req, const std::atomic<bool>* abort_ba);
+  int cull_recent_landmarks();
+  int triangulate_new_landmarks(KeyframeId kf);
+  int fuse_duplicates(KeyframeId kf);
+  int cull_redundant_keyframes(KeyframeId kf);
+
+  MappingConfig config_;
+  PinholeCamera camera_;
+  std::shared_ptr<Map> map_;
+  std::vector<LandmarkId> recent_;
+};
+
+}  // namespace qdslam

@@ -1,0 +1,40 @@
+// Local mapping parameters (ORB-SLAM's monocular choices unless noted).
+#pragma once
+
+#include "core/base/config.hpp"
+
+namespace qdslam {
+
+struct MappingConfig {
+  int triangulation_neighbours = 15;     // covisible keyframes searched for new landmarks
+  int fusion_neighbours = 15;            // keyframes whose landmarks are fused with the new keyframe's
+  double min_baseline_ratio = 0.01;      // baseline / median depth below which a pair is not triangulated
+  double min_parallax_deg = 1.0;         // of a new landmark's two rays
+  int max_descriptor_distance = 50;      // Hamming, new landmark matching
+  int ba_iterations = 10;                // local bundle adjustment
+  double culling_min_found_ratio = 0.25; // recent landmarks found less often than this are dropped
+  double redundant_keyframe_ratio = 0.9; // a keyframe whose landmarks are this often seen elsewhere is culled
+  int queue_capacity = 4;                // keyframe requests waiting for local mapping (threaded mode)
+
+  template <class V>
+  void visit(V& v) {
+    v("triangulation_neighbours", triangulation_neighbours, "covisible keyframes used to triangulate new landmarks",
+      in_range(1, 100));
+    v("fusion_neighbours", fusion_neighbours, "keyframes whose landmarks are fused with a new keyframe's",
+      in_range(1, 100));
+    v("min_baseline_ratio", min_baseline_ratio, "minimum baseline / median depth of a triangulation pair",
+      in_range(0.0, 1.0));
+    v("min_parallax_deg", min_parallax_deg, "minimum parallax of a new landmark (deg)", in_range(0.0, 45.0));
+    v("max_descriptor_distance", max_descriptor_distance, "Hamming distance for new landmark matches",
+      in_range(1, 256));
+    v("ba_iterations", ba_iterations, "local bundle adjustment iterations (0 = off)", in_range(0, 200));
+    v("culling_min_found_ratio", culling_min_found_ratio, "found / visible ratio below which recent landmarks go",
+      in_range(0.0, 1.0));
+    v("redundant_keyframe_ratio", redundant_keyframe_ratio,
+      "fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull)",
+      in_range(0.5, 1.0));
+    v("queue_capacity", queue_capacity, "keyframe requests queued for local mapping", in_range(1, 64));
+  }
+};
+
+}  // namespace qdslam

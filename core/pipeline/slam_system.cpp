@@ -1,0 +1,121 @@
+// SLAM stage wiring (see slam_system.hpp).
+#include "core/pipeline/slam_system.hpp"
+
+#include <chrono>
+
+#include "core/base/log.hpp"
+
+namespace qdslam {
+namespace {
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+}  // namespace
+
+SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, ExecutionMode mode)
+    : config_(config),
+      mode_(mode),
+      tracker_(config, camera),
+      mapper_(config.mapping, camera),
+      queue_(static_cast<std::size_t>(config.mapping.queue_capacity)) {
+  if (mode_ == ExecutionMode::kThreaded) mapping_thread_ = std::thread([this] { mapping_loop(); });
+}
+
+SlamSystem::~SlamSystem() {
+  queue_.close();
+  if (mapping_thread_.joinable()) mapping_thread_.join();
+}
+
+void SlamSystem::on_mapping_output(std::function<void(const MappingOutput&)> callback) {
+  std::lock_guard lock(mutex_);
+  callback_ = std::move(callback);
+}
+
+void SlamSystem::publish(const MapSnapshotPtr& s) {
+  std::lock_guard lock(mutex_);
+  latest_ = s;
+}
+
+MapSnapshotPtr SlamSystem::map() const {
+  std::lock_guard lock(mutex_);
+  return latest_;
+}
+
+StageTimings SlamSystem::timings() const {
+  std::lock_guard lock(mutex_);
+  return timings_;
+}
+
+void SlamSystem::load_map(std::shared_ptr<Map> map) {
+  flush();
+  auto snapshot = map->snapshot();
+  mapper_.set_map(std::move(map));
+  tracker_.reset("map loaded from file");
+  tracker_.use_loaded_map(snapshot);
+  publish(snapshot);
+}
+
+void SlamSystem::run_mapping(MappingRequest req) {
+  const auto t0 = std::chrono::steady_clock::now();
+  abort_ba_ = false;
+  const bool is_keyframe = std::holds_alternative<KeyframeRequest>(req);
+  MappingOutput out = mapper_.process(std::move(req), &abort_ba_);
+  const double ms = ms_since(t0);
+  // A reset leaves no map: tracking then starts from nothing, so an empty snapshot is not published.
+  if (out.snapshot) publish(out.snapshot);
+  log().debug("mapping: {} ({:.1f} ms)", out.message, ms);
+  std::function<void(const MappingOutput&)> cb;
+  {
+    std::lock_guard lock(mutex_);
+    if (is_keyframe) timings_.mapping_ms.push_back(ms);
+    cb = callback_;
+  }
+  if (cb) cb(out);
+}
+
+void SlamSystem::mapping_loop() {
+  while (auto req = queue_.pop()) {
+    run_mapping(std::move(*req));
+    std::lock_guard lock(mutex_);
+    ++done_;
+    idle_cv_.notify_all();
+  }
+}
+
+TrackingOutput SlamSystem::track(const cv::Mat& image, std::size_t index, double timestamp, const cv::Mat& mask) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const bool accepts = mode_ == ExecutionMode::kSequential || !queue_.full();
+  TrackingOutput out = tracker_.process(image, index, timestamp, map(), accepts, mask);
+  const double ms = ms_since(t0);
+  {
+    std::lock_guard lock(mutex_);
+    timings_.tracking_ms.push_back(ms);
+  }
+  if (out.request) {
+    if (std::holds_alternative<KeyframeRequest>(*out.request)) ++keyframes_requested_;
+    if (mode_ == ExecutionMode::kSequential) {
+      run_mapping(std::move(*out.request));
+    } else {
+      if (queue_.size() > 0) abort_ba_ = true;  // a backlog: let the running BA finish early
+      {
+        std::lock_guard lock(mutex_);
+        ++sent_;
+      }
+      // Keyframe requests only come while the queue had room; initial map / reset must never be lost.
+      if (!queue_.force_push(std::move(*out.request))) {
+        std::lock_guard lock(mutex_);
+        --sent_;
+      }
+    }
+    out.request.reset();
+  }
+  return out;
+}
+
+void SlamSystem::flush() {
+  if (mode_ == ExecutionMode::kSequential) return;
+  std::unique_lock lock(mutex_);
+  idle_cv_.wait(lock, [&] { return done_ >= sent_; });
+}
+
+}  // namespace qdslam

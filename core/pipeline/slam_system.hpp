@@ -1,0 +1,76 @@
+// The SLAM stages wired together in one place, used alike by qdslam-run, the benchmark and the
+// server: tracking at frame rate, local mapping at keyframe rate.
+//   Sequential mode: one thread; each mapping request is processed before the next frame —
+//   deterministic, used by tests.
+//   Threaded mode: local mapping runs on its own thread behind a bounded queue; tracking never
+//   waits for it (a keyframe is not requested while the queue is full; initial-map and reset
+//   messages always get through) and reads the newest published snapshot.
+#pragma once
+
+#include <atomic>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "core/base/bounded_queue.hpp"
+#include "core/mapping/local_mapper.hpp"
+#include "core/pipeline/system_config.hpp"
+#include "core/tracking/tracker.hpp"
+
+namespace qdslam {
+
+enum class ExecutionMode { kSequential, kThreaded };
+
+struct StageTimings {
+  std::vector<double> tracking_ms;  // per frame
+  std::vector<double> mapping_ms;   // per keyframe request
+};
+
+class SlamSystem {
+ public:
+  SlamSystem(const SystemConfig& config, const PinholeCamera& camera, ExecutionMode mode);
+  ~SlamSystem();
+  SlamSystem(const SlamSystem&) = delete;
+  SlamSystem& operator=(const SlamSystem&) = delete;
+
+  // Tracks one frame. Never blocks on mapping in threaded mode.
+  TrackingOutput track(const cv::Mat& image, std::size_t index, double timestamp, const cv::Mat& mask = {});
+  // Waits until local mapping has processed every request sent so far.
+  void flush();
+  // The newest map snapshot (after flush(): the final map).
+  MapSnapshotPtr map() const;
+  // Called on the mapping thread after each processed request (e.g. to publish keyframes).
+  void on_mapping_output(std::function<void(const MappingOutput&)> callback);
+
+  StageTimings timings() const;
+  std::size_t keyframes_requested() const { return keyframes_requested_; }
+  // The map itself, for saving: only valid after flush() and while no frame is being tracked.
+  std::shared_ptr<const Map> owned_map() const { return mapper_.shared_map(); }
+  // Replaces the map (loaded from a file) before tracking starts; tracking relocalises in it.
+  void load_map(std::shared_ptr<Map> map);
+
+ private:
+  void run_mapping(MappingRequest req);
+  void mapping_loop();
+  void publish(const MapSnapshotPtr& s);
+
+  SystemConfig config_;
+  ExecutionMode mode_;
+  Tracker tracker_;
+  LocalMapper mapper_;
+  BoundedQueue<MappingRequest> queue_;
+  std::atomic<bool> abort_ba_{false};
+  std::thread mapping_thread_;
+
+  mutable std::mutex mutex_;  // guards the fields below
+  std::condition_variable idle_cv_;
+  std::size_t sent_ = 0, done_ = 0;
+  MapSnapshotPtr latest_;
+  StageTimings timings_;
+  std::function<void(const MappingOutput&)> callback_;
+  std::size_t keyframes_requested_ = 0;
+};
+
+}  // namespace qdslam

@@ -1,0 +1,8 @@
+# Sources are globbed so that new files join the module without editing this list.
+# mapping: the tracker runs global BA after two-view initialisation.
+# calib3d: the two-view initialiser estimates H / F and decomposes them with OpenCV.
+file(GLOB _sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+qdslam_module(tracking
+  SOURCES ${_sources}
+  PUBLIC_DEPS qdslam::map qdslam::mapping qdslam::image qdslam::geometry qdslam::features qdslam::base
+  PRIVATE_DEPS opencv_calib3d)

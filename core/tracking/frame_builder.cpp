@@ -1,0 +1,71 @@
+// FrameData construction (see frame_builder.hpp).
+#include "core/tracking/frame_builder.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/base/error.hpp"
+
+namespace qdslam {
+namespace {
+constexpr int kThumbWidth = 40, kThumbHeight = 30;  // small blurry image for relocalisation (as PTAM)
+}
+
+FrameBuilder::FrameBuilder(const PreprocessConfig& preprocess, const FeatureConfig& features,
+                           const PinholeCamera& camera)
+    : preprocess_(preprocess), orb_(features), camera_(camera) {}
+
+FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, double timestamp,
+                                 const cv::Mat& extra_mask) const {
+  if (image.empty()) throw InputError("frame " + std::to_string(frame_index) + " is empty");
+  if (image.cols != camera_.width() || image.rows != camera_.height()) {
+    throw InputError("frame " + std::to_string(frame_index) + " is " + std::to_string(image.cols) + "x" +
+                     std::to_string(image.rows) + " but the calibration is for " + std::to_string(camera_.width()) +
+                     "x" + std::to_string(camera_.height()));
+  }
+  auto f = std::make_shared<FrameData>();
+  f->frame_index = frame_index;
+  f->timestamp = timestamp;
+  f->width = image.cols;
+  f->height = image.rows;
+  PreprocessedFrame pre = preprocess_.process(image);
+  f->gray = pre.gray;
+  f->valid_mask = pre.valid_mask;
+  if (!extra_mask.empty()) {
+    if (extra_mask.size() != image.size() || extra_mask.type() != CV_8UC1)
+      throw InputError("the data set's mask is not an 8-bit " + std::to_string(image.cols) + "x" +
+                       std::to_string(image.rows) + " image");
+    cv::bitwise_and(f->valid_mask, extra_mask, f->valid_mask);
+  }
+  if (image.channels() == 3) f->color = image;
+
+  FrameFeatures feats = orb_.extract(f->gray, f->valid_mask);
+  f->keypoints = std::move(feats.keypoints);
+  f->descriptors = feats.descriptors;
+  f->level_scales = orb_.level_scales();
+  f->normalized.reserve(f->keypoints.size());
+  // Keypoints whose undistortion fails (far outside a strongly distorted image) are kept with a
+  // NaN coordinate and are never matched: dropping them would shift indices shared with descriptors.
+  for (const auto& kp : f->keypoints) {
+    const auto ray = camera_.unproject({kp.pt.x, kp.pt.y});
+    f->normalized.push_back(ray ? Eigen::Vector2d(ray->x(), ray->y())
+                                : Eigen::Vector2d(std::numeric_limits<double>::quiet_NaN(), 0.0));
+  }
+  f->grid = FeatureGrid(f->keypoints, f->width, f->height, 16);
+
+  cv::Mat small;
+  cv::resize(f->gray, small, cv::Size(kThumbWidth, kThumbHeight), 0, 0, cv::INTER_AREA);
+  small.convertTo(small, CV_32F);
+  cv::GaussianBlur(small, small, cv::Size(5, 5), 1.5);
+  small -= cv::mean(small)[0];
+  const double norm = cv::norm(small);
+  if (norm > 1e-6) small /= norm;
+  f->thumbnail = small;
+  return f;
+}
+
+double thumbnail_similarity(const cv::Mat& a, const cv::Mat& b) {
+  if (a.empty() || b.empty() || a.size() != b.size()) return -1.0;
+  return a.dot(b);
+}
+
+}  // namespace qdslam

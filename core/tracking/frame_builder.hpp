@@ -1,0 +1,36 @@
+// Turns a raw camera image into FrameData: pre-processing (masks, monochrome), ORB features
+// spread over the valid pixels, undistorted normalised coordinates, the keypoint grid and the
+// relocalisation thumbnail.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include "core/features/orb_extractor.hpp"
+#include "core/geometry/camera.hpp"
+#include "core/image/preprocess.hpp"
+#include "core/map/frame_data.hpp"
+
+namespace qdslam {
+
+class FrameBuilder {
+ public:
+  FrameBuilder(const PreprocessConfig& preprocess, const FeatureConfig& features, const PinholeCamera& camera);
+
+  // Throws InputError when the image is empty, of an unsupported type or not the calibrated size.
+  // `extra_mask` (optional, 0 = excluded) is ANDed with the computed valid mask (e.g. a data set's FOV mask).
+  FrameDataPtr build(const cv::Mat& image, std::size_t frame_index, double timestamp,
+                     const cv::Mat& extra_mask = {}) const;
+
+  const PinholeCamera& camera() const { return camera_; }
+  const OrbExtractor& extractor() const { return orb_; }
+
+ private:
+  Preprocessor preprocess_;
+  OrbExtractor orb_;
+  PinholeCamera camera_;
+};
+
+// Similarity of two thumbnails (zero-mean, unit-norm): in [-1, 1].
+double thumbnail_similarity(const cv::Mat& a, const cv::Mat& b);
+
+}  // namespace qdslam

@@ -1,0 +1,494 @@
+// Tracking stage (see tracker.hpp): initialisation, motion-model and reference-keyframe tracking,
+// local-map tracking, keyframe decision and relocalisation.
+#include "core/tracking/tracker.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <opencv2/calib3d.hpp>
+#include <set>
+
+#include "core/base/error.hpp"
+#include "core/base/log.hpp"
+#include "core/mapping/bundle_adjustment.hpp"
+#include "core/tracking/pose_optimizer.hpp"
+#include "core/tracking/search.hpp"
+
+namespace qdslam {
+
+const char* to_string(TrackingState s) {
+  switch (s) {
+    case TrackingState::kNotInitialized: return "NOT_INITIALIZED";
+    case TrackingState::kInitializing: return "INITIALIZING";
+    case TrackingState::kOk: return "OK";
+    case TrackingState::kLost: return "LOST";
+    case TrackingState::kRelocalized: return "RELOCALIZED";
+  }
+  return "?";
+}
+
+namespace {
+
+constexpr int kMinMotionMatches = 20;
+constexpr int kYoungMapKeyframes = 5;  // a map this small is rebuilt rather than relocalised against
+constexpr std::size_t kYoungMapLostFrames = 5;
+
+std::size_t count_matches(const std::vector<LandmarkId>& m) {
+  return static_cast<std::size_t>(std::count_if(m.begin(), m.end(), [](LandmarkId l) { return l != kNoId; }));
+}
+
+}  // namespace
+
+Tracker::Tracker(const SystemConfig& config, const PinholeCamera& camera)
+    : config_(config), cfg_(config.tracking), builder_(config.preprocess, config.features, camera) {}
+
+void Tracker::set_state(TrackingOutput& out, TrackingState s, const std::string& reason) {
+  out.state_changed = out.state_changed || s != state_;
+  state_ = s;
+  out.state = s;
+  out.reason = reason;
+}
+
+void Tracker::use_loaded_map(const MapSnapshotPtr& map) {
+  map_ = map;
+  // With no pose yet, the first frames relocalise against the loaded keyframes.
+  state_ = TrackingState::kLost;
+  lost_frames_ = 0;
+}
+
+void Tracker::reset(const std::string& reason) {
+  log().info("tracking reset: {}", reason);
+  state_ = TrackingState::kNotInitialized;
+  map_.reset();
+  init_ref_.reset();
+  last_.reset();
+  velocity_.reset();
+  visibility_.clear();
+  lost_frames_ = 0;
+}
+
+TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, double timestamp,
+                                const MapSnapshotPtr& latest, bool mapping_accepts, const cv::Mat& mask) {
+  TrackingOutput out;
+  out.frame_index = frame_index;
+  out.timestamp = timestamp;
+  out.state = state_;
+  if (!std::isfinite(timestamp) || (have_timestamp_ && timestamp <= last_timestamp_)) {
+    out.skipped = true;
+    out.reason = "frame " + std::to_string(frame_index) + " skipped: timestamp " + std::to_string(timestamp) +
+                 " is not after the previous one (" + std::to_string(last_timestamp_) + ")";
+    return out;
+  }
+  FrameDataPtr frame;
+  try {
+    frame = builder_.build(image, frame_index, timestamp, mask);
+  } catch (const InputError& e) {
+    out.skipped = true;
+    out.reason = std::string("frame skipped: ") + e.what();
+    return out;
+  }
+  last_timestamp_ = timestamp;
+  have_timestamp_ = true;
+  out.features = static_cast<int>(frame->size());
+
+  // Only newer copies of the map we track against: a snapshot of a map that was reset is stale.
+  if (latest && map_ && latest->map_id == map_->map_id && latest->version > map_->version) {
+    map_ = latest;
+    reanchor_last_frame();
+  }
+
+  if (state_ == TrackingState::kNotInitialized || state_ == TrackingState::kInitializing) {
+    try_initialize(frame, out);
+    out.map = map_;
+    return out;
+  }
+
+  SE3d T_c_w = last_ ? last_->T_c_w : SE3d::Identity();
+  std::vector<LandmarkId> matches(frame->size(), kNoId);
+  KeyframeId reference = last_ ? last_->reference : kNoId;
+  bool ok = false;
+  std::string why;
+  if (state_ == TrackingState::kOk || state_ == TrackingState::kRelocalized) {
+    ok = track_with_motion(*frame, T_c_w, matches);
+    if (!ok) {
+      T_c_w = last_->T_c_w;
+      std::fill(matches.begin(), matches.end(), kNoId);
+      ok = track_reference(*frame, T_c_w, matches);
+    }
+    if (ok) {
+      out.tracked = track_local_map(*frame, T_c_w, matches, reference);
+      ok = out.tracked >= cfg_.min_tracked;
+    }
+    if (!ok) {
+      why = "only " + std::to_string(out.tracked) + " landmarks tracked (< " + std::to_string(cfg_.min_tracked) + ")";
+    }
+  } else {  // LOST
+    ok = relocalize(*frame, T_c_w, matches, reference, why);
+    if (ok) out.tracked = static_cast<int>(count_matches(matches));
+  }
+
+  if (!ok) {
+    ++lost_frames_;
+    velocity_.reset();
+    const bool young = map_ && static_cast<int>(map_->keyframes.size()) <= kYoungMapKeyframes;
+    if (young && lost_frames_ >= kYoungMapLostFrames) {
+      const std::string reason = "lost with a young map (" + std::to_string(map_->keyframes.size()) +
+                                 " keyframes): starting over; " + why;
+      reset(reason);
+      out.request = ResetRequest{reason};
+      set_state(out, TrackingState::kNotInitialized, reason);
+      out.state_changed = true;
+      return out;
+    }
+    set_state(out, TrackingState::kLost, why);
+    return out;
+  }
+
+  const TrackingState next = state_ == TrackingState::kLost ? TrackingState::kRelocalized : TrackingState::kOk;
+  set_state(out, next, next == TrackingState::kRelocalized ? why : "tracking " + std::to_string(out.tracked) + " landmarks");
+  lost_frames_ = 0;
+  if (last_) velocity_ = T_c_w * last_->T_c_w.inverse();
+  out.T_w_c = T_c_w.inverse();
+
+  for (size_t k = 0; k < matches.size(); ++k)
+    if (matches[k] != kNoId) ++visibility_[matches[k]].second;
+
+  if (need_keyframe(out.tracked, reference, mapping_accepts, frame->frame_index)) {
+    KeyframeRequest req;
+    req.frame = frame;
+    req.T_w_c = T_c_w.inverse();
+    req.landmarks = matches;
+    for (const auto& [id, vf] : visibility_) req.visibility.emplace_back(id, vf.first, vf.second);
+    std::sort(req.visibility.begin(), req.visibility.end());
+    visibility_.clear();
+    out.request = std::move(req);
+    last_keyframe_frame_ = frame->frame_index;
+  }
+  LastFrame lf;
+  lf.frame = frame;
+  lf.T_c_w = T_c_w;
+  lf.matches = std::move(matches);
+  lf.reference = reference;
+  if (const auto* ref = map_->keyframe(reference)) lf.T_c_ref = T_c_w * ref->T_w_c;
+  last_ = std::move(lf);
+  out.map = map_;
+  return out;
+}
+
+void Tracker::reanchor_last_frame() {
+  if (!last_ || !map_) return;
+  if (const auto* ref = map_->keyframe(last_->reference)) last_->T_c_w = last_->T_c_ref * ref->T_w_c.inverse();
+}
+
+void Tracker::try_initialize(const FrameDataPtr& frame, TrackingOutput& out) {
+  const auto min_features = static_cast<std::size_t>(cfg_.init_min_matches);
+  if (!init_ref_ || init_ref_age_ >= static_cast<std::size_t>(cfg_.init_max_reference_age)) {
+    if (frame->size() < min_features) {
+      init_ref_.reset();
+      set_state(out, TrackingState::kNotInitialized,
+                "waiting for a textured frame (" + std::to_string(frame->size()) + " features < " +
+                    std::to_string(min_features) + ")");
+      return;
+    }
+    const bool replaced = static_cast<bool>(init_ref_);
+    init_ref_ = frame;
+    init_ref_age_ = 0;
+    init_prev_matched_.clear();
+    for (const auto& kp : frame->keypoints) init_prev_matched_.push_back(kp.pt);
+    set_state(out, TrackingState::kInitializing,
+              std::string(replaced ? "initialisation reference replaced (no success within " +
+                                         std::to_string(cfg_.init_max_reference_age) + " frames); "
+                                   : "") +
+                  "reference frame " + std::to_string(frame->frame_index) + " with " + std::to_string(frame->size()) +
+                  " features");
+    return;
+  }
+  ++init_ref_age_;
+  const FrameData& ref = *init_ref_;
+  // Each reference keypoint searches around where it was last matched (the motion is smooth).
+  std::vector<int> match_of_ref(ref.size(), -1);
+  std::vector<int> best_for_cur(frame->size(), 256);
+  std::vector<int> owner(frame->size(), -1);
+  for (size_t i = 0; i < ref.size(); ++i) {
+    if (!std::isfinite(ref.normalized[i].x())) continue;
+    const auto near = frame->grid.query(init_prev_matched_[i], static_cast<float>(cfg_.init_search_radius_px));
+    int best = 256, second = 256, best_k = -1;
+    for (int k : near) {
+      const int d = orb_distance(ref.descriptors, static_cast<int>(i), frame->descriptors, k);
+      if (d < best) {
+        second = best;
+        best = d;
+        best_k = k;
+      } else if (d < second) {
+        second = d;
+      }
+    }
+    if (best_k < 0 || best > 50 || best > 0.9 * second) continue;
+    if (best < best_for_cur[static_cast<size_t>(best_k)]) {
+      if (owner[static_cast<size_t>(best_k)] >= 0) match_of_ref[static_cast<size_t>(owner[static_cast<size_t>(best_k)])] = -1;
+      best_for_cur[static_cast<size_t>(best_k)] = best;
+      owner[static_cast<size_t>(best_k)] = static_cast<int>(i);
+      match_of_ref[i] = best_k;
+    }
+  }
+  std::vector<FeatureMatch> fm;
+  for (size_t i = 0; i < ref.size(); ++i)
+    if (match_of_ref[i] >= 0) fm.push_back({static_cast<int>(i), match_of_ref[i], 0});
+  filter_by_orientation(fm, ref.keypoints, frame->keypoints);
+
+  std::vector<Eigen::Vector2d> xr, xc;
+  std::vector<double> sigma;
+  for (const auto& m : fm) {
+    if (!std::isfinite(frame->normalized[static_cast<size_t>(m.train)].x())) continue;
+    xr.push_back(ref.normalized[static_cast<size_t>(m.query)]);
+    xc.push_back(frame->normalized[static_cast<size_t>(m.train)]);
+    sigma.push_back(std::sqrt(frame->sigma2(static_cast<size_t>(m.train))));
+    init_prev_matched_[static_cast<size_t>(m.query)] = frame->keypoints[static_cast<size_t>(m.train)].pt;
+  }
+  const auto& K = builder_.camera().intrinsics();
+  const TwoViewResult r = initialize_two_view(xr, xc, sigma, K.fx, K.fy, cfg_);
+  if (!r.ok) {
+    set_state(out, TrackingState::kInitializing, "initialising: " + r.reason);
+    return;
+  }
+
+  auto map = std::make_shared<Map>();
+  const KeyframeId k0 = map->add_keyframe(init_ref_, SE3d::Identity());
+  const KeyframeId k1 = map->add_keyframe(frame, r.T_cur_ref.inverse());
+  for (size_t j = 0, m = 0; j < fm.size(); ++j) {
+    if (!std::isfinite(frame->normalized[static_cast<size_t>(fm[j].train)].x())) continue;
+    const size_t idx = m++;
+    if (!r.good[idx]) continue;
+    const LandmarkId l = map->add_landmark(r.points_ref[idx], k0);
+    map->add_observation(l, k0, fm[j].query);
+    map->add_observation(l, k1, fm[j].train);
+  }
+  for (const auto& [id, lm] : map->landmarks()) map->update_landmark_appearance(id);
+  map->update_covisibility(k0);
+  map->update_covisibility(k1);
+  BundleAdjustmentOptions ba;
+  ba.iterations = 20;
+  const auto report = global_bundle_adjustment(*map, builder_.camera(), ba);
+  const auto median = map->median_depth(k0);
+  if (!report.ok || !median || *median <= 0 || map->landmark_count() < static_cast<size_t>(cfg_.init_min_points)) {
+    set_state(out, TrackingState::kInitializing,
+              "initialising: the two-view map did not survive bundle adjustment (" +
+                  std::to_string(map->landmark_count()) + " points; " + report.message + ")");
+    return;
+  }
+  // Scale the map so the reference keyframe's median depth is 1: units are arbitrary in monocular SLAM.
+  const double s = 1.0 / *median;
+  for (const auto& [id, lm] : map->landmarks()) map->landmark(id)->p_w *= s;
+  map->keyframe(k1)->T_w_c.translation() *= s;
+  for (const auto& [id, lm] : map->landmarks()) map->update_landmark_appearance(id);
+
+  map_ = map->snapshot();
+  LastFrame lf;
+  lf.frame = frame;
+  lf.T_c_w = map->keyframe(k1)->T_c_w();
+  lf.matches = map->keyframe(k1)->landmarks;
+  lf.reference = k1;
+  lf.T_c_ref = SE3d::Identity();
+  last_ = std::move(lf);
+  velocity_.reset();
+  last_keyframe_frame_ = frame->frame_index;
+  init_ref_.reset();
+  out.tracked = static_cast<int>(map->landmark_count());
+  out.T_w_c = map->keyframe(k1)->T_w_c;
+  out.request = InitialMapRequest{map};
+  set_state(out, TrackingState::kOk,
+            r.reason + " (" + std::to_string(map->landmark_count()) + " after bundle adjustment; frames " +
+                std::to_string(map->keyframe(k0)->frame->frame_index) + " and " + std::to_string(frame->frame_index) +
+                ")");
+}
+
+int Tracker::optimize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches) const {
+  std::vector<PoseObservation> obs;
+  std::vector<size_t> index;
+  for (size_t k = 0; k < matches.size(); ++k) {
+    if (matches[k] == kNoId) continue;
+    const auto* lm = map_->landmark(matches[k]);
+    if (!lm) {
+      matches[k] = kNoId;
+      continue;
+    }
+    obs.push_back({lm->p_w, f.normalized[k], f.level_scales[static_cast<size_t>(f.keypoints[k].octave)]});
+    index.push_back(k);
+  }
+  const auto& K = builder_.camera().intrinsics();
+  const PoseOptimizationResult r = optimize_pose(T_c_w, obs, K.fx, K.fy);
+  if (!r.ok) return 0;
+  T_c_w = r.T_c_w;
+  for (size_t i = 0; i < index.size(); ++i)
+    if (!r.inlier[i]) matches[index[i]] = kNoId;
+  return r.inliers;
+}
+
+bool Tracker::track_with_motion(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches) {
+  if (!velocity_ || !last_) return false;
+  T_c_w = *velocity_ * last_->T_c_w;
+  std::vector<SearchCandidate> cands;
+  const FrameData& lf = *last_->frame;
+  for (size_t k = 0; k < last_->matches.size(); ++k) {
+    if (last_->matches[k] == kNoId) continue;
+    if (const auto* lm = map_->landmark(last_->matches[k])) cands.push_back({lm, lf.keypoints[k].octave});
+  }
+  ProjectionSearchOptions o;
+  o.radius_px = cfg_.search_radius_px;
+  o.view_checks = false;
+  o.max_distance = 100;
+  o.ratio = 0.9;
+  int n = search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches);
+  if (n < kMinMotionMatches) {
+    std::fill(matches.begin(), matches.end(), kNoId);
+    o.radius_px *= 2.0;
+    n = search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches);
+  }
+  if (n < kMinMotionMatches) return false;
+  return optimize(f, T_c_w, matches) >= 10;
+}
+
+bool Tracker::track_reference(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches) {
+  if (!last_) return false;
+  const auto* ref = map_->keyframe(last_->reference);
+  if (!ref) return false;
+  if (search_keyframe(f, *ref, *map_, 0.7, matches) < 15) return false;
+  return optimize(f, T_c_w, matches) >= 10;
+}
+
+int Tracker::track_local_map(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches,
+                             KeyframeId& reference) {
+  // Local keyframes: those sharing the matched landmarks, then their best covisible neighbours.
+  // Landmark -> observing keyframes is not in the snapshot; count through the keyframes instead.
+  std::map<KeyframeId, int> votes;
+  std::set<LandmarkId> matched(matches.begin(), matches.end());
+  matched.erase(kNoId);
+  for (const auto& [kid, kv] : map_->keyframes) {
+    int c = 0;
+    for (LandmarkId l : kv.landmarks)
+      if (l != kNoId && matched.count(l)) ++c;
+    if (c > 0) votes[kid] = c;
+  }
+  if (votes.empty()) return 0;
+  std::vector<std::pair<int, KeyframeId>> ranked;
+  for (const auto& [kid, c] : votes) ranked.push_back({c, kid});
+  std::sort(ranked.begin(), ranked.end(), [](const auto& a, const auto& b) {
+    return a.first != b.first ? a.first > b.first : a.second > b.second;  // ties: the newer keyframe
+  });
+  reference = ranked.front().second;
+  std::vector<KeyframeId> local;
+  std::set<KeyframeId> in_local;
+  for (const auto& [c, kid] : ranked) {
+    if (static_cast<int>(local.size()) >= cfg_.local_keyframes) break;
+    local.push_back(kid);
+    in_local.insert(kid);
+  }
+  for (size_t i = 0; i < local.size() && static_cast<int>(local.size()) < 2 * cfg_.local_keyframes; ++i) {
+    const auto* kv = map_->keyframe(local[i]);
+    int added = 0;
+    for (const auto& [nid, w] : kv->covisible) {
+      if (added >= 3) break;
+      if (in_local.insert(nid).second) {
+        local.push_back(nid);
+        ++added;
+      }
+    }
+  }
+  std::vector<SearchCandidate> cands;
+  std::set<LandmarkId> seen = matched;
+  for (KeyframeId kid : local) {
+    for (LandmarkId l : map_->keyframe(kid)->landmarks) {
+      if (l == kNoId || !seen.insert(l).second) continue;
+      if (const auto* lm = map_->landmark(l)) cands.push_back({lm, -1});
+    }
+  }
+  // Visibility statistics for landmark culling in local mapping.
+  for (const auto& c : cands) {
+    const Eigen::Vector3d p_c = T_c_w * c.landmark->p_w;
+    const auto px = builder_.camera().project(p_c);
+    if (px && builder_.camera().in_image(*px)) ++visibility_[c.landmark->id].first;
+  }
+  for (LandmarkId l : matched) ++visibility_[l].first;
+  ProjectionSearchOptions o;
+  o.radius_px = cfg_.search_radius_px * (state_ == TrackingState::kRelocalized ? 1.5 : 0.5);
+  o.max_distance = 80;
+  o.ratio = 0.8;
+  search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches);
+  return optimize(f, T_c_w, matches);
+}
+
+bool Tracker::relocalize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches, KeyframeId& reference,
+                         std::string& why) {
+  if (!map_ || map_->keyframes.empty()) {
+    why = "no map to relocalise against";
+    return false;
+  }
+  std::vector<std::pair<double, KeyframeId>> scored;
+  for (const auto& [kid, kv] : map_->keyframes) scored.push_back({thumbnail_similarity(f.thumbnail, kv.frame->thumbnail), kid});
+  std::sort(scored.begin(), scored.end(), [](const auto& a, const auto& b) {
+    return a.first != b.first ? a.first > b.first : a.second < b.second;
+  });
+  const auto& K = builder_.camera().intrinsics();
+  int best_inliers = 0;
+  for (int c = 0; c < std::min<int>(cfg_.reloc_candidates, static_cast<int>(scored.size())); ++c) {
+    const auto& kv = *map_->keyframe(scored[static_cast<size_t>(c)].second);
+    std::vector<LandmarkId> m(f.size(), kNoId);
+    if (search_keyframe(f, kv, *map_, 0.75, m) < 15) continue;
+    std::vector<cv::Point3d> obj;
+    std::vector<cv::Point2d> img;
+    std::vector<size_t> idx;
+    for (size_t k = 0; k < m.size(); ++k) {
+      if (m[k] == kNoId) continue;
+      const auto* lm = map_->landmark(m[k]);
+      obj.emplace_back(lm->p_w.x(), lm->p_w.y(), lm->p_w.z());
+      img.emplace_back(f.normalized[k].x(), f.normalized[k].y());
+      idx.push_back(k);
+    }
+    cv::Mat rvec, tvec;
+    std::vector<int> inl;
+    cv::setRNGSeed(static_cast<int>(cfg_.ransac_seed));
+    const bool found = cv::solvePnPRansac(obj, img, cv::Mat::eye(3, 3, CV_64F), cv::noArray(), rvec, tvec, false, 300,
+                                          static_cast<float>(2.5 / K.fx), 0.99, inl, cv::SOLVEPNP_EPNP);
+    if (!found || static_cast<int>(inl.size()) < 10) continue;
+    cv::Mat R;
+    cv::Rodrigues(rvec, R);
+    SE3d T = SE3d::Identity();
+    for (int i = 0; i < 3; ++i) {
+      for (int j = 0; j < 3; ++j) T.linear()(i, j) = R.at<double>(i, j);
+      T.translation()(i) = tvec.at<double>(i);
+    }
+    if (optimize(f, T, m) < 10) continue;
+    KeyframeId ref = kv.id;
+    const int inliers = track_local_map(f, T, m, ref);
+    if (inliers > best_inliers) best_inliers = inliers;
+    if (inliers >= cfg_.reloc_min_inliers) {
+      T_c_w = T;
+      matches = std::move(m);
+      reference = ref;
+      why = "relocalised against keyframe " + std::to_string(kv.id) + " with " + std::to_string(inliers) + " inliers";
+      return true;
+    }
+  }
+  why = "relocalisation failed (best " + std::to_string(best_inliers) + " inliers of " +
+        std::to_string(cfg_.reloc_min_inliers) + " needed)";
+  return false;
+}
+
+bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_accepts, std::size_t frame_index) const {
+  if (!mapping_accepts || !map_ || cfg_.localization_only) return false;
+  const auto* ref = map_->keyframe(reference);
+  if (!ref) return false;
+  const std::size_t since = frame_index >= last_keyframe_frame_ ? frame_index - last_keyframe_frame_ : 0;
+  if (since < static_cast<std::size_t>(cfg_.keyframe_min_gap)) return false;
+  const int min_obs = map_->keyframes.size() <= 2 ? 2 : 3;
+  int ref_tracked = 0;
+  for (LandmarkId l : ref->landmarks) {
+    if (l == kNoId) continue;
+    if (const auto* lm = map_->landmark(l); lm && lm->observations >= min_obs) ++ref_tracked;
+  }
+  const bool weak = tracked < cfg_.keyframe_tracked_ratio * ref_tracked;
+  const bool overdue = since >= static_cast<std::size_t>(cfg_.keyframe_max_gap);
+  return tracked > cfg_.keyframe_min_tracked && (weak || overdue);
+}
+
+}  // namespace qdslam

@@ -1,0 +1,91 @@
+// The tracking stage: one frame in, a pose (or a state with its reason) out, at frame rate.
+// It reads the map only through immutable snapshots and never waits for local mapping; what the
+// map should learn (initial map, new keyframes) leaves as a MappingRequest.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <unordered_map>
+
+#include "core/map/map_messages.hpp"
+#include "core/pipeline/system_config.hpp"
+#include "core/tracking/frame_builder.hpp"
+#include "core/tracking/initializer.hpp"
+#include "core/tracking/tracking_config.hpp"
+
+namespace qdslam {
+
+enum class TrackingState { kNotInitialized, kInitializing, kOk, kLost, kRelocalized };
+const char* to_string(TrackingState s);
+
+struct TrackingOutput {
+  std::size_t frame_index = 0;
+  double timestamp = 0.0;
+  TrackingState state = TrackingState::kNotInitialized;
+  bool state_changed = false;
+  bool skipped = false;            // the frame was not used (bad input); `reason` says why
+  std::string reason;              // why the state is what it is (always set when it changed or skipped)
+  std::optional<SE3d> T_w_c;       // when OK or RELOCALIZED
+  int features = 0;
+  int tracked = 0;                 // inlier landmark matches
+  std::optional<MappingRequest> request;
+  MapSnapshotPtr map;              // the snapshot the tracker now works on (new after initialisation)
+};
+
+class Tracker {
+ public:
+  Tracker(const SystemConfig& config, const PinholeCamera& camera);
+
+  // `latest` is the newest snapshot local mapping has published (may be null or older than ours);
+  // `mapping_accepts` is false while local mapping's queue is full (then no keyframe is requested).
+  // `mask` (optional) is a data set's field-of-view mask.
+  TrackingOutput process(const cv::Mat& image, std::size_t frame_index, double timestamp, const MapSnapshotPtr& latest,
+                         bool mapping_accepts = true, const cv::Mat& mask = {});
+
+  TrackingState state() const { return state_; }
+  void reset(const std::string& reason);
+  // Tracks against a map loaded from a file: the tracker starts LOST and relocalises.
+  void use_loaded_map(const MapSnapshotPtr& map);
+
+ private:
+  struct LastFrame {
+    FrameDataPtr frame;
+    SE3d T_c_w;
+    std::vector<LandmarkId> matches;
+    KeyframeId reference = kNoId;
+    SE3d T_c_ref;  // pose relative to the reference keyframe, to re-anchor after bundle adjustment
+  };
+
+  void set_state(TrackingOutput& out, TrackingState s, const std::string& reason);
+  void try_initialize(const FrameDataPtr& frame, TrackingOutput& out);
+  bool track_with_motion(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches);
+  bool track_reference(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches);
+  int track_local_map(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches, KeyframeId& reference);
+  bool relocalize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches, KeyframeId& reference,
+                  std::string& why);
+  int optimize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches) const;
+  bool need_keyframe(int tracked, KeyframeId reference, bool mapping_accepts, std::size_t frame_index) const;
+  void reanchor_last_frame();
+
+  SystemConfig config_;
+  TrackingConfig cfg_;
+  FrameBuilder builder_;
+  TrackingState state_ = TrackingState::kNotInitialized;
+  MapSnapshotPtr map_;
+
+  // Initialisation.
+  FrameDataPtr init_ref_;
+  std::vector<cv::Point2f> init_prev_matched_;
+  std::size_t init_ref_age_ = 0;
+
+  std::optional<LastFrame> last_;
+  std::optional<SE3d> velocity_;  // T_cur_last of the last tracked step
+  std::size_t last_keyframe_frame_ = 0;
+  double last_timestamp_ = -1e300;
+  bool have_timestamp_ = false;
+  std::size_t lost_frames_ = 0;
+  std::unordered_map<LandmarkId, std::pair<int, int>> visibility_;  // since the last keyframe request
+};
+
+}  // namespace qdslam
