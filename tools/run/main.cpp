@@ -1,0 +1,193 @@
+// qdslam-run: runs the SLAM stages over a recorded data set (synthetic, TUM-style folder, KITTI,
+// video) in deterministic sequential mode or threaded real-time mode, and writes the trajectory of
+// every tracked frame, the keyframes, the sparse map, the map file and a JSON summary.
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <thread>
+
+#include "core/base/error.hpp"
+#include "core/base/log.hpp"
+#include "core/eval/trajectory_eval.hpp"
+#include "core/io/calibration.hpp"
+#include "core/io/frame_source.hpp"
+#include "core/io/tum.hpp"
+#include "core/map/map_file.hpp"
+#include "core/pipeline/slam_system.hpp"
+#include "run_outputs.hpp"
+
+namespace fs = std::filesystem;
+using namespace qdslam;
+
+namespace {
+
+struct Options {
+  std::string dataset, format = "auto", config, calibration, output, mode = "sequential", load_map;
+  std::size_t max_frames = 0;
+  bool realtime = false, quiet = false, localization_only = false;
+};
+
+int run(const Options& opt) {
+  SystemConfig config = opt.config.empty() ? SystemConfig{} : load_system_config(opt.config);
+  if (opt.localization_only) config.tracking.localization_only = true;
+  set_log_level(config.log_level);
+  const ExecutionMode mode = opt.mode == "threaded" ? ExecutionMode::kThreaded : ExecutionMode::kSequential;
+
+  auto source = open_dataset(opt.dataset, parse_dataset_format(opt.format));
+  std::optional<CameraIntrinsics> intrinsics;
+  if (!opt.calibration.empty()) intrinsics = read_calibration(opt.calibration);
+  if (!intrinsics) intrinsics = source->calibration();
+  if (!intrinsics) {
+    throw IoError("no calibration for '" + opt.dataset + "': the data set has none, pass --calibration FILE");
+  }
+  std::shared_ptr<Map> loaded;
+  if (!opt.load_map.empty()) {
+    LoadedMap lm = load_map(opt.load_map);
+    loaded = lm.map;
+    if (opt.calibration.empty() && !source->calibration()) intrinsics = lm.camera;
+  }
+  const PinholeCamera camera(*intrinsics);
+  fs::create_directories(opt.output);
+  log().info("qdslam-run: {} ({} frames), {}x{}, {} mode", source->description(), source->size(), camera.width(),
+             camera.height(), opt.mode);
+
+  SlamSystem slam(config, camera, mode);
+  if (loaded) slam.load_map(loaded);
+  const cv::Mat mask = source->fov_mask();
+
+  Trajectory trajectory, groundtruth;
+  std::map<std::string, int> state_frames;
+  nlohmann::json transitions = nlohmann::json::array();
+  std::size_t frames = 0, tracked = 0, skipped = 0;
+  std::optional<std::size_t> first_tracked;
+  const bool tty = isatty(STDERR_FILENO) && !opt.quiet;
+  const auto start = std::chrono::steady_clock::now();
+  while (auto frame = source->next()) {
+    if (opt.max_frames && frames >= opt.max_frames) break;
+    if (opt.realtime && source->fps() > 0) {
+      std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / source->fps()));
+    }
+    if (frame->index == 0 && (frame->image.cols != camera.width() || frame->image.rows != camera.height())) {
+      throw InputError("the frames of '" + opt.dataset + "' are " + std::to_string(frame->image.cols) + "x" +
+                       std::to_string(frame->image.rows) + " but the calibration is for " +
+                       std::to_string(camera.width()) + "x" + std::to_string(camera.height()));
+    }
+    if (frame->T_w_c_gt) groundtruth.push_back({frame->timestamp, *frame->T_w_c_gt});
+    const TrackingOutput out = slam.track(frame->image, frame->index, frame->timestamp, mask);
+    ++frames;
+    ++state_frames[to_string(out.state)];
+    if (out.skipped) ++skipped;
+    if (out.state_changed || out.skipped) {
+      transitions.push_back({{"frame", out.frame_index}, {"state", to_string(out.state)}, {"reason", out.reason}});
+      log().info("frame {}: {} — {}", out.frame_index, to_string(out.state), out.reason);
+    }
+    if (out.T_w_c) {
+      trajectory.push_back({out.timestamp, *out.T_w_c});
+      ++tracked;
+      if (!first_tracked) first_tracked = out.frame_index;
+    }
+    if (tty) {
+      std::cerr << "\rframe " << frames << "/" << source->size() << "  " << to_string(out.state) << "  tracked "
+                << out.tracked << "        " << std::flush;
+    } else if (!opt.quiet && frames % 100 == 0) {
+      log().info("{} frames, {} tracked", frames, tracked);
+    }
+  }
+  if (tty) std::cerr << "\n";
+  slam.flush();
+  const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+
+  const fs::path out_dir(opt.output);
+  write_tum((out_dir / "trajectory.tum").string(), trajectory);
+  nlohmann::json summary;
+  summary["dataset"] = opt.dataset;
+  summary["source"] = source->description();
+  summary["mode"] = opt.mode;
+  summary["frames"] = frames;
+  summary["frames_skipped"] = skipped;
+  summary["frames_tracked"] = tracked;
+  summary["tracked_fraction"] = frames ? static_cast<double>(tracked) / static_cast<double>(frames) : 0.0;
+  summary["first_tracked_frame"] = first_tracked ? nlohmann::json(*first_tracked) : nlohmann::json(nullptr);
+  summary["frames_per_state"] = state_frames;
+  summary["transitions"] = transitions;
+  summary["wall_time_s"] = wall_s;
+  const StageTimings t = slam.timings();
+  summary["timing"] = {{"tracking", timing_summary(t.tracking_ms)}, {"local_mapping", timing_summary(t.mapping_ms)}};
+  summary["keyframes_requested"] = slam.keyframes_requested();
+  if (const MapSnapshotPtr map = slam.map()) {
+    write_tum((out_dir / "keyframes.tum").string(), keyframe_trajectory(*map));
+    write_sparse_ply((out_dir / "sparse.ply").string(), *map);
+    summary["keyframes"] = map->keyframes.size();
+    summary["landmarks"] = map->landmarks.size();
+    if (auto owned = slam.owned_map()) save_map((out_dir / "map.qdmap").string(), *owned, *intrinsics);
+    if (groundtruth.size() >= 3 && map->keyframes.size() >= 3) {
+      try {
+        summary["keyframe_ate"] = evaluate_trajectory(keyframe_trajectory(*map), groundtruth);
+      } catch (const Error& e) {
+        summary["keyframe_ate_error"] = e.what();
+      }
+    }
+  } else {
+    write_tum((out_dir / "keyframes.tum").string(), {});
+    summary["keyframes"] = 0;
+    summary["landmarks"] = 0;
+  }
+  if (!groundtruth.empty()) {
+    write_tum((out_dir / "groundtruth.tum").string(), groundtruth);
+    if (trajectory.size() >= 3) {
+      try {
+        summary["ate"] = evaluate_trajectory(trajectory, groundtruth);
+      } catch (const Error& e) {
+        summary["ate_error"] = e.what();
+      }
+    }
+  }
+  std::ofstream((out_dir / "summary.json").string()) << summary.dump(2) << "\n";
+
+  std::cout << "frames " << frames << ", tracked " << tracked << " ("
+            << (frames ? 100.0 * static_cast<double>(tracked) / static_cast<double>(frames) : 0.0) << "%), keyframes "
+            << summary["keyframes"] << ", landmarks " << summary["landmarks"] << "\n";
+  if (summary.contains("ate")) {
+    std::cout << "ATE RMSE (Sim3) " << summary["ate"]["ate"]["rmse"] << " = " << summary["ate"]["ate_rmse_percent_of_path"]
+              << "% of the path\n";
+  }
+  std::cout << "tracking p50 " << summary["timing"]["tracking"].value("p50_ms", 0.0) << " ms, p99 "
+            << summary["timing"]["tracking"].value("p99_ms", 0.0) << " ms\n";
+  std::cout << "results in " << out_dir.string() << " (trajectory.tum, keyframes.tum, sparse.ply, map.qdmap, summary.json)\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Run qdslam's tracking and local mapping over a recorded data set"};
+  Options opt;
+  app.add_option("--dataset", opt.dataset, "data set: folder (synth, TUM-style, KITTI) or video file")->required();
+  app.add_option("--format", opt.format, "data set layout")
+      ->check(CLI::IsMember({"auto", "synth", "tum", "kitti", "video"}));
+  app.add_option("--config", opt.config, "YAML config (defaults: config/default.yaml)");
+  app.add_option("--calibration", opt.calibration, "camera calibration (OpenCV / ROS camera_info / ORB-SLAM YAML)");
+  app.add_option("--output", opt.output, "output folder")->required();
+  app.add_option("--mode", opt.mode, "sequential: deterministic, one thread; threaded: mapping on its own thread")
+      ->check(CLI::IsMember({"sequential", "threaded"}));
+  app.add_flag("--realtime", opt.realtime, "pace frames at the recorded frame rate");
+  app.add_option("--max-frames", opt.max_frames, "stop after N frames (0 = all)");
+  app.add_option("--load-map", opt.load_map, "start from a saved map (relocalises in it)");
+  app.add_flag("--localization-only", opt.localization_only, "track without adding keyframes (with --load-map)");
+  app.add_flag("--quiet", opt.quiet, "no progress output");
+  CLI11_PARSE(app, argc, argv);
+  try {
+    return run(opt);
+  } catch (const Error& e) {
+    std::cerr << "qdslam-run: " << e.what() << "\n";
+    return 1;
+  } catch (const cv::Exception& e) {
+    std::cerr << "qdslam-run: OpenCV error: " << e.what() << "\n";
+    return 1;
+  }
+}

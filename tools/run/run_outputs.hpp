@@ -1,0 +1,20 @@
+// What qdslam-run writes: trajectories, the sparse cloud, the summary JSON; and the timing statistics.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "core/geometry/pose.hpp"
+#include "core/map/map.hpp"
+
+namespace qdslam {
+
+// p50 / p95 / p99 / max / mean of a sample (ms), as JSON.
+nlohmann::json timing_summary(std::vector<double> samples);
+// Keyframe poses of a snapshot, by id (creation order), timestamped with their frames.
+Trajectory keyframe_trajectory(const MapSnapshot& map);
+// Landmarks as a point cloud (coloured from the reference keyframe's colour image when there is one).
+void write_sparse_ply(const std::string& path, const MapSnapshot& map);
+
+}  // namespace qdslam
