@@ -34,6 +34,9 @@ class FrameSource {
   virtual std::optional<CameraIntrinsics> calibration() const = 0;
   // Nominal frame rate (Hz) for pacing, 0 when unknown.
   virtual double fps() const = 0;
+  // Valid-pixel mask shipped with the data set (8-bit, 255 = inside the endoscope's field of
+  // view, 0 = outside; same size as the frames), or an empty Mat when there is none.
+  virtual cv::Mat fov_mask() const { return {}; }
 };
 
 enum class DatasetFormat { kAuto, kSynth, kTum, kKitti, kVideo };

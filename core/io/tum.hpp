@@ -11,7 +11,8 @@ namespace qdslam {
 // Throws IoError naming the file and the line number of the first malformed line
 // (wrong field count, non-number, non-finite value, zero-norm quaternion).
 Trajectory read_tum(const std::string& path);
-// Writes with full precision (timestamps %.6f, translations and quaternions %.9g).
+// Writes with full precision: timestamps %.6f (TUM's microseconds), translations and quaternions
+// in the shortest form that reads back bit-exactly.
 void write_tum(const std::string& path, const Trajectory& trajectory);
 
 // KITTI odometry poses: 12 numbers per line, row-major 3x4 [R|t] camera-to-world. Timestamps
