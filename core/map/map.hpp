@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <map>
 #include <memory>
 #include <optional>
@@ -122,6 +123,11 @@ class Map {
   // Restores a keyframe / landmark with a given id (map loading). Throws InputError on a duplicate id.
   Keyframe& restore_keyframe(KeyframeId id, FrameDataPtr frame, const SE3d& T_w_c);
   Landmark& restore_landmark(LandmarkId id, const Eigen::Vector3d& p_w);
+  // Raises the id counters (map loading); never lowers them below ids in use.
+  void restore_next_ids(KeyframeId next_keyframe, LandmarkId next_landmark) {
+    next_kf_ = std::max(next_kf_, next_keyframe);
+    next_lm_ = std::max(next_lm_, next_landmark);
+  }
 
  private:
   std::uint64_t id_;
