@@ -121,42 +121,42 @@ OrbExtractor::OrbExtractor(const FeatureConfig& config) : config_(config) {
                                 cv::ORB::HARRIS_SCORE, kPatchSize, config_.fast_threshold);
 }
 
-std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const cv::Mat& mask, const cv::Mat& full_mask,
-                                                     int level) const {
+std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const cv::Mat& full_mask, int level) const {
   const float s = static_cast<float>(scales_[static_cast<size_t>(level)]);
   const int cell = config_.grid_cell_px;
   const int x0 = kEdge, y0 = kEdge, x1 = img.cols - kEdge, y1 = img.rows - kEdge;
   std::vector<cv::KeyPoint> all;
   if (x1 - x0 < 8 || y1 - y0 < 8) return all;
+  // One FAST pass at the low threshold; its response is the highest threshold at which a corner
+  // still passes, so each grid cell can then keep its corners above the normal threshold, or, in a
+  // low-contrast cell without any, the weaker ones (the adaptive threshold) — without a FAST call per cell.
+  std::vector<cv::KeyPoint> found;
+  const cv::Rect roi(x0 - 3, y0 - 3, x1 - x0 + 6, y1 - y0 + 6);
+  cv::FAST(img(roi), found, config_.fast_min_threshold, true);
   const int nx = std::max(1, (x1 - x0) / cell), ny = std::max(1, (y1 - y0) / cell);
   const float cw = static_cast<float>(x1 - x0) / nx, ch = static_cast<float>(y1 - y0) / ny;
-  std::vector<cv::KeyPoint> found;
-  for (int gy = 0; gy < ny; ++gy) {
-    for (int gx = 0; gx < nx; ++gx) {
-      // FAST needs a 3 px ring around the cell to test its border pixels.
-      const int cx0 = x0 + static_cast<int>(gx * cw), cy0 = y0 + static_cast<int>(gy * ch);
-      const int cx1 = (gx == nx - 1) ? x1 : x0 + static_cast<int>((gx + 1) * cw);
-      const int cy1 = (gy == ny - 1) ? y1 : y0 + static_cast<int>((gy + 1) * ch);
-      const cv::Rect roi(cx0 - 3, cy0 - 3, cx1 - cx0 + 6, cy1 - cy0 + 6);
-      if (!mask.empty() && cv::countNonZero(mask(roi)) == 0) continue;
-      found.clear();
-      cv::FAST(img(roi), found, config_.fast_threshold, true);
-      if (found.empty()) cv::FAST(img(roi), found, config_.fast_min_threshold, true);
-      for (auto& kp : found) {
-        kp.pt.x += static_cast<float>(roi.x);
-        kp.pt.y += static_cast<float>(roi.y);
-        if (kp.pt.x < cx0 || kp.pt.x >= cx1 || kp.pt.y < cy0 || kp.pt.y >= cy1) continue;
-        // The level-0 mask decides: a coarse level's nearest-neighbour mask is too blunt at the edges.
-        if (!full_mask.empty()) {
-          const int u = std::min(full_mask.cols - 1, cvRound(kp.pt.x * s));
-          const int v = std::min(full_mask.rows - 1, cvRound(kp.pt.y * s));
-          if (full_mask.at<std::uint8_t>(v, u) == 0) continue;
-        }
-        all.push_back(kp);
-      }
+  std::vector<std::vector<cv::KeyPoint>> cells(static_cast<size_t>(nx * ny));
+  std::vector<char> strong(static_cast<size_t>(nx * ny), 0);
+  const auto strong_response = static_cast<float>(config_.fast_threshold);
+  for (auto& kp : found) {
+    kp.pt.x += static_cast<float>(roi.x - x0);
+    kp.pt.y += static_cast<float>(roi.y - y0);
+    if (kp.pt.x < 0 || kp.pt.y < 0 || kp.pt.x >= x1 - x0 || kp.pt.y >= y1 - y0) continue;
+    // The level-0 mask decides: a coarse level's nearest-neighbour mask is too blunt at the edges.
+    if (!full_mask.empty()) {
+      const int u = std::min(full_mask.cols - 1, cvRound((kp.pt.x + x0) * s));
+      const int v = std::min(full_mask.rows - 1, cvRound((kp.pt.y + y0) * s));
+      if (full_mask.at<std::uint8_t>(v, u) == 0) continue;
     }
+    const int gx = std::min(nx - 1, static_cast<int>(kp.pt.x / cw)), gy = std::min(ny - 1, static_cast<int>(kp.pt.y / ch));
+    const auto c = static_cast<size_t>(gy * nx + gx);
+    if (kp.response >= strong_response) strong[c] = 1;
+    cells[c].push_back(kp);
   }
-  for (auto& kp : all) kp.pt -= cv::Point2f(static_cast<float>(x0), static_cast<float>(y0));
+  for (size_t c = 0; c < cells.size(); ++c) {
+    for (auto& kp : cells[c])
+      if (!strong[c] || kp.response >= strong_response) all.push_back(kp);
+  }
   auto kept = spread_keypoints(std::move(all), x1 - x0, y1 - y0, targets_[static_cast<size_t>(level)]);
   for (auto& kp : kept) {
     kp.pt += cv::Point2f(static_cast<float>(x0), static_cast<float>(y0));
@@ -176,20 +176,18 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
     throw InputError("ORB extraction: mask must be 8-bit and " + std::to_string(gray.cols) + "x" +
                      std::to_string(gray.rows));
   FrameFeatures out;
-  cv::Mat level_img = gray, level_mask = valid_mask;
+  cv::Mat level_img = gray;
   for (int l = 0; l < config_.pyramid_levels; ++l) {
     if (l > 0) {
       const double s = scales_[static_cast<size_t>(l)];
       const cv::Size sz(cvRound(gray.cols / s), cvRound(gray.rows / s));
       if (sz.width < 2 * kEdge + 8 || sz.height < 2 * kEdge + 8) break;
       // Same pyramid as OpenCV's ORB builds for the descriptors: each level from the previous one.
-      cv::Mat next_img, next_mask;
+      cv::Mat next_img;
       cv::resize(level_img, next_img, sz, 0, 0, cv::INTER_LINEAR_EXACT);
-      if (!valid_mask.empty()) cv::resize(valid_mask, next_mask, sz, 0, 0, cv::INTER_NEAREST);
       level_img = next_img;
-      level_mask = next_mask;
     }
-    auto kps = detect_level(level_img, level_mask, valid_mask, l);
+    auto kps = detect_level(level_img, valid_mask, l);
     out.keypoints.insert(out.keypoints.end(), kps.begin(), kps.end());
   }
   if (out.keypoints.empty()) {

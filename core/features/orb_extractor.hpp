@@ -33,8 +33,7 @@ class OrbExtractor {
   const std::vector<int>& level_targets() const { return targets_; }
 
  private:
-  std::vector<cv::KeyPoint> detect_level(const cv::Mat& img, const cv::Mat& mask, const cv::Mat& full_mask,
-                                         int level) const;
+  std::vector<cv::KeyPoint> detect_level(const cv::Mat& img, const cv::Mat& full_mask, int level) const;
 
   FeatureConfig config_;
   std::vector<double> scales_;
