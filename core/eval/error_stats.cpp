@@ -39,8 +39,8 @@ ErrorStats compute_error_stats(const std::vector<double>& errors) {
 }
 
 void to_json(nlohmann::json& j, const ErrorStats& s) {
-  j = nlohmann::json{{"count", s.count}, {"rmse", s.rmse}, {"mean", s.mean},
-                     {"median", s.median}, {"min", s.min}, {"max", s.max}};
+  j = nlohmann::json{{"count", s.count},   {"rmse", s.rmse}, {"mean", s.mean},
+                     {"median", s.median}, {"min", s.min},   {"max", s.max}};
 }
 
 }  // namespace qdslam

@@ -1,0 +1,50 @@
+// The two qdslam-eval subcommands, separated from the command-line parsing in main.cpp.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+
+#include "core/eval/cloud_eval.hpp"
+#include "core/eval/trajectory_eval.hpp"
+
+namespace qdslam {
+
+struct TrajCommand {
+  std::string gt;
+  std::string est;
+  std::string align = "sim3";
+  double max_dt = 0.02;
+  int rpe_delta = 1;
+  double rpe_delta_time = 0.0;
+  std::string json;
+  std::string plot;
+};
+
+struct CloudCommand {
+  std::string cloud;
+  std::string mesh;
+  std::string align = "icp";
+  std::string init_correspondences;
+  std::string init_transform;
+  std::optional<double> threshold;
+  std::optional<double> coverage_distance;
+  int min_views = 0;
+  int max_iterations = 50;
+  double inlier_fraction = 0.9;
+  bool rigid = false;
+  std::size_t coverage_samples = 200000;
+  std::string json;
+  std::string plot;
+  std::string aligned_output;
+};
+
+// Both print a summary on stdout and write the optional outputs. Errors are thrown (IoError naming
+// the file; InputError/ConfigError with the inputs named by the caller's context).
+void run_traj(const TrajCommand& c);
+void run_cloud(const CloudCommand& c);
+
+// Pretty-printed JSON; IoError naming the file on failure.
+void write_json_file(const std::string& path, const nlohmann::json& j);
+
+}  // namespace qdslam

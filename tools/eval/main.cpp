@@ -1,0 +1,104 @@
+// qdslam-eval: accuracy of a SLAM run against ground truth. `traj` compares an estimated
+// trajectory with the true one (ATE after Sim3/SE3 alignment, RPE); `cloud` compares a
+// reconstructed point cloud with the true surface mesh (optional Horn + ICP alignment,
+// point-to-surface distances, coverage), as in the paper's evaluation.
+#include <CLI/CLI.hpp>
+#include <iostream>
+
+#include "commands.hpp"
+#include "core/base/error.hpp"
+#include "core/base/log.hpp"
+
+using namespace qdslam;
+
+int main(int argc, char** argv) {
+  CLI::App app{"qdslam-eval: trajectory and cloud accuracy against ground truth"};
+  app.require_subcommand(1);
+  std::string log_level = "warn";
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")->capture_default_str();
+
+  TrajCommand t;
+  CLI::App* traj = app.add_subcommand("traj", "ATE and RPE of an estimated trajectory (TUM files)");
+  traj->add_option("--gt", t.gt, "ground-truth trajectory, TUM format")->required();
+  traj->add_option("--est", t.est, "estimated trajectory, TUM format")->required();
+  traj->add_option("--align", t.align, "sim3 (monocular: unknown scale) or se3")
+      ->check(CLI::IsMember({"sim3", "se3"}))
+      ->capture_default_str();
+  traj->add_option("--max-dt", t.max_dt, "largest timestamp difference of an associated pair (s)")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  auto* frames = traj->add_option("--rpe-delta", t.rpe_delta, "RPE over pairs N matched poses apart")
+                     ->check(CLI::Range(1, 1000000))
+                     ->capture_default_str();
+  traj->add_option("--rpe-delta-time", t.rpe_delta_time, "RPE over pairs this many seconds apart instead")
+      ->check(CLI::PositiveNumber)
+      ->excludes(frames);
+  traj->add_option("--json", t.json, "write the summary as JSON here");
+  traj->add_option("--plot", t.plot, "write a PNG: top view of GT and aligned estimate, ATE over time");
+
+  CloudCommand c;
+  CLI::App* cloud = app.add_subcommand("cloud", "distance of a reconstructed cloud to the reference surface, coverage");
+  cloud->add_option("--cloud", c.cloud, "reconstructed point cloud (.ply or .pcd)")->required();
+  cloud->add_option("--mesh", c.mesh, "reference surface, triangle mesh (.ply)")->required();
+  cloud->add_option("--align", c.align, "none (evaluate as given / after the initial transform) or icp (refine a Sim3)")
+      ->check(CLI::IsMember({"none", "icp"}))
+      ->capture_default_str();
+  auto* corr =
+      cloud->add_option("--init-correspondences", c.init_correspondences,
+                        "initial Sim3 by Horn's method from landmark pairs, lines 'x y z X Y Z' (cloud -> mesh)");
+  cloud->add_option("--init-transform", c.init_transform, "initial Sim3 as a 4x4 matrix text file (cloud -> mesh)")
+      ->excludes(corr);
+  cloud
+      ->add_option("--threshold", c.threshold,
+                   "inlier distance in mesh units (default: 1 % of the mesh bounding-box diagonal)")
+      ->check(CLI::PositiveNumber);
+  cloud
+      ->add_option("--coverage-distance", c.coverage_distance,
+                   "a surface point counts as covered within this distance of the cloud (default: the threshold)")
+      ->check(CLI::PositiveNumber);
+  cloud
+      ->add_option("--min-views", c.min_views,
+                   "coverage only over triangles whose vertices were seen in >= N frames (mesh field 'views'); 0 = all")
+      ->check(CLI::Range(0, 1000000))
+      ->capture_default_str();
+  cloud->add_option("--max-iterations", c.max_iterations, "ICP passes at most")
+      ->check(CLI::Range(1, 100000))
+      ->capture_default_str();
+  cloud->add_option("--inlier-fraction", c.inlier_fraction, "ICP fits the closest fraction of the pairs")
+      ->check(CLI::Range(0.01, 1.0))
+      ->capture_default_str();
+  cloud->add_flag("--rigid", c.rigid, "ICP without scale (SE3), for metric reconstructions");
+  cloud->add_option("--coverage-samples", c.coverage_samples, "surface samples for the coverage")
+      ->check(CLI::Range(1, 100000000))
+      ->capture_default_str();
+  cloud->add_option("--json", c.json, "write the summary as JSON here");
+  cloud->add_option("--plot", c.plot, "write a PNG: error histogram with the cumulative curve, 85th percentile");
+  cloud->add_option("--aligned-output", c.aligned_output,
+                    "write the aligned cloud as PLY, coloured blue (0) to red (>= 85th percentile), field 'error'");
+
+  CLI11_PARSE(app, argc, argv);
+  try {
+    set_log_level(log_level);
+    if (traj->parsed()) {
+      try {
+        run_traj(t);
+      } catch (const IoError&) {
+        throw;
+      } catch (const Error& e) {
+        throw Error("estimate '" + t.est + "' vs ground truth '" + t.gt + "': " + e.what());
+      }
+    } else {
+      try {
+        run_cloud(c);
+      } catch (const IoError&) {
+        throw;
+      } catch (const Error& e) {
+        throw Error("cloud '" + c.cloud + "' vs mesh '" + c.mesh + "': " + e.what());
+      }
+    }
+  } catch (const Error& e) {
+    std::cerr << "qdslam-eval: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
