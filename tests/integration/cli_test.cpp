@@ -1,0 +1,127 @@
+// The programs as a researcher uses them: generate a sequence, evaluate trajectories and clouds
+// against its ground truth, and get clear errors for bad input.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "core/io/ply.hpp"
+#include "core/io/tum.hpp"
+#include "integration/run_program.hpp"
+
+namespace qdslam {
+namespace {
+
+using testing::run_program;
+using testing::TempDir;
+namespace fs = std::filesystem;
+
+nlohmann::json read_json(const std::string& path) {
+  std::ifstream in(path);
+  return nlohmann::json::parse(in);
+}
+
+// One small sequence shared by the tests of this file (generation is the slow part).
+class Cli : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new TempDir();
+    const auto r = run_program(QDSLAM_SYNTH_EXE, "--output " + dir_->str("seq") +
+                                                     " --width 160 --height 120 --frames 12 --seed 3 --depth");
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  }
+  static void TearDownTestSuite() {
+    delete dir_;
+    dir_ = nullptr;
+  }
+  static std::string seq(const std::string& f = "") { return dir_->str("seq") + (f.empty() ? "" : "/" + f); }
+  static TempDir* dir_;
+};
+TempDir* Cli::dir_ = nullptr;
+
+TEST_F(Cli, SynthWritesTheContractFiles) {
+  for (const char* f : {"groundtruth.tum", "calibration.yaml", "camera_info.yaml", "surface.ply", "README.txt"}) {
+    EXPECT_TRUE(fs::exists(seq(f))) << f;
+  }
+  EXPECT_EQ(read_tum(seq("groundtruth.tum")).size(), 12u);
+  EXPECT_TRUE(fs::exists(seq("frames/000000.png")));
+  EXPECT_TRUE(fs::exists(seq("frames/000011.png")));
+  EXPECT_TRUE(fs::exists(seq("depth/000011.png")));
+  EXPECT_FALSE(read_ply_mesh(seq("surface.ply")).faces.empty());
+}
+
+TEST_F(Cli, EvalTrajRecoversAKnownSimilarity) {
+  // The estimate is the ground truth seen through a known Sim3 (s = 0.25): ATE must vanish after alignment.
+  Trajectory est = read_tum(seq("groundtruth.tum"));
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  const Sim3 S{0.25, R, Eigen::Vector3d(5, -3, 2)};
+  for (auto& p : est) p.T_w_c = S.apply(p.T_w_c);
+  write_tum(dir_->str("est.tum"), est);
+  const auto r = run_program(QDSLAM_EVAL_EXE, "traj --gt " + seq("groundtruth.tum") + " --est " + dir_->str("est.tum") +
+                                                  " --json " + dir_->str("traj.json") + " --plot " +
+                                                  dir_->str("traj.png"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto j = read_json(dir_->str("traj.json"));
+  EXPECT_LT(j["ate"]["rmse"].get<double>(), 1e-6);
+  EXPECT_NEAR(j["alignment"]["scale"].get<double>(), 4.0, 1e-6);  // maps the estimate back: 1 / 0.25
+  EXPECT_EQ(j["matched"].get<int>(), 12);
+  EXPECT_GT(fs::file_size(dir_->str("traj.png")), 1000u);
+}
+
+TEST_F(Cli, GroundTruthDepthFusesOntoTheSurfaceMesh) {
+  auto r = run_program(QDSLAM_DEPTH2CLOUD_EXE, "--sequence " + seq() + " --stride 4 --output " + dir_->str("gt.ply"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = run_program(QDSLAM_EVAL_EXE, "cloud --cloud " + dir_->str("gt.ply") + " --mesh " + seq("surface.ply") +
+                                       " --align none --min-views 1 --json " + dir_->str("cloud.json") + " --plot " +
+                                       dir_->str("cloud.png"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto j = read_json(dir_->str("cloud.json"));
+  // Depth is quantised to 0.01 mm and the mesh is what was rendered: the cloud lies on it.
+  EXPECT_LT(j["distance"]["rmse"].get<double>(), 0.05) << j.dump(2);
+  EXPECT_GT(j["fraction_within_threshold"].get<double>(), 0.99);
+  EXPECT_GT(fs::file_size(dir_->str("cloud.png")), 1000u);
+}
+
+TEST_F(Cli, MissingFilesAreNamed) {
+  auto r = run_program(QDSLAM_EVAL_EXE, "traj --gt /nonexistent/gt.tum --est " + seq("groundtruth.tum"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("/nonexistent/gt.tum"), std::string::npos) << r.output;
+  r = run_program(QDSLAM_EVAL_EXE, "cloud --cloud /nonexistent/c.ply --mesh " + seq("surface.ply"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("/nonexistent/c.ply"), std::string::npos) << r.output;
+  r = run_program(QDSLAM_RUN_EXE, "--dataset /nonexistent/seq --output " + dir_->str("run_missing"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("/nonexistent/seq"), std::string::npos) << r.output;
+}
+
+TEST_F(Cli, BadArgumentsAreRejectedWithAReason) {
+  auto r = run_program(QDSLAM_SYNTH_EXE, "--output " + dir_->str("tiny") + " --width 10 --height 10");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("width"), std::string::npos) << r.output;
+  r = run_program(QDSLAM_EVAL_EXE, "traj --gt a --est b --align affine");
+  EXPECT_NE(r.exit_code, 0);
+}
+
+TEST_F(Cli, ConfigCheckNamesTheBadKey) {
+  const std::string bad = dir_->str("bad.yaml");
+  std::ofstream(bad) << "densify:\n  tau: 3.5\n";
+  auto r = run_program(QDSLAM_CONFIG_EXE, bad + " --check");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("densify.tau"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("3.5"), std::string::npos) << r.output;
+  r = run_program(QDSLAM_CONFIG_EXE, "");
+  EXPECT_EQ(r.exit_code, 0);
+  EXPECT_NE(r.output.find("alpha_min: 0.05"), std::string::npos);
+}
+
+TEST_F(Cli, EveryProgramHasHelp) {
+  for (const char* exe : {QDSLAM_SYNTH_EXE, QDSLAM_EVAL_EXE, QDSLAM_DEPTH2CLOUD_EXE, QDSLAM_CONFIG_EXE, QDSLAM_RUN_EXE}) {
+    const auto r = run_program(exe, "--help");
+    EXPECT_EQ(r.exit_code, 0) << exe;
+    EXPECT_NE(r.output.find("--"), std::string::npos) << exe;
+  }
+}
+
+}  // namespace
+}  // namespace qdslam

@@ -1,0 +1,208 @@
+// The SLAM stages end to end: a small synthetic sweep (exact ground truth), the real KITTI and
+// sinus sequences, determinism of the sequential mode, the threaded mode, and bad input.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "core/eval/trajectory_eval.hpp"
+#include "core/io/frame_source.hpp"
+#include "core/io/tum.hpp"
+#include "core/map/map_file.hpp"
+#include "core/pipeline/slam_system.hpp"
+#include "integration/run_program.hpp"
+#include "tools/synth/sequence.hpp"
+
+namespace qdslam {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct RunResult {
+  std::size_t frames = 0;
+  Trajectory estimate, groundtruth;
+  std::optional<std::size_t> first_tracked;
+  MapSnapshotPtr map;
+  std::vector<std::string> reasons;
+};
+
+RunResult run_slam(const std::string& dataset, ExecutionMode mode, SystemConfig config = {},
+                   std::size_t max_frames = 0) {
+  auto source = open_dataset(dataset);
+  const PinholeCamera camera(*source->calibration());
+  SlamSystem slam(config, camera, mode);
+  RunResult r;
+  const cv::Mat mask = source->fov_mask();
+  while (auto f = source->next()) {
+    if (max_frames && r.frames >= max_frames) break;
+    const TrackingOutput out = slam.track(f->image, f->index, f->timestamp, mask);
+    if (out.state_changed) r.reasons.push_back(std::to_string(out.frame_index) + ": " + out.reason);
+    if (out.T_w_c) {
+      r.estimate.push_back({out.timestamp, *out.T_w_c});
+      if (!r.first_tracked) r.first_tracked = out.frame_index;
+    }
+    if (f->T_w_c_gt) r.groundtruth.push_back({f->timestamp, *f->T_w_c_gt});
+    ++r.frames;
+  }
+  slam.flush();
+  r.map = slam.map();
+  return r;
+}
+
+std::string join(const std::vector<std::string>& v) {
+  std::string s;
+  for (const auto& x : v) s += x + "\n";
+  return s;
+}
+
+// A short synthetic sweep generated once for the suite.
+class SynthSlam : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new testing::TempDir();
+    synth::SynthConfig c;
+    c.output = dir_->str("seq");
+    c.width = 320;
+    c.height = 240;
+    c.frames = 90;
+    c.seed = 7;
+    c.command_line = "slam_test";
+    synth::generate_sequence(c, nullptr);
+  }
+  static void TearDownTestSuite() {
+    delete dir_;
+    dir_ = nullptr;
+  }
+  static SystemConfig small_config() {
+    SystemConfig c;
+    c.features.num_features = 1000;
+    return c;
+  }
+  static testing::TempDir* dir_;
+};
+testing::TempDir* SynthSlam::dir_ = nullptr;
+
+TEST_F(SynthSlam, TracksTheSweepAccurately) {
+  const RunResult r = run_slam(dir_->str("seq"), ExecutionMode::kSequential, small_config());
+  ASSERT_TRUE(r.first_tracked.has_value()) << join(r.reasons);
+  EXPECT_LE(*r.first_tracked, 15u) << join(r.reasons);
+  // Every frame after initialisation is tracked.
+  EXPECT_EQ(r.estimate.size(), r.frames - *r.first_tracked) << join(r.reasons);
+  const auto ate = evaluate_trajectory(r.estimate, r.groundtruth);
+  EXPECT_LT(ate.ate_rmse_percent, 1.0) << "ATE " << ate.ate.rmse << " mm";
+  ASSERT_TRUE(r.map);
+  EXPECT_GE(r.map->keyframes.size(), 4u);
+  EXPECT_GE(r.map->landmarks.size(), 300u);
+}
+
+TEST_F(SynthSlam, SequentialModeIsDeterministic) {
+  const RunResult a = run_slam(dir_->str("seq"), ExecutionMode::kSequential, small_config(), 40);
+  const RunResult b = run_slam(dir_->str("seq"), ExecutionMode::kSequential, small_config(), 40);
+  ASSERT_EQ(a.estimate.size(), b.estimate.size());
+  ASSERT_FALSE(a.estimate.empty());
+  for (size_t i = 0; i < a.estimate.size(); ++i) {
+    EXPECT_EQ(a.estimate[i].T_w_c.matrix(), b.estimate[i].T_w_c.matrix()) << "frame " << i;
+  }
+}
+
+TEST_F(SynthSlam, ThreadedModeTracksToo) {
+  const RunResult r = run_slam(dir_->str("seq"), ExecutionMode::kThreaded, small_config());
+  ASSERT_TRUE(r.first_tracked.has_value()) << join(r.reasons);
+  EXPECT_GE(r.estimate.size(), (r.frames - *r.first_tracked) * 9 / 10) << join(r.reasons);
+  const auto ate = evaluate_trajectory(r.estimate, r.groundtruth);
+  EXPECT_LT(ate.ate_rmse_percent, 2.0);
+}
+
+TEST_F(SynthSlam, BadFramesNeverCrashAndSayWhy) {
+  auto source = open_dataset(dir_->str("seq"));
+  const PinholeCamera camera(*source->calibration());
+  SlamSystem slam(small_config(), camera, ExecutionMode::kSequential);
+  std::size_t i = 0;
+  double t = 0;
+  for (; i < 30; ++i) {
+    auto f = source->next();
+    t = f->timestamp;
+    slam.track(f->image, f->index, f->timestamp);
+  }
+  const cv::Size sz(camera.width(), camera.height());
+  cv::Mat noise(sz, CV_8UC3);
+  cv::randu(noise, 0, 255);
+  const std::vector<std::pair<std::string, cv::Mat>> bad = {
+      {"empty", cv::Mat()},
+      {"wrong size", cv::Mat(100, 100, CV_8UC3, cv::Scalar(80, 80, 160))},
+      {"black", cv::Mat(sz, CV_8UC3, cv::Scalar(0, 0, 0))},
+      {"saturated", cv::Mat(sz, CV_8UC3, cv::Scalar(255, 255, 255))},
+      {"noise", noise},
+      {"16-bit", cv::Mat(sz, CV_16UC3, cv::Scalar(1000, 1000, 1000))},
+  };
+  for (const auto& [name, img] : bad) {
+    t += 1.0 / 30;
+    const TrackingOutput out = slam.track(img, ++i, t);
+    EXPECT_FALSE(out.T_w_c && name != "noise") << name;
+    if (out.skipped || out.state == TrackingState::kLost) {
+      EXPECT_FALSE(out.reason.empty()) << name;
+    }
+  }
+  // Time going backwards or standing still: the frame is skipped with the reason.
+  auto f = source->next();
+  t += 1.0 / 30;
+  TrackingOutput out = slam.track(f->image, ++i, t);
+  EXPECT_FALSE(out.skipped) << out.reason;
+  out = slam.track(f->image, ++i, t);
+  EXPECT_TRUE(out.skipped);
+  EXPECT_NE(out.reason.find("timestamp"), std::string::npos) << out.reason;
+  out = slam.track(f->image, ++i, t - 1.0);
+  EXPECT_TRUE(out.skipped);
+  out = slam.track(f->image, ++i, std::nan(""));
+  EXPECT_TRUE(out.skipped);
+  // And a calibration that does not match the frames is a clear error at the first frame.
+  out = slam.track(cv::Mat(camera.height() + 1, camera.width(), CV_8UC3, cv::Scalar(60, 60, 150)), ++i, t + 1.0);
+  EXPECT_TRUE(out.skipped);
+  EXPECT_NE(out.reason.find("calibration"), std::string::npos) << out.reason;
+}
+
+TEST_F(SynthSlam, SavedMapReloadsAndRelocalises) {
+  const std::string out_dir = dir_->str("run1");
+  auto r = testing::run_program(QDSLAM_RUN_EXE, "--dataset " + dir_->str("seq") + " --output " + out_dir +
+                                                    " --max-frames 60 --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  for (const char* f : {"trajectory.tum", "keyframes.tum", "sparse.ply", "map.qdmap", "summary.json"}) {
+    EXPECT_TRUE(fs::exists(out_dir + "/" + f)) << f;
+  }
+  const LoadedMap loaded = load_map(out_dir + "/map.qdmap");
+  EXPECT_GE(loaded.map->keyframe_count(), 3u);
+  // Localisation only against the saved map: frames are tracked without new keyframes.
+  r = testing::run_program(QDSLAM_RUN_EXE, "--dataset " + dir_->str("seq") + " --output " + dir_->str("run2") +
+                                               " --load-map " + out_dir + "/map.qdmap --localization-only --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_GT(read_tum(dir_->str("run2") + "/trajectory.tum").size(), 40u) << r.output;
+}
+
+RunResult run_real(const std::string& name) {
+  const std::string path = std::string(QDSLAM_DATA_DIR) + "/" + name;
+  if (!fs::exists(path)) ADD_FAILURE() << "real data missing: " << path << " (../shared/data beside the repository)";
+  return run_slam(path, ExecutionMode::kSequential);
+}
+
+TEST(RealSlam, Kitti06) {
+  const RunResult r = run_real("kitti06_frames0-50");
+  ASSERT_EQ(r.frames, 51u);
+  ASSERT_TRUE(r.first_tracked.has_value()) << join(r.reasons);
+  const double tracked = static_cast<double>(r.estimate.size()) / static_cast<double>(r.frames);
+  EXPECT_GE(tracked, 0.8) << join(r.reasons);
+  const auto ate = evaluate_trajectory(r.estimate, r.groundtruth);
+  EXPECT_LT(ate.ate_rmse_percent, 1.0) << "ATE " << ate.ate.rmse << " m over " << ate.gt_path_length << " m";
+}
+
+TEST(RealSlam, SinusEndoscopy) {
+  const RunResult r = run_real("sinus_endoscopy_liu_seg13");
+  ASSERT_EQ(r.frames, 35u);
+  ASSERT_TRUE(r.first_tracked.has_value()) << join(r.reasons);
+  EXPECT_LE(*r.first_tracked, 10u) << join(r.reasons);
+  const double tracked = static_cast<double>(r.estimate.size()) / static_cast<double>(r.frames);
+  EXPECT_GE(tracked, 0.6) << join(r.reasons);
+}
+
+}  // namespace
+}  // namespace qdslam

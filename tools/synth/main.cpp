@@ -1,0 +1,81 @@
+// qdslam-synth: generates a synthetic laparoscopy sequence with exact ground truth (poses,
+// calibration, surface mesh with visibility counts, optional depth).
+#include <CLI/CLI.hpp>
+
+#include <cctype>
+#include <iostream>
+#include <sstream>
+#include <string>
+
+#include "core/base/error.hpp"
+#include "tools/synth/sequence.hpp"
+
+namespace {
+
+qdslam::synth::Distortion parse_distortion(const std::string& text) {
+  qdslam::synth::Distortion d{0, 0, 0, 0, 0};
+  std::stringstream ss(text);
+  std::string item;
+  std::size_t n = 0;
+  while (std::getline(ss, item, ',')) {
+    if (n >= d.size()) break;
+    std::size_t used = 0;
+    try {
+      d[n] = std::stod(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    while (used < item.size() && std::isspace(static_cast<unsigned char>(item[used]))) ++used;
+    if (item.empty() || used != item.size()) {
+      throw qdslam::ConfigError("--distortion '" + text + "': '" + item + "' is not a number");
+    }
+    ++n;
+  }
+  if ((n != 4 && n != 5) || std::getline(ss, item, ',')) {
+    throw qdslam::ConfigError("--distortion '" + text + "': expected 4 or 5 comma-separated numbers k1,k2,p1,p2[,k3]");
+  }
+  return d;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  qdslam::synth::SynthConfig c;
+  std::string distortion;
+  CLI::App app{"qdslam-synth: synthetic laparoscopy sequence with exact ground truth (poses, calibration,\n"
+               "surface mesh with per-vertex visibility, optional depth). Units: millimetres."};
+  app.add_option("--output,-o", c.output, "Output directory (created if missing)")->required();
+  app.add_option("--width", c.width, "Image width in pixels [64, 1920]")->capture_default_str();
+  app.add_option("--height", c.height, "Image height in pixels [64, 1080]")->capture_default_str();
+  app.add_option("--frames", c.frames, "Number of frames; the sweep spans all of them")->capture_default_str();
+  app.add_option("--seed", c.seed, "Seed of the scene, texture, trajectory wiggles and noise")->capture_default_str();
+  app.add_option("--fps", c.fps, "Frame rate; frame i is at t = i / fps")->capture_default_str();
+  app.add_flag("--depth", c.depth, "Also write depth/*.png: 16-bit z in units of 0.01 mm, 0 = no surface");
+  app.add_option("--noise", c.noise, "Gaussian sensor noise sigma in 8-bit grey levels")->capture_default_str();
+  app.add_flag("--motion-blur", c.motion_blur, "Average sub-frames along the trajectory over the open shutter");
+  app.add_option("--blur-samples", c.blur_samples, "Sub-frames per frame with --motion-blur")->capture_default_str();
+  app.add_option("--shutter", c.shutter, "Open fraction of the frame interval with --motion-blur")->capture_default_str();
+  app.add_flag("--vignetting,!--no-vignetting", c.vignetting, "Radial fall-off of lens and light (default on)");
+  app.add_flag("--circular-fov", c.circular_fov, "Circular endoscope field stop, black outside");
+  app.add_option("--distortion", distortion, "Lens distortion k1,k2,p1,p2[,k3] (OpenCV), rendered exactly");
+  app.add_option("--hfov", c.hfov_deg, "Horizontal field of view in degrees")->capture_default_str();
+  app.add_option("--supersample", c.supersample, "Anti-aliasing samples per pixel along each axis [1, 4]")
+      ->capture_default_str();
+  app.add_option("--mesh-spacing", c.mesh_spacing, "Ground-truth mesh grid spacing in mm")->capture_default_str();
+  app.add_option("--texel", c.texel, "Finest texture texel in mm")->capture_default_str();
+  app.add_option("--png-compression", c.png_compression, "zlib level of the PNGs [0, 9]; -1 = fast default")->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+
+  for (int i = 0; i < argc; ++i) c.command_line += (i ? " " : "") + std::string(argv[i]);
+  try {
+    if (!distortion.empty()) c.distortion = parse_distortion(distortion);
+    qdslam::synth::generate_sequence(c, &std::cerr);
+  } catch (const qdslam::Error& e) {
+    std::cerr << "qdslam-synth: error: " << e.what() << "\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "qdslam-synth: unexpected error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

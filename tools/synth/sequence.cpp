@@ -1,0 +1,138 @@
+// Generation of a complete sequence, and validation of its settings.
+#include "tools/synth/sequence.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <sstream>
+
+#include "core/base/error.hpp"
+#include "tools/synth/renderer.hpp"
+#include "tools/synth/scene.hpp"
+#include "tools/synth/texture.hpp"
+#include "tools/synth/trajectory.hpp"
+#include "tools/synth/writer.hpp"
+
+namespace qdslam::synth {
+namespace {
+
+template <class T>
+void check_range(const char* option, T value, T lo, T hi, const char* unit = "") {
+  if (!(value >= lo && value <= hi)) {
+    std::ostringstream o;
+    o << option << " " << value << " is out of the allowed range [" << lo << ", " << hi << "]" << unit;
+    throw ConfigError(o.str());
+  }
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+void SynthConfig::validate() const {
+  if (output.empty()) throw ConfigError("--output is required: the directory to write the sequence to");
+  check_range("--width", width, 64, 1920, " pixels");
+  check_range("--height", height, 64, 1080, " pixels");
+  check_range("--frames", frames, 1, 100000);
+  check_range("--fps", fps, 1.0, 1000.0);
+  check_range("--noise", noise, 0.0, 50.0, " grey levels");
+  check_range("--blur-samples", blur_samples, 2, 32);
+  check_range("--shutter", shutter, 0.01, 1.0);
+  check_range("--hfov", hfov_deg, 30.0, 120.0, " degrees");
+  check_range("--supersample", supersample, 1, 4);
+  check_range("--mesh-spacing", mesh_spacing, 0.2, 2.0, " mm");
+  check_range("--texel", texel, 0.05, 1.0, " mm");
+  check_range("--png-compression", png_compression, -1, 9);
+  for (double d : distortion) {
+    if (!std::isfinite(d) || std::abs(d) > 10.0) {
+      throw ConfigError("--distortion coefficient " + std::to_string(d) + " is out of the allowed range [-10, 10]");
+    }
+  }
+}
+
+SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress) {
+  config.validate();
+  const auto t0 = std::chrono::steady_clock::now();
+  auto say = [&](const std::string& msg) {
+    if (progress) *progress << "qdslam-synth: " << msg << std::endl;
+  };
+
+  const SequenceWriter writer(config);
+  SceneOptions so;
+  so.seed = config.seed;
+  so.spacing_mm = config.mesh_spacing;
+  const Scene scene(so);
+  const TissueTexture texture(scene, config.seed, config.texel);
+  const double duration = std::max(config.frames - 1, 1) / config.fps;
+  const SweepTrajectory sweep(scene, config.seed, duration);
+  const Trajectory poses = sweep.sample(config.frames, config.fps);
+  const CameraIntrinsics k = make_intrinsics(config.width, config.height, config.hfov_deg, config.distortion);
+
+  RenderOptions ro;
+  ro.supersample = config.supersample;
+  ro.vignetting = config.vignetting;
+  ro.circular_fov = config.circular_fov;
+  ro.noise_sigma = config.noise;
+  ro.seed = config.seed;
+  ro.exposure = Renderer::auto_exposure(scene, poses);
+  Renderer renderer(scene, texture, k, ro);
+  {
+    std::ostringstream o;
+    o.precision(3);
+    o << "scene " << scene.mesh().vertices.size() << " vertices, texture " << texture.level_count()
+      << " levels, set-up " << seconds_since(t0) << " s; rendering " << config.frames << " frames "
+      << config.width << "x" << config.height << " to " << config.output;
+    say(o.str());
+  }
+
+  std::vector<std::uint32_t> views(scene.mesh().vertices.size(), 0);
+  std::vector<SE3d> exposure_poses;
+  const int report_every = std::max(1, config.frames / 20);
+  for (int i = 0; i < config.frames; ++i) {
+    const SE3d& T = poses[static_cast<std::size_t>(i)].T_w_c;
+    exposure_poses.clear();
+    if (config.motion_blur) {
+      // Sub-frames spread over the open shutter, centred on the frame time; the centre pose
+      // goes last so that depth and visibility reuse its rasterisation.
+      const double t = poses[static_cast<std::size_t>(i)].timestamp;
+      const double open = config.shutter / config.fps;
+      for (int s = 0; s < config.blur_samples; ++s) {
+        const double ts = t + open * ((s + 0.5) / config.blur_samples - 0.5);
+        if (std::abs(ts - t) > 1e-12) exposure_poses.push_back(sweep.pose_at(ts));
+      }
+    }
+    exposure_poses.push_back(T);
+    writer.write_frame(i, renderer.render(exposure_poses, static_cast<std::uint64_t>(i)));
+    if (config.depth) writer.write_depth(i, renderer.depth(T));
+    renderer.add_views(T, views);
+    if ((i + 1) % report_every == 0 || i + 1 == config.frames) {
+      std::ostringstream o;
+      o.precision(3);
+      o << "frame " << (i + 1) << "/" << config.frames << " (" << std::lround(100.0 * (i + 1) / config.frames)
+        << "%), " << seconds_since(t0) << " s";
+      say(o.str());
+    }
+  }
+
+  std::size_t seen = 0;
+  for (auto v : views) seen += v > 0 ? 1 : 0;
+  writer.write_groundtruth(poses);
+  writer.write_calibration(k);
+  writer.write_surface(make_surface(scene, texture, views));
+  writer.write_readme(k, scene, ro.exposure, texture.smooth_fraction(), seen);
+
+  SynthSummary s;
+  s.frames = config.frames;
+  s.seconds = seconds_since(t0);
+  s.seen_vertices = seen;
+  s.total_vertices = views.size();
+  std::ostringstream o;
+  o.precision(3);
+  o << "done: " << s.frames << " frames in " << s.seconds << " s; " << seen << " of " << views.size()
+    << " surface vertices seen";
+  say(o.str());
+  return s;
+}
+
+}  // namespace qdslam::synth

@@ -1,0 +1,40 @@
+// The surgeon-like exploration sweep over the synthetic cavity: a smooth, mostly lateral
+// pass over the organs with depth changes, pan/tilt and a little roll, always looking at
+// tissue from 60-150 mm and never rotating in place. Continuous in time so that motion
+// blur can sample sub-frame poses.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "core/geometry/pose.hpp"
+#include "tools/synth/scene.hpp"
+
+namespace qdslam::synth {
+
+class SweepTrajectory {
+ public:
+  // The whole sweep spans [0, duration_s]; the seed varies the small wiggles and phases.
+  SweepTrajectory(const Scene& scene, std::uint64_t seed, double duration_s);
+
+  // T_w_c at time t (seconds); defined (smoothly extrapolated) slightly outside [0, duration].
+  SE3d pose_at(double t) const;
+  // The point on the surface the optical axis is aimed at, at time t.
+  Eigen::Vector3d target_at(double t) const;
+  // Poses at t = i / fps, i = 0 .. frames-1.
+  Trajectory sample(int frames, double fps) const;
+  double duration() const { return duration_; }
+
+ private:
+  struct Wiggle {
+    double amplitude, cycles, phase;  // cycles per sweep
+  };
+  double wiggle(const std::vector<Wiggle>& w, double s) const;
+
+  const Scene* scene_;
+  double duration_;
+  double phase_[6] = {0, 0, 0, 0, 0, 0};
+  std::vector<Wiggle> wx_, wy_, wd_, wpan_, wtilt_, wroll_;
+};
+
+}  // namespace qdslam::synth
