@@ -3,9 +3,7 @@
 # Each module is its own static library (qdslam::base, qdslam::geometry, ...) so that a
 # test or tool links only what it uses; qdslam::core bundles them all.
 foreach(_m base geometry image features map tracking mapping io eval pipeline)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${_m}/CMakeLists.txt)  # TEMP-GUARD
-    add_subdirectory(${_m})
-  endif()
+  add_subdirectory(${_m})
 endforeach()
 
 add_library(qdslam_core INTERFACE)
