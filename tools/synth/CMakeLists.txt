@@ -2,11 +2,11 @@
 # used by the synth tests and can be by integration tests that need scenes with ground truth.
 add_library(qdslam_synth STATIC
   camera_model.cpp
-  shading.cpp
   rasterizer.cpp
   renderer.cpp
   scene.cpp
   sequence.cpp
+  shading.cpp
   texture.cpp
   trajectory.cpp
   writer.cpp)
@@ -14,5 +14,8 @@ target_include_directories(qdslam_synth PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(qdslam_synth
   PUBLIC qdslam::io qdslam::geometry qdslam::base opencv_core opencv_imgproc opencv_imgcodecs TBB::tbb Eigen3::Eigen
   PRIVATE qdslam::options)
+# Value-safe (unlike -ffast-math, results stay IEEE and deterministic): without errno and FP-trap
+# semantics sqrt is one instruction and the batched shading loops vectorise, ~25% of frame time.
+target_compile_options(qdslam_synth PRIVATE -fno-math-errno -fno-trapping-math)
 
 qdslam_program(qdslam-synth SOURCES main.cpp LIBS qdslam_synth CLI11::CLI11)

@@ -19,6 +19,12 @@ constexpr float kMaxCoord = 1.0e6f;  // raster coordinates beyond this are off-s
 // exactly one claims them, so the two triangles sharing it never both (or neither) cover it.
 bool owns_ties(std::int64_t dx, std::int64_t dy) { return dy > 0 || (dy == 0 && dx < 0); }
 
+// Raster coordinate -> fixed point, rounding half away from zero (std::llround is a library call).
+std::int64_t to_fixed(float v) {
+  const float f = v * static_cast<float>(kOne);
+  return static_cast<std::int64_t>(f >= 0.0f ? f + 0.5f : f - 0.5f);
+}
+
 }  // namespace
 
 Rasterizer::Rasterizer(const Scene& scene) : scene_(&scene) {
@@ -135,9 +141,9 @@ void Rasterizer::rasterize_band(int y0, int y1, const RasterCamera& cam, Visibil
       if (fmaxx < -0.5f || fminx > static_cast<float>(W) - 0.5f) continue;
       if (fminx < -kMaxCoord || fmaxx > kMaxCoord || fminy < -kMaxCoord || fmaxy > kMaxCoord) continue;
 
-      std::int64_t ax = std::llround(A->sx * kOne), ay = std::llround(A->sy * kOne);
-      std::int64_t bx = std::llround(B->sx * kOne), by = std::llround(B->sy * kOne);
-      std::int64_t cx = std::llround(C->sx * kOne), cy = std::llround(C->sy * kOne);
+      std::int64_t ax = to_fixed(A->sx), ay = to_fixed(A->sy);
+      std::int64_t bx = to_fixed(B->sx), by = to_fixed(B->sy);
+      std::int64_t cx = to_fixed(C->sx), cy = to_fixed(C->sy);
       std::int64_t area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
       // Front faces (counter-clockwise seen from outside the tissue) have negative area in
       // y-down raster coordinates; flip them to positive and drop the back faces.

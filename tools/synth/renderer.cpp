@@ -221,37 +221,39 @@ void Renderer::accumulate_radiance(const SE3d& T_w_c, std::vector<float>& accum)
       }
     return n;
   };
-  auto supersample = [&](int x, int y, float* sum) {
-    std::int32_t faces[9];
-    const int n = candidates(x, y, faces);
-    sum[0] = sum[1] = sum[2] = 0.0f;
-    for (int b = 0; b < S; ++b) {
-      for (int a = 0; a < S; ++a) {
-        float dx, dy;
-        if (!distorted_) {
-          dx = (static_cast<float>(x) + sub[a] - kx) * ifx;
-          dy = (static_cast<float>(y) + sub[b] - ky) * ify;
-        } else {
-          const std::size_t s = static_cast<std::size_t>(y * S + b) * static_cast<std::size_t>(Ws) + static_cast<std::size_t>(x * S + a);
-          dx = sample_ray_[2 * s];
-          dy = sample_ray_[2 * s + 1];
-        }
-        float rgb[3];
-        shade_ray(ctx, dx, dy, faces, n, sample_fp, rgb);
-        for (int c = 0; c < 3; ++c) sum[c] += rgb[c] * weight;
-      }
+  auto sub_ray = [&](int x, int y, int a, int b, float& dx, float& dy) {
+    if (!distorted_) {
+      dx = (static_cast<float>(x) + sub[a] - kx) * ifx;
+      dy = (static_cast<float>(y) + sub[b] - ky) * ify;
+    } else {
+      const std::size_t s = static_cast<std::size_t>(y * S + b) * static_cast<std::size_t>(Ws) + static_cast<std::size_t>(x * S + a);
+      dx = sample_ray_[2 * s];
+      dy = sample_ray_[2 * s + 1];
     }
   };
+  const int per_pixel = S * S;
 
   tbb::parallel_for(tbb::blocked_range<int>(0, H), [&](const tbb::blocked_range<int>& rows) {
-    BatchShader batch;
+    BatchShader centres, samples;
+    std::vector<std::int32_t> row_face(static_cast<std::size_t>(W));
     for (int y = rows.begin(); y != rows.end(); ++y) {
       float* out_row = &accum[static_cast<std::size_t>(y) * static_cast<std::size_t>(W) * 3];
-      batch.clear();
+      centres.clear();
+      samples.clear();
+      // All S x S samples of pixel x go to the sample batch, on the pixel's own face first.
+      auto supersample = [&](int x, std::int32_t face) {
+        for (int b = 0; b < S; ++b)
+          for (int a = 0; a < S; ++a) {
+            float dx, dy;
+            sub_ray(x, y, a, b, dx, dy);
+            samples.add(dx, dy, face, x * per_pixel + b * S + a);
+          }
+      };
       for (int x = 0; x < W; ++x) {
         const auto [rx, ry] = raster_cell(x, y);
         const std::size_t rc = static_cast<std::size_t>(ry) * static_cast<std::size_t>(RW) + static_cast<std::size_t>(rx);
         const float iz0 = vis_.inv_z[rc];
+        row_face[static_cast<std::size_t>(x)] = vis_.face[rc];
         // Adaptive anti-aliasing: pixels on a silhouette (a depth jump to a 4-neighbour) are
         // supersampled; the others get one ray through the centre with the pixel-sized mip.
         bool edge = false;
@@ -265,30 +267,41 @@ void Renderer::accumulate_radiance(const SE3d& T_w_c, std::vector<float>& accum)
           }
         }
         if (edge) {
-          float sum[3];
-          supersample(x, y, sum);
-          for (int c = 0; c < 3; ++c) out_row[3 * x + c] += sum[c];
+          supersample(x, vis_.face[rc]);
         } else if (vis_.face[rc] >= 0) {
           float dx, dy;
           centre_ray(x, y, dx, dy);
-          batch.add(dx, dy, vis_.face[rc], x);
+          centres.add(dx, dy, vis_.face[rc], x);
         }
       }
-      batch.shade(ctx, pixel_fp);
-      for (std::size_t k = 0; k < batch.size(); ++k) {
-        const int x = batch.tag(k);
-        float rgb[3] = {batch.rgb(k)[0], batch.rgb(k)[1], batch.rgb(k)[2]};
-        float spec = batch.specular(k);
-        if (batch.missed(k)) {
-          std::int32_t faces[9];
-          const int n = candidates(x, y, faces);
+      std::int32_t faces[9];
+      centres.shade(ctx, pixel_fp);
+      for (std::size_t k = 0; k < centres.size(); ++k) {
+        const int x = centres.tag(k);
+        float rgb[3] = {centres.rgb(k)[0], centres.rgb(k)[1], centres.rgb(k)[2]};
+        float spec = centres.specular(k);
+        if (centres.missed(k)) {
           float dx, dy;
           centre_ray(x, y, dx, dy);
-          spec = shade_ray(ctx, dx, dy, faces, n, pixel_fp, rgb);
+          spec = shade_ray(ctx, dx, dy, faces, candidates(x, y, faces), pixel_fp, rgb);
         }
         // A highlight's sparkle needs the finer samples.
-        if (S > 1 && spec > kSpecSupersample) supersample(x, y, rgb);
+        if (S > 1 && spec > kSpecSupersample) {
+          supersample(x, row_face[static_cast<std::size_t>(x)]);
+          continue;
+        }
         for (int c = 0; c < 3; ++c) out_row[3 * x + c] += rgb[c];
+      }
+      samples.shade(ctx, sample_fp);
+      for (std::size_t k = 0; k < samples.size(); ++k) {
+        const int tag = samples.tag(k), x = tag / per_pixel, a = tag % S, b = (tag % per_pixel) / S;
+        float rgb[3] = {samples.rgb(k)[0], samples.rgb(k)[1], samples.rgb(k)[2]};
+        if (samples.missed(k)) {
+          float dx, dy;
+          sub_ray(x, y, a, b, dx, dy);
+          shade_ray(ctx, dx, dy, faces, candidates(x, y, faces), sample_fp, rgb);
+        }
+        for (int c = 0; c < 3; ++c) out_row[3 * x + c] += rgb[c] * weight;
       }
     }
   });

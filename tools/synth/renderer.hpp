@@ -23,7 +23,8 @@
 namespace qdslam::synth {
 
 struct RenderOptions {
-  int supersample = 2;        // samples per pixel along each axis (1..4)
+  int supersample = 2;        // samples per pixel along each axis (1..4), used adaptively on
+                              // silhouettes and highlights; elsewhere one ray and the pixel-sized mip
   bool vignetting = true;     // radial fall-off of lens and light cone
   bool circular_fov = false;  // black outside the scope's circular field stop
   double noise_sigma = 1.5;   // Gaussian sensor noise, 8-bit grey levels

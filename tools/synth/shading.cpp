@@ -17,9 +17,12 @@ constexpr float kSpecSharp = 2.4f;
 constexpr float kSpecBroad = 0.10f;
 constexpr float kAmbient = 0.02f;
 constexpr int kChunk = 64;
+// Barycentric slack within which a ray counts as inside its triangle: the rasteriser's fixed
+// point and the float intersection disagree by about this much on shared edges, and
+// extrapolating the triangle's plane that far is exact to well under a micrometre.
+constexpr float kMissTolerance = 1e-3f;
 
-// Value-returning min/max/clamp that compile to branch-free min/max instructions, so that the
-// batched loops vectorise (std::clamp works on references and blocks that).
+// Value-returning max (a branch-free max instruction, so the batched loops vectorise) and clamp.
 inline float max_f(float a, float b) { return a > b ? a : b; }
 inline float min_f(float a, float b) { return a < b ? a : b; }
 inline float clamp_f(float v, float lo, float hi) { return min_f(max_f(v, lo), hi); }
@@ -58,9 +61,8 @@ inline Tri load_tri(const ShadingContext& c, std::int32_t face) {
 // depth t (d has unit z) and how far outside the triangle the ray passes (0 inside).
 inline void intersect(const Tri& T, float dx, float dy, float& u, float& v, float& t, float& miss) {
   const float px = dy * T.e2z - T.e2y, py = T.e2x - dx * T.e2z, pz = dx * T.e2y - dy * T.e2x;
-  float det = T.e1x * px + T.e1y * py + T.e1z * pz;
-  det = std::fabs(det) < 1e-12f ? 1e-12f : det;
-  const float inv = 1.0f / det;
+  // A degenerate configuration (det = 0) yields NaNs, which every caller treats as a miss.
+  const float inv = 1.0f / (T.e1x * px + T.e1y * py + T.e1z * pz);
   const float sx = -T.ax, sy = -T.ay, sz = -T.az;
   u = (sx * px + sy * py + sz * pz) * inv;
   const float qx = sy * T.e1z - sz * T.e1y, qy = sz * T.e1x - sx * T.e1z, qz = sx * T.e1y - sy * T.e1x;
@@ -79,8 +81,6 @@ struct SurfacePoint {
 
 inline SurfacePoint surface(const ShadingContext& c, const Tri& T, float u, float v, float t, float dx, float dy,
                             float footprint) {
-  u = clamp_f(u, 0.0f, 1.0f);
-  v = clamp_f(v, 0.0f, 1.0f - u);
   SurfacePoint s;
   s.x = T.wx + u * T.w1x + v * T.w2x;
   s.y = T.wy + u * T.w1y + v * T.w2y;
@@ -95,12 +95,13 @@ inline SurfacePoint surface(const ShadingContext& c, const Tri& T, float u, floa
   s.lx = -(R(0, 0) * dx + R(0, 1) * dy + R(0, 2)) * inv_dlen;
   s.ly = -(R(1, 0) * dx + R(1, 1) * dy + R(1, 2)) * inv_dlen;
   s.lz = -(R(2, 0) * dx + R(2, 1) * dy + R(2, 2)) * inv_dlen;
-  s.cos0 = max_f(s.nx * s.lx + s.ny * s.ly + s.nz * s.lz, 0.0f);
+  const float cos_raw = s.nx * s.lx + s.ny * s.ly + s.nz * s.lz;
+  s.cos0 = max_f(cos_raw, 0.0f);
   const float dist = t * d2 * inv_dlen;
   // Mip level from the ray's footprint, widened by foreshortening and narrowed by the (x, y)
   // parametrisation's stretch on steep walls.
   s.level = fast_log2(dist * footprint) +
-            0.5f * (fast_log2(max_f(s.nz, 0.05f)) - fast_log2(max_f(s.cos0, 0.1f))) + c.inv_texel_log2;
+            0.5f * (fast_log2(max_f(s.nz, 0.05f)) - fast_log2(max_f(cos_raw, 0.1f))) + c.inv_texel_log2;
   s.gain = c.exposure / (dist * dist);
   return s;
 }
@@ -140,10 +141,14 @@ float shade_ray(const ShadingContext& ctx, float dx, float dy, const std::int32_
       bv = v;
       bt = t;
       found = true;
-      if (miss == 0.0f) break;
+      if (miss <= kMissTolerance) break;
     }
   }
   if (!found) return 0.0f;
+  if (best_miss > kMissTolerance) {  // stay on the nearest candidate
+    bu = clamp_f(bu, 0.0f, 1.0f);
+    bv = clamp_f(bv, 0.0f, 1.0f - bu);
+  }
   const SurfacePoint s = surface(ctx, best, bu, bv, bt, dx, dy, footprint);
   TextureSample tex;
   ctx.texture->lookup(s.x, s.y, s.level, tex);
@@ -186,7 +191,10 @@ void BatchShader::shade(const ShadingContext& ctx, float footprint) {
     const float* dx = &dx_[base];
     const float* dy = &dy_[base];
     for (int k = 0; k < m; ++k) {
-      const Tri T = load_tri(ctx, face_[base + static_cast<std::size_t>(k)]);
+      // No face (a supersample of a silhouette pixel over the background): an all-zero
+      // triangle, whose NaN barycentrics mark the ray as missed.
+      const std::int32_t f = face_[base + static_cast<std::size_t>(k)];
+      const Tri T = f >= 0 ? load_tri(ctx, f) : Tri{};
       A.ax[k] = T.ax;
       A.ay[k] = T.ay;
       A.az[k] = T.az;
@@ -254,7 +262,7 @@ void BatchShader::shade(const ShadingContext& ctx, float footprint) {
       rgb_[3 * i] = r[0][k];
       rgb_[3 * i + 1] = r[1][k];
       rgb_[3 * i + 2] = r[2][k];
-      missed_[i] = (miss[k] > 0.0f || !(depth[k] > 0.0f)) ? 1 : 0;
+      missed_[i] = (!(miss[k] <= kMissTolerance) || !(depth[k] > 0.0f)) ? 1 : 0;
     }
   }
 }

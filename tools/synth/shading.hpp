@@ -33,8 +33,8 @@ struct ShadingContext {
 float shade_ray(const ShadingContext& ctx, float dx, float dy, const std::int32_t* faces, int n_faces,
                 float footprint, float* rgb);
 
-// Rays each shaded on one given face. Rays that miss their face (a pixel centre exactly on a
-// triangle edge, or a distorted ray next to its raster cell) are reported so the caller can
+// Rays each shaded on one given face (or -1). Rays that miss their face (a sample across a
+// silhouette, a distorted ray next to its raster cell, no face) are reported so the caller can
 // re-shade them with more candidates.
 class BatchShader {
  public:

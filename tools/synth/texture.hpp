@@ -40,12 +40,17 @@ class TissueTexture {
 
   // Bilinear lookup on mip level round(level) (level 0 = finest, clamped to what exists).
   [[gnu::always_inline]] void lookup(float x, float y, float level, TextureSample& out) const {
-    int l = static_cast<int>(level + 0.5f);
-    l = l < 0 ? 0 : (l >= static_cast<int>(levels_.size()) ? static_cast<int>(levels_.size()) - 1 : l);
-    const Level& L = levels_[static_cast<std::size_t>(l)];
+    // Clamps written so that NaN (a ray that missed, shaded only to be discarded) lands on 0.
+    const float top = static_cast<float>(levels_.size() - 1);
+    float lf = level + 0.5f;
+    lf = lf > 0.0f ? lf : 0.0f;
+    lf = lf < top ? lf : top;
+    const Level& L = levels_[static_cast<std::size_t>(lf)];
     float u = (x - x0_) * L.inv_texel, v = (y - y0_) * L.inv_texel;
-    u = u < 0.0f ? 0.0f : (u > static_cast<float>(L.nx - 1) ? static_cast<float>(L.nx - 1) : u);
-    v = v < 0.0f ? 0.0f : (v > static_cast<float>(L.ny - 1) ? static_cast<float>(L.ny - 1) : v);
+    u = u > 0.0f ? u : 0.0f;
+    v = v > 0.0f ? v : 0.0f;
+    u = u < static_cast<float>(L.nx - 1) ? u : static_cast<float>(L.nx - 1);
+    v = v < static_cast<float>(L.ny - 1) ? v : static_cast<float>(L.ny - 1);
     int i = static_cast<int>(u), j = static_cast<int>(v);
     if (i > L.nx - 2) i = L.nx - 2;
     if (j > L.ny - 2) j = L.ny - 2;

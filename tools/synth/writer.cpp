@@ -105,9 +105,14 @@ void SequenceWriter::write_readme(const CameraIntrinsics& k, const Scene& scene,
     << "Seed: " << c.seed << " (the same seed and options reproduce every file byte for byte)\n"
     << "Frames: " << c.frames << " at " << c.fps << " fps, image " << c.width << "x" << c.height << "\n"
     << "Options: noise sigma " << c.noise << " grey levels, supersampling " << c.supersample << "x" << c.supersample
-    << ", motion blur " << (c.motion_blur ? "on (" + std::to_string(c.blur_samples) + " sub-frames, shutter " +
-                                                std::to_string(c.shutter) + " of the frame interval)"
-                                          : std::string("off"))
+    << " (adaptive: on silhouettes and highlights; elsewhere one ray per pixel with mip-mapped texture), motion blur ";
+  if (c.motion_blur) {
+    o << "on (" << c.blur_samples << " sub-frames over " << c.shutter
+      << " of the frame interval, centred on the frame time, which is the pose in groundtruth.tum)";
+  } else {
+    o << "off";
+  }
+  o
     << ", vignetting " << (c.vignetting ? "on" : "off") << ", circular field of view "
     << (c.circular_fov ? "on" : "off") << ", horizontal FOV " << c.hfov_deg << " deg\n\n";
 
