@@ -15,6 +15,34 @@ features:
   fast_threshold: 20  # initial FAST threshold — allowed [1, 255]
   fast_min_threshold: 7  # FAST threshold for low-contrast cells — allowed [1, 255]
   grid_cell_px: 32  # cell size used to spread keypoints (px) — allowed [8, 256]
+tracking:
+  init_min_matches: 100  # matches needed to attempt two-view initialisation — allowed [8, 5000]
+  init_min_parallax_deg: 1  # median parallax required to accept an initial map (deg) — allowed [0, 30]
+  init_min_points: 60  # triangulated points required to accept an initial map — allowed [8, 5000]
+  init_max_reference_age: 30  # frames before the initialisation reference is replaced — allowed [1, 10000]
+  init_search_radius_px: 100  # initialisation matching window (px) — allowed [5, 1000]
+  search_radius_px: 15  # projection-guided search radius (px at level 0) — allowed [1, 200]
+  min_tracked: 30  # inliers below which tracking is LOST — allowed [6, 1000]
+  local_keyframes: 20  # covisible keyframes forming the local map — allowed [1, 200]
+  keyframe_max_gap: 20  # insert a keyframe at least every N frames — allowed [1, 1000]
+  keyframe_min_gap: 0  # frames between keyframes at least — allowed [0, 1000]
+  keyframe_tracked_ratio: 0.9  # insert a keyframe when tracked landmarks fall below this fraction of the reference keyframe's — allowed [0.1, 1]
+  keyframe_min_tracked: 15  # tracked landmarks a new keyframe needs — allowed [6, 1000]
+  reloc_candidates: 5  # keyframes tried by relocalisation per frame — allowed [1, 100]
+  reloc_min_inliers: 30  # PnP inliers needed to relocalise — allowed [6, 1000]
+  ransac_seed: 42  # seed of every RANSAC in tracking (determinism) — allowed any
+  localization_only: false  # track a loaded map without adding keyframes — allowed true/false
+mapping:
+  triangulation_neighbours: 15  # covisible keyframes used to triangulate new landmarks — allowed [1, 100]
+  fusion_neighbours: 15  # keyframes whose landmarks are fused with a new keyframe's — allowed [1, 100]
+  min_baseline_ratio: 0.01  # minimum baseline / median depth of a triangulation pair — allowed [0, 1]
+  min_parallax_deg: 1  # minimum parallax of a new landmark (deg) — allowed [0, 45]
+  max_descriptor_distance: 50  # Hamming distance for new landmark matches — allowed [1, 256]
+  triangulation_ratio: 0.6  # best / second-best Hamming distance of a new landmark match — allowed [0.1, 1]
+  ba_iterations: 10  # local bundle adjustment iterations (0 = off) — allowed [0, 200]
+  culling_min_found_ratio: 0.25  # found / visible ratio below which recent landmarks go — allowed [0, 1]
+  redundant_keyframe_ratio: 0.9  # fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull) — allowed [0.5, 1]
+  queue_capacity: 4  # keyframe requests queued for local mapping — allowed [1, 64]
 densify:
   enabled: true  # densify keyframe pairs — allowed true/false
   alpha_min: 0.05  # alpha_0: minimum baseline / median depth of a pair — allowed [0, 10]

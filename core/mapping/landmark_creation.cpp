@@ -45,17 +45,22 @@ std::vector<LandmarkId> triangulate_pair(Map& map, KeyframeId a_id, KeyframeId b
     const Eigen::Vector3d line = E * fa.normalized[i].homogeneous();
     const double line_norm = std::hypot(line.x(), line.y());
     if (line_norm <= 0) continue;
-    int best = config.max_descriptor_distance + 1, best_j = -1;
+    int best = std::numeric_limits<int>::max(), second = best, best_j = -1;
     for (int j : free_b) {
       const double d_px = f * std::abs(line.dot(fb.normalized[static_cast<size_t>(j)].homogeneous())) / line_norm;
       if (d_px * d_px > 3.84 * fb.sigma2(static_cast<size_t>(j))) continue;
       const int d = orb_distance(fa.descriptors, static_cast<int>(i), fb.descriptors, j);
       if (d < best) {
+        second = best;
         best = d;
         best_j = j;
+      } else if (d < second) {
+        second = d;
       }
     }
-    if (best_j < 0) continue;
+    // The whole epipolar line is searched, so a distinctive best match is what makes it trustworthy.
+    if (best_j < 0 || best > config.max_descriptor_distance) continue;
+    if (second != std::numeric_limits<int>::max() && best > config.triangulation_ratio * second) continue;
     if (best < best_for_b[static_cast<size_t>(best_j)]) {
       best_for_b[static_cast<size_t>(best_j)] = best;
       owner_b[static_cast<size_t>(best_j)] = static_cast<int>(i);

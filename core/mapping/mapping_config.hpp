@@ -11,6 +11,7 @@ struct MappingConfig {
   double min_baseline_ratio = 0.01;      // baseline / median depth below which a pair is not triangulated
   double min_parallax_deg = 1.0;         // of a new landmark's two rays
   int max_descriptor_distance = 50;      // Hamming, new landmark matching
+  double triangulation_ratio = 0.6;      // best / second-best distance along the epipolar line
   int ba_iterations = 10;                // local bundle adjustment
   double culling_min_found_ratio = 0.25; // recent landmarks found less often than this are dropped
   double redundant_keyframe_ratio = 0.9; // a keyframe whose landmarks are this often seen elsewhere is culled
@@ -27,6 +28,8 @@ struct MappingConfig {
     v("min_parallax_deg", min_parallax_deg, "minimum parallax of a new landmark (deg)", in_range(0.0, 45.0));
     v("max_descriptor_distance", max_descriptor_distance, "Hamming distance for new landmark matches",
       in_range(1, 256));
+    v("triangulation_ratio", triangulation_ratio, "best / second-best Hamming distance of a new landmark match",
+      in_range(0.1, 1.0));
     v("ba_iterations", ba_iterations, "local bundle adjustment iterations (0 = off)", in_range(0, 200));
     v("culling_min_found_ratio", culling_min_found_ratio, "found / visible ratio below which recent landmarks go",
       in_range(0.0, 1.0));

@@ -2,6 +2,7 @@
 #include "core/tracking/pose_optimizer.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/SVD>
 #include <cmath>
 
 namespace qdslam {
@@ -186,6 +187,20 @@ SE3d run_lm(const Problem& p, SE3d T, int iterations) {
 
 }  // namespace
 
+SE3d orthonormalized(const SE3d& T) {
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(T.linear(), Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d R = svd.matrixU() * svd.matrixV().transpose();
+  if (R.determinant() < 0) {
+    Eigen::Matrix3d U = svd.matrixU();
+    U.col(2) = -U.col(2);
+    R = U * svd.matrixV().transpose();
+  }
+  SE3d out = SE3d::Identity();
+  out.linear() = R;
+  out.translation() = T.translation();
+  return out;
+}
+
 PoseOptimizationResult optimize_pose(const SE3d& T_c_w_initial, const std::vector<PoseObservation>& obs, double fx,
                                      double fy, const PoseOptimizerOptions& options) {
   PoseOptimizationResult res;
@@ -221,13 +236,14 @@ PoseOptimizationResult optimize_pose(const SE3d& T_c_w_initial, const std::vecto
 
   // The first round starts from every usable point in front of the camera: the initial pose may be
   // rough, so a large residual is not yet evidence of an outlier.
+  const SE3d T_start = orthonormalized(T_c_w_initial);
   int n_active = 0;
   for (std::size_t i = 0; i < obs.size(); ++i) {
-    active[i] = valid[i] && (T_c_w_initial * obs[i].p_w).z() > kMinDepth;
+    active[i] = valid[i] && (T_start * obs[i].p_w).z() > kMinDepth;
     n_active += active[i];
   }
 
-  SE3d T = T_c_w_initial;
+  SE3d T = T_start;
   const int rounds = std::max(1, options.rounds);
   for (int round = 0; round < rounds; ++round) {
     if (n_active < 3) break;
@@ -239,6 +255,7 @@ PoseOptimizationResult optimize_pose(const SE3d& T_c_w_initial, const std::vecto
     n_active = classify(T, active);
   }
 
+  T = orthonormalized(T);
   res.T_c_w = T;
   res.inliers = classify(T, res.inlier);
   double sum2 = 0;

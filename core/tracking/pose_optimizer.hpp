@@ -41,6 +41,12 @@ struct PoseOptimizationResult {
 PoseOptimizationResult optimize_pose(const SE3d& T_c_w_initial, const std::vector<PoseObservation>& obs, double fx,
                                      double fy, const PoseOptimizerOptions& options = {});
 
+// The nearest rigid transform: the rotation block projected onto SO(3) (SVD), translation kept.
+// Tracking composes poses every frame (velocity x last pose, and the velocity itself from a pose and
+// an inverse that assumes an orthonormal rotation); without this, rounding errors in the rotation
+// block grow by a factor of about 2-3 per frame and wreck tracking after some 40 frames.
+SE3d orthonormalized(const SE3d& T);
+
 namespace detail {
 
 using Vector6d = Eigen::Matrix<double, 6, 1>;

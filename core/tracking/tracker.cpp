@@ -147,7 +147,7 @@ TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, d
   const TrackingState next = state_ == TrackingState::kLost ? TrackingState::kRelocalized : TrackingState::kOk;
   set_state(out, next, next == TrackingState::kRelocalized ? why : "tracking " + std::to_string(out.tracked) + " landmarks");
   lost_frames_ = 0;
-  if (last_) velocity_ = T_c_w * last_->T_c_w.inverse();
+  if (last_) velocity_ = orthonormalized(T_c_w * last_->T_c_w.inverse());
   out.T_w_c = T_c_w.inverse();
 
   for (size_t k = 0; k < matches.size(); ++k)
@@ -177,7 +177,8 @@ TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, d
 
 void Tracker::reanchor_last_frame() {
   if (!last_ || !map_) return;
-  if (const auto* ref = map_->keyframe(last_->reference)) last_->T_c_w = last_->T_c_ref * ref->T_w_c.inverse();
+  if (const auto* ref = map_->keyframe(last_->reference))
+    last_->T_c_w = orthonormalized(last_->T_c_ref * ref->T_w_c.inverse());
 }
 
 void Tracker::try_initialize(const FrameDataPtr& frame, TrackingOutput& out) {
@@ -326,7 +327,7 @@ int Tracker::optimize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& 
 
 bool Tracker::track_with_motion(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches) {
   if (!velocity_ || !last_) return false;
-  T_c_w = *velocity_ * last_->T_c_w;
+  T_c_w = orthonormalized(*velocity_ * last_->T_c_w);
   std::vector<SearchCandidate> cands;
   const FrameData& lf = *last_->frame;
   for (size_t k = 0; k < last_->matches.size(); ++k) {
@@ -338,11 +339,27 @@ bool Tracker::track_with_motion(const FrameData& f, SE3d& T_c_w, std::vector<Lan
   o.view_checks = false;
   o.max_distance = 100;
   o.ratio = 0.9;
-  int n = search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches);
+  // Frame-to-frame matches keep the rotation between the two images: a match whose keypoint angle
+  // change disagrees with the dominant one is a wrong match that happens to lie near the prediction,
+  // and such matches pull the pose towards the prediction (velocity errors would then feed back).
+  std::unordered_map<LandmarkId, int> last_kp;
+  for (size_t k = 0; k < last_->matches.size(); ++k)
+    if (last_->matches[k] != kNoId) last_kp.emplace(last_->matches[k], static_cast<int>(k));
+  auto search = [&] {
+    search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches);
+    std::vector<FeatureMatch> fm;
+    for (size_t k = 0; k < matches.size(); ++k)
+      if (matches[k] != kNoId) fm.push_back({last_kp.at(matches[k]), static_cast<int>(k), 0});
+    filter_by_orientation(fm, lf.keypoints, f.keypoints);
+    std::fill(matches.begin(), matches.end(), kNoId);
+    for (const auto& m : fm) matches[static_cast<size_t>(m.train)] = last_->matches[static_cast<size_t>(m.query)];
+    return static_cast<int>(fm.size());
+  };
+  int n = search();
   if (n < kMinMotionMatches) {
     std::fill(matches.begin(), matches.end(), kNoId);
     o.radius_px *= 2.0;
-    n = search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches);
+    n = search();
   }
   if (n < kMinMotionMatches) return false;
   return optimize(f, T_c_w, matches) >= 10;

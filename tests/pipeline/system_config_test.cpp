@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
 
 #include "core/pipeline/system_config.hpp"
 
@@ -70,6 +71,12 @@ namespace {
 TEST(SystemConfig, ShippedDefaultFileEqualsBuiltInDefaults) {
   const std::string path = std::string(QDSLAM_SOURCE_DIR) + "/config/default.yaml";
   EXPECT_EQ(print_system_config(load_system_config(path)), print_system_config(SystemConfig{}))
+      << "regenerate with: qdslam-config > config/default.yaml";
+  // Every key is listed (not just left to its default): the file is the documentation.
+  std::ifstream in(path);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string printed = print_system_config(SystemConfig{});
+  EXPECT_EQ(text.substr(text.find('\n')), printed.substr(printed.find('\n')))
       << "regenerate with: qdslam-config > config/default.yaml";
 }
 
