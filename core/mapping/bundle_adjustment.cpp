@@ -12,41 +12,24 @@
 #include <set>
 
 #include "core/base/log.hpp"
+#include "core/geometry/so3.hpp"
 
 namespace qdslam {
 namespace detail {
 
 namespace {
-Eigen::Matrix3d hat(const Eigen::Vector3d& w) {
-  Eigen::Matrix3d m;
-  m << 0, -w.z(), w.y(), w.z(), 0, -w.x(), -w.y(), w.x(), 0;
-  return m;
-}
-// Below this angle the closed forms lose digits to cancellation; the Taylor series do not.
-constexpr double kSmallAngle = 1e-4;
-
-Eigen::Matrix3d rotation(const Eigen::Vector3d& w) {
-  const double t2 = w.squaredNorm(), t = std::sqrt(t2);
-  const double a = t < kSmallAngle ? 1.0 - t2 / 6.0 : std::sin(t) / t;
-  const double b = t < kSmallAngle ? 0.5 - t2 / 24.0 : (1.0 - std::cos(t)) / t2;
-  const Eigen::Matrix3d W = hat(w);
-  return Eigen::Matrix3d::Identity() + a * W + b * (W * W);
-}
-
 // Right Jacobian of SO(3): R(w + d) ~ R(w) exp(Jr(w) d).
 Eigen::Matrix3d right_jacobian(const Eigen::Vector3d& w) {
-  const double t2 = w.squaredNorm(), t = std::sqrt(t2);
-  const double b = t < kSmallAngle ? 0.5 - t2 / 24.0 : (1.0 - std::cos(t)) / t2;
-  const double c = t < kSmallAngle ? 1.0 / 6.0 - t2 / 120.0 : (t - std::sin(t)) / (t2 * t);
-  const Eigen::Matrix3d W = hat(w);
-  return Eigen::Matrix3d::Identity() - b * W + c * (W * W);
+  const So3Coefficients k = so3_coefficients(w);
+  const Eigen::Matrix3d W = skew(w);
+  return Eigen::Matrix3d::Identity() - k.b * W + k.c * (W * W);
 }
 }  // namespace
 
 bool ba_residual(const double* pose, const double* point, double xn_x, double xn_y, double fx, double fy,
                  double sigma, double* residual, double* J_pose, double* J_point) {
   const Eigen::Map<const Eigen::Vector3d> w(pose), t(pose + 3), p_w(point);
-  const Eigen::Matrix3d R = rotation(w);
+  const Eigen::Matrix3d R = so3_exp(w);
   const Eigen::Vector3d pc = R * p_w + t;
   if (!(pc.z() > 0)) return false;
   const double iz = 1.0 / pc.z();
@@ -65,7 +48,7 @@ bool ba_residual(const double* pose, const double* point, double xn_x, double xn
   }
   if (J_pose) {
     Eigen::Map<Eigen::Matrix<double, 2, 6, Eigen::RowMajor>> J(J_pose);
-    J.leftCols<3>() = -Jp * hat(p_w) * right_jacobian(w);
+    J.leftCols<3>() = -Jp * skew(p_w) * right_jacobian(w);
     J.rightCols<3>() = Jpi;
   }
   return true;
@@ -148,7 +131,7 @@ std::array<double, 6> to_params(const SE3d& T_c_w) {
 
 SE3d from_params(const std::array<double, 6>& p) {
   SE3d T = SE3d::Identity();
-  T.linear() = detail::rotation(Eigen::Vector3d(p[0], p[1], p[2]));
+  T.linear() = so3_exp(Eigen::Vector3d(p[0], p[1], p[2]));
   T.translation() = Eigen::Vector3d(p[3], p[4], p[5]);
   return T;
 }

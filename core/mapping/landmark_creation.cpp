@@ -6,19 +6,10 @@
 #include <numbers>
 
 #include "core/features/matching.hpp"
+#include "core/geometry/so3.hpp"
 #include "core/geometry/triangulation.hpp"
 
 namespace qdslam {
-namespace {
-
-Eigen::Matrix3d skew(const Eigen::Vector3d& v) {
-  Eigen::Matrix3d m;
-  m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
-  return m;
-}
-
-}  // namespace
-
 std::vector<LandmarkId> triangulate_pair(Map& map, KeyframeId a_id, KeyframeId b_id, const PinholeCamera& camera,
                                          const MappingConfig& config) {
   std::vector<LandmarkId> created;

@@ -1,6 +1,8 @@
 // Pose-only Levenberg-Marquardt on SE(3) (see pose_optimizer.hpp).
 #include "core/tracking/pose_optimizer.hpp"
 
+#include "core/geometry/so3.hpp"
+
 #include <Eigen/Cholesky>
 #include <Eigen/SVD>
 #include <cmath>
@@ -8,53 +10,17 @@
 namespace qdslam {
 namespace detail {
 
-namespace {
-Eigen::Matrix3d hat(const Eigen::Vector3d& w) {
-  Eigen::Matrix3d m;
-  m << 0, -w.z(), w.y(), w.z(), 0, -w.x(), -w.y(), w.x(), 0;
-  return m;
-}
-
-// Below this angle the closed forms lose digits to cancellation; their Taylor series are exact to
-// double precision there.
-constexpr double kSmallAngle = 1e-4;
-}  // namespace
-
-Eigen::Matrix3d so3_exp(const Eigen::Vector3d& w) {
-  const double t2 = w.squaredNorm();
-  const double t = std::sqrt(t2);
-  double a = 0, b = 0;  // R = I + a W + b W^2
-  if (t < kSmallAngle) {
-    a = 1.0 - t2 / 6.0;
-    b = 0.5 - t2 / 24.0;
-  } else {
-    a = std::sin(t) / t;
-    b = (1.0 - std::cos(t)) / t2;
-  }
-  const Eigen::Matrix3d W = hat(w);
-  return Eigen::Matrix3d::Identity() + a * W + b * (W * W);
-}
+Eigen::Matrix3d so3_exp(const Eigen::Vector3d& w) { return qdslam::so3_exp(w); }
 
 SE3d se3_exp(const Vector6d& xi) {
   const Eigen::Vector3d v = xi.head<3>();
   const Eigen::Vector3d w = xi.tail<3>();
-  const double t2 = w.squaredNorm();
-  const double t = std::sqrt(t2);
-  double a = 0, b = 0, c = 0;  // R = I + a W + b W^2, V = I + b W + c W^2
-  if (t < kSmallAngle) {
-    a = 1.0 - t2 / 6.0;
-    b = 0.5 - t2 / 24.0;
-    c = 1.0 / 6.0 - t2 / 120.0;
-  } else {
-    a = std::sin(t) / t;
-    b = (1.0 - std::cos(t)) / t2;
-    c = (t - std::sin(t)) / (t2 * t);
-  }
-  const Eigen::Matrix3d W = hat(w);
+  const So3Coefficients k = so3_coefficients(w);  // R = I + a W + b W^2, V = I + b W + c W^2
+  const Eigen::Matrix3d W = skew(w);
   const Eigen::Matrix3d W2 = W * W;
   SE3d T = SE3d::Identity();
-  T.linear() = Eigen::Matrix3d::Identity() + a * W + b * W2;
-  T.translation() = (Eigen::Matrix3d::Identity() + b * W + c * W2) * v;
+  T.linear() = Eigen::Matrix3d::Identity() + k.a * W + k.b * W2;
+  T.translation() = (Eigen::Matrix3d::Identity() + k.b * W + k.c * W2) * v;
   return T;
 }
 
@@ -65,7 +31,7 @@ Eigen::Vector2d pose_residual(const Eigen::Vector3d& p_c, const Eigen::Vector2d&
 }
 
 Eigen::Matrix<double, 2, 6> pose_jacobian(const Eigen::Vector3d& p_c, double fx, double fy, double sigma) {
-  // d p_c / d xi = [I, -hat(p_c)] under the left perturbation; chained with the projection.
+  // d p_c / d xi = [I, -skew(p_c)] under the left perturbation; chained with the projection.
   const double iz = 1.0 / p_c.z();
   const double x = p_c.x() * iz, y = p_c.y() * iz;
   const double ax = fx / sigma, ay = fy / sigma;
