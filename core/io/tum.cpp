@@ -29,22 +29,30 @@ void parse_numbers(const std::string& path, std::size_t line, const std::vector<
   }
 }
 
-}  // namespace
-
-Trajectory read_tum(const std::string& path) {
+// Calls row(line_number, values) for every non-comment line, which must hold exactly N numbers.
+template <std::size_t N, class F>
+void for_each_row(const std::string& path, const char* layout, F&& row) {
   const std::string text = io_detail::read_file(path);
   io_detail::LineReader lines(text);
   std::string_view line;
   std::vector<std::string_view> tok;
-  Trajectory out;
   while (lines.next(line)) {
     io_detail::split_ws(line, tok);
     if (is_comment(tok)) continue;
     const std::size_t ln = lines.line_number();
-    if (tok.size() != 8)
-      fail_line(path, ln, "expected 8 fields 'timestamp tx ty tz qx qy qz qw', found " + std::to_string(tok.size()));
-    double v[8];
+    if (tok.size() != N)
+      fail_line(path, ln, "expected " + std::to_string(N) + " " + layout + ", found " + std::to_string(tok.size()));
+    double v[N];
     parse_numbers(path, ln, tok, v);
+    row(ln, v);
+  }
+}
+
+}  // namespace
+
+Trajectory read_tum(const std::string& path) {
+  Trajectory out;
+  for_each_row<8>(path, "fields 'timestamp tx ty tz qx qy qz qw'", [&](std::size_t ln, const double* v) {
     Eigen::Quaterniond q(v[7], v[4], v[5], v[6]);
     const double norm = q.norm();
     if (norm < 1e-12) fail_line(path, ln, "the quaternion has zero norm");
@@ -54,7 +62,7 @@ Trajectory read_tum(const std::string& path) {
     p.T_w_c.linear() = q.toRotationMatrix();
     p.T_w_c.translation() = Eigen::Vector3d(v[1], v[2], v[3]);
     out.push_back(p);
-  }
+  });
   return out;
 }
 
@@ -74,19 +82,8 @@ void write_tum(const std::string& path, const Trajectory& trajectory) {
 }
 
 Trajectory read_kitti_poses(const std::string& path, const std::vector<double>& times) {
-  const std::string text = io_detail::read_file(path);
-  io_detail::LineReader lines(text);
-  std::string_view line;
-  std::vector<std::string_view> tok;
   Trajectory out;
-  while (lines.next(line)) {
-    io_detail::split_ws(line, tok);
-    if (is_comment(tok)) continue;
-    const std::size_t ln = lines.line_number();
-    if (tok.size() != 12)
-      fail_line(path, ln, "expected 12 numbers (row-major 3x4 [R|t]), found " + std::to_string(tok.size()));
-    double v[12];
-    parse_numbers(path, ln, tok, v);
+  for_each_row<12>(path, "numbers (row-major 3x4 [R|t])", [&](std::size_t ln, const double* v) {
     Eigen::Matrix3d R;
     R << v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10];
     // The files carry 6-7 digits; project onto the nearest rotation so downstream code can
@@ -103,7 +100,7 @@ Trajectory read_kitti_poses(const std::string& path, const std::vector<double>& 
     p.T_w_c.translation() = Eigen::Vector3d(v[3], v[7], v[11]);
     p.timestamp = static_cast<double>(out.size()) / 10.0;
     out.push_back(p);
-  }
+  });
   if (!times.empty()) {
     if (times.size() != out.size())
       throw IoError(path + ": " + std::to_string(out.size()) + " poses but " + std::to_string(times.size()) +
