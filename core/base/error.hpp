@@ -1,5 +1,5 @@
 // Typed errors thrown at module, plugin and I/O boundaries (DESIGN.md rule 6).
-// Library code never calls exit()/abort(); programs catch these and turn them into exit codes.
+// Library code never terminates the process; programs catch these and turn them into exit codes.
 #pragma once
 
 #include <stdexcept>
