@@ -16,10 +16,21 @@
 #include "integration/run_program.hpp"
 #include "tools/synth/sequence.hpp"
 
+#if defined(__SANITIZE_THREAD__)
+#include <tbb/global_control.h>
+#endif
+
 namespace qdslam {
 namespace {
 
 namespace fs = std::filesystem;
+
+#if defined(__SANITIZE_THREAD__)
+// Debian's libtbb is not instrumented: TSan cannot see the synchronisation at the end of a
+// parallel_for and reports the worker's writes as races. Under TSan, TBB loops (scene generation
+// here) run on the calling thread; the SLAM stages' own threads, queues and locks are still checked.
+const tbb::global_control kSerialTbbUnderTsan(tbb::global_control::max_allowed_parallelism, 1);
+#endif
 
 struct RunResult {
   std::size_t frames = 0;
@@ -121,8 +132,11 @@ TEST_F(SynthSlam, ThreadedModeTracksToo) {
   const RunResult r = run_slam(dir_->str("seq"), ExecutionMode::kThreaded, small_config(), 0, true);
   ASSERT_TRUE(r.first_tracked.has_value()) << join(r.reasons);
   EXPECT_GE(r.estimate.size(), 30u) << join(r.reasons);
+#if !defined(__SANITIZE_THREAD__)
+  // Accuracy in threaded mode depends on how far mapping keeps up; under TSan's slowdown it does not.
   const auto ate = evaluate_trajectory(r.estimate, r.groundtruth);
   EXPECT_LT(ate.ate_rmse_percent, 5.0);
+#endif
   ASSERT_TRUE(r.map);
   EXPECT_GE(r.map->keyframes.size(), 3u);
 }
