@@ -15,7 +15,6 @@ endif()
 
 option(QDSLAM_BUILD_TESTS "Build the unit and integration tests" ON)
 option(QDSLAM_BUILD_TOOLS "Build qdslam-synth, qdslam-eval and the other tools" ON)
-option(QDSLAM_NATIVE "Optimise for the build machine (-march=native); off for portable binaries" OFF)
 set(QDSLAM_SANITIZE "" CACHE STRING "Sanitizers: '', 'address' (ASan+UBSan) or 'thread' (TSan)")
 set(QDSLAM_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH
     "Real data sets used by the tests (kitti06, sinus, hamlyn)")

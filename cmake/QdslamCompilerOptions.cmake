@@ -10,9 +10,6 @@ add_library(qdslam::options ALIAS qdslam_options)
 target_compile_options(qdslam_options INTERFACE
   -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast -Wcast-align
   -Woverloaded-virtual -Wimplicit-fallthrough)
-if(QDSLAM_NATIVE)
-  target_compile_options(qdslam_options INTERFACE -march=native)
-endif()
 
 if(QDSLAM_SANITIZE STREQUAL "address")
   set(_san -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
