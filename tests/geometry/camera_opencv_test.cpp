@@ -11,34 +11,12 @@
 #include <vector>
 
 #include "core/geometry/camera.hpp"
+#include "geometry/distortion_cases.hpp"
 
 namespace qdslam {
 namespace {
 
-struct Case {
-  const char* name;
-  std::array<double, 5> dist;
-};
-
-const Case kCases[] = {
-    {"none", {0, 0, 0, 0, 0}},
-    {"mild", {0.08, -0.03, 0.0008, -0.0012, 0.004}},
-    {"strong_barrel", {-0.35, 0.15, 0, 0, 0}},
-    {"strong_barrel_tangential", {-0.35, 0.15, 0.0025, -0.0015, -0.02}},
-    {"pincushion", {0.22, 0.06, -0.001, 0.002, 0.01}},
-};
-
-CameraIntrinsics intrinsics(const std::array<double, 5>& dist) {
-  CameraIntrinsics k;
-  k.width = 640;
-  k.height = 480;
-  k.fx = 420.0;
-  k.fy = 418.5;
-  k.cx = 321.7;
-  k.cy = 238.2;
-  k.dist = dist;
-  return k;
-}
+using testing::laparoscope;
 
 cv::Mat camera_matrix(const CameraIntrinsics& k) {
   return (cv::Mat_<double>(3, 3) << k.fx, 0, k.cx, 0, k.fy, k.cy, 0, 0, 1);
@@ -49,8 +27,8 @@ cv::Mat dist_coeffs(const CameraIntrinsics& k) {
 }
 
 TEST(CameraOpenCv, ProjectAndJacobianMatchProjectPoints) {
-  for (const auto& c : kCases) {
-    const CameraIntrinsics k = intrinsics(c.dist);
+  for (const auto& c : testing::distortion_cases()) {
+    const CameraIntrinsics k = laparoscope(c.dist);
     const PinholeCamera cam(k);
     std::vector<cv::Point3d> object;
     for (double y = -0.75; y <= 0.75; y += 0.1) {
@@ -80,8 +58,8 @@ TEST(CameraOpenCv, ProjectAndJacobianMatchProjectPoints) {
 }
 
 TEST(CameraOpenCv, UnprojectMatchesUndistortPoints) {
-  for (const auto& c : kCases) {
-    const CameraIntrinsics k = intrinsics(c.dist);
+  for (const auto& c : testing::distortion_cases()) {
+    const CameraIntrinsics k = laparoscope(c.dist);
     const PinholeCamera cam(k);
     std::vector<cv::Point2d> pixels;
     for (double v = 0.0; v <= 479.0; v += 479.0 / 16.0) {

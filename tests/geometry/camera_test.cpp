@@ -11,40 +11,15 @@
 #include <vector>
 
 #include "core/base/error.hpp"
+#include "geometry/distortion_cases.hpp"
 
 namespace qdslam {
 namespace {
 
-struct DistortionCase {
-  std::string name;
-  std::array<double, 5> dist;
-};
+using testing::distortion_cases;
+using testing::DistortionCase;
+using testing::laparoscope;
 
-std::vector<DistortionCase> distortion_cases() {
-  return {
-      {"none", {0, 0, 0, 0, 0}},
-      {"mild", {0.08, -0.03, 0.0008, -0.0012, 0.004}},
-      {"strong_barrel", {-0.35, 0.15, 0, 0, 0}},
-      {"strong_barrel_tangential", {-0.35, 0.15, 0.0025, -0.0015, -0.02}},
-      {"pincushion", {0.22, 0.06, -0.001, 0.002, 0.01}},
-  };
-}
-
-// A wide-angle laparoscope-like camera: the image corners are ~1 normalised unit off axis.
-CameraIntrinsics laparoscope(const std::array<double, 5>& dist) {
-  CameraIntrinsics k;
-  k.width = 640;
-  k.height = 480;
-  k.fx = 420.0;
-  k.fy = 418.5;
-  k.cx = 321.7;
-  k.cy = 238.2;
-  k.dist = dist;
-  return k;
-}
-
-// gtest prints the case by name instead of a byte dump.
-void PrintTo(const DistortionCase& c, std::ostream* os) { *os << c.name; }
 
 class CameraDistortion : public ::testing::TestWithParam<DistortionCase> {};
 

@@ -11,6 +11,7 @@
 #include "core/geometry/camera.hpp"
 #include "tools/synth/camera_model.hpp"
 #include "tools/synth/renderer.hpp"
+#include "synth/raycast_reference.hpp"
 #include "tools/synth/scene.hpp"
 #include "tools/synth/texture.hpp"
 #include "tools/synth/trajectory.hpp"
@@ -49,15 +50,7 @@ RenderOptions quiet(const World& w, int supersample = 2) {
   return o;
 }
 
-std::optional<double> brute_force_raycast(const TriangleMesh& m, const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
-  std::optional<double> best;
-  for (const auto& f : m.faces) {
-    const auto t = intersect_triangle(o, d, m.vertices[static_cast<std::size_t>(f[0])], m.vertices[static_cast<std::size_t>(f[1])],
-                                      m.vertices[static_cast<std::size_t>(f[2])]);
-    if (t && (!best || *t < *best)) best = t;
-  }
-  return best;
-}
+using testing::brute_force_raycast;
 
 // Checks depth(u, v) against an independent ray cast along the calibration's ray of (u, v).
 void expect_depth_exact(const World& w, const CameraIntrinsics& K, const cv::Mat& depth, const SE3d& T) {

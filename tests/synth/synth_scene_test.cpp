@@ -8,6 +8,7 @@
 
 #include "core/geometry/camera.hpp"
 #include "tools/synth/camera_model.hpp"
+#include "synth/raycast_reference.hpp"
 #include "tools/synth/scene.hpp"
 #include "tools/synth/trajectory.hpp"
 
@@ -23,16 +24,7 @@ const Scene& scene() {
   return s;
 }
 
-// First hit of a ray with any mesh triangle, by testing every triangle.
-std::optional<double> brute_force_raycast(const TriangleMesh& m, const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
-  std::optional<double> best;
-  for (const auto& f : m.faces) {
-    const auto t = intersect_triangle(o, d, m.vertices[static_cast<std::size_t>(f[0])], m.vertices[static_cast<std::size_t>(f[1])],
-                                      m.vertices[static_cast<std::size_t>(f[2])]);
-    if (t && (!best || *t < *best)) best = t;
-  }
-  return best;
-}
+using testing::brute_force_raycast;
 
 TEST(SynthScene, GradientMatchesFiniteDifferences) {
   const Scene& s = scene();
