@@ -1,0 +1,1 @@
+# clients: filled in by its module (see DESIGN.md).
