@@ -58,9 +58,12 @@ densify:
   propagation_window: 6  # seed neighbourhood in propagation (px) — allowed [1, 25]
   beta: 1.5  # beta: disparity smoothness bound (px) — allowed [0, 20]
   matcher: ncc  # matcher plugin name — allowed any
+  matcher_params: {}  # matcher plugin parameters, key: value (qdslam-plugins lists them)
 postprocess:
-  outlier_filter: sor  # outlier filter plugin name (none = off) — allowed any
+  outlier_filter: fast_sor  # outlier filter plugin name (none = off) — allowed any
   kappa: 40  # kappa: neighbours of the statistical outlier filter — allowed [1, 1000]
   rho: 4  # rho: outlier threshold in standard deviations — allowed [0, 100]
-  denoiser: mls  # denoiser plugin name (none = off) — allowed any
+  denoiser: fast_mls  # denoiser plugin name (none = off) — allowed any
   eta: 40  # eta: neighbours of the MLS plane fit — allowed [3, 1000]
+  outlier_filter_params: {}  # outlier filter plugin parameters, key: value (qdslam-plugins lists them)
+  denoiser_params: {}  # denoiser plugin parameters, key: value (qdslam-plugins lists them)

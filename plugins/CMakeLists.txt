@@ -14,3 +14,14 @@ function(qdslam_plugin name)
   install(TARGETS qdslam_plugin_${name} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/qdslam/plugins)
   set_property(GLOBAL APPEND PROPERTY QDSLAM_PLUGIN_TARGETS qdslam_plugin_${name})
 endfunction()
+add_subdirectory(ncc)
+
+# PCL for the sor and mls plugins, found once. VTK is not wanted (it needs MPI's C target and drags
+# Qt/VTK include paths into every pcl_surface user).
+set(CMAKE_DISABLE_FIND_PACKAGE_VTK ON)
+find_package(PCL 1.12 REQUIRED COMPONENTS common kdtree search filters surface)
+add_subdirectory(sor)
+add_subdirectory(mls)
+add_subdirectory(fast_sor)
+add_subdirectory(fast_mls)
+add_subdirectory(zncc_grad)

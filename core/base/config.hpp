@@ -9,6 +9,8 @@
 //   };
 //
 // Sections nest: a visit() may call v.section("name", member) for a sub-struct.
+// A StringMap field (e.g. per-plugin parameters) is a free-form mapping of scalars: the reader
+// takes any keys (their owner checks them later), the writer prints a map ({} when empty).
 #pragma once
 
 #include <yaml-cpp/yaml.h>
@@ -17,6 +19,7 @@
 #include <concepts>
 #include <initializer_list>
 #include <limits>
+#include <map>
 #include <set>
 #include <sstream>
 #include <string>
@@ -41,6 +44,9 @@ template <class T>
 Range<T> at_least(T lo) {
   return {lo, std::numeric_limits<T>::max()};
 }
+
+// Free-form key -> value text field (YAML mapping of scalars).
+using StringMap = std::map<std::string, std::string>;
 
 // Allowed values of a string field.
 struct OneOf {
@@ -121,6 +127,8 @@ class ConfigValidator {
   void operator()(std::string_view name, T& value, std::string_view /*doc*/, const C& c = {}) {
     config_detail::check_value(config_detail::join(prefix_, name), value, c);
   }
+  // Free-form maps are checked by whoever consumes them (e.g. the plugin registry).
+  void operator()(std::string_view /*name*/, StringMap& /*value*/, std::string_view /*doc*/) {}
   template <class S>
   void section(std::string_view name, S& sub) {
     ConfigValidator v(config_detail::join(prefix_, name));
@@ -163,6 +171,30 @@ class YamlConfigReader {
     } catch (const ConfigError& e) {
       throw ConfigError(where() + e.what());
     }
+  }
+
+  // A mapping of scalars replaces the whole map (so a file can also clear it with {}); null = {}.
+  void operator()(std::string_view name, StringMap& value, std::string_view /*doc*/) {
+    const std::string key = config_detail::join(prefix_, name);
+    known_.insert(std::string(name));
+    if (!node_ || !node_.IsMap()) return;
+    const YAML::Node v = node_[std::string(name)];
+    if (!v) return;
+    if (v.IsNull()) {
+      value.clear();
+      return;
+    }
+    if (!v.IsMap()) throw ConfigError(where() + "config key '" + key + "' must be a mapping of key: value");
+    StringMap read;
+    for (const auto& kv : v) {
+      if (!kv.first.IsScalar()) throw ConfigError(where() + "config key '" + key + "' has a non-scalar key");
+      const std::string sub = kv.first.Scalar();
+      if (!kv.second.IsScalar()) {
+        throw ConfigError(where() + "config key '" + config_detail::join(key, sub) + "' must be a scalar value");
+      }
+      read[sub] = kv.second.Scalar();
+    }
+    value = std::move(read);
   }
 
   template <class S>
@@ -230,6 +262,18 @@ class YamlConfigWriter {
     std::string allowed = config_detail::describe(c);
     if constexpr (std::same_as<T, bool>) allowed = "true/false";
     out_ << YAML::Comment(std::string(doc) + " — allowed " + allowed);
+  }
+  void operator()(std::string_view name, StringMap& value, std::string_view doc) {
+    out_ << YAML::Key << std::string(name) << YAML::Value;
+    if (value.empty()) {
+      out_ << YAML::Flow << YAML::BeginMap << YAML::EndMap << YAML::Comment(std::string(doc));
+      return;
+    }
+    // The comment goes on the key's line, not after the last entry where it would read as that entry's.
+    out_ << YAML::Comment(std::string(doc)) << YAML::BeginMap;
+    // Quoted so that a value such as "1e-3" or "yes" reads back as the same text.
+    for (const auto& [k, v] : value) out_ << YAML::Key << k << YAML::Value << YAML::DoubleQuoted << v;
+    out_ << YAML::EndMap;
   }
   template <class S>
   void section(std::string_view name, S& sub) {

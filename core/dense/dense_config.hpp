@@ -25,6 +25,7 @@ struct DensifyConfig {
   int propagation_window = 6;       // neighbourhood of a seed, 6 x 6 in the paper
   double beta = 1.5;                // disparity smoothness bound (px)
   std::string matcher = "ncc";      // plugin name
+  StringMap matcher_params;         // the matcher plugin's own parameters (qdslam-plugins lists them)
 
   template <class V>
   void visit(V& v) {
@@ -42,6 +43,7 @@ struct DensifyConfig {
     v("propagation_window", propagation_window, "seed neighbourhood in propagation (px)", in_range(1, 25));
     v("beta", beta, "beta: disparity smoothness bound (px)", in_range(0.0, 20.0));
     v("matcher", matcher, "matcher plugin name");
+    v("matcher_params", matcher_params, "matcher plugin parameters, key: value (qdslam-plugins lists them)");
   }
   void check() const {
     if (alpha_min > alpha_max)
@@ -57,11 +59,13 @@ struct DensifyConfig {
 
 // Post-processing (§II-F): statistical outlier removal, then MLS denoising.
 struct PostprocessConfig {
-  std::string outlier_filter = "sor";  // plugin name, or "none"
+  std::string outlier_filter = "fast_sor";  // plugin name, or "none"; "sor" is PCL's (same mask, slower)
   int kappa = 40;                      // SOR neighbours
   double rho = 4.0;                    // SOR threshold in standard deviations
-  std::string denoiser = "mls";        // plugin name, or "none"
+  std::string denoiser = "fast_mls";  // plugin name, or "none"; "mls" is PCL's
   int eta = 40;                        // MLS neighbours
+  StringMap outlier_filter_params;     // the plugins' own parameters (qdslam-plugins lists them)
+  StringMap denoiser_params;
 
   template <class V>
   void visit(V& v) {
@@ -70,6 +74,9 @@ struct PostprocessConfig {
     v("rho", rho, "rho: outlier threshold in standard deviations", in_range(0.0, 100.0));
     v("denoiser", denoiser, "denoiser plugin name (none = off)");
     v("eta", eta, "eta: neighbours of the MLS plane fit", in_range(3, 1000));
+    v("outlier_filter_params", outlier_filter_params,
+      "outlier filter plugin parameters, key: value (qdslam-plugins lists them)");
+    v("denoiser_params", denoiser_params, "denoiser plugin parameters, key: value (qdslam-plugins lists them)");
   }
 };
 

@@ -21,8 +21,8 @@
 
 namespace qdslam {
 
-// Bump on any change to this header.
-inline constexpr int kPluginApiVersion = 1;
+// Bump on any change to this header. 2: PluginDescriptor::uses_neighbour_graph.
+inline constexpr int kPluginApiVersion = 2;
 // Name of the extern "C" function every plugin library exports:
 //   extern "C" const qdslam::PluginDescriptor* qdslam_plugin_descriptor();
 inline constexpr const char* kPluginEntryPoint = "qdslam_plugin_descriptor";
@@ -131,6 +131,9 @@ struct PluginDescriptor {
   std::unique_ptr<OutlierFilter> (*create_outlier_filter)(const OutlierFilterSettings&,
                                                           const PluginParams&) = nullptr;
   std::unique_ptr<Denoiser> (*create_denoiser)(const DenoiserSettings&, const PluginParams&) = nullptr;
+  // Outlier filters and denoisers: true when the plugin reads the shared NeighbourGraph, so the
+  // host computes the graph only when a selected stage wants it (PCL-based plugins search themselves).
+  bool uses_neighbour_graph = false;
 };
 
 }  // namespace qdslam
