@@ -32,7 +32,18 @@ struct DdsOptions {
   std::vector<std::string> initial_peers;  // unicast discovery peers, e.g. "127.0.0.1"
   // Forces the loopback-only transport (UDP allow-list 127.0.0.1, peers 127.0.0.1, SHM) whatever else is set.
   bool loopback_only = false;
+  // Frames of rt/<ns>/camera_pose, rt/tf (world -> camera) and the clouds.
+  std::string world_frame = "map";
+  std::string camera_frame = "camera";
+  // Bandwidth cap for the cloud and keyframe writers in MB/s, 0 = none. Without a cap a cloud
+  // goes out as one burst: ideal for shared memory (local Fast DDS readers), but UDP readers
+  // (other hosts, other DDS vendors) drop most of a 16 MB burst and recover it by repeated
+  // NACKs. Set it when such readers subscribe to clouds (docs/transport.md has measurements).
+  double cloud_rate_limit_mbps = 0.0;
 };
+
+// The commands a SlamPublisher accepts; anything else gets an error reply without reaching the handler.
+const std::vector<std::string>& known_commands();
 
 // rt/<ns>/status, own type (qdslam_msgs::msg::dds_::Status_).
 struct StageStatus {
@@ -71,8 +82,11 @@ struct CommandReply {
 };
 
 // Publishes the server's topics. Thread-safe: each publish_* may be called from any thread.
-// publish_* never block on a slow or stalled subscriber (poses: best-effort keep-last 1 per
-// reader history; clouds: reliable, transient-local, keep-last 1).
+// publish_* never block on a slow or stalled subscriber: they post to a latest-wins mailbox
+// drained by one thread per topic (a newer sample replaces one not yet written). QoS: every
+// topic reliable (ROS 2 tools' readers are reliable, and a best-effort writer would not match
+// them); poses/tf volatile keep-last 5; clouds and keyframes transient-local keep-last 1;
+// status transient-local keep-last 1 (docs/transport.md).
 class SlamPublisher {
  public:
   explicit SlamPublisher(const DdsOptions& options);  // throws qdslam::Error naming what failed
@@ -80,7 +94,8 @@ class SlamPublisher {
   SlamPublisher(const SlamPublisher&) = delete;
   SlamPublisher& operator=(const SlamPublisher&) = delete;
 
-  // rt/<ns>/camera_pose (PoseStamped, frame_id "map") and rt/tf (map -> camera).
+  // Every publish_* throws InputError for a negative or non-finite stamp (in the caller's thread).
+  // rt/<ns>/camera_pose (PoseStamped, frame_id world_frame) and rt/tf (world_frame -> camera_frame).
   void publish_pose(const StampedPose& T_w_c);
   // rt/<ns>/keyframes (nav_msgs Path).
   void publish_keyframes(double stamp, const Trajectory& keyframes);
@@ -88,22 +103,41 @@ class SlamPublisher {
   // cloud also normal_x/y/z and confidence when present). Transient-local.
   void publish_sparse_map(double stamp, const PointCloud& cloud);
   void publish_dense_cloud(double stamp, const PointCloud& cloud);
+  // The same without copying the cloud (the publisher keeps the pointer until it is written).
+  void publish_sparse_map(double stamp, std::shared_ptr<const PointCloud> cloud);
+  void publish_dense_cloud(double stamp, std::shared_ptr<const PointCloud> cloud);
   void publish_status(const Status& status);
 
-  // Called on a DDS thread for every command; the returned reply is published (request_id and
-  // client_id copied by the publisher). Exceptions from the handler become an error reply.
+  // Called for every valid command, one at a time in arrival order, on the publisher's command
+  // thread (so a long command never stalls DDS reception); the returned reply is published
+  // (request_id and client_id copied by the publisher). Exceptions from the handler become an
+  // error reply; empty or unknown commands (see known_commands()) get an error reply without
+  // reaching the handler. A resent request (same client_id and request_id) is answered from
+  // a cache of recent replies, never executed twice.
   void on_command(std::function<CommandReply(const Command&)> handler);
 
   // Number of matched subscribers per topic (for readiness checks in tests and the status).
   std::size_t pose_subscribers() const;
   std::size_t cloud_subscribers() const;
+  // Waits until at least `count` readers matched both camera_pose and dense_cloud; false on timeout.
+  bool wait_for_subscribers(std::size_t count, std::chrono::milliseconds timeout);
+  // Waits until everything published so far was written and acknowledged by every matched
+  // reader; false on timeout. (Used before a large sample to a freshly matched CycloneDDS reader,
+  // and by the benchmark; never needed for normal publishing.)
+  bool wait_for_acknowledgments(std::chrono::milliseconds timeout);
+  // Samples replaced in a mailbox before being written (a slow topic thread), over all topics.
+  std::uint64_t replaced_samples() const;
 
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
 
-// Subscribes to the server's topics and sends commands. Callbacks run on DDS threads.
+// Subscribes to the server's topics and sends commands. Callbacks run on DDS threads, one at a
+// time per topic; the values they get are valid during the call (copy what you keep). Until a
+// topic's callback is set its samples wait in the reader, so a transient-local cloud that
+// arrived during construction is delivered when on_dense_cloud() is called. A callback must not
+// set its own topic's callback.
 class SlamSubscriber {
  public:
   explicit SlamSubscriber(const DdsOptions& options, std::string client_id = {});
@@ -122,6 +156,8 @@ class SlamSubscriber {
                                    std::chrono::milliseconds timeout);
   // Waits until a server's publishers are matched (discovery done); false on timeout.
   bool wait_for_server(std::chrono::milliseconds timeout);
+  // The id sent with every command (the constructor's client_id, or host-pid-counter when empty).
+  const std::string& client_id() const;
 
  private:
   struct Impl;
