@@ -1,1 +1,27 @@
-# server: filled in by its module (see DESIGN.md).
+# qdslam-server: capture sources (dataset/video, V4L2, libcamera), the stage graph on TBB, the
+# command topic, signals and sd_notify. qdslam_server_core holds everything but the DDS sink and
+# main(), so that the unit tests run without DDS; qdslam-server adds qdslam::transport.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBCAMERA REQUIRED IMPORTED_TARGET libcamera)
+
+file(GLOB _server_sources CONFIGURE_DEPENDS
+  ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/sources/*.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/pipeline/*.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/daemon/*.cpp)
+list(REMOVE_ITEM _server_sources
+  ${CMAKE_CURRENT_SOURCE_DIR}/main.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/transport_sink.cpp)
+
+# Not exported (qdslam_module): it links libcamera and is only for the server and its tests.
+add_library(qdslam_server_core STATIC ${_server_sources})
+add_library(qdslam::server_core ALIAS qdslam_server_core)
+target_include_directories(qdslam_server_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(qdslam_server_core
+  PUBLIC qdslam::pipeline qdslam::io qdslam::dense TBB::tbb Threads::Threads
+  PRIVATE qdslam::options PkgConfig::LIBCAMERA opencv_imgcodecs)
+
+qdslam_program(qdslam-server SOURCES main.cpp transport_sink.cpp
+  LIBS qdslam::server_core qdslam::transport CLI11::CLI11)
+
+install(FILES qdslam-server.service DESTINATION ${CMAKE_INSTALL_DATADIR}/qdslam)

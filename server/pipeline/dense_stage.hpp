@@ -1,0 +1,79 @@
+// The dense side of the server: incremental densification of settled keyframe pairs (Densifier,
+// on its own TBB background work), post-processing of the final cloud (PostProcessor: outlier
+// filter + denoiser plugins) and the plugin choices the command topic and SIGHUP may change.
+// All methods are thread-safe; add_snapshot() never blocks (it is called on the mapping thread).
+#pragma once
+
+#include <atomic>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "core/dense/densifier.hpp"
+#include "core/dense/plugin_registry.hpp"
+#include "core/dense/postprocess.hpp"
+#include "core/geometry/camera.hpp"
+#include "core/pipeline/system_config.hpp"
+
+namespace qdslam::server {
+
+struct DenseResult {
+  std::shared_ptr<const PointCloud> cloud;  // post-processed
+  DensifyStats densify;
+  PostprocessStats postprocess;
+  double finish_ms = 0.0;       // Densifier::finish()
+  double postprocess_ms = 0.0;  // PostProcessor::process()
+};
+
+class DenseStage {
+ public:
+  // Creates the matcher and both post-processing plugins: an unknown or broken plugin or a bad
+  // plugin parameter throws ConfigError / Error here, before the server starts.
+  DenseStage(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry);
+  ~DenseStage();
+
+  // Hands a new map snapshot to the densifier when densification is active (or when forced:
+  // the final snapshot of finish_exploration); never blocks.
+  void add_snapshot(MapSnapshotPtr snapshot, bool even_if_inactive = false);
+  void set_active(bool active) { active_ = active; }
+  bool active() const { return active_; }
+
+  // Densifies what is still pending, fuses and post-processes: the final cloud of the sweep.
+  // Serialised: a second call waits for the first.
+  DenseResult finish();
+  // The last finished (post-processed) cloud, or null before the first finish() since a reset.
+  std::shared_ptr<const PointCloud> final_cloud() const;
+  // The densifier's current fused cloud (not post-processed).
+  PointCloud current_cloud() const;
+  DensifyStats stats() const;
+  // The latest post-processing measurements (zeros before the first finish()).
+  PostprocessStats last_postprocess() const;
+
+  // A new map: forget every pair and the final cloud.
+  void reset();
+  // Throw ConfigError for an unknown plugin (the old one stays).
+  void set_matcher(const std::string& name);
+  void set_denoiser(const std::string& name);
+  // SIGHUP: matcher (for pairs scheduled from now on) and post-processing settings / plugins.
+  // Returns what changed; throws like the constructor (the old settings stay).
+  std::string reload(const SystemConfig& config);
+  std::string matcher() const;
+  std::string denoiser() const;
+
+ private:
+  std::shared_ptr<Densifier> densifier() const;
+
+  PluginRegistry& registry_;
+  SystemConfig config_;  // guarded by mutex_ (matcher and postprocess parts change at run time)
+  PinholeCamera camera_;
+  std::atomic<bool> active_{true};
+  mutable std::mutex mutex_;  // guards the pointers (replaced by reset / reload) and the fields below
+  std::shared_ptr<Densifier> densifier_;
+  // Shared so that a finish() in progress keeps the one it started with when SIGHUP replaces it.
+  std::shared_ptr<PostProcessor> postprocessor_;
+  std::mutex finish_mutex_;  // one finish() at a time; reset() waits for it
+  std::shared_ptr<const PointCloud> final_;
+  PostprocessStats last_post_;
+};
+
+}  // namespace qdslam::server

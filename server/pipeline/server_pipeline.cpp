@@ -1,0 +1,508 @@
+// ServerPipeline: the stage graph, its threads and the status (see server_pipeline.hpp). The
+// command side (reset, finish_exploration, saves, plugin changes, SIGHUP) is in server_control.cpp.
+#include "server/pipeline/server_pipeline.hpp"
+
+#include <sys/eventfd.h>
+#include <tbb/flow_graph.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <ctime>
+#include <unordered_map>
+
+#include "core/base/log.hpp"
+#include "server/pipeline/dense_stage.hpp"
+
+namespace qdslam::server {
+
+struct ServerPipeline::Job {
+  std::uint64_t order = 0;  // position in the graph (contiguous, after any capture-queue drop)
+  CapturedFramePtr frame;
+};
+
+struct ServerPipeline::Prepared {
+  std::uint64_t order = 0;
+  CapturedFramePtr frame;
+  cv::Mat image;      // decoded, the calibrated size
+  std::string error;  // why the frame cannot be tracked (corrupt, wrong size)
+};
+
+struct ServerPipeline::Graph {
+  tbb::flow::graph graph;
+  tbb::flow::function_node<Job, Prepared> decode;
+  tbb::flow::sequencer_node<Prepared> order;
+  tbb::flow::function_node<Prepared, tbb::flow::continue_msg> track;
+
+  Graph(ServerPipeline& p, int decode_threads)
+      : decode(graph, static_cast<std::size_t>(decode_threads), [&p](const Job& j) { return p.decode(j); }),
+        order(graph, [](const Prepared& x) { return static_cast<std::size_t>(x.order); }),
+        track(graph, tbb::flow::serial, [&p](const Prepared& x) {
+          p.track(x);
+          return tbb::flow::continue_msg();
+        }) {
+    tbb::flow::make_edge(decode, order);
+    tbb::flow::make_edge(order, track);
+  }
+};
+
+namespace {
+
+double wall_clock_now() {
+  timespec ts{};
+  clock_gettime(CLOCK_REALTIME, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+transport::StageStatus stage_status(const StageStats& s, std::uint32_t depth = 0, std::uint32_t capacity = 0) {
+  transport::StageStatus st;
+  st.name = s.name();
+  const LatencySummary l = s.latency();
+  st.latency_p50_ms = l.p50_ms;
+  st.latency_p99_ms = l.p99_ms;
+  st.queue_depth = depth;
+  st.queue_capacity = capacity;
+  st.processed = s.processed();
+  st.dropped = s.dropped();
+  return st;
+}
+
+}  // namespace
+
+ServerPipeline::ServerPipeline(ServerConfig config, std::unique_ptr<ReconnectingSource> source,
+                               const CameraIntrinsics& camera, PublishSink& sink, PluginRegistry* registry)
+    : config_(std::move(config)),
+      source_(std::move(source)),
+      intrinsics_(camera),
+      camera_(camera),
+      fov_mask_(source_->fov_mask()),
+      sink_(sink),
+      capture_queue_(static_cast<std::size_t>(config_.source.queue_capacity)) {
+  if (config_.slam.densify.enabled) {
+    if (!registry) throw Error("densification is enabled but no plugin registry was given");
+    dense_ = std::make_unique<DenseStage>(config_.slam, camera_, *registry);
+  }
+  max_in_flight_ = config_.source.decode_threads + 1;
+  done_fd_ = eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
+  if (done_fd_ < 0) throw Error("eventfd failed");
+  graph_ = std::make_unique<Graph>(*this, config_.source.decode_threads);
+  lane_ = std::make_unique<LatestWinsLane>(std::vector<std::string>{"publish_map"});
+  std::lock_guard lock(slam_mutex_);
+  make_slam();
+}
+
+ServerPipeline::~ServerPipeline() {
+  request_stop();
+  if (capture_thread_.joinable()) capture_thread_.join();
+  if (feed_thread_.joinable()) feed_thread_.join();
+  {
+    std::lock_guard lock(status_mutex_);
+    shutdown_ = true;
+    status_cv_.notify_all();
+  }
+  if (status_thread_.joinable()) status_thread_.join();
+  {
+    // Joins the mapping thread, whose callback uses the members below.
+    std::lock_guard lock(slam_mutex_);
+    slam_.reset();
+  }
+  lane_.reset();
+  dense_.reset();
+  if (done_fd_ >= 0) ::close(done_fd_);
+}
+
+void ServerPipeline::make_slam() {
+  slam_.reset();
+  const std::uint64_t generation = ++map_generation_;
+  SystemConfig slam_config;
+  ExecutionMode mode;
+  {
+    std::lock_guard lock(config_mutex_);
+    slam_config = config_.slam;
+    mode = config_.pipeline.mapping == "sequential" ? ExecutionMode::kSequential : ExecutionMode::kThreaded;
+  }
+  slam_ = std::make_unique<SlamSystem>(slam_config, camera_, mode);
+  slam_->on_mapping_output([this, generation](const MappingOutput& out) { on_mapping_output(out, generation); });
+}
+
+void ServerPipeline::start() {
+  if (started_) return;
+  started_ = true;
+  capture_thread_ = std::thread([this] { capture_loop(); });
+  feed_thread_ = std::thread([this] { feed_loop(); });
+  status_thread_ = std::thread([this] { status_loop(); });
+}
+
+void ServerPipeline::request_stop() {
+  if (stop_.exchange(true)) return;
+  source_->interrupt();
+  if (!started_) end_run(RunOutcome::kStopped, "");
+}
+
+RunOutcome ServerPipeline::wait() {
+  std::unique_lock lock(state_mutex_);
+  done_cv_.wait(lock, [&] { return outcome_ != RunOutcome::kRunning; });
+  return outcome_;
+}
+
+RunOutcome ServerPipeline::outcome() const {
+  std::lock_guard lock(state_mutex_);
+  return outcome_;
+}
+
+std::string ServerPipeline::failure() const {
+  std::lock_guard lock(state_mutex_);
+  return failure_;
+}
+
+void ServerPipeline::end_run(RunOutcome outcome, const std::string& why) {
+  {
+    std::lock_guard lock(state_mutex_);
+    if (outcome_ != RunOutcome::kRunning) return;
+    outcome_ = outcome;
+    failure_ = why;
+    done_cv_.notify_all();
+  }
+  const std::uint64_t one = 1;
+  [[maybe_unused]] const auto n = ::write(done_fd_, &one, sizeof one);
+}
+
+void ServerPipeline::set_state(const std::string& state, const std::string& reason) {
+  std::lock_guard lock(state_mutex_);
+  tracking_state_ = state;
+  tracking_reason_ = reason;
+}
+
+void ServerPipeline::capture_loop() {
+  std::string failure;
+  bool ended = false;
+  // A camera, or a recording paced like one, cannot wait for tracking: frames are dropped. A
+  // recording read as fast as possible (pace: fast) waits instead, so that every frame is tracked.
+  bool live;
+  {
+    std::lock_guard lock(config_mutex_);
+    const SourceConfig& s = config_.source;
+    live = !((s.kind == "dataset" || s.kind == "video") && s.pace == "fast");
+  }
+  try {
+    while (!stop_) {
+      CaptureSource::Result r = source_->next(std::chrono::milliseconds(200));
+      if (r.status == CaptureSource::Status::kEnd) {
+        ended = true;
+        break;
+      }
+      if (r.status != CaptureSource::Status::kFrame) continue;
+      capture_stats_.add_processed();
+      if (r.frame.raw) capture_stats_.add_latency(std::max(0.0, 1000.0 * (wall_clock_now() - r.frame.timestamp)));
+      auto frame = std::make_shared<const CapturedFrame>(std::move(r.frame));
+      if (live) {
+        // Never waits: when tracking is behind, the oldest waiting frame goes (counted by the queue).
+        capture_queue_.push_drop_oldest(std::move(frame));
+      } else {
+        capture_queue_.push(std::move(frame));
+      }
+    }
+  } catch (const std::exception& e) {
+    failure = e.what();
+    log().error("capture: {}", failure);
+  }
+  {
+    std::lock_guard lock(state_mutex_);
+    source_ended_ = ended;
+    if (!failure.empty()) failure_ = failure;
+  }
+  capture_queue_.close();
+}
+
+void ServerPipeline::feed_loop() {
+  std::uint64_t order = 0;
+  while (auto frame = capture_queue_.pop()) {
+    {
+      std::unique_lock lock(flight_mutex_);
+      flight_cv_.wait(lock, [&] { return in_flight_ < max_in_flight_; });
+      ++in_flight_;
+    }
+    graph_->decode.try_put(Job{order++, std::move(*frame)});
+  }
+  graph_->graph.wait_for_all();
+
+  std::string failure;
+  bool ended;
+  {
+    std::lock_guard lock(state_mutex_);
+    failure = failure_;
+    ended = source_ended_;
+  }
+  try {
+    MapSnapshotPtr map;
+    {
+      std::lock_guard lock(slam_mutex_);
+      slam_->flush();
+      map = slam_->map();
+    }
+    if (map) lane_->post(0, [this, map] { publish_map(map); });
+    if (ended && !stop_ && failure.empty()) {
+      log().info("source finished after {} frames ({} dropped, {} tracked): finishing the exploration",
+                 capture_stats_.processed(), capture_queue_.dropped(), tracking_stats_.processed());
+      log().info("{}", finish_exploration_impl());
+    }
+  } catch (const std::exception& e) {
+    failure = e.what();
+    log().error("end of run: {}", failure);
+  }
+  lane_->drain(std::chrono::seconds(30));
+  if (!failure.empty()) {
+    end_run(RunOutcome::kFailed, failure);
+  } else if (ended && !stop_) {
+    end_run(RunOutcome::kFinished, "");
+  } else {
+    end_run(RunOutcome::kStopped, "");
+  }
+}
+
+ServerPipeline::Prepared ServerPipeline::decode(const Job& job) {
+  Prepared p;
+  p.order = job.order;
+  p.frame = job.frame;
+  const auto t0 = std::chrono::steady_clock::now();
+  try {
+    p.image = job.frame->raw ? decode_frame(*job.frame->raw) : job.frame->image;
+    if (p.image.cols != camera_.width() || p.image.rows != camera_.height()) {
+      p.error = "frame is " + std::to_string(p.image.cols) + "x" + std::to_string(p.image.rows) +
+                " but the calibration is for " + std::to_string(camera_.width()) + "x" +
+                std::to_string(camera_.height());
+      p.image.release();
+    }
+  } catch (const std::exception& e) {
+    p.error = e.what();
+  }
+  decode_stats_.add_latency(ms_since(t0));
+  return p;
+}
+
+void ServerPipeline::track(const Prepared& p) {
+  struct Release {
+    ServerPipeline& self;
+    ~Release() {
+      std::lock_guard lock(self.flight_mutex_);
+      --self.in_flight_;
+      self.flight_cv_.notify_one();
+    }
+  } release{*this};
+
+  if (!p.error.empty()) {
+    decode_stats_.add_dropped();
+    // A device that sends corrupt frames sends many: the first of a run of them is a warning.
+    if (decode_stats_.dropped() <= 3 || decode_stats_.dropped() % 100 == 0) {
+      log().warn("frame {} not tracked: {} ({} so far)", p.frame->sequence, p.error, decode_stats_.dropped());
+    }
+    return;
+  }
+  decode_stats_.add_processed();
+  const auto t0 = std::chrono::steady_clock::now();
+  TrackingOutput out;
+  try {
+    std::lock_guard lock(slam_mutex_);
+    out = slam_->track(p.image, static_cast<std::size_t>(p.frame->sequence), p.frame->timestamp, fov_mask_);
+  } catch (const std::exception& e) {
+    tracking_stats_.add_dropped();
+    log().error("tracking frame {}: {}", p.frame->sequence, e.what());
+    return;
+  }
+  tracking_stats_.add_latency(ms_since(t0));
+  tracking_stats_.add_processed();
+  if (out.skipped) tracking_stats_.add_dropped();
+  {
+    std::lock_guard lock(state_mutex_);
+    tracking_state_ = to_string(out.state);
+    if (out.state_changed || out.skipped) tracking_reason_ = out.reason;
+    last_stamp_ = p.frame->timestamp;
+  }
+  if (out.state_changed || out.skipped)
+    log().info("frame {}: {} — {}", out.frame_index, to_string(out.state), out.reason);
+  if (out.T_w_c) {
+    const auto tp = std::chrono::steady_clock::now();
+    sink_.pose({p.frame->timestamp, *out.T_w_c});
+    pose_stats_.add_latency(ms_since(tp));
+    pose_stats_.add_processed();
+    ++poses_published_;
+  }
+  latency_stats_.add_latency(ms_since(p.frame->captured_at));
+  latency_stats_.add_processed();
+}
+
+void ServerPipeline::on_mapping_output(const MappingOutput& out, std::uint64_t generation) {
+  if (generation != map_generation_) return;  // the map this came from was reset
+  if (!out.snapshot) {
+    std::lock_guard lock(state_mutex_);
+    keyframes_ = 0;
+    sparse_points_ = 0;
+    return;
+  }
+  {
+    std::lock_guard lock(state_mutex_);
+    keyframes_ = static_cast<std::uint32_t>(out.snapshot->keyframes.size());
+    sparse_points_ = out.snapshot->landmarks.size();
+  }
+  MapSnapshotPtr snapshot = out.snapshot;
+  lane_->post(0, [this, snapshot] { publish_map(snapshot); });
+  if (dense_) dense_->add_snapshot(snapshot);
+}
+
+void ServerPipeline::publish_map(const MapSnapshotPtr& map) {
+  Trajectory keyframes;
+  double stamp = 0.0;
+  for (KeyframeId id : map->keyframe_order) {
+    const auto* kf = map->keyframe(id);
+    keyframes.push_back({kf->frame->timestamp, kf->T_w_c});
+    stamp = std::max(stamp, kf->frame->timestamp);
+  }
+  std::sort(keyframes.begin(), keyframes.end(), [](const auto& a, const auto& b) { return a.timestamp < b.timestamp; });
+
+  // Landmarks in id order, coloured from the first keyframe that observes them (when colour exists).
+  auto cloud = std::make_shared<PointCloud>();
+  std::vector<LandmarkId> ids;
+  ids.reserve(map->landmarks.size());
+  for (const auto& [id, lm] : map->landmarks) ids.push_back(id);
+  std::sort(ids.begin(), ids.end());
+  std::unordered_map<LandmarkId, Rgb> colour;
+  for (KeyframeId kid : map->keyframe_order) {
+    const auto* kf = map->keyframe(kid);
+    const cv::Mat& c = kf->frame->color;
+    if (c.empty() || c.type() != CV_8UC3) continue;
+    for (std::size_t k = 0; k < kf->landmarks.size() && k < kf->frame->keypoints.size(); ++k) {
+      if (kf->landmarks[k] == kNoId || colour.count(kf->landmarks[k])) continue;
+      const cv::Point pt(cvRound(kf->frame->keypoints[k].pt.x), cvRound(kf->frame->keypoints[k].pt.y));
+      if (pt.x < 0 || pt.y < 0 || pt.x >= c.cols || pt.y >= c.rows) continue;
+      const cv::Vec3b bgr = c.at<cv::Vec3b>(pt);
+      colour[kf->landmarks[k]] = Rgb{bgr[2], bgr[1], bgr[0]};
+    }
+  }
+  const bool coloured = !colour.empty();
+  for (LandmarkId id : ids) {
+    const auto& lm = map->landmarks.at(id);
+    cloud->points.push_back(lm.p_w.cast<float>());
+    cloud->normals.push_back(lm.normal.cast<float>());
+    if (coloured) {
+      const auto it = colour.find(id);
+      cloud->colors.push_back(it == colour.end() ? Rgb{128, 128, 128} : it->second);
+    }
+  }
+  sink_.keyframes(stamp, keyframes);
+  sink_.sparse_map(stamp, std::move(cloud));
+}
+
+void ServerPipeline::status_loop() {
+  std::uint64_t last_tracked = tracking_stats_.processed();
+  auto last_time = std::chrono::steady_clock::now();
+  for (;;) {
+    int period_ms;
+    {
+      std::lock_guard lock(config_mutex_);
+      period_ms = config_.transport.status_period_ms;
+    }
+    {
+      std::unique_lock lock(status_mutex_);
+      if (status_cv_.wait_for(lock, std::chrono::milliseconds(period_ms), [&] { return shutdown_; })) return;
+    }
+    const auto now = std::chrono::steady_clock::now();
+    const std::uint64_t tracked = tracking_stats_.processed();
+    const double dt = std::chrono::duration<double>(now - last_time).count();
+    {
+      std::lock_guard lock(state_mutex_);
+      fps_ = dt > 0 ? static_cast<double>(tracked - last_tracked) / dt : 0.0;
+    }
+    last_tracked = tracked;
+    last_time = now;
+    try {
+      sink_.status(status());
+    } catch (const std::exception& e) {
+      log().warn("status: {}", e.what());
+    }
+  }
+}
+
+transport::Status ServerPipeline::status() const {
+  transport::Status st;
+  st.stamp = wall_clock_now();
+  StageTimings timings;
+  std::size_t keyframes_requested = 0;
+  {
+    std::lock_guard lock(slam_mutex_);
+    if (slam_) {
+      timings = slam_->timings();
+      keyframes_requested = slam_->keyframes_requested();
+    }
+  }
+  int mapping_capacity;
+  {
+    std::lock_guard lock(config_mutex_);
+    mapping_capacity = config_.slam.mapping.queue_capacity;
+  }
+  st.stages.push_back(stage_status(capture_stats_, static_cast<std::uint32_t>(capture_queue_.size()),
+                                   static_cast<std::uint32_t>(capture_queue_.capacity())));
+  st.stages.back().dropped = capture_queue_.dropped();
+  {
+    std::uint32_t depth;
+    {
+      std::lock_guard lock(flight_mutex_);
+      depth = static_cast<std::uint32_t>(std::max(in_flight_, 0));
+    }
+    st.stages.push_back(stage_status(decode_stats_, depth, static_cast<std::uint32_t>(max_in_flight_)));
+  }
+  st.stages.push_back(stage_status(tracking_stats_));
+  {
+    transport::StageStatus m;
+    m.name = "local_mapping";
+    const auto& ms = timings.mapping_ms;
+    std::vector<double> recent(ms.end() - static_cast<std::ptrdiff_t>(std::min<std::size_t>(ms.size(), 512)), ms.end());
+    m.latency_p50_ms = percentile(recent, 0.50);
+    m.latency_p99_ms = percentile(recent, 0.99);
+    m.processed = ms.size();
+    m.queue_depth = static_cast<std::uint32_t>(keyframes_requested > ms.size() ? keyframes_requested - ms.size() : 0);
+    m.queue_capacity = static_cast<std::uint32_t>(mapping_capacity);
+    st.stages.push_back(m);
+  }
+  if (dense_) {
+    const DensifyStats d = dense_->stats();
+    transport::StageStatus s;
+    s.name = "densify";
+    // The densifier reports totals: the mean time per pair stands in for both percentiles.
+    const double per_pair = d.pairs_done ? (d.feature_ms + d.propagation_ms) / static_cast<double>(d.pairs_done) : 0.0;
+    s.latency_p50_ms = s.latency_p99_ms = per_pair;
+    s.processed = d.pairs_done;
+    s.queue_depth = static_cast<std::uint32_t>(d.pairs_pending);
+    st.stages.push_back(s);
+    st.stages.push_back(stage_status(postprocess_stats_));
+  }
+  st.stages.push_back(stage_status(pose_stats_));
+  st.stages.push_back(stage_status(lane_->stats(0), static_cast<std::uint32_t>(lane_->pending()), 1));
+  st.stages.push_back(stage_status(latency_stats_));
+
+  const std::uint64_t incremental_points = dense_ ? dense_->stats().points : 0;
+  const SourceHealth health = source_->health();
+  st.source_state = health.state;
+  st.source_message = health.message;
+  std::lock_guard lock(state_mutex_);
+  st.tracking_state = tracking_state_;
+  st.tracking_reason = tracking_reason_;
+  st.fps = fps_;
+  st.keyframes = keyframes_;
+  st.sparse_points = sparse_points_;
+  // The published (post-processed) cloud once the exploration is finished, the densifier's fused
+  // cloud while it runs.
+  st.dense_points = exploration_finished_ ? dense_points_ : incremental_points;
+  st.exploration_finished = exploration_finished_;
+  if (outcome_ == RunOutcome::kFailed && st.source_state != "failed" && !failure_.empty()) {
+    st.source_message = failure_;
+  }
+  return st;
+}
+
+bool ServerPipeline::flush_publishing(std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  if (!lane_->drain(timeout)) return false;
+  const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+  return sink_.flush(std::max(left, std::chrono::milliseconds(0)));
+}
+
+}  // namespace qdslam::server

@@ -1,0 +1,72 @@
+// DatasetCapture (see dataset_capture.hpp).
+#include "server/sources/dataset_capture.hpp"
+
+namespace qdslam::server {
+
+DatasetCapture::DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames)
+    : path_(std::move(path)), dataset_format_(format), realtime_(realtime), max_frames_(max_frames) {}
+
+void DatasetCapture::open() {
+  source_ = open_dataset(path_, dataset_format_);
+  delivered_ = 0;
+  pending_ = source_->next();
+  if (!pending_) throw IoError(path_ + ": the data set has no frames");
+  first_timestamp_ = pending_->timestamp;
+  format_ = {pending_->image.cols, pending_->image.rows, "decoded", source_->fps()};
+}
+
+void DatasetCapture::close() {
+  source_.reset();
+  pending_.reset();
+}
+
+void DatasetCapture::interrupt() {
+  std::lock_guard lock(mutex_);
+  interrupted_ = true;
+  wake_.notify_all();
+}
+
+std::string DatasetCapture::description() const {
+  return source_ ? source_->description() + (realtime_ ? " (paced at the recorded rate)" : " (as fast as possible)")
+                 : path_;
+}
+
+std::optional<CameraIntrinsics> DatasetCapture::calibration() const {
+  return source_ ? source_->calibration() : std::nullopt;
+}
+
+cv::Mat DatasetCapture::fov_mask() const { return source_ ? source_->fov_mask() : cv::Mat(); }
+
+CaptureSource::Result DatasetCapture::next(std::chrono::milliseconds timeout) {
+  if (!source_) throw IoError(path_ + ": the data set is not open");
+  if (!pending_ || (max_frames_ && delivered_ >= max_frames_)) return {Status::kEnd, {}};
+  // The recording's clock starts with the first frame asked for, not at open(): the server opens
+  // its source before it waits for subscribers.
+  if (delivered_ == 0) start_ = std::chrono::steady_clock::now();
+  if (realtime_) {
+    // The frame's due time on the recording's own clock (its timestamps; i / fps when they do not
+    // increase, e.g. a video without timestamps).
+    double offset = pending_->timestamp - first_timestamp_;
+    if (!(offset >= 0.0) && source_->fps() > 0) offset = static_cast<double>(delivered_) / source_->fps();
+    const auto due = start_ + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                  std::chrono::duration<double>(std::max(offset, 0.0)));
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    std::unique_lock lock(mutex_);
+    wake_.wait_until(lock, std::min(due, deadline), [&] { return interrupted_; });
+    if (interrupted_) {
+      interrupted_ = false;
+      return {Status::kTimeout, {}};
+    }
+    if (std::chrono::steady_clock::now() < due) return {Status::kTimeout, {}};
+  }
+  Result r;
+  r.status = Status::kFrame;
+  r.frame.sequence = delivered_++;
+  r.frame.timestamp = pending_->timestamp;
+  r.frame.captured_at = std::chrono::steady_clock::now();
+  r.frame.image = std::move(pending_->image);
+  pending_ = source_->next();
+  return r;
+}
+
+}  // namespace qdslam::server

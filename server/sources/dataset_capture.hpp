@@ -1,0 +1,46 @@
+// Recorded sequences (synthetic, TUM-style folders, KITTI, video files) as a capture source, over
+// core's open_dataset(). `pace: realtime` hands frames out at their recorded times, as a camera
+// would (then frames can be dropped when tracking is slower than the recording); `fast` as soon as
+// they are asked for, so that every frame is tracked.
+#pragma once
+
+#include <condition_variable>
+#include <mutex>
+
+#include "core/io/frame_source.hpp"
+#include "server/sources/capture_source.hpp"
+
+namespace qdslam::server {
+
+class DatasetCapture final : public CaptureSource {
+ public:
+  // `max_frames` 0 = all. Nothing is read before open().
+  DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames = 0);
+
+  void open() override;
+  Result next(std::chrono::milliseconds timeout) override;
+  void close() override;
+  void interrupt() override;
+  std::string description() const override;
+  SourceFormat format() const override { return format_; }
+  std::optional<CameraIntrinsics> calibration() const override;
+  cv::Mat fov_mask() const override;
+
+ private:
+  std::string path_;
+  DatasetFormat dataset_format_;
+  bool realtime_;
+  std::size_t max_frames_;
+  std::unique_ptr<FrameSource> source_;
+  std::optional<Frame> pending_;  // read ahead: the next frame, waiting for its time
+  std::size_t delivered_ = 0;
+  double first_timestamp_ = 0.0;
+  std::chrono::steady_clock::time_point start_;
+  SourceFormat format_;
+
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  bool interrupted_ = false;
+};
+
+}  // namespace qdslam::server

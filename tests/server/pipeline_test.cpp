@@ -1,0 +1,296 @@
+// The server's stage graph without a network (a recording sink): a finite recording runs to the
+// end and finishes the exploration (dense cloud published), then the commands act on that real
+// pipeline; a camera faster than tracking loses its OLDEST frames and every frame is accounted
+// for; a stop request ends a paced run early; the status carries every stage.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <thread>
+
+#include "core/dense/plugin_registry.hpp"
+#include "core/io/calibration.hpp"
+#include "core/io/frame_source.hpp"
+#include "core/io/ply.hpp"
+#include "core/map/map_file.hpp"
+#include "server/commands.hpp"
+#include "server/pipeline/server_pipeline.hpp"
+#include "server/preflight.hpp"
+#include "server/sources/source_factory.hpp"
+#include "server_test_util.hpp"
+
+#if defined(__SANITIZE_THREAD__)
+#include <tbb/global_control.h>
+#endif
+
+namespace qdslam::server {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using test::RecordingSink;
+
+#if defined(__SANITIZE_THREAD__)
+const tbb::global_control kSerialTbbUnderTsan(tbb::global_control::max_allowed_parallelism, 1);
+#endif
+
+ServerConfig small_config() {
+  ServerConfig c;
+  c.source.kind = "dataset";
+  c.source.path = test::synth_sequence();
+  c.source.pace = "fast";
+  // Deterministic replay: each keyframe is mapped before the next frame (threaded mode cannot keep
+  // up at this size, see tests/integration/slam_test.cpp); the camera-like tests switch back.
+  c.pipeline.mapping = "sequential";
+  c.slam.features.num_features = 1000;
+  // Built-in post-processing: the test is about the pipeline, not the plugins.
+  c.slam.postprocess.outlier_filter = "none";
+  c.slam.postprocess.denoiser = "none";
+  c.transport.status_period_ms = 100;
+  return c;
+}
+
+std::set<std::string> stage_names(const transport::Status& s) {
+  std::set<std::string> n;
+  for (const auto& st : s.stages) n.insert(st.name);
+  return n;
+}
+
+TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
+  testing::TempDir out;
+  ServerConfig cfg = small_config();
+  cfg.output.directory = out.str("out");
+  constexpr int kFrames = 60;
+  cfg.source.max_frames = kFrames;
+  OpenedSource opened = open_source(cfg);
+  RecordingSink sink;
+  ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
+  p.start();
+  ASSERT_EQ(p.wait(), RunOutcome::kFinished) << p.failure();
+
+  // pace: fast waits for tracking: nothing dropped, every frame tracked.
+  EXPECT_EQ(p.frames_captured(), static_cast<std::uint64_t>(kFrames));
+  EXPECT_EQ(p.frames_dropped(), 0u);
+  EXPECT_EQ(p.frames_tracked(), static_cast<std::uint64_t>(kFrames));
+  ASSERT_TRUE(p.flush_publishing(10s));
+  const test::Recorded rec = sink.copy();
+  EXPECT_EQ(rec.poses.size(), p.poses_published());
+  EXPECT_GE(rec.poses.size(), static_cast<std::size_t>(kFrames) * 9 / 10) << "most frames tracked";
+  for (std::size_t i = 1; i < rec.poses.size(); ++i) EXPECT_GT(rec.poses[i].timestamp, rec.poses[i - 1].timestamp);
+  ASSERT_FALSE(rec.keyframe_paths.empty());
+  EXPECT_GE(rec.keyframe_paths.back().size(), 3u);
+  ASSERT_FALSE(rec.sparse_maps.empty());
+  EXPECT_GT(rec.sparse_maps.back()->size(), 100u);
+  EXPECT_TRUE(rec.sparse_maps.back()->has_normals());
+  ASSERT_EQ(rec.dense_clouds.size(), 1u) << "the final dense cloud, once";
+  EXPECT_GT(rec.dense_clouds.back()->size(), rec.sparse_maps.back()->size()) << "denser than the sparse map";
+  const transport::Status st = p.status();
+  EXPECT_TRUE(st.exploration_finished);
+  EXPECT_EQ(st.source_state, "finished");
+  EXPECT_GT(st.keyframes, 2u);
+  EXPECT_GT(st.dense_points, 0u);
+  EXPECT_EQ(stage_names(st), (std::set<std::string>{"capture", "preprocess", "tracking", "local_mapping", "densify",
+                                                    "postprocess", "publish_pose", "publish_map", "capture_to_pose"}));
+  for (const auto& s : st.stages) {
+    if (s.name == "tracking") {
+      EXPECT_EQ(s.processed, static_cast<std::uint64_t>(kFrames));
+      EXPECT_GT(s.latency_p50_ms, 0.0);
+      EXPECT_GE(s.latency_p99_ms, s.latency_p50_ms);
+    }
+    if (s.name == "local_mapping") {
+      EXPECT_GT(s.processed, 0u);
+    }
+    if (s.name == "densify") {
+      EXPECT_GT(s.processed, 0u);
+    }
+  }
+
+  // The commands, on the finished server.
+  auto cmd = [&](const std::string& c, const std::string& a = "") {
+    transport::Command command;
+    command.request_id = 1;
+    command.command = c;
+    command.argument = a;
+    return dispatch_command(p, command);
+  };
+
+  auto r = cmd("save_map", "maps/run.qdmap");  // relative: under output.directory
+  ASSERT_TRUE(r.ok) << r.message;
+  const LoadedMap loaded = load_map(out.str("out/maps/run.qdmap"));
+  EXPECT_EQ(loaded.map->keyframe_count(), p.status().keyframes);
+  EXPECT_EQ(loaded.camera.width, 320);
+
+  r = cmd("save_cloud", out.str("cloud.ply"));
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_NE(r.message.find("post-processed"), std::string::npos);
+  EXPECT_EQ(read_ply_cloud(out.str("cloud.ply")).size(), p.status().dense_points);
+  EXPECT_FALSE(cmd("save_cloud", out.str("cloud.xyz")).ok);
+
+  r = cmd("get_config");
+  ASSERT_TRUE(r.ok);
+  EXPECT_EQ(parse_server_config(r.payload, "get_config").source.path, test::synth_sequence());
+
+  r = cmd("set_matcher", "no_such_matcher");
+  EXPECT_FALSE(r.ok);
+  EXPECT_NE(r.message.find("no_such_matcher"), std::string::npos);
+  EXPECT_NE(r.message.find("ncc"), std::string::npos) << "lists what exists: " << r.message;
+  EXPECT_TRUE(cmd("set_matcher", "ncc").ok);
+  EXPECT_FALSE(cmd("set_denoiser", "no_such_denoiser").ok);
+  EXPECT_TRUE(cmd("set_denoiser", "none").ok);
+  EXPECT_NE(cmd("get_config").payload.find("denoiser: none"), std::string::npos);
+
+  EXPECT_TRUE(cmd("stop_densification").ok);
+  EXPECT_TRUE(cmd("start_densification").ok);
+  EXPECT_FALSE(p.status().exploration_finished);
+  r = cmd("finish_exploration");
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_TRUE(p.status().exploration_finished);
+  EXPECT_EQ(sink.locked([](RecordingSink& s) { return s.dense_clouds.size(); }), 2u);
+
+  r = cmd("reset");
+  ASSERT_TRUE(r.ok) << r.message;
+  ASSERT_TRUE(p.flush_publishing(10s));
+  const transport::Status reset_status = p.status();
+  EXPECT_EQ(reset_status.keyframes, 0u);
+  EXPECT_EQ(reset_status.dense_points, 0u);
+  EXPECT_FALSE(reset_status.exploration_finished);
+  const test::Recorded after = sink.copy();
+  ASSERT_FALSE(after.sparse_maps.empty());
+  EXPECT_TRUE(after.sparse_maps.back()->empty());
+  EXPECT_TRUE(after.keyframe_paths.back().empty());
+  EXPECT_TRUE(after.dense_clouds.back()->empty());
+  r = cmd("save_map", "after_reset.qdmap");
+  EXPECT_FALSE(r.ok);
+  EXPECT_NE(r.message.find("no map"), std::string::npos);
+  EXPECT_FALSE(cmd("save_cloud", "empty.ply").ok);
+}
+
+// A camera double that has all its frames ready at once (raw YUYV, like a UVC camera) and hands
+// them out without waiting: far faster than tracking, so the camera -> tracking queue overflows.
+class BurstCamera final : public CaptureSource {
+ public:
+  explicit BurstCamera(std::vector<RawImage> frames) : frames_(std::move(frames)) {}
+  void open() override {}
+  Result next(std::chrono::milliseconds) override {
+    if (next_ >= frames_.size()) return {Status::kEnd, {}};
+    Result r;
+    r.status = Status::kFrame;
+    r.frame.timestamp = static_cast<double>(next_) / 30.0;
+    r.frame.captured_at = std::chrono::steady_clock::now();
+    r.frame.raw = frames_[next_++];
+    return r;
+  }
+  void close() override {}
+  void interrupt() override {}
+  std::string description() const override { return "burst camera"; }
+  SourceFormat format() const override { return {320, 240, "yuyv", 30}; }
+
+ private:
+  std::vector<RawImage> frames_;
+  std::size_t next_ = 0;
+};
+
+TEST(ServerPipeline, CameraFasterThanTrackingDropsTheOldestFramesAndCountsThem) {
+  auto seq = open_dataset(test::synth_sequence());
+  const CameraIntrinsics intrinsics = *seq->calibration();
+  std::vector<RawImage> frames;
+  while (auto f = seq->next()) frames.push_back(test::encode_yuyv(f->image));
+  const std::size_t n = frames.size();
+  // A corrupt frame in the stream (a YUYV buffer cut short) is counted, never tracked.
+  frames[5].bytes.resize(100);
+  frames[5].planes[0].size = 100;
+
+  ServerConfig cfg = small_config();
+  cfg.source.kind = "v4l2";  // live: never waits for tracking
+  cfg.pipeline.mapping = "threaded";
+  cfg.source.queue_capacity = 2;
+  cfg.slam.densify.enabled = false;
+  RecordingSink sink;
+  auto source =
+      std::make_unique<ReconnectingSource>(std::make_unique<BurstCamera>(std::move(frames)), ReconnectPolicy{});
+  source->open();
+  ServerPipeline p(cfg, std::move(source), intrinsics, sink, nullptr);
+  p.start();
+  ASSERT_EQ(p.wait(), RunOutcome::kFinished) << p.failure();
+
+  EXPECT_EQ(p.frames_captured(), n);
+  EXPECT_GT(p.frames_dropped(), 0u) << "tracking is slower than the burst";
+  const transport::Status st = p.status();
+  std::uint64_t decode_dropped = 0, decoded = 0;
+  for (const auto& s : st.stages) {
+    if (s.name == "capture") {
+      EXPECT_EQ(s.dropped, p.frames_dropped());
+      EXPECT_EQ(s.queue_capacity, 2u);
+    }
+    if (s.name == "preprocess") {
+      decode_dropped = s.dropped;
+      decoded = s.processed;
+    }
+  }
+  // Every captured frame is dropped in the queue, rejected by decoding, or tracked.
+  EXPECT_EQ(p.frames_dropped() + decode_dropped + p.frames_tracked(), n);
+  EXPECT_EQ(decoded, p.frames_tracked());
+  // Densification is off: the exploration finishes with the sparse map only.
+  ASSERT_TRUE(p.flush_publishing(10s));
+  EXPECT_TRUE(st.exploration_finished);
+  EXPECT_EQ(sink.locked([](RecordingSink& s) { return s.dense_clouds.size(); }), 0u);
+  EXPECT_EQ(st.dense_points, 0u);
+}
+
+TEST(ServerPipeline, StopRequestEndsAPacedRunEarlyAndSavesOnExit) {
+  testing::TempDir out;
+  ServerConfig cfg = small_config();
+  cfg.source.pace = "realtime";  // 90 frames = 3 s
+  cfg.pipeline.mapping = "threaded";
+  cfg.output.directory = out.str("out");
+  cfg.output.save_map_on_exit = true;
+  OpenedSource opened = open_source(cfg);
+  RecordingSink sink;
+  ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
+  p.start();
+  ASSERT_TRUE(sink.wait_until([](RecordingSink& s) { return s.poses.size() >= 5; })) << "tracking started";
+  p.request_stop();
+  p.request_stop();  // idempotent
+  EXPECT_EQ(p.wait(), RunOutcome::kStopped);
+  EXPECT_LT(p.frames_captured(), static_cast<std::uint64_t>(test::kSynthFrames));
+  EXPECT_EQ(sink.locked([](RecordingSink& s) { return s.dense_clouds.size(); }), 0u)
+      << "a stop is not the end of the sweep";
+  const auto written = p.save_on_exit();
+  ASSERT_EQ(written.size(), 1u);
+  EXPECT_TRUE(fs::exists(out.str("out/map.qdmap")));
+  EXPECT_NO_THROW(load_map(out.str("out/map.qdmap")));
+}
+
+TEST(ServerPipeline, StatusIsPublishedPeriodically) {
+  ServerConfig cfg = small_config();
+  cfg.source.pace = "realtime";
+  cfg.pipeline.mapping = "threaded";
+  cfg.slam.densify.enabled = false;
+  OpenedSource opened = open_source(cfg);
+  RecordingSink sink;
+  ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, nullptr);
+  p.start();
+  ASSERT_TRUE(sink.wait_until([](RecordingSink& s) { return s.statuses.size() >= 3; }));
+  const transport::Status s = sink.locked([](RecordingSink& r) { return r.statuses.back(); });
+  EXPECT_EQ(s.source_state, "ok");
+  EXPECT_GT(s.stamp, 1.6e9) << "wall-clock stamp";
+  EXPECT_EQ(stage_names(s).count("densify"), 0u) << "densification is off";
+  EXPECT_EQ(stage_names(s).count("tracking"), 1u);
+  p.request_stop();
+  EXPECT_EQ(p.wait(), RunOutcome::kStopped);
+}
+
+TEST(ServerPipeline, UnknownPluginIsAStartupError) {
+  ServerConfig cfg = small_config();
+  cfg.slam.densify.matcher = "no_such_matcher";
+  OpenedSource opened = open_source(cfg);
+  RecordingSink sink;
+  try {
+    ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
+    ADD_FAILURE() << "no error";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("no_such_matcher"), std::string::npos);
+  }
+}
+
+}  // namespace
+}  // namespace qdslam::server

@@ -1,0 +1,262 @@
+// qdslam-server end to end, as deployed: the program on a small synthetic sequence (320x240, 60
+// frames; read as fast as tracking goes, or replayed at 30 fps), a SlamSubscriber in this process, loopback-only DDS in
+// a private network namespace. Checked: >= 99% of the published poses arrive, the final dense cloud arrives, every
+// command round-trips (and a bad one gets an error reply), SIGHUP reloads the safe settings, SIGTERM stops the server
+// within a bound, a finite run exits 0 by itself, and the exit codes of bad configs and missing devices.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <condition_variable>
+#include <csignal>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+
+#include "core/io/calibration.hpp"
+#include "core/io/ply.hpp"
+#include "core/map/map_file.hpp"
+#include "integration/run_program.hpp"
+#include "server/server_test_util.hpp"
+#include "transport/bench/child_process.hpp"
+#include "transport/inbox.hpp"
+#include "transport/slam_topics.hpp"
+
+namespace qdslam {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using transport::ChildProcess;
+
+// Values from DDS threads, with a bounded wait for a condition on them.
+template <class T>
+class Collector {
+ public:
+  void push(T v) {
+    {
+      std::lock_guard lock(mutex_);
+      items_.push_back(std::move(v));
+    }
+    cv_.notify_all();
+  }
+  template <class Pred>
+  bool wait(Pred pred, std::chrono::milliseconds timeout) {
+    std::unique_lock lock(mutex_);
+    return cv_.wait_for(lock, timeout, [&] { return pred(items_); });
+  }
+  std::vector<T> items() const {
+    std::lock_guard lock(mutex_);
+    return items_;
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  std::condition_variable cv_;
+  std::vector<T> items_;
+};
+
+class ServerE2e : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { sequence_ = server::test::synth_sequence(); }
+
+  void SetUp() override {
+    out_ = std::make_unique<testing::TempDir>();
+    options_.domain_id = qdslam::testing::test_domain();
+    options_.topic_namespace = "e2e";
+    options_.loopback_only = true;
+  }
+
+  // A config on the shared sequence. `fast`: read as fast as tracking goes, with sequential
+  // mapping (deterministic: every frame tracked); otherwise replayed at 30 fps like a camera, with
+  // threaded mapping. `output_extra` goes into the output section.
+  std::string write_config(const std::string& name, bool fast, const std::string& output_extra = "",
+                           const std::string& slam_log_level = "info") const {
+    const std::string path = out_->str(name);
+    std::ofstream f(path);
+    f << "source:\n  kind: dataset\n  path: " << sequence_ << "\n  pace: " << (fast ? "fast" : "realtime")
+      << "\n  max_frames: 60\n"
+      << "pipeline:\n  mapping: " << (fast ? "sequential" : "threaded") << "\n"
+      << "transport:\n  domain_id: " << options_.domain_id << "\n  namespace: e2e\n  loopback_only: true\n"
+      << "  status_period_ms: 200\n  wait_for_subscribers: 1\n  wait_for_subscribers_ms: 20000\n"
+      << "output:\n  directory: " << out_->str("out") << "\n"
+      << output_extra << "slam:\n  log_level: " << slam_log_level << "\n  features: {num_features: 1000}\n"
+      << "  postprocess: {outlier_filter: fast_sor, denoiser: fast_mls}\n";
+    return path;
+  }
+
+  static std::uint64_t published_poses(const transport::Status& s) {
+    for (const auto& st : s.stages)
+      if (st.name == "publish_pose") return st.processed;
+    return 0;
+  }
+
+  static std::string sequence_;
+  std::unique_ptr<testing::TempDir> out_;
+  transport::DdsOptions options_;
+};
+std::string ServerE2e::sequence_;
+
+TEST_F(ServerE2e, PosesCloudCommandsReloadAndSigterm) {
+  transport::SlamSubscriber sub(options_, "e2e-client");
+  Collector<StampedPose> poses;
+  Collector<PointCloud> dense, sparse;
+  Collector<transport::Status> status;
+  sub.on_pose([&](const StampedPose& p) { poses.push(p); });
+  sub.on_dense_cloud([&](double, const PointCloud& c) { dense.push(c); });
+  sub.on_sparse_map([&](double, const PointCloud& c) { sparse.push(c); });
+  sub.on_status([&](const transport::Status& s) { status.push(s); });
+
+  const std::string config = write_config("server.yaml", true);
+  ChildProcess server({QDSLAM_SERVER_EXE, "--config", config, "--keep-running"});
+  ASSERT_TRUE(sub.wait_for_server(30s));
+
+  // The sequence ends, the exploration is finished, the server keeps serving.
+  auto finished = [](const std::vector<transport::Status>& v) { return !v.empty() && v.back().exploration_finished; };
+  ASSERT_TRUE(status.wait(finished, 90s)) << "no status with exploration_finished";
+  const transport::Status last = status.items().back();
+  EXPECT_EQ(last.source_state, "finished");
+  const std::uint64_t published = published_poses(last);
+  EXPECT_GE(published, 54u) << "most of the 60 frames tracked";
+  poses.wait([&](const auto& v) { return v.size() >= published; }, 5s);
+  const auto got = poses.items();
+  EXPECT_GE(static_cast<double>(got.size()), std::ceil(0.99 * static_cast<double>(published)))
+      << got.size() << " of " << published << " poses received";
+  EXPECT_LE(got.size(), published);
+  for (std::size_t i = 1; i < got.size(); ++i) EXPECT_GT(got[i].timestamp, got[i - 1].timestamp);
+
+  ASSERT_TRUE(dense.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, 30s)) << "final dense cloud";
+  const std::size_t dense_points = dense.items().back().size();
+  EXPECT_EQ(dense_points, last.dense_points);
+  ASSERT_TRUE(sparse.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, 10s));
+
+  // Every command round-trips.
+  auto call = [&](const std::string& c, const std::string& a = "") {
+    auto r = sub.call(c, a, 60s);
+    EXPECT_TRUE(r) << c << ": no reply";
+    return r.value_or(transport::CommandReply{});
+  };
+  auto r = call("get_config");
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_NE(r.payload.find("namespace: e2e"), std::string::npos);
+  EXPECT_EQ(r.client_id, "e2e-client");
+
+  r = call("save_map", "run.qdmap");
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_EQ(load_map(out_->str("out/run.qdmap")).map->keyframe_count(), last.keyframes);
+  r = call("save_cloud", "final.ply");
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_EQ(read_ply_cloud(out_->str("out/final.ply")).size(), dense_points);
+  EXPECT_TRUE(call("set_matcher", "ncc").ok);
+  r = call("set_matcher", "no_such_matcher");
+  EXPECT_FALSE(r.ok);
+  EXPECT_NE(r.message.find("no_such_matcher"), std::string::npos);
+  EXPECT_TRUE(call("set_denoiser", "none").ok);
+  EXPECT_TRUE(call("stop_densification").ok);
+  EXPECT_TRUE(call("start_densification").ok);
+  const std::size_t clouds_before = dense.items().size();
+  r = call("finish_exploration");
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_TRUE(dense.wait([&](const auto& v) { return v.size() > clouds_before; }, 30s)) << "re-published";
+  r = call("reset");
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_TRUE(sparse.wait([](const auto& v) { return v.back().empty(); }, 10s)) << "subscribers see the reset";
+  // Malformed and unknown commands are error replies, and the server lives on.
+  EXPECT_FALSE(call("save_map").ok);
+  EXPECT_FALSE(call("reset", "everything").ok);
+  EXPECT_FALSE(call("self_destruct").ok);
+  EXPECT_FALSE(call("").ok);
+  EXPECT_TRUE(call("get_config").ok);
+
+  // SIGHUP: output settings and the log level are safe to reload.
+  write_config("server.yaml", true, "  save_cloud_on_exit: true\n", "debug");
+  server.send_signal(SIGHUP);
+  const std::size_t seen = status.items().size();
+  ASSERT_TRUE(status.wait([&](const auto& v) { return v.size() >= seen + 3; }, 10s)) << "still publishing status";
+  r = call("get_config");
+  EXPECT_NE(r.payload.find("save_cloud_on_exit: true"), std::string::npos);
+  EXPECT_NE(r.payload.find("log_level: debug"), std::string::npos);
+
+  server.send_signal(SIGTERM);
+  EXPECT_EQ(server.wait(30s), std::optional<int>(0)) << "SIGTERM stops the server within the bound";
+}
+
+TEST_F(ServerE2e, FiniteRunPublishesTheCloudAndExitsZeroByItself) {
+  transport::SlamSubscriber sub(options_, "e2e-finite");
+  Collector<PointCloud> dense;
+  Collector<StampedPose> poses;
+  sub.on_dense_cloud([&](double, const PointCloud& c) { dense.push(c); });
+  sub.on_pose([&](const StampedPose& p) { poses.push(p); });
+  ChildProcess server({QDSLAM_SERVER_EXE, "--config", write_config("finite.yaml", true, "  save_map_on_exit: true\n")});
+  EXPECT_EQ(server.wait(120s), std::optional<int>(0));
+  EXPECT_TRUE(dense.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, 10s))
+      << "the final dense cloud reaches the subscriber before the server exits";
+  EXPECT_GE(poses.items().size(), 54u);
+  EXPECT_TRUE(fs::exists(out_->str("out/map.qdmap")));
+}
+
+TEST_F(ServerE2e, SigtermMidRunStopsWithinABoundAndSaves) {
+  transport::SlamSubscriber sub(options_, "e2e-stop");
+  Collector<StampedPose> poses;
+  sub.on_pose([&](const StampedPose& p) { poses.push(p); });
+  ChildProcess server({QDSLAM_SERVER_EXE, "--config", write_config("stop.yaml", true, "  save_map_on_exit: true\n")});
+  ASSERT_TRUE(poses.wait([](const auto& v) { return v.size() >= 5; }, 60s)) << "tracking started";
+  server.send_signal(SIGTERM);
+  EXPECT_EQ(server.wait(20s), std::optional<int>(0));
+  EXPECT_LT(poses.items().size(), 60u);
+  EXPECT_NO_THROW(load_map(out_->str("out/map.qdmap")));
+}
+
+TEST_F(ServerE2e, ExitCodesAndConfigModes) {
+  // --print-config and --check-config exit 0 without starting anything.
+  const std::string good = write_config("good.yaml", true);
+  {
+    ChildProcess p({QDSLAM_SERVER_EXE, "--config", good, "--print-config"});
+    const auto line = p.read_line(20s);
+    ASSERT_TRUE(line);
+    EXPECT_NE(line->find("qdslam-server effective configuration"), std::string::npos);
+    EXPECT_EQ(p.wait(20s), std::optional<int>(0));
+  }
+  {
+    ChildProcess p({QDSLAM_SERVER_EXE, "--config", good, "--check-config"});
+    const auto line = p.read_line(30s);
+    ASSERT_TRUE(line);
+    EXPECT_NE(line->find("configuration OK"), std::string::npos) << *line;
+    EXPECT_EQ(p.wait(20s), std::optional<int>(0));
+  }
+  {
+    ChildProcess p({QDSLAM_SERVER_EXE, "--help"});
+    EXPECT_EQ(p.wait(20s), std::optional<int>(0));
+  }
+  // 1: bad config (unknown key, out of range, missing file).
+  const std::string bad = out_->str("bad.yaml");
+  std::ofstream(bad) << "source: {path: /tmp, colour: red}\n";
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", bad}).wait(20s), std::optional<int>(1));
+  std::ofstream(bad) << "transport: {domain_id: 999}\nsource: {path: /tmp}\n";
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", bad}).wait(20s), std::optional<int>(1));
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", out_->str("none.yaml")}).wait(20s), std::optional<int>(1));
+  // 2: the camera is not there.
+  CameraIntrinsics k;
+  k.width = 1280;
+  k.height = 720;
+  k.fx = k.fy = 900;
+  k.cx = 640;
+  k.cy = 360;
+  write_opencv_calibration(out_->str("calib.yaml"), k);
+  const std::string v4l2 = out_->str("v4l2.yaml");
+  std::ofstream(v4l2) << "source:\n  kind: v4l2\n  device: /dev/video99\n  calibration: " << out_->str("calib.yaml")
+                      << "\ntransport: {loopback_only: true}\n";
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", v4l2}).wait(20s), std::optional<int>(2));
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", v4l2, "--check-config"}).wait(20s), std::optional<int>(2));
+  const std::string lc = out_->str("libcamera.yaml");
+  std::ofstream(lc) << "source:\n  kind: libcamera\n  calibration: " << out_->str("calib.yaml")
+                    << "\ntransport: {loopback_only: true}\n";
+  bool media_nodes = false;
+  for (const auto& e : fs::directory_iterator("/dev"))
+    if (e.path().filename().string().rfind("media", 0) == 0) media_nodes = true;
+  if (!media_nodes) {  // no camera can exist: libcamera lists none and the server must say so
+    EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", lc}).wait(30s), std::optional<int>(2));
+  }
+}
+
+}  // namespace
+}  // namespace qdslam
