@@ -27,7 +27,28 @@ qdslam_test(mapping LIBS qdslam::mapping)
 qdslam_test(io LIBS qdslam::io)
 qdslam_test(eval LIBS qdslam::eval qdslam::io)
 qdslam_test(pipeline LIBS qdslam::pipeline)
+qdslam_test(dense LIBS qdslam::dense qdslam_ncc_matcher qdslam::io qdslam::image)
+# The registry and post-processing tests load the real plugins and the deliberately broken ones.
+add_subdirectory(dense_plugins)
+get_property(_qdslam_plugins GLOBAL PROPERTY QDSLAM_PLUGIN_TARGETS)
+add_dependencies(qdslam_dense_tests qdslam_test_plugins ${_qdslam_plugins})
 if(QDSLAM_BUILD_TOOLS)
   qdslam_test(synth LIBS qdslam_synth qdslam::io qdslam::eval)
   add_subdirectory(integration)
+endif()
+
+if(QDSLAM_BUILD_SERVER)
+  add_subdirectory(transport)
+  if(QDSLAM_HAVE_CYCLONEDDS)
+    add_subdirectory(interop)
+  endif()
+endif()
+
+# qdslam-server: unit tests without a network (recording sink, device doubles), and the end-to-end
+# test (server process + DDS subscriber in a private network namespace) in server_e2e/.
+if(QDSLAM_BUILD_SERVER AND QDSLAM_BUILD_TOOLS)
+  qdslam_test(server LIBS qdslam::server_core qdslam::transport qdslam_synth)
+  get_property(_qdslam_server_plugins GLOBAL PROPERTY QDSLAM_PLUGIN_TARGETS)
+  add_dependencies(qdslam_server_tests ${_qdslam_server_plugins})
+  add_subdirectory(server_e2e)
 endif()

@@ -54,6 +54,8 @@ TEST(SystemConfig, ShippedConfigsLoad) {
   int n = 0;
   for (const auto& e : std::filesystem::directory_iterator(dir)) {
     if (e.path().extension() != ".yaml") continue;
+    // Server configs (a top-level `source` section, SLAM settings under `slam`) are checked by tests/server.
+    if (YAML::LoadFile(e.path().string())["source"]) continue;
     SCOPED_TRACE(e.path().string());
     EXPECT_NO_THROW(load_system_config(e.path().string()));
     ++n;

@@ -18,6 +18,8 @@
 #include "core/io/frame_source.hpp"
 #include "core/io/tum.hpp"
 #include "core/map/map_file.hpp"
+#include "core/io/ply.hpp"
+#include "core/pipeline/dense_stage.hpp"
 #include "core/pipeline/slam_system.hpp"
 #include "run_outputs.hpp"
 
@@ -29,12 +31,36 @@ namespace {
 struct Options {
   std::string dataset, format = "auto", config, calibration, output, mode = "sequential", load_map;
   std::size_t max_frames = 0;
-  bool realtime = false, quiet = false, localization_only = false;
+  bool realtime = false, quiet = false, localization_only = false, no_dense = false;
 };
+
+nlohmann::json dense_report_json(const DenseStageReport& r) {
+  nlohmann::json j;
+  j["matcher"] = r.matcher;
+  j["outlier_filter"] = r.outlier_filter;
+  j["denoiser"] = r.denoiser;
+  j["pairs_densified"] = r.densify.pairs_done;
+  j["pairs_without_points"] = r.densify.pairs_failed;
+  j["seeds"] = r.densify.seeds;
+  j["propagated"] = r.densify.propagated;
+  j["fused_points"] = r.raw_points;
+  j["points"] = r.final_points;
+  j["outliers_removed"] = r.postprocess.outliers_removed;
+  j["feature_ms_total"] = r.densify.feature_ms;
+  j["propagation_ms_total"] = r.densify.propagation_ms;
+  j["fusion_ms_total"] = r.densify.fusion_ms;
+  j["finish_ms"] = r.finish_ms;
+  j["postprocess_ms"] = r.postprocess_ms;
+  j["last_keyframe_to_final_cloud_ms"] = r.finish_ms + r.postprocess_ms;
+  if (!r.densify.last_reason.empty()) j["last_reason"] = r.densify.last_reason;
+  if (!r.postprocess_error.empty()) j["postprocess_error"] = r.postprocess_error;
+  return j;
+}
 
 int run(const Options& opt) {
   SystemConfig config = opt.config.empty() ? SystemConfig{} : load_system_config(opt.config);
   if (opt.localization_only) config.tracking.localization_only = true;
+  if (opt.no_dense) config.densify.enabled = false;
   set_log_level(config.log_level);
   const ExecutionMode mode = opt.mode == "threaded" ? ExecutionMode::kThreaded : ExecutionMode::kSequential;
 
@@ -56,8 +82,15 @@ int run(const Options& opt) {
   log().info("qdslam-run: {} ({} frames), {}x{}, {} mode", source->description(), source->size(), camera.width(),
              camera.height(), opt.mode);
 
+  // Plugins are created before the first frame: an unknown or broken one stops the run here.
+  DenseStage dense(config, camera);
   SlamSystem slam(config, camera, mode);
   if (loaded) slam.load_map(loaded);
+  if (dense.enabled()) {
+    slam.on_mapping_output([&dense](const MappingOutput& o) {
+      if (o.snapshot) dense.add_snapshot(o.snapshot);
+    });
+  }
   const cv::Mat mask = source->fov_mask();
 
   Trajectory trajectory, groundtruth;
@@ -125,6 +158,13 @@ int run(const Options& opt) {
     summary["keyframes"] = map->keyframes.size();
     summary["landmarks"] = map->landmarks.size();
     if (auto owned = slam.owned_map()) save_map((out_dir / "map.qdmap").string(), *owned, *intrinsics);
+    if (dense.enabled()) {
+      if (!opt.quiet) log().info("densifying the remaining keyframe pairs and post-processing ...");
+      DenseStageReport report;
+      const PointCloud cloud = dense.finish(map, &report);
+      write_ply((out_dir / "dense.ply").string(), cloud);
+      summary["dense"] = dense_report_json(report);
+    }
     if (groundtruth.size() >= 3 && map->keyframes.size() >= 3) {
       try {
         summary["keyframe_ate"] = evaluate_trajectory(keyframe_trajectory(*map), groundtruth);
@@ -158,7 +198,13 @@ int run(const Options& opt) {
   }
   std::cout << "tracking p50 " << summary["timing"]["tracking"].value("p50_ms", 0.0) << " ms, p99 "
             << summary["timing"]["tracking"].value("p99_ms", 0.0) << " ms\n";
-  std::cout << "results in " << out_dir.string() << " (trajectory.tum, keyframes.tum, sparse.ply, map.qdmap, summary.json)\n";
+  if (summary.contains("dense")) {
+    std::cout << "dense cloud " << summary["dense"]["points"] << " points from " << summary["dense"]["pairs_densified"]
+              << " keyframe pairs, ready " << summary["dense"]["last_keyframe_to_final_cloud_ms"]
+              << " ms after the last keyframe\n";
+  }
+  std::cout << "results in " << out_dir.string() << " (trajectory.tum, keyframes.tum, sparse.ply, map.qdmap, "
+            << (summary.contains("dense") ? "dense.ply, " : "") << "summary.json)\n";
   return 0;
 }
 
@@ -179,6 +225,7 @@ int main(int argc, char** argv) {
   app.add_option("--max-frames", opt.max_frames, "stop after N frames (0 = all)");
   app.add_option("--load-map", opt.load_map, "start from a saved map (relocalises in it)");
   app.add_flag("--localization-only", opt.localization_only, "track without adding keyframes (with --load-map)");
+  app.add_flag("--no-dense", opt.no_dense, "skip densification (same as densify.enabled: false)");
   app.add_flag("--quiet", opt.quiet, "no progress output");
   CLI11_PARSE(app, argc, argv);
   try {

@@ -1,0 +1,114 @@
+// The quasi-dense densifier (§II-C..§II-E plus fusion): densify_pair() is the stereo step of one
+// keyframe pair; Densifier runs it incrementally in the background as the SLAM map grows and keeps
+// the fused cloud; densify_map_batch() does a whole map at once.
+//
+// Incremental policy (Densifier):
+//  * A pair is densified once it is "settled": both keyframes were in kSettleSnapshots consecutive
+//    snapshots with a pose that moved less than kSettleMotion x median depth / kSettleAngleDeg
+//    (i.e. they have left the local bundle-adjustment window).
+//  * A settled pair whose relative pose later changes by more than kRedensifyMotion x baseline or
+//    kRedensifyAngleDeg (loop closure, global BA) is densified again; until then, and when only
+//    the pair's absolute pose changes, its points are kept in the reference keyframe's frame and
+//    simply follow the keyframe (the fusion re-adds that keyframe at its new pose).
+//  * Results are kept per pair; a culled keyframe drops every pair it belongs to, a map reset
+//    (new map id) drops everything.
+//  * Background work: at most kMaxBackgroundWorkers TBB tasks; pending pairs are a set of graph
+//    edges (bounded by the graph's O(#keyframes) size, never a growing backlog of snapshots);
+//    add_snapshot() only computes the graph and queues, it never waits for densification.
+//  * Fusion (fusion.hpp) runs in the background after each pair: a keyframe's depth map is rebuilt
+//    when its pairs change, and its consistency check and voxel contribution are redone once the
+//    pairs of its graph neighbourhood (two hops) are all done, so it is fused about once; finish()
+//    fuses whatever is left. The voxel size is fixed when the first keyframe is fused (from the
+//    median depth of the keyframes then), until reset() or a new map.
+//  * Memory: per keyframe a fused depth map (10 bytes per pixel) and per pair its samples
+//    (12 bytes per matched pixel).
+#pragma once
+
+#include <cstddef>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/dense/dense_config.hpp"
+#include "core/dense/dense_types.hpp"
+#include "core/dense/epipolar.hpp"
+#include "core/dense/plugin_api.hpp"
+#include "core/geometry/camera.hpp"
+#include "core/geometry/point_cloud.hpp"
+#include "core/map/map.hpp"
+
+namespace qdslam {
+
+inline constexpr int kSettleSnapshots = 3;
+inline constexpr double kSettleMotion = 1e-3;
+inline constexpr double kSettleAngleDeg = 0.05;
+inline constexpr double kRedensifyMotion = 0.02;
+inline constexpr double kRedensifyAngleDeg = 0.1;
+inline constexpr int kMaxBackgroundWorkers = 2;
+
+struct DensifyStats {
+  std::size_t pairs_done = 0, pairs_pending = 0, seeds = 0, propagated = 0, points = 0;
+  double feature_ms = 0, propagation_ms = 0, fusion_ms = 0;  // totals
+  std::string last_reason;
+  std::size_t pairs_failed = 0;  // densified pairs that gave no point (their reason: last_reason)
+};
+
+// One keyframe pair's stereo input (pair mode of qdslam-densify, tests).
+struct PairInput {
+  cv::Mat gray_first, valid_first, color_first;  // valid: 255 = usable, empty = all usable
+  cv::Mat gray_second, valid_second;
+  PinholeCamera cam_first, cam_second;
+  SE3d T_second_first = SE3d::Identity();  // maps first-camera points to second
+  std::vector<cv::KeyPoint> features_first;         // keypoints of the first image that are not map points yet
+  std::vector<Eigen::Vector3d> known_points_first;  // map points seen by both, first-camera coordinates
+  double median_depth = 0;  // of the scene (the paper: of the second keyframe's map points); 0 = estimate from known points
+  // Optional precomputed rays of the two cameras (RayTable); built here when null.
+  std::shared_ptr<const RayTable> rays_first, rays_second;
+  bool build_cloud = true;  // false: only `samples` (the Densifier fuses those)
+};
+
+struct PairResult {
+  PointCloud cloud_first;  // in first-camera coordinates; colours, scalar "confidence" (the score); empty unless build_cloud
+  std::size_t seeds = 0, propagated = 0;
+  std::string reason;  // why empty, if empty
+  std::vector<DepthSample> samples;  // the same points as depths of first-image pixels (same order)
+  std::size_t feature_matches = 0;   // seeds that came from the epipolar search of features
+  std::string summary;               // what the stages accepted and rejected, for diagnostics
+  double feature_ms = 0, propagation_ms = 0;
+};
+
+// Never throws for bad data (degenerate pose, empty or mismatched images, no depth range, a
+// matcher that throws): the result is empty with the reason.
+PairResult densify_pair(const PairInput& input, const DensifyConfig& config, const Matcher& matcher);
+
+class Densifier {
+ public:
+  // Throws ConfigError if the config fails its checks.
+  Densifier(const DensifyConfig& config, const PinholeCamera& camera, std::shared_ptr<const Matcher> matcher);
+  ~Densifier();  // cancels pairs not started and waits for the running ones
+  Densifier(const Densifier&) = delete;
+  Densifier& operator=(const Densifier&) = delete;
+
+  void add_snapshot(MapSnapshotPtr snapshot);  // non-blocking: schedules newly settled pairs in the background
+  PointCloud cloud() const;                    // the current fused cloud (world frame), thread-safe
+  PointCloud finish();                         // densifies everything still pending, fuses, returns
+  void set_matcher(std::shared_ptr<const Matcher> m);  // used for pairs scheduled afterwards
+  void reset();                                 // new map: forget everything
+  DensifyStats stats() const;
+
+  // The pairs of the current neighbourhood graph and the keyframes it left out, for tools.
+  std::size_t graph_edges() const;
+  std::vector<std::string> graph_rejections() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Densifies every edge of the snapshot's neighbourhood graph (in parallel) and fuses.
+PointCloud densify_map_batch(const MapSnapshot& snapshot, const PinholeCamera& camera, const DensifyConfig& config,
+                             const Matcher& matcher, DensifyStats* stats = nullptr);
+
+}  // namespace qdslam

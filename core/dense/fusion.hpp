@@ -1,0 +1,143 @@
+// Fusion of the pair results into one cloud, in three steps, so that the cloud holds neither N
+// noisy copies of each surface patch nor the wrong depths a single pair produces in low texture:
+//  1. per reference keyframe: each pair gives at most one depth per reference pixel; the samples
+//     of a pixel are merged robustly (median, samples further than kMaxRelativeDepthDifference
+//     from it rejected, the rest averaged; a pixel whose samples mostly disagree is dropped) into
+//     the keyframe's DepthMap;
+//  2. across keyframes (multi-view consistency): each pixel's point is projected into the depth
+//     maps of the neighbouring keyframes. It agrees with one whose depth there is within
+//     kConsistencyRelative; a neighbour seeing a nearer surface there is neutral (occlusion); a
+//     farther one contradicts it. A point is kept when at least one neighbour agrees and no more
+//     contradict it than agree; unconfirmable points (no neighbour has a depth there) are kept
+//     only when the keyframe has no neighbour depth map at all (two-keyframe maps, pair mode).
+//     Kept depths are averaged with the agreeing neighbours' (independent pairs: the noise drops);
+//  3. the keyframes' consistent points, in world coordinates, are accumulated in a voxel hash
+//     whose cell is about the pixel footprint (kVoxelFootprints pixels at the median depth), each
+//     cell giving one weighted-mean point. Cell sums are additive, so a keyframe's contribution can
+//     be subtracted again exactly when it is re-densified, moves (loop closure) or is culled.
+// Points keep the reference keyframe's colour (its colour image, else grey), a normal from the
+// depth map's neighbours, a `confidence` (sum of the scores of the merged samples, i.e. mean score
+// x support), `support` (samples merged) and `views` (keyframes whose points fell in the cell).
+#pragma once
+
+#include <cstdint>
+#include <opencv2/core.hpp>
+#include <span>
+#include <vector>
+
+#include "core/dense/dense_types.hpp"
+#include "core/dense/epipolar.hpp"
+#include "core/geometry/point_cloud.hpp"
+#include "core/geometry/pose.hpp"
+
+namespace qdslam {
+
+// Samples of one pixel further than this (relative to their median) from the median disagree.
+inline constexpr double kMaxRelativeDepthDifference = 0.01;
+// A neighbouring keyframe's depth agrees with a point within this relative difference.
+inline constexpr double kConsistencyRelative = 0.02;
+// Voxel edge in pixel footprints (median depth / focal length).
+inline constexpr double kVoxelFootprints = 1.5;
+
+// A keyframe's fused depth, one entry per pixel (row-major); depth 0 = no estimate.
+struct DepthMap {
+  int width = 0, height = 0;
+  std::vector<float> depth;
+  std::vector<float> score_sum;         // of the agreeing samples
+  std::vector<std::uint16_t> support;   // agreeing samples (pairs)
+  std::size_t valid = 0;                // pixels with a depth
+
+  float at(int x, int y) const {
+    return depth[static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x)];
+  }
+};
+
+// Step 1 for one reference keyframe. Each span holds one pair's samples (at most one per pixel).
+DepthMap fuse_reference_depths(std::span<const std::span<const DepthSample>> pairs, int width, int height,
+                               double max_relative_difference = kMaxRelativeDepthDifference);
+
+// A keyframe's depth map placed in the world.
+struct DepthView {
+  const DepthMap* map = nullptr;
+  const RayTable* rays = nullptr;
+  const PinholeCamera* camera = nullptr;
+  SE3d T_w_c = SE3d::Identity();
+};
+
+struct ConsistentPoint {
+  std::uint32_t pixel = 0;
+  float depth = 0.0f;          // averaged with the agreeing neighbours
+  float score_sum = 0.0f;      // of every merged sample
+  std::uint16_t samples = 0;   // merged samples (own pairs + agreeing neighbours' pairs)
+  std::uint16_t views = 0;     // depth maps that agreed, the reference included
+};
+
+// Step 2: the pixels of `ref` that survive the check against `neighbours` (see the file comment).
+std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<const DepthView> neighbours,
+                                               double max_relative_difference = kConsistencyRelative);
+
+// One keyframe's points with what is needed to place and colour them.
+struct KeyframeSurface {
+  std::span<const ConsistentPoint> points;
+  const DepthMap* depth = nullptr;  // for the normals
+  const RayTable* rays = nullptr;
+  SE3d T_w_c = SE3d::Identity();
+  cv::Mat color;  // BGR, or empty
+  cv::Mat gray;   // used when there is no colour image; may be empty (then mid grey)
+};
+
+struct VoxelSum {
+  double weight = 0.0;
+  Eigen::Vector3d weighted_point = Eigen::Vector3d::Zero();
+  Eigen::Vector3f weighted_normal = Eigen::Vector3f::Zero();
+  Eigen::Vector3f weighted_color = Eigen::Vector3f::Zero();
+  float score_sum = 0.0f;
+  std::uint32_t samples = 0;
+  std::uint32_t views = 0;
+
+  VoxelSum& operator+=(const VoxelSum& o);
+  VoxelSum& operator-=(const VoxelSum& o);
+};
+
+// Step 3: the voxel hash (open addressing; cells are only ever added, emptied ones are skipped).
+class VoxelCloud {
+ public:
+  using Contribution = std::vector<std::pair<std::uint64_t, VoxelSum>>;
+
+  // Throws InputError unless voxel_size is positive and finite.
+  explicit VoxelCloud(double voxel_size);
+  double voxel_size() const { return voxel_size_; }
+
+  // A keyframe's points binned into cells (const: keyframes can be binned in parallel).
+  Contribution contribution(const KeyframeSurface& surface) const;
+  // Adds binned points (once per keyframe: a keyframe counts once in a cell's `views`).
+  void add(const Contribution& contribution);
+  // Both; returns exactly what was added, for remove().
+  Contribution add(const KeyframeSurface& surface) {
+    Contribution c = contribution(surface);
+    add(c);
+    return c;
+  }
+  void remove(const Contribution& contribution);
+  void clear();
+  std::size_t size() const { return occupied_; }  // cells holding samples
+
+  // One point per occupied cell, in key order: weighted mean position, colour, normal; scalars
+  // confidence, support and views.
+  PointCloud cloud() const;
+
+ private:
+  static constexpr std::uint64_t kEmpty = ~std::uint64_t{0};
+  std::uint64_t key(const Eigen::Vector3d& p) const;
+  VoxelSum& cell(std::uint64_t key);  // inserts
+  VoxelSum* find(std::uint64_t key);
+  void grow();
+
+  double voxel_size_;
+  std::vector<std::uint64_t> keys_;
+  std::vector<VoxelSum> sums_;
+  std::size_t used_ = 0;      // slots with a key (occupied or emptied)
+  std::size_t occupied_ = 0;  // slots with samples > 0
+};
+
+}  // namespace qdslam

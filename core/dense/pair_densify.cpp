@@ -1,0 +1,159 @@
+// densify_pair(): input checks, feature-based densification, seeds from map points, propagation,
+// and the pair's cloud in first-camera coordinates.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <exception>
+#include <opencv2/imgproc.hpp>
+
+#include "core/dense/densifier.hpp"
+#include "core/dense/feature_densify.hpp"
+#include "core/dense/propagation.hpp"
+
+namespace qdslam {
+namespace {
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Converts an 8-bit image to one channel; empty when that is not possible.
+cv::Mat as_gray(const cv::Mat& image) {
+  if (image.empty() || image.depth() != CV_8U) return {};
+  if (image.channels() == 1) return image;
+  cv::Mat g;
+  if (image.channels() == 3) cv::cvtColor(image, g, cv::COLOR_BGR2GRAY);
+  if (image.channels() == 4) cv::cvtColor(image, g, cv::COLOR_BGRA2GRAY);
+  return g;
+}
+
+bool mask_ok(const cv::Mat& mask, const cv::Mat& image) {
+  return mask.empty() || (mask.type() == CV_8UC1 && mask.size() == image.size());
+}
+
+std::string check_input(const PairInput& in, const cv::Mat& g1, const cv::Mat& g2) {
+  if (g1.empty() || g2.empty()) return "an image of the pair is empty or not 8-bit";
+  if (g1.cols != in.cam_first.width() || g1.rows != in.cam_first.height())
+    return "the first image is " + std::to_string(g1.cols) + "x" + std::to_string(g1.rows) + ", its camera " +
+           std::to_string(in.cam_first.width()) + "x" + std::to_string(in.cam_first.height());
+  if (g2.cols != in.cam_second.width() || g2.rows != in.cam_second.height())
+    return "the second image is " + std::to_string(g2.cols) + "x" + std::to_string(g2.rows) + ", its camera " +
+           std::to_string(in.cam_second.width()) + "x" + std::to_string(in.cam_second.height());
+  if (!mask_ok(in.valid_first, g1) || !mask_ok(in.valid_second, g2))
+    return "a valid mask is not an 8-bit single-channel image of its image's size";
+  if (!in.T_second_first.matrix().allFinite()) return "the relative pose is not finite (NaN or inf)";
+  const Eigen::Matrix3d R = in.T_second_first.linear();
+  if ((R.transpose() * R - Eigen::Matrix3d::Identity()).norm() > 1e-6 || R.determinant() <= 0.0)
+    return "the relative pose's rotation is not a rotation";
+  return {};
+}
+
+std::optional<double> median_depth_of(const PairInput& in) {
+  if (in.median_depth > 0.0 && std::isfinite(in.median_depth)) return in.median_depth;
+  std::vector<double> z;
+  for (const auto& p : in.known_points_first)
+    if (p.allFinite() && p.z() > 0.0) z.push_back(p.z());
+  if (z.empty()) return std::nullopt;
+  auto mid = z.begin() + static_cast<std::ptrdiff_t>(z.size() / 2);
+  std::nth_element(z.begin(), mid, z.end());
+  return *mid;
+}
+
+std::shared_ptr<const RayTable> rays_for(const std::shared_ptr<const RayTable>& given, const PinholeCamera& cam) {
+  if (given && given->matches(cam.intrinsics())) return given;
+  return std::make_shared<const RayTable>(cam);
+}
+
+void fill_result(PairResult& r, const std::vector<PixelMatch>& matches, const PairGeometry& geo, const cv::Mat& color,
+                 const cv::Mat& gray, bool build_cloud) {
+  const int w = geo.first().width();
+  r.samples.reserve(matches.size());
+  for (const PixelMatch& m : matches)
+    r.samples.push_back({static_cast<std::uint32_t>(m.first.y * w + m.first.x), m.depth, m.score});
+  if (!build_cloud) return;
+  const bool bgr = !color.empty() && color.type() == CV_8UC3 && color.size() == gray.size();
+  ScalarField confidence{"confidence", {}};
+  r.cloud_first.points.reserve(matches.size());
+  r.cloud_first.colors.reserve(matches.size());
+  for (const PixelMatch& m : matches) {
+    r.cloud_first.points.push_back(geo.point_first(m.first.x, m.first.y, m.depth).cast<float>());
+    if (bgr) {
+      const cv::Vec3b c = color.at<cv::Vec3b>(m.first);
+      r.cloud_first.colors.push_back({c[2], c[1], c[0]});
+    } else {
+      const std::uint8_t g = gray.at<std::uint8_t>(m.first);
+      r.cloud_first.colors.push_back({g, g, g});
+    }
+    confidence.values.push_back(m.score);
+  }
+  r.cloud_first.scalars.push_back(std::move(confidence));
+}
+
+}  // namespace
+
+PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const Matcher& matcher) {
+  config.check();
+  PairResult r;
+  try {
+    const cv::Mat g1 = as_gray(in.gray_first), g2 = as_gray(in.gray_second);
+    if (std::string why = check_input(in, g1, g2); !why.empty()) {
+      r.reason = why;
+      return r;
+    }
+    const double baseline = in.T_second_first.translation().norm();
+    const auto median = median_depth_of(in);
+    if (!median) {
+      r.reason = "no depth range: median_depth is not set and there is no known point in front of the camera";
+      return r;
+    }
+    if (!(baseline > 1e-9 * *median)) {
+      r.reason = "zero baseline: the two keyframes are at the same position";
+      return r;
+    }
+    // Largest parallax the search range allows (nearest depth, ray perpendicular to the
+    // baseline); below gamma_0 no match can pass.
+    const double max_parallax_deg = 2.0 * std::atan(0.5 * baseline / (config.depth_min_factor * *median)) * 180.0 / M_PI;
+    if (max_parallax_deg < config.parallax_min_deg) {
+      r.reason = "baseline too short: at most " + std::to_string(max_parallax_deg) + " deg of parallax, below parallax_min_deg " +
+                 std::to_string(config.parallax_min_deg);
+      return r;
+    }
+    const PairGeometry geo(in.cam_first, in.cam_second, in.T_second_first, rays_for(in.rays_first, in.cam_first),
+                           rays_for(in.rays_second, in.cam_second));
+    const std::unique_ptr<PairMatcher> pm = matcher.prepare(g1, in.valid_first, g2, in.valid_second);
+    if (!pm) {
+      r.reason = "the matcher returned no pair matcher";
+      return r;
+    }
+    const WindowTexture texture(g1, config.window, in.valid_first);
+    const PairContext ctx(geo, *pm, config, *median, in.valid_first, in.valid_second, &texture);
+
+    const auto t0 = std::chrono::steady_clock::now();
+    RejectCounts feature_counts, point_counts;
+    std::vector<PixelMatch> seeds = densify_features(ctx, in.features_first, feature_counts);
+    r.feature_matches = seeds.size();
+    std::vector<PixelMatch> from_points = seeds_from_points(ctx, in.known_points_first, point_counts);
+    seeds.insert(seeds.end(), from_points.begin(), from_points.end());
+    r.feature_ms = ms_since(t0);
+
+    const auto t1 = std::chrono::steady_clock::now();
+    PropagationResult prop = propagate(ctx, std::move(seeds));
+    r.propagation_ms = ms_since(t1);
+    r.seeds = prop.seeds;
+    r.propagated = prop.propagated;
+    r.summary = "features: " + feature_counts.summary() + "; map points: " + point_counts.summary() +
+                "; propagation: " + prop.counts.summary();
+    if (prop.matches.empty()) {
+      r.reason = "no seed: features " + feature_counts.summary() + "; map points " + point_counts.summary() +
+                 " (textureless, specular or unrelated images?)";
+      return r;
+    }
+    fill_result(r, prop.matches, geo, in.color_first, g1, in.build_cloud);
+  } catch (const std::exception& e) {
+    r = PairResult{};
+    r.reason = std::string("pair failed: ") + e.what();
+  }
+  return r;
+}
+
+}  // namespace qdslam

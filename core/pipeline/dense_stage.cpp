@@ -1,0 +1,97 @@
+// DenseStage (dense_stage.hpp): plugins from the registry, the incremental densifier, post-processing.
+#include "core/pipeline/dense_stage.hpp"
+
+#include <chrono>
+
+#include "core/base/log.hpp"
+
+namespace qdslam {
+
+namespace {
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+std::shared_ptr<const Matcher> make_matcher(PluginRegistry& registry, const DensifyConfig& cfg, const std::string& name,
+                                            const PluginParams& params) {
+  MatcherSettings settings;
+  settings.window = cfg.window;
+  return registry.create_matcher(name, settings, params);
+}
+
+}  // namespace
+
+DenseStage::DenseStage(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry)
+    : enabled_(config.densify.enabled), config_(config), registry_(registry), matcher_name_(config.densify.matcher) {
+  if (!enabled_) return;
+  densifier_ = std::make_unique<Densifier>(
+      config.densify, camera, make_matcher(registry, config.densify, config.densify.matcher, config.densify.matcher_params));
+  post_ = std::make_unique<PostProcessor>(config.postprocess, registry);
+}
+
+DenseStage::~DenseStage() = default;
+
+void DenseStage::add_snapshot(MapSnapshotPtr snapshot) {
+  if (densifier_ && snapshot) densifier_->add_snapshot(std::move(snapshot));
+}
+
+PointCloud DenseStage::current() const { return densifier_ ? densifier_->cloud() : PointCloud{}; }
+
+PointCloud DenseStage::finish(const MapSnapshotPtr& final_map, DenseStageReport* report) {
+  DenseStageReport r;
+  if (!densifier_) {
+    if (report) *report = r;
+    return {};
+  }
+  {
+    std::lock_guard lock(mutex_);
+    r.matcher = matcher_name_;
+  }
+  r.outlier_filter = post_->outlier_filter();
+  r.denoiser = post_->denoiser();
+  const auto t0 = std::chrono::steady_clock::now();
+  if (final_map) densifier_->add_snapshot(final_map);
+  PointCloud raw = densifier_->finish();
+  r.finish_ms = ms_since(t0);
+  r.densify = densifier_->stats();
+  r.raw_points = raw.size();
+  PointCloud out;
+  const auto t1 = std::chrono::steady_clock::now();
+  try {
+    out = post_->process(raw, &r.postprocess);
+  } catch (const Error& e) {
+    r.postprocess_error = e.what();
+    log().error("post-processing failed, keeping the fused cloud unprocessed: {}", e.what());
+    out = std::move(raw);
+  }
+  r.postprocess_ms = ms_since(t1);
+  r.final_points = out.size();
+  if (report) *report = std::move(r);
+  return out;
+}
+
+void DenseStage::set_matcher(const std::string& name, const PluginParams& params) {
+  if (!densifier_) throw ConfigError("densification is disabled (config key 'densify.enabled' is false)");
+  densifier_->set_matcher(make_matcher(registry_, config_.densify, name, params));
+  std::lock_guard lock(mutex_);
+  matcher_name_ = name;
+}
+
+void DenseStage::set_outlier_filter(const std::string& name, const PluginParams& params) {
+  if (!post_) throw ConfigError("densification is disabled (config key 'densify.enabled' is false)");
+  post_->set_outlier_filter(name, params);
+}
+
+void DenseStage::set_denoiser(const std::string& name, const PluginParams& params) {
+  if (!post_) throw ConfigError("densification is disabled (config key 'densify.enabled' is false)");
+  post_->set_denoiser(name, params);
+}
+
+void DenseStage::reset() {
+  if (densifier_) densifier_->reset();
+}
+
+DensifyStats DenseStage::stats() const { return densifier_ ? densifier_->stats() : DensifyStats{}; }
+
+}  // namespace qdslam

@@ -1,0 +1,66 @@
+// The densification and post-processing stages wired in one place, used alike by qdslam-run,
+// qdslam-densify and the server: the matcher, outlier filter and denoiser come from the plugin
+// registry by config name; keyframe pairs are densified incrementally in the background as map
+// snapshots arrive (or all at once by finish()), and the final cloud is post-processed.
+#pragma once
+
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "core/dense/densifier.hpp"
+#include "core/dense/postprocess.hpp"
+#include "core/pipeline/system_config.hpp"
+
+namespace qdslam {
+
+struct DenseStageReport {
+  DensifyStats densify;
+  PostprocessStats postprocess;
+  std::size_t raw_points = 0;     // fused cloud before post-processing
+  std::size_t final_points = 0;
+  double finish_ms = 0.0;         // finish(): remaining pairs + fusion
+  double postprocess_ms = 0.0;
+  std::string matcher, outlier_filter, denoiser;
+  std::string postprocess_error;  // a post-processing plugin failed: the cloud is the fused one, unprocessed
+};
+
+class DenseStage {
+ public:
+  // Creates the plugins; an unknown or broken plugin or a bad parameter throws ConfigError / Error
+  // before anything runs.
+  DenseStage(const SystemConfig& config, const PinholeCamera& camera,
+             PluginRegistry& registry = PluginRegistry::instance());
+  ~DenseStage();
+  DenseStage(const DenseStage&) = delete;
+  DenseStage& operator=(const DenseStage&) = delete;
+
+  bool enabled() const { return enabled_; }
+  // Non-blocking: schedules the newly settled keyframe pairs of `snapshot` in the background.
+  void add_snapshot(MapSnapshotPtr snapshot);
+  // The fused cloud so far (not post-processed).
+  PointCloud current() const;
+  // Densifies what is still pending (after `final_map`, if given), fuses and post-processes.
+  // A post-processing plugin that throws leaves the fused cloud unprocessed (logged, and in
+  // report->postprocess_error): the reconstruction is not lost to a broken denoiser.
+  PointCloud finish(const MapSnapshotPtr& final_map, DenseStageReport* report = nullptr);
+
+  // Run-time plugin switches (the server's commands); on error the old plugin stays.
+  void set_matcher(const std::string& name, const PluginParams& params = {});
+  void set_outlier_filter(const std::string& name, const PluginParams& params = {});
+  void set_denoiser(const std::string& name, const PluginParams& params = {});
+  // Starts over (a new map).
+  void reset();
+  DensifyStats stats() const;
+
+ private:
+  bool enabled_;
+  SystemConfig config_;
+  PluginRegistry& registry_;
+  mutable std::mutex mutex_;  // guards matcher_name_
+  std::string matcher_name_;
+  std::unique_ptr<Densifier> densifier_;
+  std::unique_ptr<PostProcessor> post_;
+};
+
+}  // namespace qdslam

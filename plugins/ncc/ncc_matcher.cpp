@@ -1,0 +1,221 @@
+// ZNCC matcher (see ncc_matcher.hpp). Per image, running box sums of I, I^2 and of the invalid
+// mask give every window's sum, norm and invalid count; a score is then one integer dot
+// product of two int16 windows (which the compiler vectorises) plus a few multiplications.
+#include "plugins/ncc/ncc_matcher.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/base/error.hpp"
+
+namespace qdslam {
+namespace {
+
+// One image prepared for scoring windows centred at its pixels.
+struct PreparedImage {
+  int width = 0, height = 0;
+  std::vector<std::int16_t> pixels;  // row-major copy, int16 so that the dot product vectorises
+  std::vector<std::int32_t> sum;     // window sum per centre pixel
+  std::vector<float> inv_norm;       // 1 / sqrt(n * sum(I^2) - sum(I)^2); 0 = window not scorable
+};
+
+void check_image(const cv::Mat& image, const cv::Mat& valid, const char* which) {
+  if (image.empty() || image.type() != CV_8UC1)
+    throw InputError(std::string("ncc matcher: the ") + which + " image must be a non-empty 8-bit single-channel image");
+  if (!valid.empty() && (valid.type() != CV_8UC1 || valid.size() != image.size()))
+    throw InputError(std::string("ncc matcher: the ") + which +
+                     " valid mask must be empty or 8-bit single-channel of the image's size");
+}
+
+PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const NccOptions& o) {
+  PreparedImage p;
+  p.width = image.cols;
+  p.height = image.rows;
+  const std::size_t w = static_cast<std::size_t>(p.width), h = static_cast<std::size_t>(p.height);
+  p.pixels.resize(w * h);
+  p.sum.assign(w * h, 0);
+  p.inv_norm.assign(w * h, 0.0f);
+  for (std::size_t y = 0; y < h; ++y) {
+    const std::uint8_t* row = image.ptr<std::uint8_t>(static_cast<int>(y));
+    for (std::size_t x = 0; x < w; ++x) p.pixels[y * w + x] = row[x];
+  }
+  const int r = o.window / 2;
+  const std::int64_t n = static_cast<std::int64_t>(o.window) * o.window;
+  const auto max_bad = static_cast<std::int32_t>(std::floor(o.max_invalid_fraction * static_cast<double>(n)));
+  // Compare n*SS - S^2 = n^2 * variance against the threshold without a square root.
+  const double min_var_n2 = o.min_std * o.min_std * static_cast<double>(n * n);
+  if (p.width < o.window || p.height < o.window) return p;
+  // Window sums by running column sums (a window's sum of squares, <= 361 * 255^2 for N = 19,
+  // fits in 32 bits; whole-image integrals would not and would cost far more memory).
+  std::vector<std::int32_t> c1(w, 0), c2(w, 0), cb(w, 0);
+  auto add_row = [&](int y, int sign) {
+    const std::uint8_t* row = image.ptr<std::uint8_t>(y);
+    const std::uint8_t* m = valid.empty() ? nullptr : valid.ptr<std::uint8_t>(y);
+    for (std::size_t x = 0; x < w; ++x) {
+      const std::int32_t v = row[x];
+      c1[x] += sign * v;
+      c2[x] += sign * v * v;
+      cb[x] += sign * ((m && m[x] == 0) ? 1 : 0);
+    }
+  };
+  for (int y = 0; y < o.window - 1; ++y) add_row(y, 1);
+  for (int y = r; y + r < p.height; ++y) {
+    add_row(y + r, 1);
+    std::int32_t s1 = 0, s2 = 0, sb = 0;
+    for (int x = 0; x < o.window - 1; ++x) {
+      s1 += c1[static_cast<std::size_t>(x)];
+      s2 += c2[static_cast<std::size_t>(x)];
+      sb += cb[static_cast<std::size_t>(x)];
+    }
+    const std::uint8_t* mrow = valid.empty() ? nullptr : valid.ptr<std::uint8_t>(y);
+    for (int x = r; x + r < p.width; ++x) {
+      const std::size_t in = static_cast<std::size_t>(x + r);
+      s1 += c1[in];
+      s2 += c2[in];
+      sb += cb[in];
+      const std::size_t idx = static_cast<std::size_t>(y) * w + static_cast<std::size_t>(x);
+      const std::int64_t var_n2 = n * s2 - static_cast<std::int64_t>(s1) * s1;
+      if ((!mrow || mrow[x] != 0) && sb <= max_bad && var_n2 > 0 && static_cast<double>(var_n2) >= min_var_n2) {
+        p.sum[idx] = s1;
+        p.inv_norm[idx] = static_cast<float>(1.0 / std::sqrt(static_cast<double>(var_n2)));
+      }
+      const std::size_t out = static_cast<std::size_t>(x - r);
+      s1 -= c1[out];
+      s2 -= c2[out];
+      sb -= cb[out];
+    }
+    add_row(y - r, -1);
+  }
+  return p;
+}
+
+template <int N>
+std::int32_t window_dot(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b) {
+  std::int32_t dot = 0;
+  for (int y = 0; y < N; ++y, pa += stride_a, pb += stride_b) {
+    std::int32_t row = 0;
+    for (int x = 0; x < N; ++x) row += static_cast<std::int32_t>(pa[x]) * static_cast<std::int32_t>(pb[x]);
+    dot += row;
+  }
+  return dot;
+}
+
+std::int32_t window_dot(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b, int n) {
+  std::int32_t dot = 0;
+  for (int y = 0; y < n; ++y, pa += stride_a, pb += stride_b) {
+    std::int32_t row = 0;
+    for (int x = 0; x < n; ++x) row += static_cast<std::int32_t>(pa[x]) * static_cast<std::int32_t>(pb[x]);
+    dot += row;
+  }
+  return dot;
+}
+
+class NccPairMatcher final : public PairMatcher {
+ public:
+  NccPairMatcher(PreparedImage first, PreparedImage second, int window)
+      : a_(std::move(first)), b_(std::move(second)), n_(window), r_(window / 2) {}
+
+  float score(cv::Point a, cv::Point b) const override {
+    if (!scorable(a_, a) || !scorable(b_, b)) return -1.0f;
+    const std::size_t ia = index(a_, a), ib = index(b_, b);
+    const float ka = a_.inv_norm[ia], kb = b_.inv_norm[ib];
+    if (ka == 0.0f || kb == 0.0f) return -1.0f;
+    const std::int16_t* pa = &a_.pixels[index(a_, {a.x - r_, a.y - r_})];
+    const std::int16_t* pb = &b_.pixels[index(b_, {b.x - r_, b.y - r_})];
+    // The paper's N = 19 gets a fixed-size loop the compiler unrolls and vectorises fully.
+    const std::int32_t dot = n_ == 19 ? window_dot<19>(pa, pb, a_.width, b_.width) : window_dot(pa, pb, a_.width, b_.width, n_);
+    const std::int64_t num = static_cast<std::int64_t>(n_) * n_ * dot -
+                             static_cast<std::int64_t>(a_.sum[ia]) * static_cast<std::int64_t>(b_.sum[ib]);
+    const double s = static_cast<double>(num) * static_cast<double>(ka) * static_cast<double>(kb);
+    return static_cast<float>(std::clamp(s, -1.0, 1.0));
+  }
+
+  Best best_of(cv::Point a, std::span<const cv::Point> candidates) const override {
+    Best best;
+    scratch_.resize(candidates.size());
+    if (!scorable(a_, a) || a_.inv_norm[index(a_, a)] == 0.0f) {
+      return best;
+    }
+    for (std::size_t i = 0; i < candidates.size(); ++i) {
+      scratch_[i] = score(a, candidates[i]);
+      if (scratch_[i] > best.score) {
+        best.score = scratch_[i];
+        best.index = static_cast<int>(i);
+      }
+    }
+    if (best.index < 0) return best;
+    // Same rule as the default: the runner-up must lie outside the winner's own +-2 px peak.
+    const cv::Point w = candidates[static_cast<std::size_t>(best.index)];
+    for (std::size_t i = 0; i < candidates.size(); ++i) {
+      const cv::Point d = candidates[i] - w;
+      if (std::abs(d.x) <= 2 && std::abs(d.y) <= 2) continue;
+      best.second_score = std::max(best.second_score, scratch_[i]);
+    }
+    return best;
+  }
+
+ private:
+  bool scorable(const PreparedImage& p, cv::Point c) const {
+    return c.x >= r_ && c.y >= r_ && c.x + r_ < p.width && c.y + r_ < p.height;
+  }
+  static std::size_t index(const PreparedImage& p, cv::Point c) {
+    return static_cast<std::size_t>(c.y) * static_cast<std::size_t>(p.width) + static_cast<std::size_t>(c.x);
+  }
+
+  PreparedImage a_, b_;
+  int n_, r_;
+  mutable std::vector<float> scratch_;  // best_of's scores; a PairMatcher serves one thread at a time
+};
+
+}  // namespace
+
+NccMatcher::NccMatcher(const NccOptions& options) : options_(options) {
+  if (options.window < 3 || options.window % 2 == 0)
+    throw ConfigError("ncc matcher: window " + std::to_string(options.window) + " must be odd and >= 3");
+  if (!(options.max_invalid_fraction >= 0.0 && options.max_invalid_fraction <= 1.0))
+    throw ConfigError("ncc matcher: parameter 'max_invalid_fraction' = " + std::to_string(options.max_invalid_fraction) +
+                      " must lie in [0, 1]");
+  if (!(options.min_std >= 0.0 && options.min_std <= 255.0))
+    throw ConfigError("ncc matcher: parameter 'min_std' = " + std::to_string(options.min_std) +
+                      " must lie in [0, 255]");
+}
+
+std::unique_ptr<PairMatcher> NccMatcher::prepare(const cv::Mat& first, const cv::Mat& first_valid,
+                                                 const cv::Mat& second, const cv::Mat& second_valid) const {
+  check_image(first, first_valid, "first");
+  check_image(second, second_valid, "second");
+  return std::make_unique<NccPairMatcher>(prepare_image(first, first_valid, options_),
+                                          prepare_image(second, second_valid, options_), options_.window);
+}
+
+float ncc_reference(const cv::Mat& first, const cv::Mat& second, cv::Point a, cv::Point b, int window) {
+  const int r = window / 2;
+  const cv::Rect ra(a.x - r, a.y - r, window, window), rb(b.x - r, b.y - r, window, window);
+  if ((ra & cv::Rect(0, 0, first.cols, first.rows)) != ra || (rb & cv::Rect(0, 0, second.cols, second.rows)) != rb)
+    return -1.0f;
+  double ma = 0, mb = 0;
+  for (int y = 0; y < window; ++y)
+    for (int x = 0; x < window; ++x) {
+      ma += first.at<std::uint8_t>(ra.y + y, ra.x + x);
+      mb += second.at<std::uint8_t>(rb.y + y, rb.x + x);
+    }
+  const double n = static_cast<double>(window) * window;
+  ma /= n;
+  mb /= n;
+  double sab = 0, saa = 0, sbb = 0;
+  for (int y = 0; y < window; ++y)
+    for (int x = 0; x < window; ++x) {
+      const double da = first.at<std::uint8_t>(ra.y + y, ra.x + x) - ma;
+      const double db = second.at<std::uint8_t>(rb.y + y, rb.x + x) - mb;
+      sab += da * db;
+      saa += da * da;
+      sbb += db * db;
+    }
+  if (saa <= 0 || sbb <= 0) return -1.0f;
+  return static_cast<float>(sab / std::sqrt(saa * sbb));
+}
+
+}  // namespace qdslam

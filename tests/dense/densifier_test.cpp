@@ -1,0 +1,233 @@
+// The Densifier on a small map of a textured plane: batch and incremental give the same cloud,
+// on the plane, with normals, colours and confidence; culled keyframes drop their points; a rigid
+// move of the whole map moves the cloud without re-densifying, a changed relative pose
+// re-densifies; set_matcher, reset and degenerate keyframes.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <limits>
+#include <set>
+
+#include "core/dense/densifier.hpp"
+#include "core/dense/neighbourhood_graph.hpp"
+#include "dense/dense_test_scene.hpp"
+#include "plugins/ncc/ncc_matcher.hpp"
+
+namespace qdslam {
+namespace {
+
+// Counts prepare() calls (= pairs densified with it).
+class CountingMatcher final : public Matcher {
+ public:
+  std::unique_ptr<PairMatcher> prepare(const cv::Mat& a, const cv::Mat& va, const cv::Mat& b,
+                                       const cv::Mat& vb) const override {
+    ++calls;
+    return inner_.prepare(a, va, b, vb);
+  }
+  mutable std::atomic<int> calls{0};
+
+ private:
+  NccMatcher inner_{NccOptions{}};
+};
+
+struct Scene {
+  test::PlaneScene plane{test::test_intrinsics(), 80.0, 4.0, 1.5};
+  PinholeCamera cam{plane.intrinsics()};
+  std::shared_ptr<Map> map;
+  MapSnapshotPtr full;
+  Scene() {
+    std::vector<SE3d> poses;
+    for (int i = 0; i < 7; ++i) poses.push_back(test::looking_down({1.5 * i, 0.3 * i, 80.0}, 5.0));
+    map = test::plane_map(plane, poses);
+    full = map->snapshot();
+  }
+  // The snapshot with only the first n keyframes (same map id).
+  MapSnapshotPtr first(std::size_t n) const {
+    auto s = std::make_shared<MapSnapshot>(*full);
+    s->keyframe_order.resize(n);
+    for (auto it = s->keyframes.begin(); it != s->keyframes.end();) {
+      if (std::find(s->keyframe_order.begin(), s->keyframe_order.end(), it->first) == s->keyframe_order.end())
+        it = s->keyframes.erase(it);
+      else
+        ++it;
+    }
+    return s;
+  }
+};
+
+double plane_rmse(const PointCloud& c, const SE3d& T = SE3d::Identity()) {
+  double sq = 0;
+  for (const auto& p : c.points) {
+    const double d = (T.inverse() * p.cast<double>()).z();
+    sq += d * d;
+  }
+  return std::sqrt(sq / std::max<std::size_t>(1, c.size()));
+}
+
+TEST(Densifier, BatchCloudLiesOnThePlane) {
+  const Scene s;
+  const NccMatcher m(NccOptions{});
+  DensifyStats st;
+  const PointCloud c = densify_map_batch(*s.full, s.cam, DensifyConfig{}, m, &st);
+  const auto g = build_neighbourhood_graph(*s.full, DensifyConfig{}, s.cam);
+  EXPECT_EQ(st.pairs_done, g.edges.size());
+  EXPECT_EQ(st.pairs_pending, 0u);
+  EXPECT_GT(st.propagated, 50000u);
+  EXPECT_EQ(st.points, c.size());
+  ASSERT_GT(c.size(), 20000u);
+  EXPECT_LT(plane_rmse(c), 0.3);
+  ASSERT_EQ(c.normals.size(), c.size());
+  ASSERT_EQ(c.colors.size(), c.size());
+  ASSERT_NE(c.scalar("confidence"), nullptr);
+  std::size_t up = 0;
+  for (const auto& n : c.normals) up += n.z() > 0.9f;
+  EXPECT_GT(up, c.size() * 9 / 10);
+}
+
+TEST(Densifier, IncrementalEqualsBatch) {
+  const Scene s;
+  auto m = std::make_shared<NccMatcher>(NccOptions{});
+  const PointCloud batch = densify_map_batch(*s.full, s.cam, DensifyConfig{}, *m);
+  Densifier d(DensifyConfig{}, s.cam, m);
+  for (std::size_t n = 1; n <= s.full->keyframe_order.size(); ++n) d.add_snapshot(s.first(n));
+  for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(s.full);
+  const PointCloud inc = d.finish();
+  ASSERT_EQ(inc.size(), batch.size());
+  for (std::size_t i = 0; i < inc.size(); i += 97) EXPECT_LT((inc.points[i] - batch.points[i]).norm(), 1e-3);
+  const DensifyStats st = d.stats();
+  EXPECT_EQ(st.pairs_pending, 0u);
+  EXPECT_EQ(st.pairs_done, d.graph_edges());
+  EXPECT_EQ(d.cloud().size(), inc.size());
+}
+
+TEST(Densifier, CulledKeyframeDropsItsPairs) {
+  const Scene s;
+  auto m = std::make_shared<NccMatcher>(NccOptions{});
+  Densifier d(DensifyConfig{}, s.cam, m);
+  d.add_snapshot(s.full);
+  const PointCloud all = d.finish();
+  // Cull the first keyframe: its pairs (it is their reference) disappear.
+  auto culled = std::make_shared<MapSnapshot>(*s.full);
+  const KeyframeId gone = culled->keyframe_order.front();
+  culled->keyframes.erase(gone);
+  culled->keyframe_order.erase(culled->keyframe_order.begin());
+  culled->version += 1;
+  d.add_snapshot(culled);
+  const PointCloud after = d.finish();
+  EXPECT_LT(after.size(), all.size());
+  // Pairs with the culled keyframe are gone; those of the new graph are done; old pairs of
+  // keyframes that remain are kept (still valid data).
+  const auto before_graph = build_neighbourhood_graph(*s.full, DensifyConfig{}, s.cam);
+  const auto after_graph = build_neighbourhood_graph(*culled, DensifyConfig{}, s.cam);
+  std::set<std::pair<KeyframeId, KeyframeId>> expected;
+  for (const auto& e : before_graph.edges)
+    if (e.first != gone && e.second != gone) expected.insert({e.first, e.second});
+  for (const auto& e : after_graph.edges) expected.insert({e.first, e.second});
+  EXPECT_EQ(d.stats().pairs_done, expected.size());
+  // Culling everything but two keyframes that never paired leaves nothing.
+  auto two = std::make_shared<MapSnapshot>(*culled);
+  two->keyframe_order = {culled->keyframe_order.front(), culled->keyframe_order.back()};
+  for (auto it = two->keyframes.begin(); it != two->keyframes.end();)
+    it = (it->first == two->keyframe_order[0] || it->first == two->keyframe_order[1]) ? std::next(it) : two->keyframes.erase(it);
+  d.add_snapshot(two);
+  EXPECT_TRUE(d.finish().empty());
+  EXPECT_EQ(d.stats().pairs_done, 0u);
+}
+
+TEST(Densifier, RigidMoveFollowsAndRelativeChangeRedensifies) {
+  const Scene s;
+  auto counting = std::make_shared<CountingMatcher>();
+  Densifier d(DensifyConfig{}, s.cam, counting);
+  d.add_snapshot(s.full);
+  const PointCloud before = d.finish();
+  const int densified = counting->calls;
+  ASSERT_GT(densified, 0);
+
+  // Loop closure moving the whole map rigidly: no pair is densified again; the cloud moves.
+  SE3d T = SE3d::Identity();
+  T.linear() = Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  T.translation() = Eigen::Vector3d(5.0, -2.0, 3.0);
+  auto moved = std::make_shared<MapSnapshot>(*s.full);
+  for (auto& [id, kf] : moved->keyframes) kf.T_w_c = T * kf.T_w_c;
+  for (auto& [id, lm] : moved->landmarks) lm.p_w = T * lm.p_w;
+  d.add_snapshot(moved);
+  const PointCloud after = d.finish();
+  EXPECT_EQ(counting->calls, densified);
+  EXPECT_LT(plane_rmse(after, T), 0.3);
+  // The same points moved: as many as densifying the moved map from scratch gives (the voxel
+  // grid does not move with the map, so the count before the move differs).
+  const NccMatcher ncc(NccOptions{});
+  const PointCloud fresh = densify_map_batch(*moved, s.cam, DensifyConfig{}, ncc);
+  EXPECT_NEAR(static_cast<double>(after.size()), static_cast<double>(fresh.size()), 0.01 * fresh.size());
+  EXPECT_FALSE(before.empty());
+
+  // One keyframe moves relative to the others: its pairs are densified again.
+  auto bent = std::make_shared<MapSnapshot>(*moved);
+  const KeyframeId last = bent->keyframe_order.back();
+  bent->keyframes.at(last).T_w_c.translation() += Eigen::Vector3d(0.5, 0.0, 0.0);
+  d.add_snapshot(bent);
+  d.finish();
+  EXPECT_GT(counting->calls, densified);
+}
+
+TEST(Densifier, SetMatcherAppliesToLaterPairs) {
+  const Scene s;
+  auto a = std::make_shared<CountingMatcher>(), b = std::make_shared<CountingMatcher>();
+  Densifier d(DensifyConfig{}, s.cam, a);
+  d.add_snapshot(s.first(5));
+  d.finish();
+  const int first = a->calls;
+  EXPECT_GT(first, 0);
+  d.set_matcher(b);
+  d.add_snapshot(s.full);
+  d.finish();
+  EXPECT_EQ(a->calls, first);
+  EXPECT_GT(b->calls, 0);
+  EXPECT_THROW(d.set_matcher(nullptr), InputError);
+}
+
+TEST(Densifier, ResetAndNewMapForgetEverything) {
+  const Scene s;
+  Densifier d(DensifyConfig{}, s.cam, std::make_shared<NccMatcher>(NccOptions{}));
+  d.add_snapshot(s.full);
+  ASSERT_FALSE(d.finish().empty());
+  d.reset();
+  EXPECT_TRUE(d.cloud().empty());
+  EXPECT_EQ(d.stats().pairs_done, 0u);
+  EXPECT_TRUE(d.finish().empty());
+  // A snapshot of another map replaces the old one's results.
+  d.add_snapshot(s.full);
+  const std::size_t n = d.finish().size();
+  auto other = std::make_shared<MapSnapshot>(*s.full);
+  other->map_id += 1000;
+  other->keyframe_order.resize(2);
+  d.add_snapshot(other);
+  EXPECT_LT(d.finish().size(), n);
+}
+
+TEST(Densifier, DegenerateKeyframesAreReportedNotFatal) {
+  const Scene s;
+  auto bad = std::make_shared<MapSnapshot>(*s.full);
+  bad->keyframes.at(bad->keyframe_order[2]).T_w_c.translation().x() = std::numeric_limits<double>::quiet_NaN();
+  bad->keyframes.at(bad->keyframe_order[3]).T_w_c.linear()(1, 1) = std::numeric_limits<double>::infinity();
+  Densifier d(DensifyConfig{}, s.cam, std::make_shared<NccMatcher>(NccOptions{}));
+  d.add_snapshot(bad);
+  const PointCloud c = d.finish();
+  EXPECT_FALSE(c.empty());
+  EXPECT_LT(plane_rmse(c), 0.3);
+  const auto why = d.graph_rejections();
+  ASSERT_GE(why.size(), 2u);
+  EXPECT_NE(why[0].find("non-finite"), std::string::npos) << why[0];
+
+  // A map without landmarks has no depth: nothing to densify, with reasons.
+  auto empty = std::make_shared<MapSnapshot>(*s.full);
+  empty->landmarks.clear();
+  empty->map_id += 1;
+  d.add_snapshot(empty);
+  EXPECT_TRUE(d.finish().empty());
+  EXPECT_FALSE(d.graph_rejections().empty());
+  EXPECT_THROW(Densifier(DensifyConfig{}, s.cam, nullptr), InputError);
+}
+
+}  // namespace
+}  // namespace qdslam

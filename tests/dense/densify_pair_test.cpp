@@ -1,0 +1,215 @@
+// densify_pair on known-answer geometry (a textured plane seen by two cameras, also slanted and
+// through a distorting lens) and on degenerate input: every bad case gives an empty result with a
+// reason instead of a crash.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <opencv2/imgproc.hpp>
+
+#include "core/dense/densifier.hpp"
+#include "dense/dense_test_scene.hpp"
+#include "plugins/ncc/ncc_matcher.hpp"
+
+namespace qdslam {
+namespace {
+
+using test::PlaneScene;
+
+struct PlanePair {
+  PlaneScene scene;
+  SE3d T_w_1, T_w_2;
+  PairInput input;
+};
+
+PlanePair make_pair(double tilt_deg, double baseline, double noise = 1.0, bool flat = false) {
+  const CameraIntrinsics k = test::test_intrinsics();
+  PlaneScene scene(k, 120.0, 8.0, 2.5, flat);
+  const SE3d T1 = test::looking_down({0.0, 0.0, 100.0}, tilt_deg);
+  const SE3d T2 = test::looking_down({baseline, 0.0, 100.0}, tilt_deg);
+  const PinholeCamera cam(k);
+  PairInput in{.gray_first = scene.render(T1, noise, 1),
+               .valid_first = {},
+               .color_first = {},
+               .gray_second = scene.render(T2, noise, 2),
+               .valid_second = {},
+               .cam_first = cam,
+               .cam_second = cam,
+               .T_second_first = T2.inverse() * T1,
+               .features_first = test::grid_keypoints(k.width, k.height, 16),
+               .known_points_first = {},
+               .median_depth = scene.depth(T1, k.cx, k.cy),
+               .rays_first = nullptr,
+               .rays_second = nullptr};
+  return {std::move(scene), T1, T2, std::move(in)};
+}
+
+// RMS and maximum distance of the cloud (first camera) to the world plane z = 0.
+std::pair<double, double> plane_error(const PointCloud& c, const SE3d& T_w_1) {
+  double sq = 0.0, mx = 0.0;
+  for (const auto& p : c.points) {
+    const double d = std::abs((T_w_1 * p.cast<double>()).z());
+    sq += d * d;
+    mx = std::max(mx, d);
+  }
+  return {std::sqrt(sq / std::max<std::size_t>(1, c.size())), mx};
+}
+
+NccMatcher ncc() { return NccMatcher(NccOptions{}); }
+
+TEST(DensifyPair, FrontoParallelPlaneIsReconstructedOnThePlane) {
+  PlanePair p = make_pair(0.0, 7.0);
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  ASSERT_TRUE(r.reason.empty()) << r.reason;
+  EXPECT_GT(r.feature_matches, 100u);
+  EXPECT_GT(r.propagated, 20000u);  // most of the ~50k overlapping pixels
+  ASSERT_EQ(r.cloud_first.size(), r.samples.size());
+  ASSERT_EQ(r.cloud_first.colors.size(), r.cloud_first.size());
+  const auto [rmse, mx] = plane_error(r.cloud_first, p.T_w_1);
+  // 100 mm depth, 7 mm baseline, f = 300: 4.8 mm of depth per pixel of disparity.
+  EXPECT_LT(rmse, 0.2) << "max " << mx;
+  EXPECT_LT(mx, 1.0);
+}
+
+TEST(DensifyPair, SlantedPlaneIsReconstructedOnThePlane) {
+  PlanePair p = make_pair(20.0, 7.0);
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  ASSERT_TRUE(r.reason.empty()) << r.reason;
+  EXPECT_GT(r.propagated, 15000u);
+  const auto [rmse, mx] = plane_error(r.cloud_first, p.T_w_1);
+  EXPECT_LT(rmse, 0.4) << "max " << mx;
+  EXPECT_LT(mx, 2.0);
+}
+
+TEST(DensifyPair, DistortedUnrectifiedImagesWork) {
+  // Second view through a barrel-distorting lens: resample the pinhole rendering at the
+  // undistorted position of every distorted pixel (exact for the model), then densify with the
+  // distorted camera.
+  PlanePair p = make_pair(10.0, 7.0);
+  CameraIntrinsics kd = p.scene.intrinsics();
+  kd.dist = {-0.12, 0.03, 0.001, -0.0005, 0.0};
+  const PinholeCamera dcam(kd);
+  const PinholeCamera pcam(p.scene.intrinsics());
+  const cv::Mat pinhole = p.scene.render(p.T_w_2, 0.0, 2);
+  cv::Mat mapx(pinhole.size(), CV_32F), mapy(pinhole.size(), CV_32F);
+  cv::Mat valid(pinhole.size(), CV_8UC1, cv::Scalar(0));  // where the pinhole rendering had data
+  for (int y = 0; y < pinhole.rows; ++y)
+    for (int x = 0; x < pinhole.cols; ++x) {
+      const auto r = dcam.unproject({x, y});
+      const auto q = r ? pcam.project(*r) : std::nullopt;
+      mapx.at<float>(y, x) = q ? static_cast<float>(q->x()) : -1.0f;
+      mapy.at<float>(y, x) = q ? static_cast<float>(q->y()) : -1.0f;
+      if (q && pcam.in_image(*q, 1.0)) valid.at<std::uint8_t>(y, x) = 255;
+    }
+  cv::remap(pinhole, p.input.gray_second, mapx, mapy, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+  p.input.cam_second = dcam;
+  p.input.valid_second = valid;
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  ASSERT_TRUE(r.reason.empty()) << r.reason;
+  EXPECT_GT(r.propagated, 15000u);
+  const auto [rmse, mx] = plane_error(r.cloud_first, p.T_w_1);
+  EXPECT_LT(rmse, 0.4) << "max " << mx;
+  EXPECT_LT(mx, 3.0) << "rmse " << rmse;
+}
+
+TEST(DensifyPair, MedianDepthFromKnownPoints) {
+  PlanePair p = make_pair(0.0, 7.0);
+  const double z = p.input.median_depth;
+  p.input.median_depth = 0.0;
+  for (int i = 0; i < 9; ++i) p.input.known_points_first.emplace_back(0.01 * i, -0.02 * i, z);
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  ASSERT_TRUE(r.reason.empty()) << r.reason;
+  EXPECT_GT(r.propagated, 20000u);
+}
+
+TEST(DensifyPair, ZeroBaselineGivesAReason) {
+  PlanePair p = make_pair(0.0, 0.0);
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  EXPECT_TRUE(r.cloud_first.empty());
+  EXPECT_NE(r.reason.find("baseline"), std::string::npos) << r.reason;
+}
+
+TEST(DensifyPair, TinyBaselineBelowParallaxGivesAReason) {
+  PlanePair p = make_pair(0.0, 0.5);
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  EXPECT_TRUE(r.cloud_first.empty());
+  EXPECT_NE(r.reason.find("parallax"), std::string::npos) << r.reason;
+}
+
+TEST(DensifyPair, NonFinitePoseGivesAReason) {
+  for (double bad : {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
+    PlanePair p = make_pair(0.0, 7.0);
+    p.input.T_second_first.translation().x() = bad;
+    const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+    EXPECT_TRUE(r.cloud_first.empty());
+    EXPECT_NE(r.reason.find("not finite"), std::string::npos) << r.reason;
+  }
+}
+
+TEST(DensifyPair, TexturelessImagesGiveAReason) {
+  PlanePair p = make_pair(0.0, 7.0, 0.0, true);
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  EXPECT_TRUE(r.cloud_first.empty());
+  EXPECT_NE(r.reason.find("no seed"), std::string::npos) << r.reason;
+}
+
+TEST(DensifyPair, AllSpecularImagesGiveAReason) {
+  PlanePair p = make_pair(0.0, 7.0);
+  p.input.valid_first = cv::Mat::zeros(p.input.gray_first.size(), CV_8UC1);
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  EXPECT_TRUE(r.cloud_first.empty());
+  EXPECT_NE(r.reason.find("no seed"), std::string::npos) << r.reason;
+}
+
+TEST(DensifyPair, SpecularPatchIsNotMatched) {
+  PlanePair p = make_pair(0.0, 7.0);
+  cv::Mat valid(p.input.gray_first.size(), CV_8UC1, cv::Scalar(255));
+  const cv::Rect hole(100, 80, 60, 50);
+  valid(hole) = 0;
+  p.input.valid_first = valid;
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  ASSERT_TRUE(r.reason.empty()) << r.reason;
+  const int w = p.input.gray_first.cols;
+  for (const DepthSample& s : r.samples)
+    EXPECT_FALSE(hole.contains(cv::Point(static_cast<int>(s.pixel) % w, static_cast<int>(s.pixel) / w)));
+}
+
+TEST(DensifyPair, MismatchedOrEmptyImagesGiveAReason) {
+  PlanePair p = make_pair(0.0, 7.0);
+  PairInput small = p.input;
+  cv::resize(p.input.gray_second, small.gray_second, cv::Size(160, 120));
+  EXPECT_NE(densify_pair(small, DensifyConfig{}, ncc()).reason.find("second image is 160x120"), std::string::npos);
+  PairInput empty = p.input;
+  empty.gray_first = cv::Mat();
+  EXPECT_NE(densify_pair(empty, DensifyConfig{}, ncc()).reason.find("empty"), std::string::npos);
+  PairInput bad_mask = p.input;
+  bad_mask.valid_second = cv::Mat::zeros(10, 10, CV_8UC1);
+  EXPECT_NE(densify_pair(bad_mask, DensifyConfig{}, ncc()).reason.find("mask"), std::string::npos);
+  PairInput no_depth = p.input;
+  no_depth.median_depth = 0.0;
+  EXPECT_NE(densify_pair(no_depth, DensifyConfig{}, ncc()).reason.find("no depth range"), std::string::npos);
+}
+
+TEST(DensifyPair, ThrowingMatcherGivesAReason) {
+  struct Throwing final : Matcher {
+    std::unique_ptr<PairMatcher> prepare(const cv::Mat&, const cv::Mat&, const cv::Mat&, const cv::Mat&) const override {
+      throw std::runtime_error("broken plugin");
+    }
+  };
+  PlanePair p = make_pair(0.0, 7.0);
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, Throwing{});
+  EXPECT_TRUE(r.cloud_first.empty());
+  EXPECT_NE(r.reason.find("broken plugin"), std::string::npos) << r.reason;
+}
+
+TEST(DensifyPair, ColourIsTakenFromTheColourImage) {
+  PlanePair p = make_pair(0.0, 7.0);
+  p.input.color_first = cv::Mat(p.input.gray_first.size(), CV_8UC3, cv::Scalar(10, 20, 200));  // BGR
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  ASSERT_FALSE(r.cloud_first.empty());
+  EXPECT_EQ(r.cloud_first.colors.front(), (Rgb{200, 20, 10}));
+  ASSERT_NE(r.cloud_first.scalar("confidence"), nullptr);
+}
+
+}  // namespace
+}  // namespace qdslam

@@ -1,0 +1,171 @@
+// Fusion: per-pixel merging of several pairs' depths (agreeing ones averaged, disagreeing ones
+// dropped), the multi-view consistency check, and the voxel hash (duplicates of two keyframes merge into one point per cell, a
+// removed contribution leaves exactly the previous cloud, normals face the camera).
+#include <gtest/gtest.h>
+
+#include <map>
+
+#include "core/base/error.hpp"
+#include "core/dense/fusion.hpp"
+#include "dense/dense_test_scene.hpp"
+
+namespace qdslam {
+namespace {
+
+TEST(FuseReferenceDepths, AveragesAgreeingAndDropsDisagreeingDepths) {
+  const int w = 10, h = 10;
+  const std::vector<DepthSample> a = {{0, 100.0f, 0.9f}, {1, 100.0f, 0.9f}, {2, 100.0f, 0.8f}, {3, 50.0f, 0.7f}};
+  const std::vector<DepthSample> b = {{0, 100.5f, 0.9f}, {1, 110.0f, 0.9f}, {2, 100.3f, 0.8f}};
+  const std::vector<DepthSample> c = {{0, 100.2f, 0.9f}, {2, 130.0f, 0.8f}, {99, 20.0f, 0.5f}};
+  const std::vector<std::span<const DepthSample>> pairs = {a, b, c};
+  const DepthMap d = fuse_reference_depths(pairs, w, h);
+  ASSERT_EQ(d.depth.size(), 100u);
+  EXPECT_NEAR(d.depth[0], (100.0 + 100.5 + 100.2) / 3.0, 1e-4);
+  EXPECT_EQ(d.support[0], 3);
+  EXPECT_NEAR(d.score_sum[0], 2.7f, 1e-5);
+  EXPECT_EQ(d.depth[1], 0.0f) << "100 vs 110 disagree: dropped";
+  EXPECT_NEAR(d.depth[2], 100.15, 1e-4);  // 130 rejected, the two others averaged
+  EXPECT_EQ(d.support[2], 2);
+  EXPECT_EQ(d.support[3], 1);
+  EXPECT_EQ(d.depth[99], 20.0f);
+  EXPECT_EQ(d.valid, 4u);
+}
+
+TEST(FuseReferenceDepths, SinglePairPassesThrough) {
+  const std::vector<DepthSample> a = {{5, 80.0f, 0.6f}, {6, 0.0f, 0.6f}, {500, 3.0f, 0.5f}};
+  const std::vector<std::span<const DepthSample>> pairs = {a};
+  const DepthMap d = fuse_reference_depths(pairs, 10, 10);
+  ASSERT_EQ(d.valid, 1u);  // zero depth and out-of-image pixel dropped
+  EXPECT_EQ(d.depth[5], 80.0f);
+}
+
+// The exact depth map of a keyframe looking at the plane (every `step`-th pixel), plus `bias` mm.
+DepthMap plane_depths(const test::PlaneScene& s, const SE3d& T, int step = 1, float bias = 0.0f) {
+  const auto& k = s.intrinsics();
+  DepthMap d;
+  d.width = k.width;
+  d.height = k.height;
+  d.depth.assign(static_cast<std::size_t>(k.width * k.height), 0.0f);
+  d.score_sum.assign(d.depth.size(), 0.9f);
+  d.support.assign(d.depth.size(), 1);
+  for (int y = 0; y < k.height; y += step)
+    for (int x = 0; x < k.width; x += step) {
+      d.depth[static_cast<std::size_t>(y * k.width + x)] = static_cast<float>(s.depth(T, x, y)) + bias;
+      ++d.valid;
+    }
+  return d;
+}
+
+// Every valid pixel of a depth map as a point (no consistency check).
+std::vector<ConsistentPoint> all_points(const DepthMap& d) {
+  std::vector<ConsistentPoint> p;
+  for (std::size_t i = 0; i < d.depth.size(); ++i)
+    if (d.depth[i] > 0.0f) p.push_back({static_cast<std::uint32_t>(i), d.depth[i], 0.9f, 1, 1});
+  return p;
+}
+
+TEST(ConsistentPoints, KeepsConfirmedAveragedDepthsAndDropsContradictedOnes) {
+  const test::PlaneScene scene(test::test_intrinsics(), 60.0, 2.0);
+  const PinholeCamera cam(scene.intrinsics());
+  const RayTable rays(cam);
+  const SE3d T1 = test::looking_down({0, 0, 100}), T2 = test::looking_down({6, 0, 100}),
+             T3 = test::looking_down({-6, 0, 100});
+  DepthMap ref = plane_depths(scene, T1);
+  // Wrong depths in the reference: 5 mm too near (a neighbour sees through it), 5 mm too far
+  // (hidden for the neighbours, but nobody confirms it).
+  const std::size_t near_px = 120 * 320 + 100, far_px = 100 * 320 + 200;
+  ref.depth[near_px] -= 5.0f;
+  ref.depth[far_px] += 5.0f;
+  const DepthMap n2 = plane_depths(scene, T2, 1, 0.6f), n3 = plane_depths(scene, T3, 1, -0.6f);
+  const std::vector<DepthView> nbs = {{&n2, &rays, &cam, T2}, {&n3, &rays, &cam, T3}};
+  const auto pts = consistent_points({&ref, &rays, &cam, T1}, nbs);
+  std::map<std::uint32_t, ConsistentPoint> by;
+  for (const auto& p : pts) by[p.pixel] = p;
+  EXPECT_FALSE(by.count(near_px));
+  EXPECT_FALSE(by.count(far_px));
+  // A pixel the three maps see: averaged; the +-0.6 mm biases of the neighbours cancel.
+  const std::size_t centre = 120 * 320 + 160;
+  ASSERT_TRUE(by.count(centre));
+  EXPECT_EQ(by[centre].views, 3);
+  EXPECT_EQ(by[centre].samples, 3);
+  EXPECT_NEAR(by[centre].depth, scene.depth(T1, 160, 120), 0.05);
+  // Without neighbours nothing can be checked: everything is kept.
+  EXPECT_EQ(consistent_points({&ref, &rays, &cam, T1}, {}).size(), ref.valid);
+  // A neighbour 3 % off everywhere contradicts or fails to confirm every point it sees.
+  const DepthMap off = plane_depths(scene, T2, 1, 3.0f);
+  const std::vector<DepthView> bad = {{&off, &rays, &cam, T2}};
+  EXPECT_LT(consistent_points({&ref, &rays, &cam, T1}, bad).size(), ref.valid / 4);
+}
+
+TEST(VoxelCloud, MergesDuplicatesOfTwoKeyframesAndRemovesExactly) {
+  const test::PlaneScene scene(test::test_intrinsics(), 60.0, 2.0);
+  const PinholeCamera cam(scene.intrinsics());
+  const RayTable rays(cam);
+  const SE3d T1 = test::looking_down({0, 0, 100}), T2 = test::looking_down({3, 0, 100});
+  const DepthMap d1 = plane_depths(scene, T1), d2 = plane_depths(scene, T2);
+  const auto p1 = all_points(d1), p2 = all_points(d2);
+  const double footprint = 100.0 / scene.intrinsics().fx;
+  VoxelCloud v(kVoxelFootprints * footprint);
+  const auto c1 = v.add({p1, &d1, &rays, T1, {}, {}});
+  const PointCloud one = v.cloud();
+  const auto c2 = v.add({p2, &d2, &rays, T2, {}, {}});
+  const PointCloud two = v.cloud();
+  // Two nearly identical views: far fewer than twice the points (one per cell, not per pixel).
+  EXPECT_LT(two.size(), static_cast<std::size_t>(1.2 * static_cast<double>(one.size())));
+  EXPECT_LT(one.size(), p1.size());
+  const ScalarField* views = two.scalar("views");
+  ASSERT_NE(views, nullptr);
+  std::size_t both = 0;
+  for (float f : views->values) both += f == 2.0f;
+  EXPECT_GT(both, two.size() / 2);
+  for (std::size_t i = 0; i < two.size(); ++i) {
+    EXPECT_NEAR(two.points[i].z(), 0.0f, 1e-3);  // on the plane
+    EXPECT_GT(two.normals[i].z(), 0.99f);        // facing up, towards the cameras
+  }
+  ASSERT_NE(two.scalar("confidence"), nullptr);
+  ASSERT_NE(two.scalar("support"), nullptr);
+  v.remove(c2);
+  const PointCloud back = v.cloud();
+  ASSERT_EQ(back.size(), one.size());
+  for (std::size_t i = 0; i < one.size(); ++i) EXPECT_LT((back.points[i] - one.points[i]).norm(), 1e-4);
+  v.remove(c1);
+  EXPECT_EQ(v.size(), 0u);
+  EXPECT_TRUE(v.cloud().empty());
+  // Re-adding after removal (emptied cells are reused) gives the first cloud again.
+  v.add({p1, &d1, &rays, T1, {}, {}});
+  EXPECT_EQ(v.cloud().size(), one.size());
+  EXPECT_THROW(VoxelCloud(0.0), InputError);
+}
+
+TEST(VoxelCloud, GrowsPastItsInitialCapacity) {
+  VoxelCloud v(0.01);
+  const test::PlaneScene scene(test::test_intrinsics(640, 480, 600.0), 60.0, 2.0);
+  const PinholeCamera cam(scene.intrinsics());
+  const RayTable rays(cam);
+  const SE3d T = test::looking_down({0, 0, 100});
+  const DepthMap d = plane_depths(scene, T);
+  const auto p = all_points(d);
+  v.add({p, &d, &rays, T, {}, {}});
+  EXPECT_GT(v.size(), 200000u);  // several times the initial 65536 slots
+  EXPECT_EQ(v.cloud().size(), v.size());
+}
+
+TEST(VoxelCloud, KeepsColourAndGrey) {
+  const test::PlaneScene scene(test::test_intrinsics(64, 48, 60.0), 60.0, 2.0);
+  const PinholeCamera cam(scene.intrinsics());
+  const RayTable rays(cam);
+  const SE3d T = test::looking_down({0, 0, 100});
+  const DepthMap d = plane_depths(scene, T, 4);
+  const auto p = all_points(d);
+  VoxelCloud v(0.5);
+  v.add({p, &d, &rays, T, cv::Mat(48, 64, CV_8UC3, cv::Scalar(0, 100, 250)), {}});
+  const PointCloud c = v.cloud();
+  ASSERT_FALSE(c.empty());
+  EXPECT_EQ(c.colors.front(), (Rgb{250, 100, 0}));
+  VoxelCloud g(0.5);
+  g.add({p, &d, &rays, T, {}, cv::Mat(48, 64, CV_8UC1, cv::Scalar(77))});
+  EXPECT_EQ(g.cloud().colors.front(), (Rgb{77, 77, 77}));
+}
+
+}  // namespace
+}  // namespace qdslam

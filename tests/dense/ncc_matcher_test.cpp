@@ -1,0 +1,132 @@
+// The ncc matcher: fast scores equal the definition, known answers (identical, inverted,
+// brightness-changed patches), masks and borders score -1, best_of finds a shifted patch and
+// reports the runner-up outside the winner's peak; the plugin loads through the registry.
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "core/base/error.hpp"
+#include "core/dense/plugin_registry.hpp"
+#include "plugins/ncc/ncc_matcher.hpp"
+
+namespace qdslam {
+namespace {
+
+cv::Mat noise_image(int w, int h, unsigned seed, double blur = 1.0) {
+  cv::Mat f(h, w, CV_32F);
+  cv::setRNGSeed(static_cast<int>(seed));
+  cv::randu(f, 0.0, 255.0);
+  if (blur > 0) cv::GaussianBlur(f, f, cv::Size(0, 0), blur);
+  cv::normalize(f, f, 10, 245, cv::NORM_MINMAX);
+  cv::Mat g;
+  f.convertTo(g, CV_8U);
+  return g;
+}
+
+TEST(NccMatcher, FastScoresEqualTheDefinition) {
+  const cv::Mat a = noise_image(120, 90, 1), b = noise_image(120, 90, 2);
+  for (int window : {3, 7, 19}) {
+    const NccMatcher m(NccOptions{window, 0.0, 0.0});
+    const auto pm = m.prepare(a, {}, b, {});
+    std::mt19937 rng(5);
+    std::uniform_int_distribution<int> x(0, 119), y(0, 89);
+    for (int i = 0; i < 300; ++i) {
+      const cv::Point p(x(rng), y(rng)), q(x(rng), y(rng));
+      EXPECT_NEAR(pm->score(p, q), ncc_reference(a, b, p, q, window), 1e-5) << window << " " << p << " " << q;
+    }
+  }
+}
+
+TEST(NccMatcher, KnownAnswers) {
+  const cv::Mat a = noise_image(80, 80, 3);
+  cv::Mat brighter, inverted;
+  a.convertTo(brighter, CV_8U, 0.5, 60.0);  // gain and offset: ZNCC is invariant
+  inverted = 255 - a;
+  const NccMatcher m(NccOptions{});
+  EXPECT_NEAR(m.prepare(a, {}, a, {})->score({40, 40}, {40, 40}), 1.0f, 1e-6);
+  EXPECT_NEAR(m.prepare(a, {}, brighter, {})->score({40, 40}, {40, 40}), 1.0f, 0.01);
+  EXPECT_NEAR(m.prepare(a, {}, inverted, {})->score({40, 40}, {40, 40}), -1.0f, 1e-6);
+  EXPECT_LT(m.prepare(a, {}, a, {})->score({40, 40}, {45, 40}), 0.5f);
+}
+
+TEST(NccMatcher, BordersFlatPatchesAndMasksScoreMinusOne) {
+  const cv::Mat a = noise_image(80, 80, 4);
+  const NccMatcher m(NccOptions{});
+  const auto pm = m.prepare(a, {}, a, {});
+  EXPECT_EQ(pm->score({8, 40}, {40, 40}), -1.0f);  // window leaves the image (radius 9)
+  EXPECT_EQ(pm->score({40, 40}, {40, 71}), -1.0f);
+  EXPECT_GT(pm->score({9, 40}, {9, 40}), 0.99f);
+
+  const cv::Mat flat(80, 80, CV_8UC1, cv::Scalar(100));
+  EXPECT_EQ(m.prepare(flat, {}, a, {})->score({40, 40}, {40, 40}), -1.0f);
+
+  cv::Mat valid(80, 80, CV_8UC1, cv::Scalar(255));
+  valid.at<std::uint8_t>(40, 40) = 0;  // centre invalid
+  valid.at<std::uint8_t>(25, 22) = 0;  // (x 22, y 25): inside the window of (30, 30) only
+  const auto strict = m.prepare(a, valid, a, {});
+  EXPECT_EQ(strict->score({40, 40}, {40, 40}), -1.0f);
+  EXPECT_EQ(strict->score({30, 30}, {30, 30}), -1.0f);  // window touches an invalid pixel
+  EXPECT_GT(strict->score({60, 60}, {60, 60}), 0.99f);
+  const NccMatcher lenient(NccOptions{19, 0.05, 0.0});
+  const auto pl = lenient.prepare(a, valid, a, {});
+  EXPECT_EQ(pl->score({40, 40}, {40, 40}), -1.0f);  // the centre must always be valid
+  EXPECT_GT(pl->score({30, 30}, {30, 30}), 0.99f);
+  // The second image's mask counts too.
+  EXPECT_EQ(m.prepare(a, {}, a, valid)->score({40, 40}, {40, 40}), -1.0f);
+}
+
+TEST(NccMatcher, MinStdRejectsAlmostFlatWindows) {
+  cv::Mat low = noise_image(80, 80, 6);
+  low.convertTo(low, CV_8U, 0.02, 100.0);  // std of a few tenths of a grey level
+  EXPECT_GT(NccMatcher(NccOptions{}).prepare(low, {}, low, {})->score({40, 40}, {40, 40}), 0.9f);
+  EXPECT_EQ(NccMatcher(NccOptions{19, 0.0, 2.0}).prepare(low, {}, low, {})->score({40, 40}, {40, 40}), -1.0f);
+}
+
+TEST(NccMatcher, BestOfFindsTheShiftedPatchAndTheRunnerUp) {
+  const cv::Mat a = noise_image(160, 100, 7);
+  cv::Mat b;
+  const cv::Mat shift = (cv::Mat_<double>(2, 3) << 1, 0, -13, 0, 1, 2);  // b(x, y) = a(x + 13, y - 2)
+  cv::warpAffine(a, b, shift, a.size());
+  const NccMatcher m(NccOptions{});
+  const auto pm = m.prepare(a, {}, b, {});
+  std::vector<cv::Point> cands;
+  for (int x = 20; x < 140; ++x) cands.emplace_back(x, 52);
+  const auto best = pm->best_of({80, 50}, cands);
+  ASSERT_GE(best.index, 0);
+  EXPECT_EQ(cands[static_cast<std::size_t>(best.index)], cv::Point(67, 52));
+  EXPECT_GT(best.score, 0.98f);
+  EXPECT_LT(best.second_score, 0.6f);  // the +-2 px around the winner do not count
+  EXPECT_GT(best.second_score, -1.0f);
+  // Same answer as the interface's default loop over score().
+  const auto ref = pm->PairMatcher::best_of({80, 50}, cands);
+  EXPECT_EQ(ref.index, best.index);
+  EXPECT_FLOAT_EQ(ref.second_score, best.second_score);
+  EXPECT_EQ(pm->best_of({80, 50}, {}).index, -1);
+}
+
+TEST(NccMatcher, RejectsBadSettingsAndImages) {
+  EXPECT_THROW(NccMatcher(NccOptions{18, 0.0, 0.0}), ConfigError);
+  EXPECT_THROW(NccMatcher(NccOptions{1, 0.0, 0.0}), ConfigError);
+  EXPECT_THROW(NccMatcher(NccOptions{19, 1.5, 0.0}), ConfigError);
+  const NccMatcher m(NccOptions{});
+  const cv::Mat a = noise_image(40, 40, 8);
+  EXPECT_THROW(m.prepare(cv::Mat(), {}, a, {}), InputError);
+  EXPECT_THROW(m.prepare(cv::Mat(40, 40, CV_8UC3), {}, a, {}), InputError);
+  EXPECT_THROW(m.prepare(a, cv::Mat(10, 10, CV_8UC1), a, {}), InputError);
+}
+
+TEST(NccPlugin, LoadsThroughTheRegistry) {
+  PluginRegistry registry({std::string(QDSLAM_BINARY_DIR) + "/plugins"});
+  const PluginInfo info = registry.info("ncc", PluginKind::kMatcher);
+  EXPECT_EQ(info.version, "1.0.0");
+  ASSERT_EQ(info.parameters.size(), 2u);
+  const auto m = registry.create_matcher("ncc", MatcherSettings{7}, {{"max_invalid_fraction", "0.1"}});
+  const cv::Mat a = noise_image(60, 60, 9);
+  EXPECT_NEAR(m->prepare(a, {}, a, {})->score({30, 30}, {30, 30}), 1.0f, 1e-6);
+  EXPECT_THROW(registry.create_matcher("ncc", MatcherSettings{19}, {{"min_std", "-3"}}), ConfigError);
+  EXPECT_THROW(registry.create_matcher("ncc", MatcherSettings{19}, {{"bogus", "1"}}), ConfigError);
+}
+
+}  // namespace
+}  // namespace qdslam
