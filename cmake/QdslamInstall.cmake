@@ -6,6 +6,12 @@ install(TARGETS qdslam_options ${_targets} qdslam_core EXPORT qdslamTargets
         LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY core/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/qdslam/core
         FILES_MATCHING PATTERN "*.hpp")
+if(QDSLAM_BUILD_SERVER)
+  # The public headers of qdslam::transport and qdslam::client (no DDS type in them).
+  install(FILES transport/slam_topics.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/qdslam/transport)
+  install(DIRECTORY clients/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/qdslam/clients
+          FILES_MATCHING PATTERN "nav_client.hpp")
+endif()
 install(EXPORT qdslamTargets NAMESPACE qdslam:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/qdslam)
 configure_package_config_file(cmake/qdslamConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/qdslamConfig.cmake

@@ -45,7 +45,10 @@ std::string ServerPipeline::reset() {
     std::lock_guard lock(slam_mutex_);
     make_slam();
   }
-  if (dense_) dense_->reset();
+  if (dense_) {
+    dense_->reset();
+    dense_->set_active(true);  // a new map is a new exploration
+  }
   {
     std::lock_guard lock(state_mutex_);
     keyframes_ = 0;
@@ -219,13 +222,14 @@ std::string ServerPipeline::reload(const ServerConfig& fresh) {
     current = config_;
   }
   std::vector<std::string> applied, restart;
-  if (fresh.slam.log_level != current.slam.log_level) {
-    set_log_level(fresh.slam.log_level);
-    applied.push_back("slam.log_level = " + fresh.slam.log_level);
-  }
+  // The plugins first: they are the part that can fail, and a failed reload changes nothing.
   if (dense_ && (!same_yaml(fresh.slam.densify, current.slam.densify) ||
                  !same_yaml(fresh.slam.postprocess, current.slam.postprocess))) {
     applied.push_back(dense_->reload(fresh.slam));
+  }
+  if (fresh.slam.log_level != current.slam.log_level) {
+    set_log_level(fresh.slam.log_level);
+    applied.push_back("slam.log_level = " + fresh.slam.log_level);
   }
   if (!dense_ && fresh.slam.densify.enabled) restart.push_back("slam.densify.enabled");
   if (!same_yaml(fresh.output, current.output)) applied.push_back("output");
