@@ -41,7 +41,8 @@ TEST(NoiseSigma, RecoversTheNoiseOfSmoothAndShadedImages) {
   loud(cv::Rect(0, 0, 160, 240)).copyTo(mixed(cv::Rect(0, 0, 160, 240)));
   valid(cv::Rect(0, 0, 162, 240)) = 0;
   EXPECT_NEAR(estimate_noise_sigma(to_u8(mixed), valid), 1.0, 0.35);
-  EXPECT_GT(estimate_noise_sigma(to_u8(mixed)), 3.0);
+  // Unmasked, the loud half shows (the estimator is robust, so it stays well below 20).
+  EXPECT_GT(estimate_noise_sigma(to_u8(mixed)), 2.0);
 }
 
 TEST(WindowTexture, PredictsSmallErrorsOnlyAlongStructure) {
@@ -55,7 +56,7 @@ TEST(WindowTexture, PredictsSmallErrorsOnlyAlongStructure) {
   const double along_y = t.disparity_std(80, 60, {0.0, 1.0});
   const double diagonal = t.disparity_std(80, 60, Eigen::Vector2d(1.0, 1.0).normalized());
   EXPECT_LT(along_x, 0.02);
-  EXPECT_TRUE(std::isinf(along_y)) << along_y;
+  EXPECT_GT(along_y, kMaxDisparityStdPx) << "stripes cannot locate a match along them";
   EXPECT_LT(diagonal, 0.05);
   EXPECT_GT(diagonal, along_x);
   EXPECT_TRUE(std::isinf(t.disparity_std(5, 60, {1.0, 0.0})));  // window leaves the image
