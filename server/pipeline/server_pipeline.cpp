@@ -125,8 +125,7 @@ void ServerPipeline::make_slam() {
 }
 
 void ServerPipeline::start() {
-  if (started_) return;
-  started_ = true;
+  if (started_.exchange(true)) return;
   capture_thread_ = std::thread([this] { capture_loop(); });
   feed_thread_ = std::thread([this] { feed_loop(); });
   status_thread_ = std::thread([this] { status_loop(); });
@@ -164,12 +163,6 @@ void ServerPipeline::end_run(RunOutcome outcome, const std::string& why) {
   }
   const std::uint64_t one = 1;
   [[maybe_unused]] const auto n = ::write(done_fd_, &one, sizeof one);
-}
-
-void ServerPipeline::set_state(const std::string& state, const std::string& reason) {
-  std::lock_guard lock(state_mutex_);
-  tracking_state_ = state;
-  tracking_reason_ = reason;
 }
 
 void ServerPipeline::capture_loop() {

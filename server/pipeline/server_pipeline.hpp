@@ -113,7 +113,6 @@ class ServerPipeline final : public ServerControl {
   std::string finish_exploration_impl();
   std::string resolve_output_path(const std::string& path) const;
   void end_run(RunOutcome outcome, const std::string& why);
-  void set_state(const std::string& state, const std::string& reason);
 
   mutable std::mutex config_mutex_;  // guards config_ (commands and SIGHUP change parts of it)
   ServerConfig config_;
@@ -160,7 +159,7 @@ class ServerPipeline final : public ServerControl {
 
   std::mutex finish_mutex_;  // one finish_exploration at a time
   std::atomic<bool> stop_{false};
-  bool started_ = false;
+  std::atomic<bool> started_{false};
   std::mutex status_mutex_;
   std::condition_variable status_cv_;
   bool shutdown_ = false;  // guarded by status_mutex_: ends the status thread
