@@ -10,6 +10,7 @@
 
 #include "clients/dds_cli.hpp"
 #include "core/base/error.hpp"
+#include "transport/hugepage_malloc.hpp"
 
 using namespace qdslam;
 using nlohmann::json;
@@ -90,6 +91,8 @@ std::string cloud_text(const char* topic, double stamp, const PointCloud& c) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Large clouds decode into huge pages (transport/hugepage_malloc.hpp).
+  qdslam::transport::reexec_with_hugepage_malloc(argv);
   CLI::App app{"qdslam-echo: print what a qdslam server publishes (poses, status, keyframes, clouds)"};
   client::DdsCli dds;
   dds.add_to(app);

@@ -15,6 +15,7 @@
 #include "core/io/pcd.hpp"
 #include "core/io/ply.hpp"
 #include "core/io/tum.hpp"
+#include "transport/hugepage_malloc.hpp"
 
 using namespace qdslam;
 namespace fs = std::filesystem;
@@ -143,6 +144,8 @@ class Recorder {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Large clouds decode into huge pages (transport/hugepage_malloc.hpp).
+  qdslam::transport::reexec_with_hugepage_malloc(argv);
   CLI::App app{"qdslam-record: record poses (TUM), keyframes and clouds (PLY/PCD) from a qdslam server"};
   client::DdsCli dds;
   dds.add_to(app);

@@ -73,7 +73,7 @@ target_compile_definitions(qdslam_transport PRIVATE
 
 install(FILES profiles/qdslam_profiles.xml profiles/loopback.xml
         DESTINATION ${CMAKE_INSTALL_DATADIR}/qdslam/profiles)
-install(FILES slam_topics.hpp cloud_codec.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/qdslam/transport)
+install(FILES slam_topics.hpp cloud_codec.hpp hugepage_malloc.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/qdslam/transport)
 
 # (Cyclone's idlc_generate() is a function: it would see and append to our loop variables.)
 unset(_gen_files)

@@ -32,6 +32,18 @@ void check_lengths(const PointCloud& cloud) {
 
 inline void put_f32(std::uint8_t* dst, float v) { std::memcpy(dst, &v, 4); }
 
+// The per-point loops use these, not the exported pack_rgb / unpack_rgb: in a shared library
+// (-fPIC, semantic interposition) the compiler may not inline an exported function, and the call
+// per point was ~15% of decoding a 1M-point cloud.
+inline std::uint32_t rgb_word(const Rgb& c) {
+  return (static_cast<std::uint32_t>(c[0]) << 16) | (static_cast<std::uint32_t>(c[1]) << 8) |
+         static_cast<std::uint32_t>(c[2]);
+}
+inline Rgb rgb_from_word(std::uint32_t packed) {
+  return {static_cast<std::uint8_t>((packed >> 16) & 0xFFu), static_cast<std::uint8_t>((packed >> 8) & 0xFFu),
+          static_cast<std::uint8_t>(packed & 0xFFu)};
+}
+
 // One field to read: where it is and how it is encoded.
 struct FieldRef {
   std::uint32_t offset = 0;
@@ -77,15 +89,9 @@ std::size_t field_type_size(PointFieldType type) {
   return 0;
 }
 
-std::uint32_t pack_rgb(const Rgb& c) {
-  return (static_cast<std::uint32_t>(c[0]) << 16) | (static_cast<std::uint32_t>(c[1]) << 8) |
-         static_cast<std::uint32_t>(c[2]);
-}
+std::uint32_t pack_rgb(const Rgb& c) { return rgb_word(c); }
 
-Rgb unpack_rgb(std::uint32_t packed) {
-  return {static_cast<std::uint8_t>((packed >> 16) & 0xFFu), static_cast<std::uint8_t>((packed >> 8) & 0xFFu),
-          static_cast<std::uint8_t>(packed & 0xFFu)};
-}
+Rgb unpack_rgb(std::uint32_t packed) { return rgb_from_word(packed); }
 
 CloudLayout cloud_layout(const PointCloud& cloud) {
   check_lengths(cloud);
@@ -132,7 +138,7 @@ bool pack_points(const PointCloud& cloud, const CloudLayout& layout, std::uint8_
     finite = finite && std::isfinite(p.x()) && std::isfinite(p.y()) && std::isfinite(p.z());
     std::memcpy(out, p.data(), 12);
     if (colors) {
-      const std::uint32_t rgb = pack_rgb(cloud.colors[i]);
+      const std::uint32_t rgb = rgb_word(cloud.colors[i]);
       std::memcpy(out + 12, &rgb, 4);
     }
     if (normals) std::memcpy(out + normal_offset, cloud.normals[i].data(), 12);
@@ -215,7 +221,7 @@ void unpack_cloud(const CloudLayout& layout, const std::uint8_t* data, std::size
       if (rgb) {
         std::uint32_t packed;
         std::memcpy(&packed, p + rgb->offset, 4);
-        cloud.colors[i] = unpack_rgb(packed);
+        cloud.colors[i] = rgb_from_word(packed);
       }
       for (std::size_t k = 0; k < scalars.size(); ++k) cloud.scalars[k].values[i] = read_float(p, scalars[k].second);
     }

@@ -172,7 +172,8 @@ dds::DataWriterQos writer_qos(const dds::Publisher& publisher, TopicKind kind, b
   switch (kind) {
     case TopicKind::kPose:
     case TopicKind::kTf:
-      qos.history().depth = 5;
+      // A burst from the pose queue stays repairable for UDP readers that lost a packet.
+      qos.history().depth = 32;
       break;
     case TopicKind::kKeyframes:
     case TopicKind::kCloud:
@@ -209,7 +210,8 @@ dds::DataReaderQos reader_qos(const dds::Subscriber& subscriber, TopicKind kind)
   switch (kind) {
     case TopicKind::kPose:
     case TopicKind::kTf:
-      qos.history().depth = 10;
+      // Room for a burst while the listener thread waits for a CPU (keep-last drops the oldest).
+      qos.history().depth = 100;
       break;
     case TopicKind::kKeyframes:
     case TopicKind::kCloud:

@@ -1,11 +1,14 @@
 // Internal to transport: a latest-wins mailbox drained by its own thread. The publisher's
 // publish_* calls only post here (a move under a mutex), so a writer stalled by a slow reader
-// holds up its own topic's thread, never the caller (tracking) or another topic.
+// holds up its own topic's thread, never the caller (tracking) or another topic. `depth` values
+// may wait (1 for clouds and status: only the newest matters; more for poses, so that a burst
+// while the thread waits for a CPU is sent in order, not thinned); beyond it the oldest goes.
 #pragma once
 
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
+#include <deque>
 #include <exception>
 #include <functional>
 #include <mutex>
@@ -23,20 +26,24 @@ class LatestWorker {
  public:
   using Sink = std::function<void(T&)>;
 
-  LatestWorker(std::string name, Sink sink) : name_(std::move(name)), sink_(std::move(sink)) {
+  LatestWorker(std::string name, Sink sink, std::size_t depth = 1)
+      : name_(std::move(name)), sink_(std::move(sink)), depth_(depth < 1 ? 1 : depth) {
     thread_ = std::thread([this] { run(); });
   }
   ~LatestWorker() { stop(); }
   LatestWorker(const LatestWorker&) = delete;
   LatestWorker& operator=(const LatestWorker&) = delete;
 
-  // Replaces whatever is still waiting (counted in replaced()).
+  // Queues the value; when `depth` values already wait, the oldest is dropped (counted in replaced()).
   void post(T value) {
     {
       std::lock_guard lock(mutex_);
       if (stopping_) return;
-      if (slot_) ++replaced_;
-      slot_ = std::move(value);
+      if (waiting_.size() >= depth_) {
+        waiting_.pop_front();
+        ++replaced_;
+      }
+      waiting_.push_back(std::move(value));
       ++posted_;
     }
     wake_.notify_one();
@@ -71,10 +78,10 @@ class LatestWorker {
   void run() {
     std::unique_lock lock(mutex_);
     for (;;) {
-      wake_.wait(lock, [&] { return slot_.has_value() || stopping_; });
-      if (!slot_) return;  // stopping with nothing left to send
-      T value = std::move(*slot_);
-      slot_.reset();
+      wake_.wait(lock, [&] { return !waiting_.empty() || stopping_; });
+      if (waiting_.empty()) return;  // stopping with nothing left to send
+      T value = std::move(waiting_.front());
+      waiting_.pop_front();
       lock.unlock();
       try {
         sink_(value);
@@ -89,9 +96,10 @@ class LatestWorker {
 
   const std::string name_;
   const Sink sink_;
+  const std::size_t depth_;
   mutable std::mutex mutex_;
   std::condition_variable wake_, done_;
-  std::optional<T> slot_;
+  std::deque<T> waiting_;
   std::uint64_t posted_ = 0, handled_ = 0, replaced_ = 0;
   bool stopping_ = false;
   std::thread thread_;

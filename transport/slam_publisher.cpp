@@ -44,6 +44,9 @@ namespace {
 
 // Commands waiting for the command thread; beyond this a client gets a "busy" reply at once.
 constexpr std::size_t kCommandQueueCapacity = 64;
+// Poses waiting for the pose thread (~2 s at 30 fps): a burst while that thread waits for a CPU is
+// written in order, not thinned; tracking still never waits.
+constexpr std::size_t kPoseQueueDepth = 64;
 // Replies remembered per (client, request) so a resent request is answered, not executed twice.
 constexpr std::size_t kReplyCacheSize = 256;
 
@@ -142,7 +145,7 @@ struct SlamPublisher::Impl : public dds::DataReaderListener {
       write_or_throw(pose_writer, &pose);
       auto tf = wire::to_tf(p, world, camera);
       write_or_throw(tf_writer, &tf);
-    });
+    }, kPoseQueueDepth);
     keyframes_lane = std::make_unique<LatestWorker<Keyframes>>("keyframes", [this, world](Keyframes& k) {
       auto path = wire::to_path(k.stamp, k.poses, world);
       write_or_throw(keyframes_writer, &path);

@@ -82,10 +82,11 @@ struct CommandReply {
 };
 
 // Publishes the server's topics. Thread-safe: each publish_* may be called from any thread.
-// publish_* never block on a slow or stalled subscriber: they post to a latest-wins mailbox
-// drained by one thread per topic (a newer sample replaces one not yet written). QoS: every
+// publish_* never block on a slow or stalled subscriber: they post to a mailbox drained by one
+// thread per topic (latest-wins for clouds, keyframes and status; poses queue up to 64, then the
+// oldest is dropped). QoS: every
 // topic reliable (ROS 2 tools' readers are reliable, and a best-effort writer would not match
-// them); poses/tf volatile keep-last 5; clouds and keyframes transient-local keep-last 1;
+// them); poses/tf volatile keep-last 32; clouds and keyframes transient-local keep-last 1;
 // status transient-local keep-last 1 (docs/transport.md).
 class SlamPublisher {
  public:

@@ -323,6 +323,23 @@ TEST(TransportLoopback, StalledSubscriberDoesNotBlockPublishPose) {
   unblock.set_value();
 }
 
+// Poses posted faster than the pose thread writes them (a burst after the tracking thread got the
+// CPU back) are queued, not thinned: the subscriber gets every one, in order.
+TEST(TransportLoopback, BurstOfPosesArrivesWhole) {
+  SlamPublisher pub(loopback());
+  SlamSubscriber sub(loopback());
+  Inbox<double> stamps;
+  sub.on_pose([&](const StampedPose& p) { stamps.push(p.timestamp); });
+  ASSERT_TRUE(sub.wait_for_server(10s));
+  ASSERT_TRUE(pub.wait_for_subscribers(1, 10s));
+  constexpr int kBurst = 50;
+  for (int i = 1; i <= kBurst; ++i) pub.publish_pose({i * 0.01, make_pose(i * 1e-3, {0, 0, 1})});
+  ASSERT_TRUE(stamps.wait_for(kBurst)) << stamps.size() << " of " << kBurst << " poses arrived";
+  const auto got = stamps.items();
+  for (int i = 0; i < kBurst; ++i) EXPECT_DOUBLE_EQ(got[static_cast<std::size_t>(i)], (i + 1) * 0.01);
+  EXPECT_EQ(pub.replaced_samples(), 0u);
+}
+
 TEST(TransportLoopback, BadStampsAreTheCallersInputError) {
   SlamPublisher pub(loopback());
   EXPECT_THROW(pub.publish_pose({-1.0, SE3d::Identity()}), InputError);

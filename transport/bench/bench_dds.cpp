@@ -28,6 +28,7 @@
 
 #include "core/base/error.hpp"
 #include "transport/bench/child_process.hpp"
+#include "transport/hugepage_malloc.hpp"
 #include "transport/slam_topics.hpp"
 
 using namespace std::chrono_literals;
@@ -322,6 +323,9 @@ std::string default_cyclone_sub() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // The publisher and its subscriber processes (which inherit the setting) use huge pages for
+  // malloc unless QDSLAM_MALLOC_HUGEPAGES=0 (transport/hugepage_malloc.hpp).
+  qdslam::transport::reexec_with_hugepage_malloc(argv);
   CLI::App app{"qdslam DDS benchmark: pose latency and 1M-point cloud delivery across processes (loopback only); "
                "JSON on stdout. Run inside tests/transport/run_in_netns.sh."};
   Options o;
@@ -350,6 +354,10 @@ int main(int argc, char** argv) {
     double load[3] = {0, 0, 0};
     if (getloadavg(load, 3) == 3) out["load_average_1_5_15"] = {load[0], load[1], load[2]};
     out["cloud_rate_limit_mbps"] = o.cloud_rate_limit_mbps;
+    {
+      const char* t = std::getenv("GLIBC_TUNABLES");
+      out["malloc_hugepages"] = t != nullptr && std::string(t).find("glibc.malloc.hugetlb=1") != std::string::npos;
+    }
     out["transport"] = "Fast DDS 2.9 loopback-only participants (SHM + UDPv4 127.0.0.1)";
     {
       SlamPublisher pub(dds_options(o));
