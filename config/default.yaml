@@ -59,6 +59,10 @@ densify:
   beta: 1.5  # beta: disparity smoothness bound (px) — allowed [0, 20]
   matcher: ncc  # matcher plugin name — allowed any
   matcher_params: {}  # matcher plugin parameters, key: value (qdslam-plugins lists them)
+  threads: 1  # background densification threads (a TBB arena of their own) — allowed [1, 64]
+  background_nice: 10  # nice increment of the background threads (0 = tracking's priority) — allowed [0, 19]
+  voxel_footprints: 1.5  # fused voxel edge in pixel footprints at the median depth — allowed [0.25, 20]
+  speculative: true  # with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move) — allowed true/false
 postprocess:
   outlier_filter: fast_sor  # outlier filter plugin name (none = off) — allowed any
   kappa: 40  # kappa: neighbours of the statistical outlier filter — allowed [1, 1000]
@@ -67,3 +71,5 @@ postprocess:
   eta: 40  # eta: neighbours of the MLS plane fit — allowed [3, 1000]
   outlier_filter_params: {}  # outlier filter plugin parameters, key: value (qdslam-plugins lists them)
   denoiser_params: {}  # denoiser plugin parameters, key: value (qdslam-plugins lists them)
+  tile_voxels: 48  # incremental post-processing: tile edge in fused voxel edges (0 = whole cloud) — allowed [0, 1e+06]
+  halo_voxels: 10  # incremental post-processing: halo around a tile in fused voxel edges — allowed [0, 1e+06]

@@ -26,6 +26,10 @@ struct DensifyConfig {
   double beta = 1.5;                // disparity smoothness bound (px)
   std::string matcher = "ncc";      // plugin name
   StringMap matcher_params;         // the matcher plugin's own parameters (qdslam-plugins lists them)
+  int threads = 1;                  // background densification threads (own TBB arena)
+  int background_nice = 10;         // nice increment of those threads: below tracking's priority
+  double voxel_footprints = 1.5;    // fused voxel edge in pixel footprints (median depth / focal length)
+  bool speculative = true;          // idle background: densify nearly settled pairs ahead of time
 
   template <class V>
   void visit(V& v) {
@@ -44,6 +48,13 @@ struct DensifyConfig {
     v("beta", beta, "beta: disparity smoothness bound (px)", in_range(0.0, 20.0));
     v("matcher", matcher, "matcher plugin name");
     v("matcher_params", matcher_params, "matcher plugin parameters, key: value (qdslam-plugins lists them)");
+    v("threads", threads, "background densification threads (a TBB arena of their own)", in_range(1, 64));
+    v("background_nice", background_nice, "nice increment of the background threads (0 = tracking's priority)",
+      in_range(0, 19));
+    v("voxel_footprints", voxel_footprints, "fused voxel edge in pixel footprints at the median depth",
+      in_range(0.25, 20.0));
+    v("speculative", speculative,
+      "with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move)");
   }
   void check() const {
     if (alpha_min > alpha_max)
@@ -66,6 +77,10 @@ struct PostprocessConfig {
   int eta = 40;                        // MLS neighbours
   StringMap outlier_filter_params;     // the plugins' own parameters (qdslam-plugins lists them)
   StringMap denoiser_params;
+  // Incremental post-processing (DenseStage): the cloud is processed in cubic tiles, each with the
+  // points within `halo_voxels` around it, so that only tiles whose neighbourhood changed are redone.
+  double tile_voxels = 48.0;  // tile edge in fused voxel edges; 0 = the whole cloud at once
+  double halo_voxels = 10.0;  // halo around a tile, in fused voxel edges (>= 2 kNN radii)
 
   template <class V>
   void visit(V& v) {
@@ -77,6 +92,15 @@ struct PostprocessConfig {
     v("outlier_filter_params", outlier_filter_params,
       "outlier filter plugin parameters, key: value (qdslam-plugins lists them)");
     v("denoiser_params", denoiser_params, "denoiser plugin parameters, key: value (qdslam-plugins lists them)");
+    v("tile_voxels", tile_voxels, "incremental post-processing: tile edge in fused voxel edges (0 = whole cloud)",
+      in_range(0.0, 1.0e6));
+    v("halo_voxels", halo_voxels, "incremental post-processing: halo around a tile in fused voxel edges",
+      in_range(0.0, 1.0e6));
+  }
+  void check() const {
+    if (tile_voxels > 0.0 && halo_voxels >= tile_voxels)
+      throw ConfigError("config key 'halo_voxels' (" + std::to_string(halo_voxels) + ") must be below 'tile_voxels' (" +
+                        std::to_string(tile_voxels) + ")");
   }
 };
 

@@ -2,19 +2,27 @@
 // the additive fusion (see densifier.hpp for the policy).
 #include "core/dense/densifier.hpp"
 
+#include <sys/resource.h>
 #include <tbb/parallel_for.h>
-#include <tbb/task_group.h>
+#include <tbb/task_arena.h>
+#include <unistd.h>
 
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
+#include <cstring>
 #include <deque>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <set>
+#include <thread>
 
+#include "core/base/log.hpp"
 #include "core/dense/fusion.hpp"
 #include "core/dense/neighbourhood_graph.hpp"
 
@@ -29,6 +37,7 @@ struct PairRecord {
   std::size_t seeds = 0, propagated = 0;
   double feature_ms = 0, propagation_ms = 0;
   std::string reason;
+  std::uint64_t ticket = 0;  // order in which its densification started (newer results win)
 };
 using PairRecordPtr = std::shared_ptr<const PairRecord>;
 
@@ -43,6 +52,8 @@ struct FusedKeyframe {
   SE3d T_w_c = SE3d::Identity();          // pose of the current contribution
   VoxelCloud::Contribution contribution;
   bool contributed = false;
+  // Its consistent points (multi-view check): kept so that a pose change alone only re-bins them.
+  std::shared_ptr<const std::vector<ConsistentPoint>> points;
 };
 
 double rotation_deg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
@@ -57,6 +68,19 @@ bool moved(const SE3d& a, const SE3d& b, double median_depth) {
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Lowers the calling thread's priority by `increment` nice levels. Linux applies setpriority with
+// PRIO_PROCESS and a thread id to that thread alone. Raising a priority again needs privileges, so
+// this is only ever done to threads the densifier owns. Failure is logged, not fatal.
+void lower_thread_priority(int increment) {
+  if (increment <= 0) return;
+  const auto tid = static_cast<id_t>(gettid());
+  errno = 0;
+  const int now = getpriority(PRIO_PROCESS, tid);
+  if (errno != 0 || setpriority(PRIO_PROCESS, tid, std::min(19, now + increment)) != 0)
+    log().warn("densifier: cannot lower the background thread's priority (nice +{}): {}", increment,
+               std::strerror(errno));
 }
 
 }  // namespace
@@ -82,19 +106,29 @@ struct Densifier::Impl {
   std::set<KeyframeId> dirty;  // keyframes whose depth map must be rebuilt (their pairs changed)
   bool fusion_reset = false;
   bool fusion_needed = false;  // poses or keyframes changed: the background refreshes the cloud
-  int workers = 0;
-  bool cancel = false;
   DensifyStats stats;
+  std::uint64_t tickets = 0;
+  // Background threads (densifier.hpp): they wait on `wake`; `busy` of them are working.
+  std::condition_variable wake, idle;
+  int busy = 0, in_pair = 0;  // working, and of those inside a pair's densification
+  bool stop = false;          // destructor
+  int hold = 0;               // finish() / reset() in progress: no new background work
+  bool finished = false;      // after finish(), until the next snapshot: no background fusion or hook
+  bool hook_due = false;      // the fused cloud changed since the hook last ran
+  UpdateHook hook;
+  std::atomic<bool> interrupt{false};
 
   mutable std::mutex fusion_mutex;  // guards the fusion state below
   std::unique_ptr<VoxelCloud> voxels;
   std::map<KeyframeId, FusedKeyframe> fused;
   std::set<KeyframeId> recheck;  // keyframes whose consistency / contribution must be redone
+  std::set<KeyframeId> rebin;    // keyframes that only moved: their points are binned again
   mutable PointCloud cached;
   mutable bool cache_valid = false;
   std::atomic<std::size_t> points{0};
 
-  tbb::task_group group;
+  std::unique_ptr<tbb::task_arena> arena;  // slots for the background threads only
+  std::vector<std::thread> threads;
 
   void forget_locked() {
     ++generation;
@@ -139,12 +173,112 @@ struct Densifier::Impl {
     }
   }
 
-  void spawn_locked() {
-    while (!cancel && workers < kMaxBackgroundWorkers &&
-           (static_cast<std::size_t>(workers) < pending.size() || (fusion_needed && workers == 0))) {
-      ++workers;
-      group.run([this] { worker(); });
+  void start_threads() {
+    const int n = std::max(1, config.threads);
+    // All slots reserved for these threads: TBB's own workers never join this arena.
+    arena = std::make_unique<tbb::task_arena>(n, static_cast<unsigned>(n));
+    for (int i = 0; i < n; ++i)
+      threads.emplace_back([this] {
+        lower_thread_priority(config.background_nice);
+        arena->execute([this] { background_loop(); });
+      });
+  }
+
+  void stop_threads() {
+    {
+      std::lock_guard lock(mutex);
+      stop = true;
+      interrupt = true;
+      pending.clear();
+      queued.clear();
     }
+    wake.notify_all();
+    for (std::thread& t : threads) t.join();
+    threads.clear();
+  }
+
+  // A graph edge that is neither settled nor done with the current poses, whose keyframes have
+  // both held still for kSpeculateSnapshots snapshots; the most stable first.
+  std::optional<PairKey> speculative_locked() const {
+    if (!config.speculative || !latest || finished) return std::nullopt;
+    std::optional<PairKey> best;
+    int best_stable = 0;
+    for (const GraphEdge& e : graph.edges) {
+      const PairKey k{e.first, e.second};
+      if (queued.count(k) || running.count(k)) continue;
+      const auto a = keyframes.find(e.first), b = keyframes.find(e.second);
+      if (a == keyframes.end() || b == keyframes.end()) continue;
+      const int st = std::min(a->second.stable, b->second.stable);
+      if (st < kSpeculateSnapshots) continue;
+      const auto d = done.find(k);
+      if (d != done.end() && !needs_redensify(*d->second, *latest, k)) continue;
+      if (!best || st > best_stable) {
+        best = k;
+        best_stable = st;
+      }
+    }
+    return best;
+  }
+
+  bool background_work_locked() const {
+    if (stop) return true;
+    if (hold > 0) return false;
+    return !pending.empty() || (!finished && (fusion_needed || (hook_due && hook))) || speculative_locked().has_value();
+  }
+
+  // One background thread: a pair, then the fusion update; the hook once nothing is waiting.
+  void background_loop() {
+    std::unique_lock lock(mutex);
+    for (;;) {
+      wake.wait(lock, [this] { return background_work_locked(); });
+      if (stop) return;
+      ++busy;
+      std::optional<PairKey> next;
+      if (!pending.empty()) {
+        next = pending.front();
+        pending.pop_front();
+        queued.erase(*next);
+      } else if (!fusion_needed && !hook_due) {
+        next = speculative_locked();  // only when the cloud is up to date
+      }
+      if (next) {
+        const PairKey k = *next;
+        running.insert(k);
+        ++in_pair;
+        lock.unlock();
+        const bool stored = process(k);
+        lock.lock();
+        --in_pair;
+        running.erase(k);
+        if (stored) fusion_needed = true;
+      }
+      if (fusion_needed && !finished && hold == 0) {
+        fusion_needed = false;
+        lock.unlock();
+        const bool poses = pending.empty();
+        update_fusion(false, poses);
+        lock.lock();
+        hook_due = static_cast<bool>(hook);
+      }
+      if (hook_due && hook && pending.empty() && hold == 0 && !finished && !stop) {
+        hook_due = false;
+        interrupt = false;  // set again by new pairs, finish(), reset() or the destructor
+        const UpdateHook h = hook;
+        lock.unlock();
+        try {
+          h(interrupt);
+        } catch (const std::exception& e) {
+          log().error("densifier: the update hook failed: {}", e.what());
+        }
+        lock.lock();
+      }
+      --busy;
+      idle.notify_all();
+    }
+  }
+
+  void wake_locked() {
+    if (background_work_locked()) wake.notify_all();
   }
 
   PairRecordPtr run_pair(const PairKey& k, const MapSnapshot& s, const Matcher& m) const {
@@ -193,21 +327,25 @@ struct Densifier::Impl {
     return rec;
   }
 
-  // Runs one pair with the newest snapshot and matcher and stores the result.
-  void process(const PairKey& k) {
+  // Runs one pair with the newest snapshot and matcher and stores the result, unless a result that
+  // started later is stored already (finish() may redo a pair the background thread is still on).
+  bool process(const PairKey& k) {
     MapSnapshotPtr snap;
     std::shared_ptr<const Matcher> m;
-    std::uint64_t gen = 0;
+    std::uint64_t gen = 0, ticket = 0;
     {
       std::lock_guard lock(mutex);
       snap = latest;
       m = matcher;
       gen = generation;
+      ticket = ++tickets;
     }
-    if (!snap || !m) return;
-    PairRecordPtr rec = run_pair(k, *snap, *m);
+    if (!snap || !m) return false;
+    auto rec = std::const_pointer_cast<PairRecord>(run_pair(k, *snap, *m));
+    rec->ticket = ticket;
     std::lock_guard lock(mutex);
-    if (gen != generation || !latest || !latest->keyframe(k.first) || !latest->keyframe(k.second)) return;
+    if (gen != generation || !latest || !latest->keyframe(k.first) || !latest->keyframe(k.second)) return false;
+    if (const auto d = done.find(k); d != done.end() && d->second->ticket > ticket) return false;
     done[k] = rec;
     dirty.insert(k.first);
     stats.seeds += rec->seeds;
@@ -215,34 +353,7 @@ struct Densifier::Impl {
     stats.feature_ms += rec->feature_ms;
     stats.propagation_ms += rec->propagation_ms;
     if (!rec->reason.empty()) stats.last_reason = rec->reason;
-  }
-
-  void worker() {
-    for (;;) {
-      PairKey k;
-      bool have_pair = false;
-      {
-        std::lock_guard lock(mutex);
-        if (cancel || (pending.empty() && !fusion_needed)) {
-          --workers;
-          return;
-        }
-        if (!pending.empty()) {
-          k = pending.front();
-          pending.pop_front();
-          queued.erase(k);
-          running.insert(k);
-          have_pair = true;
-        }
-        fusion_needed = false;
-      }
-      if (have_pair) {
-        process(k);
-        std::lock_guard lock(mutex);
-        running.erase(k);
-      }
-      update_fusion();
-    }
+    return true;
   }
 
   // Brings the fusion up to date with the stored pair results and the current poses: new depth
@@ -250,7 +361,13 @@ struct Densifier::Impl {
   // every keyframe whose depth map, neighbours' depth maps or pose changed. A keyframe is only
   // checked once its neighbourhood's pairs are all done (or when `all`), so that in incremental
   // mode each keyframe is fused about once.
-  void update_fusion(bool all = false) {
+  // Returns the number of keyframes whose contribution was redone. `poses`: also follow keyframes
+  // that only moved (the background defers that while pairs are waiting: in a SLAM run the local
+  // BA window moves a dozen keyframes per snapshot, and re-binning them after every pair cost more
+  // than the pairs). A keyframe that only moved is re-binned with its stored consistent points; its
+  // neighbours' consistency checks are not redone for it (a move below the re-densification bounds
+  // changes them by far less than their tolerance).
+  std::size_t update_fusion(bool all = false, bool poses = true) {
     std::lock_guard flock(fusion_mutex);
     const auto t0 = std::chrono::steady_clock::now();
     struct DepthWork {
@@ -267,17 +384,19 @@ struct Densifier::Impl {
         voxels.reset();
         fused.clear();
         recheck.clear();
+        rebin.clear();
         cache_valid = false;
         fusion_reset = false;
       }
-      if (!latest) return;
+      if (!latest) return 0;
       if (!voxels) {
         std::vector<double> depths;
         for (const auto& [id, st] : keyframes)
           if (st.median_depth > 0.0) depths.push_back(st.median_depth);
-        if (depths.empty()) return;  // nothing can have been densified yet
+        if (depths.empty()) return 0;  // nothing can have been densified yet
         std::nth_element(depths.begin(), depths.begin() + static_cast<std::ptrdiff_t>(depths.size() / 2), depths.end());
-        voxels = std::make_unique<VoxelCloud>(kVoxelFootprints * depths[depths.size() / 2] / camera.intrinsics().fx);
+        voxels =
+            std::make_unique<VoxelCloud>(config.voxel_footprints * depths[depths.size() / 2] / camera.intrinsics().fx);
       }
       for (KeyframeId id : dirty) {
         DepthWork w;
@@ -300,8 +419,8 @@ struct Densifier::Impl {
           continue;
         }
         const auto st = keyframes.find(id);
-        if (f.contributed && moved(f.T_w_c, kf->T_w_c, st == keyframes.end() ? 0.0 : st->second.median_depth))
-          recheck.insert(id);
+        if (poses && f.contributed && moved(f.T_w_c, kf->T_w_c, st == keyframes.end() ? 0.0 : st->second.median_depth))
+          rebin.insert(id);
       }
       for (const auto& [id, kf] : latest->keyframes) views[id] = {kf.T_w_c, kf.frame};
     }
@@ -323,6 +442,7 @@ struct Densifier::Impl {
       for (KeyframeId n : neighbourhood(id)) recheck.insert(n);
       fused.erase(it);
       recheck.erase(id);
+      rebin.erase(id);
     }
     // New depth maps, in parallel (pure functions of the pair records).
     std::vector<std::shared_ptr<const DepthMap>> new_depths(depth_work.size());
@@ -353,8 +473,27 @@ struct Densifier::Impl {
         ++it;
       }
     }
+    // Keyframes that only moved (and are not checked again anyway): binned again at their pose.
+    const std::size_t full = ready.size();
+    for (auto it = rebin.begin(); it != rebin.end();) {
+      const auto fit = fused.find(*it);
+      if (std::find(ready.begin(), ready.begin() + static_cast<std::ptrdiff_t>(full), *it) !=
+              ready.begin() + static_cast<std::ptrdiff_t>(full) ||
+          recheck.count(*it)) {
+        it = rebin.erase(it);  // checked in full now, or later (at its pose then)
+      } else if (!views.count(*it) || fit == fused.end() || !fit->second.points) {
+        recheck.insert(*it);  // nothing stored to re-bin: a full check when its neighbourhood is ready
+        it = rebin.erase(it);
+      } else if (poses) {
+        ready.push_back(*it);
+        it = rebin.erase(it);
+      } else {
+        ++it;
+      }
+    }
     // Consistency and binning in parallel (reads the depth maps only), then the voxel updates.
     std::vector<VoxelCloud::Contribution> binned(ready.size());
+    std::vector<std::shared_ptr<const std::vector<ConsistentPoint>>> checked(ready.size());
     std::vector<bool> has(ready.size(), false);
     tbb::parallel_for(std::size_t{0}, ready.size(), [&](std::size_t i) {
       const KeyframeId id = ready[i];
@@ -363,17 +502,21 @@ struct Densifier::Impl {
       const FusedKeyframe& f = fit->second;
       const auto& [T_w_c, frame] = views.at(id);
       if (!f.depth || !T_w_c.matrix().allFinite()) return;
-      const DepthView ref{f.depth.get(), rays.get(), &camera, T_w_c};
-      std::vector<DepthView> others;
-      for (KeyframeId n : neighbourhood(id)) {
-        const auto fn = fused.find(n);
-        const auto vn = views.find(n);
-        if (fn != fused.end() && fn->second.depth && vn != views.end() && vn->second.first.matrix().allFinite())
-          others.push_back({fn->second.depth.get(), rays.get(), &camera, vn->second.first});
+      if (i >= full) {
+        checked[i] = f.points;
+      } else {
+        const DepthView ref{f.depth.get(), rays.get(), &camera, T_w_c};
+        std::vector<DepthView> others;
+        for (KeyframeId n : neighbourhood(id)) {
+          const auto fn = fused.find(n);
+          const auto vn = views.find(n);
+          if (fn != fused.end() && fn->second.depth && vn != views.end() && vn->second.first.matrix().allFinite())
+            others.push_back({fn->second.depth.get(), rays.get(), &camera, vn->second.first});
+        }
+        checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(consistent_points(ref, others));
       }
-      const std::vector<ConsistentPoint> pts = consistent_points(ref, others);
       KeyframeSurface surf;
-      surf.points = pts;
+      surf.points = *checked[i];
       surf.depth = f.depth.get();
       surf.rays = rays.get();
       surf.T_w_c = T_w_c;
@@ -394,6 +537,7 @@ struct Densifier::Impl {
       if (!has[i]) continue;
       voxels->add(binned[i]);
       f.contribution = std::move(binned[i]);
+      f.points = std::move(checked[i]);
       f.contributed = true;
       f.T_w_c = views.at(ready[i]).first;
     }
@@ -402,26 +546,29 @@ struct Densifier::Impl {
     const double ms = ms_since(t0);
     std::lock_guard lock(mutex);
     stats.fusion_ms += ms;
+    return ready.size();
   }
 
-  void wait_idle() { group.wait(); }
+  // Keeps the background threads from starting anything new and waits until none is working.
+  void hold_and_wait(std::unique_lock<std::mutex>& lock) {
+    ++hold;
+    interrupt = true;
+    idle.wait(lock, [this] { return busy == 0; });
+  }
+  void release_locked() {
+    if (--hold == 0) interrupt = false;
+    wake_locked();
+  }
 };
 
 Densifier::Densifier(const DensifyConfig& config, const PinholeCamera& camera, std::shared_ptr<const Matcher> matcher) {
   config.check();
   if (!matcher) throw InputError("Densifier: no matcher given");
   impl_ = std::make_unique<Impl>(config, camera, std::move(matcher));
+  impl_->start_threads();
 }
 
-Densifier::~Densifier() {
-  {
-    std::lock_guard lock(impl_->mutex);
-    impl_->cancel = true;
-    impl_->pending.clear();
-    impl_->queued.clear();
-  }
-  impl_->wait_idle();
-}
+Densifier::~Densifier() { impl_->stop_threads(); }
 
 void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
   if (!snapshot || !impl_->config.enabled) return;
@@ -436,6 +583,7 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
   Impl& d = *impl_;
   if (d.latest && d.latest->map_id != snapshot->map_id) d.forget_locked();
   d.latest = snapshot;
+  d.finished = false;
   std::map<KeyframeId, KeyframeState> next;
   for (const GraphKeyframe& k : kfs) {
     KeyframeState st;
@@ -467,7 +615,8 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
   d.graph = std::move(graph);
   if (!d.dirty.empty()) d.fusion_needed = true;
   d.schedule_locked(false);
-  d.spawn_locked();
+  if (!d.pending.empty()) d.interrupt = true;  // pairs come before the hook
+  d.wake_locked();
 }
 
 PointCloud Densifier::cloud() const {
@@ -481,23 +630,68 @@ PointCloud Densifier::cloud() const {
 
 PointCloud Densifier::finish() {
   Impl& d = *impl_;
-  d.wait_idle();
-  std::vector<PairKey> todo;
+  auto t0 = std::chrono::steady_clock::now();
+  // The pending pairs first, then those a background thread is still on (redone here unless it
+  // finishes them first: the background thread runs at a lower priority and would make us wait).
+  std::vector<PairKey> todo, redo;
   {
     std::lock_guard lock(d.mutex);
+    ++d.hold;
+    d.interrupt = true;
     d.schedule_locked(true);
     todo.assign(d.pending.begin(), d.pending.end());
+    redo.assign(d.running.begin(), d.running.end());
     for (const PairKey& k : todo) d.running.insert(k);
     d.pending.clear();
     d.queued.clear();
   }
-  tbb::parallel_for(std::size_t{0}, todo.size(), [&](std::size_t i) { d.process(todo[i]); }, tbb::simple_partitioner());
+  const std::size_t mine = todo.size();
+  todo.insert(todo.end(), redo.begin(), redo.end());
+  std::atomic<std::size_t> redone{0};
+  tbb::parallel_for(
+      std::size_t{0}, todo.size(),
+      [&](std::size_t i) {
+        if (i >= mine) {
+          {
+            std::lock_guard lock(d.mutex);
+            if (!d.running.count(todo[i])) return;  // the background thread has finished it
+          }
+          ++redone;
+        }
+        d.process(todo[i]);
+      },
+      tbb::simple_partitioner());
   {
     std::lock_guard lock(d.mutex);
-    for (const PairKey& k : todo) d.running.erase(k);
+    for (std::size_t i = 0; i < mine; ++i) d.running.erase(todo[i]);
   }
-  d.update_fusion(true);
-  return cloud();
+  const double pairs_ms = ms_since(t0);
+  t0 = std::chrono::steady_clock::now();
+  {
+    // A background thread may still be in a hook or a fusion update (not in a pair: those it is
+    // still on were redone above and its late result is dropped by its older ticket).
+    std::unique_lock lock(d.mutex);
+    d.idle.wait(lock, [&] { return d.busy == d.in_pair; });
+  }
+  const double wait_ms = ms_since(t0);
+  t0 = std::chrono::steady_clock::now();
+  const std::size_t fused = d.update_fusion(true);
+  const double fusion_ms = ms_since(t0);
+  t0 = std::chrono::steady_clock::now();
+  PointCloud c = cloud();
+  const double cloud_ms = ms_since(t0);
+  std::lock_guard lock(d.mutex);
+  d.stats.finish_pairs = mine + redone.load();
+  d.stats.finish_keyframes = fused;
+  d.stats.finish_pairs_ms = pairs_ms;
+  d.stats.finish_wait_ms = wait_ms;
+  d.stats.finish_fusion_ms = fusion_ms;
+  d.stats.finish_cloud_ms = cloud_ms;
+  d.finished = true;  // nothing left for the background until the next snapshot
+  d.fusion_needed = false;
+  d.hook_due = false;
+  d.release_locked();
+  return c;
 }
 
 void Densifier::set_matcher(std::shared_ptr<const Matcher> m) {
@@ -508,16 +702,18 @@ void Densifier::set_matcher(std::shared_ptr<const Matcher> m) {
 
 void Densifier::reset() {
   {
-    std::lock_guard lock(impl_->mutex);
-    impl_->cancel = true;
-  }
-  impl_->wait_idle();
-  {
-    std::lock_guard lock(impl_->mutex);
+    std::unique_lock lock(impl_->mutex);
+    impl_->pending.clear();
+    impl_->queued.clear();
+    impl_->hold_and_wait(lock);
     impl_->forget_locked();
-    impl_->cancel = false;
   }
   impl_->update_fusion();
+  {
+    std::lock_guard lock(impl_->mutex);
+    impl_->hook_due = false;
+    impl_->release_locked();
+  }
   std::lock_guard flock(impl_->fusion_mutex);
   impl_->cached = {};
   impl_->cache_valid = true;
@@ -534,6 +730,16 @@ DensifyStats Densifier::stats() const {
     if (r->samples.empty()) ++s.pairs_failed;
   s.points = impl_->points;
   return s;
+}
+
+double Densifier::voxel_size() const {
+  std::lock_guard flock(impl_->fusion_mutex);
+  return impl_->voxels ? impl_->voxels->voxel_size() : 0.0;
+}
+
+void Densifier::set_update_hook(UpdateHook hook) {
+  std::lock_guard lock(impl_->mutex);
+  impl_->hook = std::move(hook);
 }
 
 std::size_t Densifier::graph_edges() const {

@@ -6,15 +6,25 @@
 //  * A pair is densified once it is "settled": both keyframes were in kSettleSnapshots consecutive
 //    snapshots with a pose that moved less than kSettleMotion x median depth / kSettleAngleDeg
 //    (i.e. they have left the local bundle-adjustment window).
+//  * Speculation (DensifyConfig::speculative): when the background has no settled pair to do, it
+//    densifies a pair whose keyframes have both held still for kSpeculateSnapshots snapshots (most
+//    stable first), so that at finish() only the newest keyframes' pairs are left. If they move
+//    afterwards by more than the re-densification bounds below, the pair is simply redone.
 //  * A settled pair whose relative pose later changes by more than kRedensifyMotion x baseline or
 //    kRedensifyAngleDeg (loop closure, global BA) is densified again; until then, and when only
 //    the pair's absolute pose changes, its points are kept in the reference keyframe's frame and
 //    simply follow the keyframe (the fusion re-adds that keyframe at its new pose).
 //  * Results are kept per pair; a culled keyframe drops every pair it belongs to, a map reset
 //    (new map id) drops everything.
-//  * Background work: at most kMaxBackgroundWorkers TBB tasks; pending pairs are a set of graph
-//    edges (bounded by the graph's O(#keyframes) size, never a growing backlog of snapshots);
-//    add_snapshot() only computes the graph and queues, it never waits for densification.
+//  * Background work: `DensifyConfig::threads` dedicated threads (default 1), each running in a TBB
+//    arena of that many slots all reserved for them, so no TBB worker thread (and no core that
+//    tracking uses) is drawn into densification, and each thread lowered by
+//    `background_nice` (setpriority on its TID): on two cores tracking keeps one core and gets the
+//    other first whenever it wants it. Pending pairs are a set of graph edges (bounded by the
+//    graph's O(#keyframes) size, never a growing backlog of snapshots); add_snapshot() only
+//    computes the graph and queues, it never waits for densification. finish() is different: the
+//    user waits for it, so it runs the remaining pairs in the caller's arena at the caller's
+//    priority, in parallel, next to the background thread's last pair.
 //  * Fusion (fusion.hpp) runs in the background after each pair: a keyframe's depth map is rebuilt
 //    when its pairs change, and its consistency check and voxel contribution are redone once the
 //    pairs of its graph neighbourhood (two hops) are all done, so it is fused about once; finish()
@@ -24,12 +34,13 @@
 //    (12 bytes per matched pixel).
 #pragma once
 
+#include <atomic>
 #include <cstddef>
+#include <functional>
 #include <memory>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
-
-#include <opencv2/core.hpp>
 
 #include "core/dense/dense_config.hpp"
 #include "core/dense/dense_types.hpp"
@@ -42,17 +53,24 @@
 namespace qdslam {
 
 inline constexpr int kSettleSnapshots = 3;
+inline constexpr int kSpeculateSnapshots = 2;
 inline constexpr double kSettleMotion = 1e-3;
 inline constexpr double kSettleAngleDeg = 0.05;
 inline constexpr double kRedensifyMotion = 0.02;
 inline constexpr double kRedensifyAngleDeg = 0.1;
-inline constexpr int kMaxBackgroundWorkers = 2;
 
 struct DensifyStats {
   std::size_t pairs_done = 0, pairs_pending = 0, seeds = 0, propagated = 0, points = 0;
   double feature_ms = 0, propagation_ms = 0, fusion_ms = 0;  // totals
   std::string last_reason;
   std::size_t pairs_failed = 0;  // densified pairs that gave no point (their reason: last_reason)
+  // The last finish(), step by step (wall time).
+  std::size_t finish_pairs = 0;      // pairs finish() densified itself
+  std::size_t finish_keyframes = 0;  // keyframes whose fusion finish() redid
+  double finish_pairs_ms = 0;        // densifying them (in parallel, with the background's last pair)
+  double finish_wait_ms = 0;         // then waiting for the background thread
+  double finish_fusion_ms = 0;       // the last fusion update
+  double finish_cloud_ms = 0;        // the fused cloud out of the voxel hash
 };
 
 // One keyframe pair's stereo input (pair mode of qdslam-densify, tests).
@@ -97,6 +115,15 @@ class Densifier {
   void set_matcher(std::shared_ptr<const Matcher> m);  // used for pairs scheduled afterwards
   void reset();                                 // new map: forget everything
   DensifyStats stats() const;
+  // Edge of the fusion voxels (scene units); 0 until the first keyframe was fused.
+  double voxel_size() const;
+
+  // `hook` runs on a background thread (at background priority, in the densifier's arena) after
+  // the fused cloud changed and no pair is waiting; `interrupt` turns true when finish(), reset()
+  // or the destructor wants the thread back: the hook should then return soon. Never runs during
+  // finish(). Set it before the first snapshot; the hook must not call add_snapshot / finish / reset.
+  using UpdateHook = std::function<void(const std::atomic<bool>& interrupt)>;
+  void set_update_hook(UpdateHook hook);
 
   // The pairs of the current neighbourhood graph and the keyframes it left out, for tools.
   std::size_t graph_edges() const;

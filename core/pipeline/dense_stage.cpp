@@ -28,6 +28,33 @@ DenseStage::DenseStage(const SystemConfig& config, const PinholeCamera& camera, 
   densifier_ = std::make_unique<Densifier>(
       config.densify, camera, make_matcher(registry, config.densify, config.densify.matcher, config.densify.matcher_params));
   post_ = std::make_unique<PostProcessor>(config.postprocess, registry);
+  if (config.postprocess.tile_voxels > 0.0)
+    densifier_->set_update_hook([this](const std::atomic<bool>& interrupt) { background_postprocess(interrupt); });
+}
+
+std::shared_ptr<TiledPostProcessor> DenseStage::tiled() {
+  if (!densifier_ || config_.postprocess.tile_voxels <= 0.0) return nullptr;
+  std::lock_guard lock(mutex_);
+  if (!tiled_) {
+    const double voxel = densifier_->voxel_size();
+    if (voxel <= 0.0) return nullptr;
+    tiled_ = std::make_shared<TiledPostProcessor>(*post_, config_.postprocess.tile_voxels * voxel,
+                                                  config_.postprocess.halo_voxels * voxel);
+  }
+  return tiled_;
+}
+
+// On the densifier's background thread, when it has no pair waiting: keeps the tiles current so
+// that finish() has little left to do. A failing plugin is reported by finish(), not here.
+void DenseStage::background_postprocess(const std::atomic<bool>& interrupt) {
+  const auto t = tiled();
+  if (!t || interrupt) return;
+  const PointCloud fused = densifier_->cloud();
+  try {
+    t->update(fused, nullptr, &interrupt);
+  } catch (const Error& e) {
+    log().debug("background post-processing failed (finish() will retry): {}", e.what());
+  }
 }
 
 DenseStage::~DenseStage() = default;
@@ -38,7 +65,7 @@ void DenseStage::add_snapshot(MapSnapshotPtr snapshot) {
 
 PointCloud DenseStage::current() const { return densifier_ ? densifier_->cloud() : PointCloud{}; }
 
-PointCloud DenseStage::finish(const MapSnapshotPtr& final_map, DenseStageReport* report) {
+PointCloud DenseStage::finish(const MapSnapshotPtr& final_map, DenseStageReport* report, PointCloud* fused) {
   DenseStageReport r;
   if (!densifier_) {
     if (report) *report = r;
@@ -59,12 +86,18 @@ PointCloud DenseStage::finish(const MapSnapshotPtr& final_map, DenseStageReport*
   PointCloud out;
   const auto t1 = std::chrono::steady_clock::now();
   try {
-    out = post_->process(raw, &r.postprocess);
+    if (const auto t = tiled()) {
+      r.tiled = true;
+      out = t->update(raw, &r.postprocess);
+    } else {
+      out = post_->process(raw, &r.postprocess);
+    }
   } catch (const Error& e) {
     r.postprocess_error = e.what();
     log().error("post-processing failed, keeping the fused cloud unprocessed: {}", e.what());
-    out = std::move(raw);
+    out = raw;
   }
+  if (fused) *fused = std::move(raw);
   r.postprocess_ms = ms_since(t1);
   r.final_points = out.size();
   if (report) *report = std::move(r);
@@ -89,7 +122,10 @@ void DenseStage::set_denoiser(const std::string& name, const PluginParams& param
 }
 
 void DenseStage::reset() {
-  if (densifier_) densifier_->reset();
+  if (!densifier_) return;
+  densifier_->reset();  // waits for its background thread
+  std::lock_guard lock(mutex_);
+  tiled_.reset();  // the next map fixes its own voxel size
 }
 
 DensifyStats DenseStage::stats() const { return densifier_ ? densifier_->stats() : DensifyStats{}; }

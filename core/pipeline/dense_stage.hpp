@@ -2,6 +2,9 @@
 // qdslam-densify and the server: the matcher, outlier filter and denoiser come from the plugin
 // registry by config name; keyframe pairs are densified incrementally in the background as map
 // snapshots arrive (or all at once by finish()), and the final cloud is post-processed.
+// Post-processing is incremental too (postprocess.tile_voxels > 0): a TiledPostProcessor on the
+// fusion voxel grid, kept up to date by the densifier's background thread whenever it has no pair
+// waiting, so that finish() only redoes the tiles around what the last pairs changed.
 #pragma once
 
 #include <memory>
@@ -20,7 +23,8 @@ struct DenseStageReport {
   std::size_t raw_points = 0;     // fused cloud before post-processing
   std::size_t final_points = 0;
   double finish_ms = 0.0;         // finish(): remaining pairs + fusion
-  double postprocess_ms = 0.0;
+  double postprocess_ms = 0.0;    // post-processing in finish() (only the changed tiles when tiled)
+  bool tiled = false;             // tiled, incremental post-processing
   std::string matcher, outlier_filter, denoiser;
   std::string postprocess_error;  // a post-processing plugin failed: the cloud is the fused one, unprocessed
 };
@@ -43,7 +47,8 @@ class DenseStage {
   // Densifies what is still pending (after `final_map`, if given), fuses and post-processes.
   // A post-processing plugin that throws leaves the fused cloud unprocessed (logged, and in
   // report->postprocess_error): the reconstruction is not lost to a broken denoiser.
-  PointCloud finish(const MapSnapshotPtr& final_map, DenseStageReport* report = nullptr);
+  // `fused`, if given, receives the fused cloud before post-processing.
+  PointCloud finish(const MapSnapshotPtr& final_map, DenseStageReport* report = nullptr, PointCloud* fused = nullptr);
 
   // Run-time plugin switches (the server's commands); on error the old plugin stays.
   void set_matcher(const std::string& name, const PluginParams& params = {});
@@ -54,13 +59,18 @@ class DenseStage {
   DensifyStats stats() const;
 
  private:
+  std::shared_ptr<TiledPostProcessor> tiled();  // created once the fusion voxel size is known
+  void background_postprocess(const std::atomic<bool>& interrupt);
+
   bool enabled_;
   SystemConfig config_;
   PluginRegistry& registry_;
-  mutable std::mutex mutex_;  // guards matcher_name_
+  mutable std::mutex mutex_;  // guards matcher_name_ and tiled_
   std::string matcher_name_;
-  std::unique_ptr<Densifier> densifier_;
+  // Declared before the densifier: its background thread (which uses them) stops first.
   std::unique_ptr<PostProcessor> post_;
+  std::shared_ptr<TiledPostProcessor> tiled_;
+  std::unique_ptr<Densifier> densifier_;
 };
 
 }  // namespace qdslam

@@ -1,14 +1,22 @@
 // The Densifier on a small map of a textured plane: batch and incremental give the same cloud,
 // on the plane, with normals, colours and confidence; culled keyframes drop their points; a rigid
 // move of the whole map moves the cloud without re-densifying, a changed relative pose
-// re-densifies; set_matcher, reset and degenerate keyframes.
+// re-densifies; set_matcher, reset and degenerate keyframes; the background thread runs at a lower
+// priority in an arena of its own and calls the update hook.
+#include "core/dense/densifier.hpp"
+
 #include <gtest/gtest.h>
+#include <sys/resource.h>
+#include <tbb/task_arena.h>
+#include <unistd.h>
 
 #include <atomic>
+#include <chrono>
+#include <condition_variable>
 #include <limits>
+#include <mutex>
 #include <set>
 
-#include "core/dense/densifier.hpp"
 #include "core/dense/neighbourhood_graph.hpp"
 #include "dense/dense_test_scene.hpp"
 #include "plugins/ncc/ncc_matcher.hpp"
@@ -227,6 +235,42 @@ TEST(Densifier, DegenerateKeyframesAreReportedNotFatal) {
   EXPECT_TRUE(d.finish().empty());
   EXPECT_FALSE(d.graph_rejections().empty());
   EXPECT_THROW(Densifier(DensifyConfig{}, s.cam, nullptr), InputError);
+}
+
+TEST(Densifier, BackgroundThreadIsNicedInAOneThreadArenaAndCallsTheHook) {
+  const Scene s;
+  DensifyConfig c;
+  c.background_nice = 4;
+  Densifier d(c, s.cam, std::make_shared<NccMatcher>(NccOptions{}));
+  std::mutex m;
+  std::condition_variable cv;
+  int calls = 0, nice = -100, concurrency = 0;
+  pid_t tid = 0;
+  d.set_update_hook([&](const std::atomic<bool>&) {
+    std::lock_guard lock(m);
+    ++calls;
+    tid = gettid();
+    errno = 0;
+    nice = getpriority(PRIO_PROCESS, static_cast<id_t>(tid));
+    concurrency = tbb::this_task_arena::max_concurrency();
+    cv.notify_all();
+  });
+  for (std::size_t n = 1; n <= s.full->keyframe_order.size(); ++n) d.add_snapshot(s.first(n));
+  for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(s.full);
+  {
+    std::unique_lock lock(m);
+    ASSERT_TRUE(cv.wait_for(lock, std::chrono::seconds(60), [&] { return calls > 0; }))
+        << "the hook never ran; " << d.stats().pairs_done << " pairs done";
+    EXPECT_NE(tid, gettid());
+    EXPECT_EQ(nice, std::min(19, getpriority(PRIO_PROCESS, 0) + 4));
+    EXPECT_EQ(concurrency, 1);
+  }
+  EXPECT_GT(d.stats().pairs_done, 0u);
+  EXPECT_GT(d.voxel_size(), 0.0);
+  // finish() has the background thread's work done already, or does the rest itself.
+  const PointCloud out = d.finish();
+  EXPECT_FALSE(out.empty());
+  EXPECT_EQ(d.stats().pairs_pending, 0u);
 }
 
 }  // namespace

@@ -1,15 +1,20 @@
 // PostProcessor with the real plugins on a noisy plane with planted outliers: SOR removes the
 // outliers, MLS reduces the noise, the fast plugins agree with PCL's, "none" is the identity, the
 // graph is shared and restricted correctly, and failing plugins give Errors with the input intact.
+// TiledPostProcessor: close to the whole-cloud run, the same result whether the input arrived in
+// one update or several, only changed tiles redone, interruptible, bad tile sizes refused.
+#include "core/dense/postprocess.hpp"
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
+#include <map>
 #include <random>
 
 #include "core/base/error.hpp"
 #include "core/dense/knn.hpp"
-#include "core/dense/postprocess.hpp"
 
 namespace qdslam {
 namespace {
@@ -254,6 +259,129 @@ TEST(PostProcess, TinyCloudsDoNotBreakAnyPlugin) {
       for (const auto& p : out.points) EXPECT_TRUE(p.allFinite());
     }
   }
+}
+
+// The noisy plane spans 60 x 60 mm at ~0.55 mm spacing: 48 neighbours reach ~2.2 mm, so a 5 mm halo
+// is about two kNN radii and 15 mm tiles cut it into about 16 tiles.
+constexpr double kTile = 15.0, kHalo = 5.0;
+
+bool same_cloud(const PointCloud& a, const PointCloud& b) {
+  if (a.size() != b.size() || a.normals.size() != b.normals.size() || a.colors.size() != b.colors.size() ||
+      a.scalars.size() != b.scalars.size())
+    return false;
+  return a.points == b.points && a.normals == b.normals && a.colors == b.colors;
+}
+
+TEST(TiledPostProcess, MatchesTheWholeCloudRunAwayFromRareBorderCases) {
+  const PointCloud in = noisy_plane(12000, 60);
+  const PostProcessor post(config("fast_sor", "fast_mls"), registry());
+  const PointCloud whole = post.process(in);
+  TiledPostProcessor tiled(post, kTile, kHalo);
+  PostprocessStats st;
+  const PointCloud out = tiled.update(in, &st);
+  EXPECT_GE(st.tiles, 12u);
+  EXPECT_EQ(st.tiles_processed, st.tiles);
+  EXPECT_GT(st.tile_points, in.size());  // halos are read twice
+  EXPECT_EQ(st.output_points, out.size());
+  EXPECT_EQ(st.outliers_removed, in.size() - out.size());
+  // The planted outliers go, as in the whole-cloud run; the noise drops as much.
+  const ScalarField* planted = out.scalar("planted");
+  ASSERT_NE(planted, nullptr);
+  EXPECT_EQ(std::count_if(planted->values.begin(), planted->values.end(), [](float v) { return v > 0.5f; }), 0);
+  EXPECT_NEAR(static_cast<double>(out.size()), static_cast<double>(whole.size()),
+              0.005 * static_cast<double>(whole.size()));
+  EXPECT_LT(rmse_to_plane(out), 1.05 * rmse_to_plane(whole));
+  // Point by point (matched by the colour, which is the input index): nearly all results agree.
+  std::map<int, Eigen::Vector3f> by_index;
+  for (std::size_t i = 0; i < whole.size(); ++i)
+    by_index[whole.colors[i][0] | whole.colors[i][1] << 8] = whole.points[i];
+  std::size_t same = 0, found = 0;
+  for (std::size_t i = 0; i < out.size(); ++i) {
+    const auto it = by_index.find(out.colors[i][0] | out.colors[i][1] << 8);
+    if (it == by_index.end()) continue;
+    ++found;
+    same += (it->second - out.points[i]).norm() < 1e-4f;
+  }
+  EXPECT_GT(found, out.size() * 99 / 100);
+  EXPECT_GT(same, found * 97 / 100);
+}
+
+TEST(TiledPostProcess, OnlyChangedTilesAreRedoneAndTheResultDoesNotDependOnTheUpdates) {
+  const PointCloud full = noisy_plane(12000, 60, 2);
+  // A first version: the points with x < 30 only (the other half arrives later).
+  std::vector<std::uint8_t> left(full.size());
+  for (std::size_t i = 0; i < full.size(); ++i) left[i] = full.points[i].x() < 30.0f;
+  PointCloud part;
+  for (std::size_t i = 0; i < full.size(); ++i)
+    if (left[i]) {
+      part.points.push_back(full.points[i]);
+      part.colors.push_back(full.colors[i]);
+    }
+  PointCloud full_rgb = full;
+  full_rgb.scalars.clear();  // the same attributes as `part`
+  const PostProcessor post(config("fast_sor", "fast_mls"), registry());
+  TiledPostProcessor incremental(post, kTile, kHalo);
+  PostprocessStats s1, s2, s3;
+  incremental.update(part, &s1);
+  const PointCloud inc = incremental.update(full_rgb, &s2);
+  // Tiles well inside the left half (their halo unchanged) are not redone.
+  EXPECT_LT(s2.tiles_processed, s2.tiles);
+  EXPECT_GT(s2.tiles_processed, 0u);
+  TiledPostProcessor fresh(post, kTile, kHalo);
+  EXPECT_TRUE(same_cloud(inc, fresh.update(full_rgb)));
+  // Nothing changed: nothing redone, the same cloud.
+  EXPECT_TRUE(same_cloud(inc, incremental.update(full_rgb, &s3)));
+  EXPECT_EQ(s3.tiles_processed, 0u);
+  // One point moved: only the tiles whose halo box holds it (at most 8) and the sparse tiles (stray
+  // points) that are read with whole neighbouring tiles.
+  PointCloud moved = full_rgb;
+  moved.points[0].z() += 0.01f;
+  PostprocessStats s4;
+  incremental.update(moved, &s4);
+  EXPECT_GE(s4.tiles_processed, 1u);
+  EXPECT_LT(s4.tiles_processed, s4.tiles / 2);
+}
+
+TEST(TiledPostProcess, InterruptedTilesAreRedoneByTheNextUpdate) {
+  const PointCloud in = noisy_plane(6000, 0, 3);
+  const PostProcessor post(config("fast_sor", "fast_mls"), registry());
+  TiledPostProcessor tiled(post, kTile, kHalo);
+  const std::atomic<bool> stop{true};
+  PostprocessStats st;
+  EXPECT_TRUE(tiled.update(in, &st, &stop).empty());
+  EXPECT_EQ(st.tiles_processed, 0u);
+  TiledPostProcessor fresh(post, kTile, kHalo);
+  EXPECT_TRUE(same_cloud(tiled.update(in, &st), fresh.update(in)));
+  EXPECT_EQ(st.tiles_processed, st.tiles);
+}
+
+TEST(TiledPostProcess, ASwappedStageInvalidatesEveryTile) {
+  const PointCloud in = noisy_plane(4000, 0, 4);
+  PostProcessor post(config("fast_sor", "fast_mls"), registry());
+  TiledPostProcessor tiled(post, kTile, kHalo);
+  tiled.update(in);
+  post.set_denoiser("none");
+  PostprocessStats st;
+  const PointCloud out = tiled.update(in, &st);
+  EXPECT_EQ(st.tiles_processed, st.tiles);
+  EXPECT_EQ(st.denoiser, "none");
+  EXPECT_TRUE(same_cloud(out, TiledPostProcessor(post, kTile, kHalo).update(in)));
+}
+
+TEST(TiledPostProcess, BadTileSizesAreRefusedAndNonFinitePointsDropped) {
+  const PostProcessor post(config("none", "none"), registry());
+  EXPECT_THROW(TiledPostProcessor(post, 0.0, 0.0), InputError);
+  EXPECT_THROW(TiledPostProcessor(post, 5.0, 5.0), InputError);
+  EXPECT_THROW(TiledPostProcessor(post, std::nan(""), 1.0), InputError);
+  EXPECT_THROW(TiledPostProcessor(post, 5.0, -1.0), InputError);
+  PointCloud in = noisy_plane(500, 0, 5);
+  in.points[7] = Eigen::Vector3f(std::nanf(""), 0.0f, 0.0f);
+  TiledPostProcessor tiled(post, kTile, kHalo);
+  PostprocessStats st;
+  const PointCloud out = tiled.update(in, &st);
+  EXPECT_EQ(out.size(), in.size() - 1);
+  EXPECT_EQ(st.non_finite_removed, 1u);
+  EXPECT_TRUE(tiled.update(PointCloud{}).empty());
 }
 
 }  // namespace

@@ -2,15 +2,17 @@
 // the synth library, or an existing `qdslam-synth --depth` folder), builds a sparse map from the
 // ground-truth poses (ORB keyframes, landmarks triangulated between neighbouring keyframes), feeds
 // it to the Densifier keyframe by keyframe as SLAM would (incremental mode) or all at once (batch
-// mode), and reports per-pair times, propagation throughput, point count, fusion time, the time
-// from the last keyframe to the final cloud, and the accuracy against surface.ply: RMSE of the
-// point-to-surface distance (absolute and as % of the median scene depth) and the coverage of the
-// surface seen by >= 2 keyframes.
+// mode) through DenseStage (densification, fusion and the configured post-processing, as
+// qdslam-run and the server do), and reports per-pair times, propagation throughput, point
+// count, fusion time, the time from the last keyframe to the final post-processed cloud (with
+// what finish() spent it on), and the accuracy of both the fused and the final cloud against
+// surface.ply: RMSE of the point-to-surface distance (absolute and as % of the median scene
+// depth) and the coverage of the surface seen by >= 2 keyframes.
 #include <CLI/CLI.hpp>
-
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -27,6 +29,7 @@
 #include "core/io/frame_source.hpp"
 #include "core/io/ply.hpp"
 #include "core/mapping/landmark_creation.hpp"
+#include "core/pipeline/dense_stage.hpp"
 #include "core/pipeline/system_config.hpp"
 #include "core/tracking/frame_builder.hpp"
 #include "tools/synth/sequence.hpp"
@@ -53,10 +56,38 @@ struct Options {
   std::string matcher;
   std::string mode = "incremental";
   bool realtime = false;
+  double slowdown = 1.0;
   double coverage_distance = 0.0;
   std::string output_cloud;
+  std::string output_fused;
   std::string json;
+  bool no_postprocess = false;
+  bool compare_whole = false;
 };
+
+double process_cpu_ms() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return 1e3 * static_cast<double>(t.tv_sec) + 1e-6 * static_cast<double>(t.tv_nsec);
+}
+
+nlohmann::json postprocess_json(const PostprocessStats& p) {
+  return {{"outlier_filter", p.outlier_filter},
+          {"denoiser", p.denoiser},
+          {"input_points", p.input_points},
+          {"outliers_removed", p.outliers_removed},
+          {"output_points", p.output_points},
+          {"graph_ms", p.graph_ms},
+          {"outlier_ms", p.outlier_ms},
+          {"restrict_ms", p.restrict_ms},
+          {"denoise_ms", p.denoise_ms},
+          {"total_ms", p.total_ms},
+          {"tiles", p.tiles},
+          {"tiles_processed", p.tiles_processed},
+          {"tile_points", p.tile_points},
+          {"tiling_ms", p.tiling_ms},
+          {"assemble_ms", p.assemble_ms}};
+}
 
 struct KeyframeInput {
   FrameDataPtr frame;
@@ -126,17 +157,23 @@ int run(const Options& o) {
     synth::generate_sequence(sc, &std::cerr);
     dir = o.generate;
   }
-  const SystemConfig config = o.config.empty() ? SystemConfig{} : load_system_config(o.config);
-  DensifyConfig dcfg = config.densify;
-  if (!o.matcher.empty()) dcfg.matcher = o.matcher;
+  SystemConfig config = o.config.empty() ? SystemConfig{} : load_system_config(o.config);
+  if (!o.matcher.empty()) config.densify.matcher = o.matcher;
+  config.densify.enabled = true;
+  if (o.no_postprocess) {
+    config.postprocess.outlier_filter = "none";
+    config.postprocess.denoiser = "none";
+    config.postprocess.tile_voxels = 0.0;
+  }
+  const DensifyConfig& dcfg = config.densify;
 
   auto source = open_dataset(dir, DatasetFormat::kSynth);
   const auto calib = source->calibration();
   if (!calib) throw IoError(dir + ": the sequence has no calibration");
   const PinholeCamera camera(*calib);
   const FrameBuilder builder(config.preprocess, config.features, camera);
-  const std::shared_ptr<const Matcher> matcher =
-      PluginRegistry::instance().create_matcher(dcfg.matcher, MatcherSettings{dcfg.window}, dcfg.matcher_params);
+  // Plugins are created here: an unknown one stops the run before the images are read.
+  DenseStage stage(config, camera);
 
   // Keyframes every `keyframe_stride` frames with their GT poses.
   std::vector<KeyframeInput> kfs;
@@ -162,34 +199,40 @@ int run(const Options& o) {
 
   // Sparse map from the GT poses, built keyframe by keyframe as local mapping would.
   Map map;
-  Densifier incremental(dcfg, camera, matcher);
   const bool inc = o.mode == "incremental";
   const auto t_start = Clock::now();
   std::vector<KeyframeId> ids;
   for (std::size_t i = 0; i < kfs.size(); ++i) {
     if (inc && o.realtime)
-      std::this_thread::sleep_until(t_start + std::chrono::duration<double>(kfs[i].timestamp - kfs[0].timestamp));
+      std::this_thread::sleep_until(t_start +
+                                    std::chrono::duration<double>(o.slowdown * (kfs[i].timestamp - kfs[0].timestamp)));
     const KeyframeId id = map.add_keyframe(kfs[i].frame, kfs[i].T_w_c);
     for (int n = 1; n <= o.triangulation_neighbours && static_cast<int>(ids.size()) - n >= 0; ++n)
       triangulate_pair(map, ids[ids.size() - static_cast<std::size_t>(n)], id, camera, config.mapping);
     map.update_covisibility(id);
     ids.push_back(id);
-    if (inc) incremental.add_snapshot(map.snapshot());
+    if (inc) stage.add_snapshot(map.snapshot());
+    if (inc && (i + 1) % 10 == 0)
+      std::cerr << "\rqdslam-bench-dense: fed " << i + 1 << "/" << kfs.size() << " keyframes, "
+                << stage.stats().pairs_done << " pairs done" << std::flush;
   }
+  if (inc) std::cerr << "\n";
   const auto t_last = Clock::now();
-  PointCloud cloud;
-  DensifyStats stats;
-  double finish_ms = 0.0;
-  if (inc) {
-    cloud = incremental.finish();
-    finish_ms = ms_between(t_last, Clock::now());
-    stats = incremental.stats();
-  } else {
-    cloud = densify_map_batch(*map.snapshot(), camera, dcfg, *matcher, &stats);
-    finish_ms = ms_between(t_last, Clock::now());
-  }
+  const double cpu_last = process_cpu_ms();
+  // Batch: the whole map at once (nothing settled yet, so finish() densifies every pair).
+  PointCloud fused;
+  DenseStageReport report;
+  std::cerr << "qdslam-bench-dense: finishing (" << (inc ? "remaining pairs" : "every pair")
+            << ", fusion, post-processing)\n";
+  const PointCloud cloud = stage.finish(inc ? nullptr : map.snapshot(), &report, &fused);
+  const double finish_ms = ms_between(t_last, Clock::now());
+  const double finish_cpu_ms = process_cpu_ms() - cpu_last;
+  const DensifyStats& stats = report.densify;
   const double total_ms = ms_between(t_start, Clock::now());
-  std::cerr << "qdslam-bench-dense: " << cloud.size() << " points from " << stats.pairs_done << " pairs\n";
+  std::cerr << "qdslam-bench-dense: " << fused.size() << " fused points from " << stats.pairs_done << " pairs, "
+            << cloud.size() << " after post-processing, final cloud " << finish_ms << " ms after the last keyframe\n";
+  if (!report.postprocess_error.empty())
+    std::cerr << "qdslam-bench-dense: post-processing failed: " << report.postprocess_error << "\n";
 
   // Accuracy against the GT surface.
   std::vector<double> depths;
@@ -212,15 +255,36 @@ int run(const Options& o) {
   j["matcher"] = dcfg.matcher;
   j["keyframes"] = kfs.size();
   j["keyframe_stride"] = o.keyframe_stride;
+  j["realtime"] = inc && o.realtime;
+  if (inc && o.realtime) j["slowdown"] = o.slowdown;
   j["landmarks"] = map.landmark_count();
   j["image"] = {camera.width(), camera.height()};
   j["median_scene_depth_mm"] = median_depth;
   j["densify"] = stats_json(stats, total_ms);
   j["finish_ms"] = finish_ms;
-  j["points"] = cloud.size();
+  j["finish_cpu_ms"] = finish_cpu_ms;
+  j["cpu_ms_total"] = process_cpu_ms();
+  j["finish"] = {{"densify_finish_ms", report.finish_ms},      {"pairs", stats.finish_pairs},
+                 {"pairs_ms", stats.finish_pairs_ms},          {"wait_background_ms", stats.finish_wait_ms},
+                 {"fusion_keyframes", stats.finish_keyframes}, {"fusion_ms", stats.finish_fusion_ms},
+                 {"cloud_ms", stats.finish_cloud_ms},          {"postprocess_ms", report.postprocess_ms},
+                 {"postprocess_tiled", report.tiled},          {"postprocess", postprocess_json(report.postprocess)}};
+  if (!report.postprocess_error.empty()) j["postprocess_error"] = report.postprocess_error;
+  j["background_threads"] = dcfg.threads;
+  j["voxel_footprints"] = dcfg.voxel_footprints;
+  j["points"] = fused.size();
+  j["final_points"] = cloud.size();
 
+  // The whole-cloud post-processing of the same fused cloud, for comparison with the tiled one.
+  PointCloud whole;
+  if (o.compare_whole && !o.no_postprocess) {
+    const PostProcessor post(config.postprocess, PluginRegistry::instance());
+    PostprocessStats ps;
+    whole = post.process(fused, &ps);
+    j["whole_cloud_postprocess"] = postprocess_json(ps);
+  }
   const fs::path surface = fs::path(dir) / "surface.ply";
-  if (!cloud.empty() && fs::exists(surface)) {
+  if (!fused.empty() && fs::exists(surface)) {
     TriangleMesh mesh = read_ply_mesh(surface.string());
     const bool have_depth = std::all_of(kfs.begin(), kfs.end(), [](const KeyframeInput& k) { return !k.depth.empty(); });
     if (have_depth) {
@@ -238,45 +302,54 @@ int run(const Options& o) {
     eo.alignment = CloudAlignment::kNone;  // GT poses: the cloud is already in the surface's frame
     eo.min_views = 2;
     eo.coverage_distance = o.coverage_distance > 0 ? o.coverage_distance : 0.01 * median_depth;
-    std::cerr << "qdslam-bench-dense: evaluating\n";
-    const CloudEvalResult r = evaluate_cloud(cloud, mesh, eo);
-    j["accuracy"] = {{"rmse_mm", r.distance.rmse},
-                     {"rmse_percent_of_median_depth", 100.0 * r.distance.rmse / median_depth},
-                     {"mean_mm", r.distance.mean},
-                     {"median_mm", r.distance.median},
-                     {"p85_mm", r.p85},
-                     {"max_mm", r.distance.max},
-                     {"coverage", r.coverage.fraction},
-                     {"coverage_distance_mm", r.coverage.distance},
-                     {"coverage_views", have_depth ? "keyframes (GT depth occlusion test)" : "frames (surface.ply views)"},
-                     {"coverage_min_views", eo.min_views}};
-    // Coverage also at qdslam-eval's default distance (1 % of the mesh box diagonal).
-    {
-      std::vector<Eigen::Vector3d> pts;
-      pts.reserve(r.aligned_points.size());
-      for (const auto& p : r.aligned_points) pts.push_back(p);
-      CoverageOptions co;
-      co.distance = r.threshold;
-      co.min_views = eo.min_views;
-      const CoverageResult c = surface_coverage(mesh, pts, co);
-      j["accuracy"]["coverage_at_eval_threshold"] = c.fraction;
-      j["accuracy"]["eval_threshold_mm"] = r.threshold;
-    }
-    // Error by the cloud's per-point support: how much the multi-view checks buy.
-    for (const char* field : {"views", "support"}) {
-      const ScalarField* f = cloud.scalar(field);
-      if (!f) continue;
-      std::map<int, std::pair<std::size_t, double>> by;
-      for (std::size_t k = 0; k < r.distances.size(); ++k) {
-        auto& b = by[std::min(10, static_cast<int>(f->values[r.source_index[k]]))];
-        ++b.first;
-        b.second += r.distances[k] * r.distances[k];
+    auto accuracy = [&](const PointCloud& c, const char* what) {
+      nlohmann::json acc;
+      if (c.empty()) return acc;
+      std::cerr << "qdslam-bench-dense: evaluating the " << what << " cloud\n";
+      const CloudEvalResult r = evaluate_cloud(c, mesh, eo);
+      acc = {{"rmse_mm", r.distance.rmse},
+             {"rmse_percent_of_median_depth", 100.0 * r.distance.rmse / median_depth},
+             {"mean_mm", r.distance.mean},
+             {"median_mm", r.distance.median},
+             {"p85_mm", r.p85},
+             {"max_mm", r.distance.max},
+             {"coverage", r.coverage.fraction},
+             {"coverage_distance_mm", r.coverage.distance},
+             {"coverage_views", have_depth ? "keyframes (GT depth occlusion test)" : "frames (surface.ply views)"},
+             {"coverage_min_views", eo.min_views}};
+      // Coverage also at qdslam-eval's default distance (1 % of the mesh box diagonal).
+      {
+        std::vector<Eigen::Vector3d> pts;
+        pts.reserve(r.aligned_points.size());
+        for (const auto& p : r.aligned_points) pts.push_back(p);
+        CoverageOptions co;
+        co.distance = r.threshold;
+        co.min_views = eo.min_views;
+        const CoverageResult cov = surface_coverage(mesh, pts, co);
+        acc["coverage_at_eval_threshold"] = cov.fraction;
+        acc["eval_threshold_mm"] = r.threshold;
       }
-      nlohmann::json t = nlohmann::json::array();
-      for (const auto& [v, b] : by)
-        t.push_back({{field, v}, {"points", b.first}, {"rmse_mm", std::sqrt(b.second / static_cast<double>(b.first))}});
-      j["accuracy"]["by_" + std::string(field)] = t;
-    }
+      // Error by the cloud's per-point support: how much the multi-view checks buy.
+      for (const char* field : {"views", "support"}) {
+        const ScalarField* f = c.scalar(field);
+        if (!f) continue;
+        std::map<int, std::pair<std::size_t, double>> by;
+        for (std::size_t k = 0; k < r.distances.size(); ++k) {
+          auto& b = by[std::min(10, static_cast<int>(f->values[r.source_index[k]]))];
+          ++b.first;
+          b.second += r.distances[k] * r.distances[k];
+        }
+        nlohmann::json t = nlohmann::json::array();
+        for (const auto& [v, b] : by)
+          t.push_back(
+              {{field, v}, {"points", b.first}, {"rmse_mm", std::sqrt(b.second / static_cast<double>(b.first))}});
+        acc["by_" + std::string(field)] = t;
+      }
+      return acc;
+    };
+    j["accuracy"] = accuracy(fused, "fused");
+    if (!o.no_postprocess) j["accuracy_final"] = accuracy(cloud, "final (post-processed)");
+    if (!whole.empty()) j["accuracy_whole_cloud_postprocess"] = accuracy(whole, "whole-cloud post-processed");
   }
   const std::string text = j.dump(2);
   std::cout << text << "\n";
@@ -285,6 +358,7 @@ int run(const Options& o) {
     if (!(f << text << "\n")) throw IoError(o.json + ": cannot write");
   }
   if (!o.output_cloud.empty()) write_ply(o.output_cloud, cloud);
+  if (!o.output_fused.empty()) write_ply(o.output_fused, fused);
   return 0;
 }
 
@@ -311,8 +385,16 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"incremental", "batch"}))
       ->capture_default_str();
   app.add_flag("--realtime", o.realtime, "incremental: feed keyframes at their timestamps (camera pace)");
+  app.add_option("--slowdown", o.slowdown,
+                 "with --realtime: stretch the timestamps by this factor (a slower sweep, or a faster densifier)")
+      ->check(CLI::Range(0.01, 1000.0))
+      ->capture_default_str();
   app.add_option("--coverage-distance", o.coverage_distance, "mm; default 1 % of the median scene depth");
-  app.add_option("--output-cloud", o.output_cloud, "write the fused cloud (PLY)");
+  app.add_option("--output-cloud", o.output_cloud, "write the final (post-processed) cloud (PLY)");
+  app.add_option("--output-fused", o.output_fused, "write the fused cloud before post-processing (PLY)");
+  app.add_flag("--no-postprocess", o.no_postprocess, "skip post-processing (only the fused cloud)");
+  app.add_flag("--compare-whole", o.compare_whole,
+               "also post-process the fused cloud in one piece and report its time and accuracy");
   app.add_option("--json", o.json, "also write the report to this file");
   CLI11_PARSE(app, argc, argv);
   if (o.dataset.empty() && o.generate.empty()) {

@@ -2,7 +2,7 @@
 // plugins) on a cloud file and reports what it did and how long each step took. It is also the
 // post-processing benchmark: --noise / --outliers perturb a clean cloud (e.g. qdslam-depth2cloud
 // of a synthetic sequence) reproducibly, --repeat keeps the fastest of several runs, --threads
-// bounds the TBB workers.
+// bounds the TBB workers, --tile / --halo post-process in tiles as DenseStage does (TiledPostProcessor).
 #include <tbb/global_control.h>
 
 #include <CLI/CLI.hpp>
@@ -94,12 +94,23 @@ void perturb(PointCloud& cloud, double noise, double outliers, double outlier_ra
 }
 
 nlohmann::json to_json(const PostprocessStats& s) {
-  return {{"outlier_filter", s.outlier_filter}, {"denoiser", s.denoiser},
-          {"input_points", s.input_points},     {"non_finite_removed", s.non_finite_removed},
-          {"outliers_removed", s.outliers_removed}, {"output_points", s.output_points},
-          {"graph_k", s.graph_k},               {"graph_ms", s.graph_ms},
-          {"outlier_ms", s.outlier_ms},         {"restrict_ms", s.restrict_ms},
-          {"denoise_ms", s.denoise_ms},         {"total_ms", s.total_ms}};
+  return {{"outlier_filter", s.outlier_filter},
+          {"denoiser", s.denoiser},
+          {"input_points", s.input_points},
+          {"non_finite_removed", s.non_finite_removed},
+          {"outliers_removed", s.outliers_removed},
+          {"output_points", s.output_points},
+          {"graph_k", s.graph_k},
+          {"graph_ms", s.graph_ms},
+          {"outlier_ms", s.outlier_ms},
+          {"restrict_ms", s.restrict_ms},
+          {"denoise_ms", s.denoise_ms},
+          {"total_ms", s.total_ms},
+          {"tiles", s.tiles},
+          {"tiles_processed", s.tiles_processed},
+          {"tile_points", s.tile_points},
+          {"tiling_ms", s.tiling_ms},
+          {"assemble_ms", s.assemble_ms}};
 }
 
 }  // namespace
@@ -115,6 +126,7 @@ int main(int argc, char** argv) {
   double noise = 0.0, outliers = 0.0, outlier_range = 10.0;
   unsigned seed = 1;
   int repeat = 1, threads = 0;
+  double tile = 0.0, halo = 0.0;
   bool json = false, ascii = false;
   app.add_option("--input,-i", input, "input cloud (.ply or .pcd)")->required();
   app.add_option("--output,-o", output, "write the result here (.ply or .pcd); omit to only time it");
@@ -138,6 +150,11 @@ int main(int argc, char** argv) {
       ->capture_default_str()->check(CLI::Range(0, 256));
   app.add_flag("--json", json, "print the statistics as JSON on stdout");
   app.add_flag("--ascii", ascii, "write ASCII PLY / PCD");
+  app.add_option("--tile", tile,
+                 "post-process in cubic tiles of this edge (cloud units), as DenseStage does; 0 = whole cloud")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--halo", halo, "with --tile: points within this distance of a tile are read with it (cloud units)")
+      ->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
 
   try {
@@ -165,6 +182,8 @@ int main(int argc, char** argv) {
     if (threads > 0) limit.emplace(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
 
     const PostProcessor processor(pc, registry);
+    std::optional<TiledPostProcessor> tiled;
+    if (tile > 0.0) tiled.emplace(processor, tile, halo);
     std::cerr << "qdslam-postprocess: " << cloud.size() << " points, " << pc.outlier_filter << " (kappa " << pc.kappa
               << ", rho " << pc.rho << ") + " << pc.denoiser << " (eta " << pc.eta << ")\n";
     PointCloud result;
@@ -174,7 +193,8 @@ int main(int argc, char** argv) {
       PostprocessStats stats;
       // Process CPU time (all threads) as well: on a shared machine it varies less than wall time.
       const std::clock_t c0 = std::clock();
-      PointCloud out = processor.process(cloud, &stats);
+      if (tiled) tiled->reset();  // every run from scratch
+      PointCloud out = tiled ? tiled->update(cloud, &stats) : processor.process(cloud, &stats);
       const double cpu_ms = 1000.0 * static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
       if (repeat > 1) std::cerr << "  run " << r + 1 << "/" << repeat << ": " << stats.total_ms << " ms (cpu " << cpu_ms << " ms)\n";
       if (r == 0 || stats.total_ms < best.total_ms) {
@@ -203,8 +223,12 @@ int main(int argc, char** argv) {
                 << best.outlier_filter << ": " << best.outlier_ms << " ms\n"
                 << "kept-point graph: " << best.restrict_ms << " ms\n"
                 << best.denoiser << ": " << best.denoise_ms << " ms\n"
-                << "total: " << best.total_ms << " ms" << (repeat > 1 ? " (fastest of " + std::to_string(repeat) + ")" : "")
-                << ", cpu " << best_cpu_ms << " ms\n";
+                << (tiled ? std::to_string(best.tiles) + " tiles, " + std::to_string(best.tile_points) +
+                                " points read with the halos (thread-time sums above)\n"
+                          : std::string())
+                << "total: " << best.total_ms << " ms"
+                << (repeat > 1 ? " (fastest of " + std::to_string(repeat) + ")" : "") << ", cpu " << best_cpu_ms
+                << " ms\n";
       if (!output.empty()) std::cout << "wrote " << output << "\n";
     }
   } catch (const Error& e) {
