@@ -25,3 +25,7 @@ qdslam_program(qdslam-server SOURCES main.cpp transport_sink.cpp
   LIBS qdslam::server_core qdslam::transport CLI11::CLI11)
 
 install(FILES qdslam-server.service DESTINATION ${CMAKE_INSTALL_DATADIR}/qdslam)
+
+# qdslam-bench-stall: tracking latency with no / a normal / a stalled / a killed subscriber.
+qdslam_program(qdslam-bench-stall SOURCES bench/bench_stall.cpp transport_sink.cpp
+  LIBS qdslam::server_core qdslam::transport CLI11::CLI11 nlohmann_json::nlohmann_json)

@@ -22,6 +22,7 @@
 #include "server/preflight.hpp"
 #include "server/sources/libcamera_source.hpp"
 #include "server/transport_sink.hpp"
+#include "transport/hugepage_malloc.hpp"
 
 using namespace qdslam;
 using namespace qdslam::server;
@@ -195,6 +196,8 @@ int serve(const Options& opt, SignalFd& signals) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Before anything else: clouds are packed into huge pages (transport/hugepage_malloc.hpp).
+  qdslam::transport::reexec_with_hugepage_malloc(argv);
   CLI::App app{
       "qdslam-server: real-time monocular quasi-dense SLAM daemon. Publishes poses, keyframes, the sparse map, the "
       "dense cloud and status over DDS (ROS 2 wire types) and takes commands on rt/<namespace>/command.\n"

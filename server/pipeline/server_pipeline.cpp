@@ -47,6 +47,12 @@ struct ServerPipeline::Graph {
 
 namespace {
 
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+}
+
 double wall_clock_now() {
   timespec ts{};
   clock_gettime(CLOCK_REALTIME, &ts);
@@ -291,6 +297,8 @@ void ServerPipeline::track(const Prepared& p) {
     return;
   }
   decode_stats_.add_processed();
+  const bool timed = static_cast<bool>(frame_timing_);
+  const double cpu0 = timed ? thread_cpu_ms() : 0.0;
   const auto t0 = std::chrono::steady_clock::now();
   TrackingOutput out;
   try {
@@ -301,7 +309,10 @@ void ServerPipeline::track(const Prepared& p) {
     log().error("tracking frame {}: {}", p.frame->sequence, e.what());
     return;
   }
-  tracking_stats_.add_latency(ms_since(t0));
+  FrameTiming timing;
+  timing.track_ms = ms_since(t0);
+  if (timed) timing.track_cpu_ms = thread_cpu_ms() - cpu0;
+  tracking_stats_.add_latency(timing.track_ms);
   tracking_stats_.add_processed();
   if (out.skipped) tracking_stats_.add_dropped();
   {
@@ -315,12 +326,23 @@ void ServerPipeline::track(const Prepared& p) {
   if (out.T_w_c) {
     const auto tp = std::chrono::steady_clock::now();
     sink_.pose({p.frame->timestamp, *out.T_w_c});
-    pose_stats_.add_latency(ms_since(tp));
+    timing.publish_pose_ms = ms_since(tp);
+    timing.pose = true;
+    pose_stats_.add_latency(timing.publish_pose_ms);
     pose_stats_.add_processed();
     ++poses_published_;
   }
   latency_stats_.add_latency(ms_since(p.frame->captured_at));
   latency_stats_.add_processed();
+  if (timed) {
+    timing.sequence = p.frame->sequence;
+    frame_timing_(timing);
+  }
+}
+
+StageTimings ServerPipeline::slam_timings() const {
+  std::lock_guard lock(slam_mutex_);
+  return slam_ ? slam_->timings() : StageTimings{};
 }
 
 void ServerPipeline::on_mapping_output(const MappingOutput& out, std::uint64_t generation) {

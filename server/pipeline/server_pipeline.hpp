@@ -20,6 +20,7 @@
 
 #include <atomic>
 #include <condition_variable>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -42,6 +43,15 @@ class PluginRegistry;
 namespace qdslam::server {
 
 class DenseStage;
+
+// One tracked frame's cost, for benchmarks (ServerPipeline::on_frame_timing).
+struct FrameTiming {
+  std::uint64_t sequence = 0;  // the source's frame number
+  double track_ms = 0.0;       // SlamSystem::track, wall clock (sequential mapping: with the mapping it triggers)
+  double track_cpu_ms = 0.0;   // the same call, CPU time of the tracking thread
+  double publish_pose_ms = 0.0;  // the pose hand-off to the sink (0 when no pose)
+  bool pose = false;           // a pose was published
+};
 
 enum class RunOutcome {
   kRunning,
@@ -90,6 +100,11 @@ class ServerPipeline final : public ServerControl {
   std::string set_matcher(const std::string& name) override;
   std::string set_denoiser(const std::string& name) override;
   std::string effective_config() const override;
+
+  // Benchmarks: called on the tracking thread after every tracked frame. Set before start().
+  void on_frame_timing(std::function<void(const FrameTiming&)> callback) { frame_timing_ = std::move(callback); }
+  // SlamSystem's own per-frame tracking and per-keyframe mapping times (core/pipeline).
+  StageTimings slam_timings() const;
 
   // Counters for tests and the final log line.
   std::uint64_t frames_captured() const { return capture_stats_.processed(); }
@@ -143,6 +158,7 @@ class ServerPipeline final : public ServerControl {
   StageStats latency_stats_{"capture_to_pose"};
   StageStats postprocess_stats_{"postprocess"};
   std::atomic<std::uint64_t> poses_published_{0};
+  std::function<void(const FrameTiming&)> frame_timing_;  // set before start(), then only read
 
   mutable std::mutex state_mutex_;  // guards the fields below
   std::string tracking_state_ = "NOT_INITIALIZED";
