@@ -30,6 +30,11 @@ struct DensifyConfig {
   int background_nice = 10;         // nice increment of those threads: below tracking's priority
   double voxel_footprints = 1.5;    // fused voxel edge in pixel footprints (median depth / focal length)
   bool speculative = true;          // idle background: densify nearly settled pairs ahead of time
+  // Not in the paper (subpixel_refine.hpp, window_texture.hpp):
+  bool subpixel_refine = true;        // warped-window sub-pixel refinement of every match
+  int refine_window = 19;             // its window side (px, odd)
+  int refine_stride = 1;              // it samples every refine_stride-th pixel of the window (2: ~2x faster, less exact)
+  double max_disparity_std_px = 0.2;  // texture test bound (px)
 
   template <class V>
   void visit(V& v) {
@@ -55,6 +60,12 @@ struct DensifyConfig {
       in_range(0.25, 20.0));
     v("speculative", speculative,
       "with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move)");
+    v("subpixel_refine", subpixel_refine, "refine every match with a window warped to the local surface plane");
+    v("refine_window", refine_window, "window side of that refinement (px, odd)", in_range(3, 51));
+    v("refine_stride", refine_stride, "the refinement samples every n-th pixel of its window (1 = all)", in_range(1, 8));
+    v("max_disparity_std_px", max_disparity_std_px,
+      "texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have",
+      in_range(0.0, 100.0));
   }
   void check() const {
     if (alpha_min > alpha_max)
@@ -65,6 +76,11 @@ struct DensifyConfig {
                         ") must not exceed 'parallax_max_deg' (" + std::to_string(parallax_max_deg) + ")");
     if (window % 2 == 0)
       throw ConfigError("config key 'window': value " + std::to_string(window) + " must be odd");
+    if (refine_window % 2 == 0)
+      throw ConfigError("config key 'refine_window': value " + std::to_string(refine_window) + " must be odd");
+    if (refine_stride > refine_window / 2)
+      throw ConfigError("config key 'refine_stride' (" + std::to_string(refine_stride) +
+                        ") must not exceed half of 'refine_window' (" + std::to_string(refine_window) + ")");
   }
 };
 

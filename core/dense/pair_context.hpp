@@ -51,9 +51,9 @@ struct PairContext {
   const WindowTexture* texture;  // of the first image; null = no texture check
 
   // False when the window at first pixel (x, y) predicts a disparity error above
-  // kMaxDisparityStdPx along `direction`.
+  // config.max_disparity_std_px along `direction`.
   bool textured(int x, int y, const Eigen::Vector2d& direction) const {
-    return !texture || texture->disparity_std(x, y, direction) <= kMaxDisparityStdPx;
+    return !texture || texture->disparity_std(x, y, direction) <= config.max_disparity_std_px;
   }
   bool usable_first(int x, int y) const;
   bool usable_second(int x, int y) const;

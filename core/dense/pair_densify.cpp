@@ -9,6 +9,7 @@
 #include "core/dense/densifier.hpp"
 #include "core/dense/feature_densify.hpp"
 #include "core/dense/propagation.hpp"
+#include "core/dense/subpixel_refine.hpp"
 
 namespace qdslam {
 namespace {
@@ -138,11 +139,22 @@ PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const 
 
     const auto t1 = std::chrono::steady_clock::now();
     PropagationResult prop = propagate(ctx, std::move(seeds));
-    r.propagation_ms = ms_since(t1);
     r.seeds = prop.seeds;
     r.propagated = prop.propagated;
     r.summary = "features: " + feature_counts.summary() + "; map points: " + point_counts.summary() +
                 "; propagation: " + prop.counts.summary();
+    if (config.subpixel_refine) {
+      RefineCounts rc;
+      // Dropped matches leave the list; the seeds that are kept stay first.
+      std::size_t seeds_kept = prop.seeds;
+      refine_matches(ctx, g1, g2, prop.matches, rc, &seeds_kept);
+      r.seeds = seeds_kept;
+      r.propagated = prop.matches.size() - seeds_kept;
+      r.summary += "; refinement: " + std::to_string(rc.refined) + " on the local plane, " +
+                   std::to_string(rc.fronto_parallel) + " fronto-parallel, " + std::to_string(rc.kept) +
+                   " kept unrefined, " + std::to_string(rc.dropped) + " dropped";
+    }
+    r.propagation_ms = ms_since(t1);
     if (prop.matches.empty()) {
       r.reason = "no seed: features " + feature_counts.summary() + "; map points " + point_counts.summary() +
                  " (textureless, specular or unrelated images?)";

@@ -14,7 +14,8 @@
 
 namespace qdslam {
 
-// Matches whose predicted disparity standard deviation exceeds this (px) are not accepted.
+// Default of DensifyConfig::max_disparity_std_px: matches whose predicted disparity standard
+// deviation exceeds it (px) are not accepted.
 inline constexpr double kMaxDisparityStdPx = 0.2;
 
 // Standard deviation of additive noise in an 8-bit grey image, robust to texture and edges: the

@@ -55,6 +55,16 @@ std::pair<double, double> plane_error(const PointCloud& c, const SE3d& T_w_1) {
   return {std::sqrt(sq / std::max<std::size_t>(1, c.size())), mx};
 }
 
+// Median distance of the cloud (first camera) to the world plane z = 0: the typical error, blind
+// to the few gross outliers that dominate an RMSE.
+double median_plane_error(const PointCloud& c, const SE3d& T_w_1) {
+  std::vector<double> d;
+  for (const auto& p : c.points) d.push_back(std::abs((T_w_1 * p.cast<double>()).z()));
+  if (d.empty()) return std::numeric_limits<double>::infinity();
+  std::nth_element(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2), d.end());
+  return d[d.size() / 2];
+}
+
 NccMatcher ncc() { return NccMatcher(NccOptions{}); }
 
 TEST(DensifyPair, FrontoParallelPlaneIsReconstructedOnThePlane) {
@@ -79,6 +89,55 @@ TEST(DensifyPair, SlantedPlaneIsReconstructedOnThePlane) {
   const auto [rmse, mx] = plane_error(r.cloud_first, p.T_w_1);
   EXPECT_LT(rmse, 0.4) << "max " << mx;
   EXPECT_LT(mx, 2.0);
+}
+
+// A strongly slanted plane seen from a baseline with a forward component: the two views see every
+// window scaled and sheared differently, so unwarped windows lock onto their strongest texture
+// instead of their centre. The warped-window refinement (subpixel_refine.hpp) must remove most of
+// that error, without losing matches.
+TEST(DensifyPair, WarpedRefinementReducesTheErrorOfSlantedForeshortenedWindows) {
+  const CameraIntrinsics k = test::test_intrinsics();
+  const PlaneScene scene(k, 120.0, 8.0, 1.5);
+  const SE3d T1 = test::looking_down({0.0, 0.0, 100.0}, 35.0);
+  SE3d T2 = T1;
+  T2.translation() += T1.linear() * Eigen::Vector3d(6.0, 1.0, 4.0);  // 4 mm towards the scene
+  const PinholeCamera cam(k);
+  PairInput in{.gray_first = scene.render(T1, 1.0, 1),
+               .valid_first = {},
+               .color_first = {},
+               .gray_second = scene.render(T2, 1.0, 2),
+               .valid_second = {},
+               .cam_first = cam,
+               .cam_second = cam,
+               .T_second_first = T2.inverse() * T1,
+               .features_first = test::grid_keypoints(k.width, k.height, 16),
+               .known_points_first = {},
+               .median_depth = scene.depth(T1, k.cx, k.cy),
+               .rays_first = nullptr,
+               .rays_second = nullptr};
+  DensifyConfig plain;
+  plain.subpixel_refine = false;
+  const PairResult a = densify_pair(in, plain, ncc());
+  const PairResult b = densify_pair(in, DensifyConfig{}, ncc());
+  ASSERT_TRUE(a.reason.empty()) << a.reason;
+  ASSERT_TRUE(b.reason.empty()) << b.reason;
+  EXPECT_NE(b.summary.find("refinement:"), std::string::npos) << b.summary;
+  EXPECT_GT(b.samples.size(), 20000u);
+  EXPECT_GT(static_cast<double>(b.samples.size()), 0.97 * static_cast<double>(a.samples.size()));
+  const double plain_mm = median_plane_error(a.cloud_first, T1), refined_mm = median_plane_error(b.cloud_first, T1);
+  EXPECT_LT(refined_mm, 0.7 * plain_mm) << "median error: plain " << plain_mm << " mm, refined " << refined_mm << " mm";
+  EXPECT_LE(plane_error(b.cloud_first, T1).first, plane_error(a.cloud_first, T1).first);
+}
+
+TEST(DensifyPair, BadRefinementSettingsAreConfigErrors) {
+  DensifyConfig c;
+  c.refine_window = 10;
+  EXPECT_THROW(c.check(), ConfigError);
+  c.refine_window = 7;
+  c.refine_stride = 4;
+  EXPECT_THROW(c.check(), ConfigError);
+  c.refine_stride = 3;
+  EXPECT_NO_THROW(c.check());
 }
 
 TEST(DensifyPair, DistortedUnrectifiedImagesWork) {

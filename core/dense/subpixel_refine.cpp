@@ -1,0 +1,281 @@
+// Warped-window sub-pixel refinement (see subpixel_refine.hpp).
+#include "core/dense/subpixel_refine.hpp"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+
+namespace qdslam {
+namespace {
+
+enum class Outcome : std::uint8_t { kRefined, kFrontoParallel, kDropped, kKept };
+
+// Half-distance (px) of the finite differences that give the warp's Jacobian: about half the
+// window radius, so the affine map fits the projection over the window rather than at its centre.
+constexpr int kJacobianStep = 4;
+// Plane fit: every kPlaneStride-th neighbour in each direction, at least kMinPlaneSamples of them.
+constexpr int kPlaneStride = 2;
+constexpr int kMinPlaneSamples = 12;
+
+struct Plane {  // inverse depth = c + a * dx + b * dy around the match (dx, dy in pixels)
+  double a = 0, b = 0, c = 0;
+};
+
+class Refiner {
+ public:
+  // `depth`: the unrefined depth of every first pixel (0 = no match), row-major.
+  Refiner(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second_f, const std::vector<float>& depth)
+      : ctx_(ctx), first_(first), second_f_(second_f), depth_(depth), w_(first.cols), h_(first.rows),
+        r_(ctx.config.refine_window / 2), s_(ctx.config.refine_stride), side_(r_ / s_ * 2 + 1) {}
+
+  // `ref_`: scratch of the caller's thread.
+  Outcome refine(PixelMatch& m, std::vector<float>& ref_) const {
+    const int x = m.first.x, y = m.first.y;
+    if (x - r_ < 0 || y - r_ < 0 || x + r_ >= w_ || y + r_ >= h_) return Outcome::kKept;
+    bool fitted = true;
+    const Plane plane = fit_plane(x, y, m.depth, fitted);
+    Eigen::Matrix2d J;
+    if (!jacobian(x, y, plane, J)) {
+      const Plane flat{0.0, 0.0, 1.0 / m.depth};
+      if (!jacobian(x, y, flat, J)) return Outcome::kKept;
+      fitted = false;
+    }
+    const auto line = ctx_.geometry.local_line(x, y, m.depth);
+    if (!line) return Outcome::kKept;
+    const Eigen::Vector2d dir = line->direction;
+
+    // Reference window, zero mean.
+    // Samples every s_ pixels, symmetric about the centre: offsets -q s_ .. q s_, q = r_ / s_.
+    const int q = r_ / s_;
+    const int n = side_ * side_;
+    ref_.resize(static_cast<std::size_t>(n));
+    double mean = 0.0;
+    for (int dy = -q * s_, k = 0; dy <= q * s_; dy += s_) {
+      const std::uint8_t* row = first_.ptr<std::uint8_t>(y + dy);
+      for (int dx = -q * s_; dx <= q * s_; dx += s_, ++k) {
+        ref_[static_cast<std::size_t>(k)] = row[x + dx];
+        mean += row[x + dx];
+      }
+    }
+    mean /= n;
+    double ref_ss = 0.0;
+    for (float& v : ref_) {
+      v = static_cast<float>(v - mean);
+      ref_ss += static_cast<double>(v) * v;
+    }
+    if (!(ref_ss > 0.0)) return Outcome::kKept;
+
+    const Eigen::Vector2d p0 = m.second_px;
+    auto ncc = [&](double t, double& out) {
+      const Eigen::Vector2d c[1] = {p0 + t * dir};
+      double v[1];
+      if (!score(c, J, ref_, ref_ss, v)) return false;
+      out = v[0];
+      return true;
+    };
+    const double h = kRefineStepPx;
+    double t0 = 0.0, c0 = 0.0, cm = 0.0, cp = 0.0;
+    {
+      const Eigen::Vector2d c[3] = {p0 - h * dir, p0, p0 + h * dir};
+      double v[3];
+      if (!score(c, J, ref_, ref_ss, v)) return Outcome::kKept;
+      cm = v[0];
+      c0 = v[1];
+      cp = v[2];
+    }
+    // Move towards the higher side while the centre is not the best (at most to the shift bound).
+    for (int step = 0; step < 2 && (cm > c0 || cp > c0); ++step) {
+      if (cp > cm) {
+        t0 += h;
+        cm = c0;
+        c0 = cp;
+        if (!ncc(t0 + h, cp)) return Outcome::kKept;
+      } else {
+        t0 -= h;
+        cp = c0;
+        c0 = cm;
+        if (!ncc(t0 - h, cm)) return Outcome::kKept;
+      }
+    }
+    const double curv = cm - 2.0 * c0 + cp;
+    if (!(curv < 0.0) || cm > c0 || cp > c0) return Outcome::kDropped;
+    const double t = t0 + 0.5 * h * (cm - cp) / curv;
+    if (std::abs(t) > kMaxRefineShiftPx) return Outcome::kDropped;
+    const Eigen::Vector2d px = p0 + t * dir;
+    const auto tri = ctx_.geometry.triangulate(x, y, px);
+    if (!tri || tri->depth < ctx_.depth_lo || tri->depth > ctx_.depth_hi ||
+        tri->parallax_deg < ctx_.config.parallax_min_deg || tri->parallax_deg > ctx_.config.parallax_max_deg)
+      return Outcome::kDropped;
+    m.second_px = px;
+    m.depth = static_cast<float>(tri->depth);
+    return fitted ? Outcome::kRefined : Outcome::kFrontoParallel;
+  }
+
+ private:
+  std::size_t index(int x, int y) const {
+    return static_cast<std::size_t>(y) * static_cast<std::size_t>(w_) + static_cast<std::size_t>(x);
+  }
+
+  // Least-squares plane of inverse depth over the pair's matches around (x, y) that lie within
+  // kPlaneDepthGate of depth z; `ok` false (and the fronto-parallel plane) without enough spread.
+  Plane fit_plane(int x, int y, double z, bool& ok) const {
+    const int R = std::max(r_, ctx_.config.window / 2);
+    double S[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}}, T[3] = {0, 0, 0};
+    int count = 0;
+    for (int dy = -R; dy <= R; dy += kPlaneStride) {
+      const int yy = y + dy;
+      if (yy < 0 || yy >= h_) continue;
+      for (int dx = -R; dx <= R; dx += kPlaneStride) {
+        const int xx = x + dx;
+        if (xx < 0 || xx >= w_) continue;
+        const float d = depth_[index(xx, yy)];
+        if (!(d > 0.0f) || std::abs(d - z) > kPlaneDepthGate * z) continue;
+        const double v[3] = {1.0, static_cast<double>(dx), static_cast<double>(dy)}, rho = 1.0 / d;
+        for (int i = 0; i < 3; ++i) {
+          for (int j = 0; j < 3; ++j) S[i][j] += v[i] * v[j];
+          T[i] += v[i] * rho;
+        }
+        ++count;
+      }
+    }
+    Plane p{0.0, 0.0, 1.0 / z};
+    ok = false;
+    if (count < kMinPlaneSamples) return p;
+    Eigen::Matrix3d A;
+    Eigen::Vector3d bvec;
+    for (int i = 0; i < 3; ++i) {
+      for (int j = 0; j < 3; ++j) A(i, j) = S[i][j];
+      bvec(i) = T[i];
+    }
+    // Spread: the offsets' covariance must not be degenerate (a line of samples).
+    const double sxx = A(1, 1) / count - (A(0, 1) / count) * (A(0, 1) / count);
+    const double syy = A(2, 2) / count - (A(0, 2) / count) * (A(0, 2) / count);
+    const double sxy = A(1, 2) / count - (A(0, 1) / count) * (A(0, 2) / count);
+    if (sxx * syy - sxy * sxy < 0.1 * R * R * 0.1 * R * R) return p;
+    const Eigen::Vector3d sol = A.ldlt().solve(bvec);
+    if (!sol.allFinite()) return p;
+    // The plane through the match itself: keep its slope, anchor it at the match's depth.
+    p.a = sol(1);
+    p.b = sol(2);
+    ok = true;
+    return p;
+  }
+
+  // Affine map of first-window offsets to the second image induced by `plane` at (x, y).
+  bool jacobian(int x, int y, const Plane& plane, Eigen::Matrix2d& J) const {
+    const int s = std::min({kJacobianStep, x, y, w_ - 1 - x, h_ - 1 - y});
+    if (s < 1) return false;
+    auto project = [&](int dx, int dy, Eigen::Vector2d& out) {
+      const double rho = plane.c + plane.a * dx + plane.b * dy;
+      if (!(rho > 0.0)) return false;
+      const auto p = ctx_.geometry.project_second(ctx_.geometry.point_first(x + dx, y + dy, 1.0 / rho));
+      if (!p) return false;
+      out = *p;
+      return true;
+    };
+    Eigen::Vector2d xp, xm, yp, ym;
+    if (!project(s, 0, xp) || !project(-s, 0, xm) || !project(0, s, yp) || !project(0, -s, ym)) return false;
+    J.col(0) = (xp - xm) / (2.0 * s);
+    J.col(1) = (yp - ym) / (2.0 * s);
+    // A warp that shrinks or stretches the window by more than 2x is a bad plane, not a view.
+    const double det = J.determinant();
+    return std::isfinite(det) && det > 0.25 && det < 4.0;
+  }
+
+  // ZNCC of the reference window against the second image sampled at centres[k] + J * offset,
+  // for K centres in one pass over the window (they share the reference values and the loop).
+  template <int K>
+  bool score(const Eigen::Vector2d (&centres)[K], const Eigen::Matrix2d& J, const std::vector<float>& ref,
+             double ref_ss, double (&out)[K]) const {
+    // The warped window is a parallelogram: its corners bound it.
+    const double ex = r_ * (std::abs(J(0, 0)) + std::abs(J(0, 1))), ey = r_ * (std::abs(J(1, 0)) + std::abs(J(1, 1)));
+    for (const Eigen::Vector2d& c : centres)
+      if (!(c.x() - ex >= 0.0 && c.y() - ey >= 0.0 && c.x() + ex < w2() - 1 && c.y() + ey < h2() - 1)) return false;
+    double sg[K] = {}, sgg[K] = {}, sfg[K] = {};
+    const int side = side_, e = r_ / s_ * s_;
+    const float jxx = static_cast<float>(J(0, 0) * s_), jyx = static_cast<float>(J(1, 0) * s_);
+    const std::size_t stride = second_f_.step1();
+    const float* base = second_f_.ptr<float>(0);
+    const float* f = ref.data();
+    for (int dy = -e; dy <= e; dy += s_, f += side) {
+      for (int k = 0; k < K; ++k) {
+        const float rx = static_cast<float>(centres[k].x() + J(0, 1) * dy - J(0, 0) * e);
+        const float ry = static_cast<float>(centres[k].y() + J(1, 1) * dy - J(1, 0) * e);
+        // Row sums in float (at most 51 terms of <= 255^2), the window sums in double.
+        float rg = 0.0f, rgg = 0.0f, rfg = 0.0f;
+        for (int i = 0; i < side; ++i) {
+          const float px = rx + jxx * static_cast<float>(i), py = ry + jyx * static_cast<float>(i);
+          const int ix = static_cast<int>(px), iy = static_cast<int>(py);
+          const float fx = px - static_cast<float>(ix), fy = py - static_cast<float>(iy);
+          const float* p = base + static_cast<std::size_t>(iy) * stride + static_cast<std::size_t>(ix);
+          const float top = p[0] + fx * (p[1] - p[0]);
+          const float bot = p[stride] + fx * (p[stride + 1] - p[stride]);
+          const float g = top + fy * (bot - top);
+          rg += g;
+          rgg += g * g;
+          rfg += f[i] * g;
+        }
+        sg[k] += rg;
+        sgg[k] += rgg;
+        sfg[k] += rfg;
+      }
+    }
+    const double n = static_cast<double>(side) * side;
+    for (int k = 0; k < K; ++k) {
+      const double var = sgg[k] - sg[k] * sg[k] / n;
+      if (!(var > 0.0)) return false;
+      out[k] = sfg[k] / std::sqrt(ref_ss * var);
+    }
+    return true;
+  }
+
+  int w2() const { return second_f_.cols; }
+  int h2() const { return second_f_.rows; }
+
+  const PairContext& ctx_;
+  const cv::Mat& first_;
+  const cv::Mat& second_f_;
+  const std::vector<float>& depth_;
+  int w_, h_, r_;
+  int s_;     // sampling step of the window (px)
+  int side_;  // samples per window side
+};
+
+}  // namespace
+
+void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second,
+                    std::vector<PixelMatch>& matches, RefineCounts& counts, std::size_t* leading) {
+  if (matches.empty()) return;
+  std::vector<float> depth(static_cast<std::size_t>(first.cols) * static_cast<std::size_t>(first.rows), 0.0f);
+  for (const PixelMatch& m : matches)
+    depth[static_cast<std::size_t>(m.first.y) * static_cast<std::size_t>(first.cols) + static_cast<std::size_t>(m.first.x)] = m.depth;
+  cv::Mat second_f;
+  second.convertTo(second_f, CV_32F);
+  std::vector<Outcome> outcome(matches.size(), Outcome::kKept);
+  // Every match reads only the unrefined depths, so the result does not depend on the order or
+  // the threads.
+  const Refiner refiner(ctx, first, second_f, depth);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, matches.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+    std::vector<float> scratch;
+    for (std::size_t i = r.begin(); i != r.end(); ++i) outcome[i] = refiner.refine(matches[i], scratch);
+  });
+  std::size_t out = 0, lead = 0;
+  const std::size_t lead_in = leading ? std::min(*leading, matches.size()) : 0;
+  for (std::size_t i = 0; i < matches.size(); ++i) {
+    switch (outcome[i]) {
+      case Outcome::kRefined: ++counts.refined; break;
+      case Outcome::kFrontoParallel: ++counts.fronto_parallel; break;
+      case Outcome::kDropped: ++counts.dropped; continue;
+      case Outcome::kKept: ++counts.kept; break;
+    }
+    if (i < lead_in) ++lead;
+    matches[out++] = matches[i];
+  }
+  matches.resize(out);
+  if (leading) *leading = lead;
+}
+
+}  // namespace qdslam
