@@ -10,6 +10,12 @@
 
 namespace qdslam {
 
+// The build is for baseline x86-64 (no POPCNT), where std::popcount becomes a libgcc call: a
+// POPCNT clone is picked at load time on CPUs that have it (GCC function multi-versioning).
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__POPCNT__) && !defined(__clang__) && \
+    !defined(__SANITIZE_THREAD__) && !defined(__SANITIZE_ADDRESS__)
+__attribute__((target_clones("popcnt", "default")))
+#endif
 int orb_distance(const std::uint8_t* a, const std::uint8_t* b) {
   int d = 0;
   for (int i = 0; i < 32; i += 8) {
@@ -105,6 +111,12 @@ FeatureGrid::FeatureGrid(const std::vector<cv::KeyPoint>& kps, int width, int he
 
 std::vector<int> FeatureGrid::query(cv::Point2f center, float radius, int min_level, int max_level) const {
   std::vector<int> out;
+  query(center, radius, min_level, max_level, out);
+  return out;
+}
+
+void FeatureGrid::query(cv::Point2f center, float radius, int min_level, int max_level, std::vector<int>& out) const {
+  out.clear();
   const int x0 = std::max(0, static_cast<int>(std::floor((center.x - radius) / cell_)));
   const int x1 = std::min(cols_ - 1, static_cast<int>(std::floor((center.x + radius) / cell_)));
   const int y0 = std::max(0, static_cast<int>(std::floor((center.y - radius) / cell_)));
@@ -120,7 +132,6 @@ std::vector<int> FeatureGrid::query(cv::Point2f center, float radius, int min_le
       }
     }
   }
-  return out;
 }
 
 }  // namespace qdslam

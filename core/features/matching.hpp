@@ -44,6 +44,8 @@ class FeatureGrid {
   FeatureGrid(const std::vector<cv::KeyPoint>& kps, int width, int height, int cell_px = 16);
   // Indices of keypoints within `radius` (px) of `center` whose octave is in [min_level, max_level].
   std::vector<int> query(cv::Point2f center, float radius, int min_level = 0, int max_level = 1 << 20) const;
+  // The same into `out` (cleared first), which callers reuse to avoid an allocation per query.
+  void query(cv::Point2f center, float radius, int min_level, int max_level, std::vector<int>& out) const;
 
  private:
   std::vector<cv::Point2f> pts_;

@@ -2,6 +2,7 @@
 #include "core/features/orb_extractor.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <list>
 #include <numbers>
@@ -17,25 +18,37 @@ constexpr int kPatchSize = 31;
 constexpr int kHalfPatch = kPatchSize / 2;
 constexpr int kEdge = 19;  // >= half patch plus the rotation margin (15 * sqrt(2) ~ 21 is covered by OpenCV's reflect border)
 
-// Orientation by the intensity centroid of a circular patch (Rublee et al. 2011).
-float centroid_angle_deg(const cv::Mat& img, cv::Point2f pt) {
+// Orientation by the intensity centroid of a circular patch (Rublee et al. 2011). `half_widths[dy]`
+// is the half width of the disc's row dy; rows outside the image are skipped.
+float centroid_angle_deg(const cv::Mat& img, cv::Point2f pt, const std::array<int, kHalfPatch + 1>& half_widths) {
   const int cx = cvRound(pt.x), cy = cvRound(pt.y);
-  double m01 = 0, m10 = 0;
+  // Keypoints lie kEdge >= kHalfPatch pixels inside the level, so the patch is inside the image;
+  // the clamped loop bounds only guard a caller that breaks that.
+  int m01 = 0, m10 = 0;
   for (int dy = -kHalfPatch; dy <= kHalfPatch; ++dy) {
     const int y = cy + dy;
     if (y < 0 || y >= img.rows) continue;
-    const int half_w = static_cast<int>(std::sqrt(static_cast<double>(kHalfPatch * kHalfPatch - dy * dy)));
-    const std::uint8_t* row = img.ptr<std::uint8_t>(y);
-    for (int dx = -half_w; dx <= half_w; ++dx) {
-      const int x = cx + dx;
-      if (x < 0 || x >= img.cols) continue;
-      m10 += dx * row[x];
-      m01 += dy * row[x];
+    const int half_w = half_widths[static_cast<size_t>(std::abs(dy))];
+    const int xa = std::max(-half_w, -cx), xb = std::min(half_w, img.cols - 1 - cx);
+    const std::uint8_t* row = img.ptr<std::uint8_t>(y) + cx;
+    int sum = 0, wsum = 0;
+    for (int dx = xa; dx <= xb; ++dx) {
+      sum += row[dx];
+      wsum += dx * row[dx];
     }
+    m10 += wsum;
+    m01 += dy * sum;
   }
-  float a = static_cast<float>(std::atan2(m01, m10) * 180.0 / std::numbers::pi);
+  float a = static_cast<float>(std::atan2(static_cast<double>(m01), static_cast<double>(m10)) * 180.0 / std::numbers::pi);
   if (a < 0) a += 360.0f;
   return a;
+}
+
+std::array<int, kHalfPatch + 1> disc_half_widths() {
+  std::array<int, kHalfPatch + 1> w{};
+  for (int dy = 0; dy <= kHalfPatch; ++dy)
+    w[static_cast<size_t>(dy)] = static_cast<int>(std::sqrt(static_cast<double>(kHalfPatch * kHalfPatch - dy * dy)));
+  return w;
 }
 
 struct QuadNode {
@@ -117,8 +130,11 @@ OrbExtractor::OrbExtractor(const FeatureConfig& config) : config_(config) {
     assigned += targets_[static_cast<size_t>(l)];
   }
   targets_[static_cast<size_t>(n - 1)] = std::max(0, config_.num_features - assigned);
-  descriptor_ = cv::ORB::create(config_.num_features, static_cast<float>(config_.scale_factor), n, kEdge, 0, 2,
-                                cv::ORB::HARRIS_SCORE, kPatchSize, config_.fast_threshold);
+  half_widths_ = disc_half_widths();
+  // Descriptors are computed level by level on the pyramid built for detection (OpenCV's ORB
+  // would otherwise build the same pyramid a second time), so OpenCV sees a one-level image.
+  descriptor_ = cv::ORB::create(config_.num_features, 1.2f, 1, kEdge, 0, 2, cv::ORB::HARRIS_SCORE, kPatchSize,
+                                config_.fast_threshold);
 }
 
 std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const cv::Mat& full_mask, int level) const {
@@ -160,7 +176,7 @@ std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const c
   auto kept = spread_keypoints(std::move(all), x1 - x0, y1 - y0, targets_[static_cast<size_t>(level)]);
   for (auto& kp : kept) {
     kp.pt += cv::Point2f(static_cast<float>(x0), static_cast<float>(y0));
-    kp.angle = centroid_angle_deg(img, kp.pt);
+    kp.angle = centroid_angle_deg(img, kp.pt, half_widths_);
     kp.octave = level;
     kp.size = kPatchSize * s;
     kp.pt *= s;  // to level-0 coordinates
@@ -176,27 +192,52 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
     throw InputError("ORB extraction: mask must be 8-bit and " + std::to_string(gray.cols) + "x" +
                      std::to_string(gray.rows));
   FrameFeatures out;
+  std::vector<cv::Mat> descriptors;
   cv::Mat level_img = gray;
   for (int l = 0; l < config_.pyramid_levels; ++l) {
+    const double s = scales_[static_cast<size_t>(l)];
     if (l > 0) {
-      const double s = scales_[static_cast<size_t>(l)];
       const cv::Size sz(cvRound(gray.cols / s), cvRound(gray.rows / s));
       if (sz.width < 2 * kEdge + 8 || sz.height < 2 * kEdge + 8) break;
-      // Same pyramid as OpenCV's ORB builds for the descriptors: each level from the previous one.
+      // Each level from the previous one. Bilinear in OpenCV's fixed point (SIMD): ~1.7x faster than
+      // INTER_LINEAR_EXACT, and the descriptors are computed on these same levels.
       cv::Mat next_img;
-      cv::resize(level_img, next_img, sz, 0, 0, cv::INTER_LINEAR_EXACT);
+      cv::resize(level_img, next_img, sz, 0, 0, cv::INTER_LINEAR);
       level_img = next_img;
     }
-    auto kps = detect_level(level_img, valid_mask, l);
+    std::vector<cv::KeyPoint> kps = detect_level(level_img, valid_mask, l);
+    if (kps.empty()) continue;
+    // rBRIEF on this level (OpenCV blurs it and samples the rotated pattern): level coordinates in,
+    // level-0 coordinates kept. compute() may drop keypoints it finds too close to the border and
+    // keeps the order of the others, so the survivors are found again by their level position.
+    std::vector<cv::KeyPoint> at_level = kps;
+    const auto inv = static_cast<float>(1.0 / s);
+    for (auto& kp : at_level) {
+      kp.pt *= inv;
+      kp.octave = 0;
+    }
+    cv::Mat desc;
+    descriptor_->compute(level_img, at_level, desc);
+    if (at_level.size() != kps.size()) {
+      std::vector<cv::KeyPoint> kept;
+      size_t j = 0;
+      for (const auto& kp : kps) {
+        if (j < at_level.size() && cv::norm(kp.pt * inv - at_level[j].pt) < 1e-3f) {
+          kept.push_back(kp);
+          ++j;
+        }
+      }
+      kps.swap(kept);
+    }
+    if (static_cast<int>(kps.size()) != desc.rows) continue;  // cannot pair them up: leave the level out
     out.keypoints.insert(out.keypoints.end(), kps.begin(), kps.end());
+    descriptors.push_back(desc);
   }
   if (out.keypoints.empty()) {
     out.descriptors = cv::Mat(0, 32, CV_8U);
     return out;
   }
-  // Keypoints are ordered by level, as OpenCV expects, so compute() keeps their order; it may drop
-  // ones it considers too close to the border, and updates the vector accordingly.
-  descriptor_->compute(gray, out.keypoints, out.descriptors);
+  cv::vconcat(descriptors, out.descriptors);
   return out;
 }
 

@@ -4,6 +4,7 @@
 // Keypoints never lie in masked pixels (specular highlights, outside the endoscope's view).
 #pragma once
 
+#include <array>
 #include <opencv2/core.hpp>
 #include <opencv2/features2d.hpp>
 #include <vector>
@@ -38,7 +39,8 @@ class OrbExtractor {
   FeatureConfig config_;
   std::vector<double> scales_;
   std::vector<int> targets_;
-  cv::Ptr<cv::ORB> descriptor_;
+  std::array<int, 16> half_widths_;  // of the 31x31 orientation disc, per row offset
+  cv::Ptr<cv::ORB> descriptor_;      // one level: computes rBRIEF on each of our pyramid's levels
 };
 
 // Quadtree spreading: keeps at most `target` keypoints, one per quadtree leaf, the strongest in it.

@@ -133,11 +133,15 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     }
     if (!green_blue_) cv::cvtColor(bgr, out.gray, cv::COLOR_BGR2GRAY);
   }
-  if (!specular_kernel_.empty()) cv::dilate(out.specular_mask, out.specular_mask, specular_kernel_);
+  // Morphology is skipped where it cannot change anything (no highlight; nothing outside the view):
+  // on an HD frame each costs milliseconds of the tracking budget.
+  if (!specular_kernel_.empty() && cv::countNonZero(out.specular_mask) > 0)
+    cv::dilate(out.specular_mask, out.specular_mask, specular_kernel_);
 
   if (config_.fov_mask) {
     out.fov_mask = field_of_view_mask(brightness, config_.fov_dark_threshold, 0);
-    if (!fov_kernel_.empty()) cv::erode(out.fov_mask, out.fov_mask, fov_kernel_);
+    if (!fov_kernel_.empty() && cv::countNonZero(out.fov_mask) < out.fov_mask.rows * out.fov_mask.cols)
+      cv::erode(out.fov_mask, out.fov_mask, fov_kernel_);
   } else {
     out.fov_mask = cv::Mat(image.size(), CV_8UC1, cv::Scalar(255));
   }

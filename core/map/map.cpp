@@ -280,8 +280,11 @@ MapSnapshotPtr Map::snapshot() const {
   }
   s->landmarks.reserve(landmarks_.size());
   for (const auto& [id, lm] : landmarks_) {
-    s->landmarks.emplace(id, MapSnapshot::LandmarkView{id, lm.p_w, lm.descriptor, lm.normal, lm.min_distance,
-                                                       lm.max_distance, static_cast<int>(lm.observations.size())});
+    MapSnapshot::LandmarkView v{id, lm.p_w, lm.descriptor, lm.normal, lm.min_distance,
+                                lm.max_distance, static_cast<int>(lm.observations.size()), {}};
+    v.observers.reserve(lm.observations.size());
+    for (const auto& [kf, kp] : lm.observations) v.observers.push_back(kf);
+    s->landmarks.emplace(id, std::move(v));
   }
   return s;
 }

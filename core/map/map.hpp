@@ -60,6 +60,7 @@ struct MapSnapshot {
     Eigen::Vector3d normal;
     double min_distance = 0, max_distance = 0;
     int observations = 0;
+    std::vector<KeyframeId> observers;  // keyframes that see it (tracking's local map)
   };
   std::uint64_t map_id = 0;   // which Map object this is a copy of (a reset makes a new map)
   std::uint64_t version = 0;  // increases with every change of that map

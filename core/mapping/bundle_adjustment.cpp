@@ -105,9 +105,17 @@ struct Observation {
   double initial_e2_px = 0;  // squared pixel error before the optimisation
 };
 
-void configure_linear_solver(ceres::Solver::Options& o) {
+// The reduced camera system of a local window (tens of poses, 6 parameters each) is small and
+// dense: DENSE_SCHUR solves it faster than the sparse path; large (global) problems go sparse.
+constexpr int kDenseSchurMaxPoses = 40;
+
+void configure_linear_solver(ceres::Solver::Options& o, int free_poses) {
   static std::once_flag logged;
   const char* name = "DENSE_SCHUR";
+  if (free_poses <= kDenseSchurMaxPoses) {
+    o.linear_solver_type = ceres::DENSE_SCHUR;
+    return;
+  }
   if (ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE)) {
     o.linear_solver_type = ceres::SPARSE_SCHUR;
     o.sparse_linear_algebra_library_type = ceres::SUITE_SPARSE;
@@ -236,7 +244,7 @@ BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, cons
   rep.observations = static_cast<int>(obs.size());
 
   ceres::Solver::Options so;
-  configure_linear_solver(so);
+  configure_linear_solver(so, rep.keyframes_optimised);
   so.linear_solver_ordering = ordering;
   so.max_num_iterations = std::max(0, options.iterations);
   so.num_threads = std::max(1, options.num_threads);
@@ -324,7 +332,9 @@ BundleAdjustmentReport local_bundle_adjustment(Map& map, KeyframeId kf, const Pi
     return rep;
   }
   BaWindow win;
-  win.optimised = map.covisible(kf);
+  const auto window = static_cast<std::size_t>(std::max(0, options.window_keyframes));
+  win.optimised = map.covisible(kf, window, std::max(1, options.window_min_weight));
+  if (win.optimised.empty()) win.optimised = map.covisible(kf, window);
   win.optimised.push_back(kf);
   std::sort(win.optimised.begin(), win.optimised.end());
   std::set<LandmarkId> lms;

@@ -17,6 +17,10 @@ struct BundleAdjustmentOptions {
   double huber_chi2 = 5.991;  // Huber delta = sqrt(huber_chi2); also the outlier threshold on chi2
   bool remove_outliers = true;
   int num_threads = 1;        // 1 keeps the result bit-for-bit deterministic
+  // Local BA window: at most this many covisible keyframes (0 = all) sharing at least
+  // `window_min_weight` landmarks with the new one are optimised.
+  int window_keyframes = 0;
+  int window_min_weight = 1;
 };
 
 struct BundleAdjustmentReport {
@@ -28,7 +32,8 @@ struct BundleAdjustmentReport {
   std::string message;
 };
 
-// Local BA around kf: kf and its covisible keyframes (map.covisible(kf)) and every landmark they see
+// Local BA around kf: kf and its covisible keyframes (map.covisible(kf, window_keyframes,
+// window_min_weight); if none reaches the weight, the best covisible ones) and every landmark they see
 // are optimised; other keyframes observing those landmarks are held constant. If none is (young map),
 // the oldest local keyframe is held constant instead. Afterwards observations with chi2 > huber_chi2
 // or behind the camera are erased, landmarks left with < 2 observations are erased, the moved

@@ -104,6 +104,7 @@ int fuse_into_keyframe(Map& map, KeyframeId kf_id, const std::vector<LandmarkId>
   const double log_scale = std::log(levels > 1 ? f.level_scales[1] : 1.2);
   const auto& K = camera.intrinsics();
   int fused = 0;
+  std::vector<int> near;
   for (LandmarkId l : landmarks) {
     const Landmark* lm = map.landmark(l);
     if (!lm || lm->observations.count(kf_id) || lm->descriptor.empty()) continue;
@@ -117,8 +118,8 @@ int fuse_into_keyframe(Map& map, KeyframeId kf_id, const std::vector<LandmarkId>
     int level = lm->max_distance > 0 ? static_cast<int>(std::ceil(std::log(lm->max_distance / dist) / log_scale)) : 0;
     level = std::clamp(level, 0, levels - 1);
     const double radius = 3.0 * f.level_scales[static_cast<size_t>(level)];
-    const auto near = f.grid.query({static_cast<float>(px->x()), static_cast<float>(px->y())},
-                                   static_cast<float>(radius), std::max(0, level - 1), std::min(levels - 1, level + 1));
+    f.grid.query({static_cast<float>(px->x()), static_cast<float>(px->y())}, static_cast<float>(radius),
+                 std::max(0, level - 1), std::min(levels - 1, level + 1), near);
     int best = 51, best_k = -1;
     for (int k : near) {
       const auto uk = static_cast<size_t>(k);

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <set>
 
+#include "core/map/stage_clock.hpp"
 #include "core/mapping/landmark_creation.hpp"
 
 namespace qdslam {
@@ -18,6 +19,13 @@ void LocalMapper::set_map(std::shared_ptr<Map> map) {
 }
 
 MappingOutput LocalMapper::process(MappingRequest request, const std::atomic<bool>* abort_ba) {
+  const double t0 = thread_cpu_ms();
+  MappingOutput out = process_request(std::move(request), abort_ba);
+  out.cpu.total_ms = thread_cpu_ms() - t0;
+  return out;
+}
+
+MappingOutput LocalMapper::process_request(MappingRequest request, const std::atomic<bool>* abort_ba) {
   MappingOutput out;
   if (auto* init = std::get_if<InitialMapRequest>(&request)) {
     set_map(init->map);
@@ -43,6 +51,12 @@ MappingOutput LocalMapper::process(MappingRequest request, const std::atomic<boo
 
 MappingOutput LocalMapper::insert_keyframe(KeyframeRequest& req, const std::atomic<bool>* abort_ba) {
   MappingOutput out;
+  double t = thread_cpu_ms();
+  auto lap = [&t](double& into) {
+    const double now = thread_cpu_ms();
+    into += now - t;
+    t = now;
+  };
   Map& map = *map_;
   for (const auto& [id, visible, found] : req.visibility) {
     if (Landmark* lm = map.landmark(id)) {
@@ -61,17 +75,25 @@ MappingOutput LocalMapper::insert_keyframe(KeyframeRequest& req, const std::atom
   map.update_covisibility(kf);
 
   out.culled_landmarks = cull_recent_landmarks();
+  lap(out.cpu.insert_ms);
   out.new_landmarks = triangulate_new_landmarks(kf);
+  lap(out.cpu.triangulate_ms);
   out.fused = fuse_duplicates(kf);
   map.update_covisibility(kf);
+  lap(out.cpu.fuse_ms);
 
   if (config_.ba_iterations > 0 && map.keyframe_count() > 2) {
     BundleAdjustmentOptions o;
     o.iterations = config_.ba_iterations;
+    o.window_keyframes = config_.ba_window_keyframes;
+    o.window_min_weight = config_.ba_window_min_weight;
     out.ba = local_bundle_adjustment(map, kf, camera_, o, abort_ba);
   }
+  lap(out.cpu.ba_ms);
   out.culled_keyframes = cull_redundant_keyframes(kf);
+  lap(out.cpu.cull_ms);
   out.snapshot = map.snapshot();
+  lap(out.cpu.snapshot_ms);
   out.message = "keyframe " + std::to_string(kf) + ": +" + std::to_string(out.new_landmarks) + " landmarks, " +
                 std::to_string(out.fused) + " fused, -" + std::to_string(out.culled_landmarks) + " culled, -" +
                 std::to_string(out.culled_keyframes) + " keyframes";

@@ -15,6 +15,17 @@
 
 namespace qdslam {
 
+// CPU time of the mapping thread per step of one request (ms, CLOCK_THREAD_CPUTIME_ID).
+struct MappingProfile {
+  double insert_ms = 0;       // observations, appearance, covisibility, recent-landmark culling
+  double triangulate_ms = 0;  // new landmarks
+  double fuse_ms = 0;         // duplicate fusion
+  double ba_ms = 0;           // local bundle adjustment
+  double cull_ms = 0;         // redundant keyframes
+  double snapshot_ms = 0;     // the published copy
+  double total_ms = 0;
+};
+
 struct MappingOutput {
   MapSnapshotPtr snapshot;         // the map after this request (null if there is no map)
   KeyframeId keyframe = kNoId;     // inserted keyframe, if any
@@ -24,6 +35,7 @@ struct MappingOutput {
   int culled_keyframes = 0;
   BundleAdjustmentReport ba;
   std::string message;
+  MappingProfile cpu;
 };
 
 class LocalMapper {
@@ -39,6 +51,7 @@ class LocalMapper {
   std::shared_ptr<const Map> shared_map() const { return map_; }
 
  private:
+  MappingOutput process_request(MappingRequest request, const std::atomic<bool>* abort_ba);
   MappingOutput insert_keyframe(KeyframeRequest& req, const std::atomic<bool>* abort_ba);
   int cull_recent_landmarks();
   int triangulate_new_landmarks(KeyframeId kf);

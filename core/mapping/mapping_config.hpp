@@ -13,6 +13,8 @@ struct MappingConfig {
   int max_descriptor_distance = 50;      // Hamming, new landmark matching
   double triangulation_ratio = 0.6;      // best / second-best distance along the epipolar line
   int ba_iterations = 10;                // local bundle adjustment
+  int ba_window_keyframes = 20;          // covisible keyframes optimised with a new one (0 = all)
+  int ba_window_min_weight = 15;         // shared landmarks for a keyframe to join the window (ORB-SLAM's 15)
   double culling_min_found_ratio = 0.25; // recent landmarks found less often than this are dropped
   double redundant_keyframe_ratio = 0.9; // a keyframe whose landmarks are this often seen elsewhere is culled
   int queue_capacity = 4;                // keyframe requests waiting for local mapping (threaded mode)
@@ -31,6 +33,10 @@ struct MappingConfig {
     v("triangulation_ratio", triangulation_ratio, "best / second-best Hamming distance of a new landmark match",
       in_range(0.1, 1.0));
     v("ba_iterations", ba_iterations, "local bundle adjustment iterations (0 = off)", in_range(0, 200));
+    v("ba_window_keyframes", ba_window_keyframes, "covisible keyframes optimised by local BA (0 = all)",
+      in_range(0, 1000));
+    v("ba_window_min_weight", ba_window_min_weight, "shared landmarks for a keyframe to join the local BA window",
+      in_range(1, 10000));
     v("culling_min_found_ratio", culling_min_found_ratio, "found / visible ratio below which recent landmarks go",
       in_range(0.0, 1.0));
     v("redundant_keyframe_ratio", redundant_keyframe_ratio,

@@ -4,6 +4,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.hpp"
+#include "core/map/stage_clock.hpp"
 
 namespace qdslam {
 namespace {
@@ -15,13 +16,20 @@ FrameBuilder::FrameBuilder(const PreprocessConfig& preprocess, const FeatureConf
     : preprocess_(preprocess), orb_(features), camera_(camera) {}
 
 FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, double timestamp,
-                                 const cv::Mat& extra_mask) const {
+                                 const cv::Mat& extra_mask, FrameBuildTimes* times) const {
   if (image.empty()) throw InputError("frame " + std::to_string(frame_index) + " is empty");
   if (image.cols != camera_.width() || image.rows != camera_.height()) {
     throw InputError("frame " + std::to_string(frame_index) + " is " + std::to_string(image.cols) + "x" +
                      std::to_string(image.rows) + " but the calibration is for " + std::to_string(camera_.width()) +
                      "x" + std::to_string(camera_.height()));
   }
+  double t = times ? thread_cpu_ms() : 0.0;
+  auto lap = [&t, times](double FrameBuildTimes::*step) {
+    if (!times) return;
+    const double now = thread_cpu_ms();
+    times->*step += now - t;
+    t = now;
+  };
   auto f = std::make_shared<FrameData>();
   f->frame_index = frame_index;
   f->timestamp = timestamp;
@@ -37,8 +45,10 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
     cv::bitwise_and(f->valid_mask, extra_mask, f->valid_mask);
   }
   if (image.channels() == 3) f->color = image;
+  lap(&FrameBuildTimes::preprocess_ms);
 
   FrameFeatures feats = orb_.extract(f->gray, f->valid_mask);
+  lap(&FrameBuildTimes::orb_ms);
   f->keypoints = std::move(feats.keypoints);
   f->descriptors = feats.descriptors;
   f->level_scales = orb_.level_scales();
@@ -60,6 +70,7 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
   const double norm = cv::norm(small);
   if (norm > 1e-6) small /= norm;
   f->thumbnail = small;
+  lap(&FrameBuildTimes::rest_ms);
   return f;
 }
 

@@ -12,6 +12,11 @@
 
 namespace qdslam {
 
+// Thread CPU time of the steps of one build() (ms).
+struct FrameBuildTimes {
+  double preprocess_ms = 0, orb_ms = 0, rest_ms = 0;  // rest: undistortion, grid, thumbnail
+};
+
 class FrameBuilder {
  public:
   FrameBuilder(const PreprocessConfig& preprocess, const FeatureConfig& features, const PinholeCamera& camera);
@@ -19,7 +24,7 @@ class FrameBuilder {
   // Throws InputError when the image is empty, of an unsupported type or not the calibrated size.
   // `extra_mask` (optional, 0 = excluded) is ANDed with the computed valid mask (e.g. a data set's FOV mask).
   FrameDataPtr build(const cv::Mat& image, std::size_t frame_index, double timestamp,
-                     const cv::Mat& extra_mask = {}) const;
+                     const cv::Mat& extra_mask = {}, FrameBuildTimes* times = nullptr) const;
 
   const PinholeCamera& camera() const { return camera_; }
   const OrbExtractor& extractor() const { return orb_; }

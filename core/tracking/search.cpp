@@ -18,6 +18,7 @@ int search_by_projection(const FrameData& frame, const PinholeCamera& camera, co
   for (size_t k = 0; k < frame.size(); ++k)
     if (matches[k] != kNoId) best_dist[k] = -1;  // already taken before this search
   std::vector<std::pair<int, int>> proposals;  // (keypoint, candidate)
+  std::vector<int> near;
   proposals.reserve(candidates.size());
 
   for (size_t c = 0; c < candidates.size(); ++c) {
@@ -47,8 +48,8 @@ int search_by_projection(const FrameData& frame, const PinholeCamera& camera, co
       radius *= frame.level_scales[static_cast<size_t>(level)];
     }
     if (view_cos < 0.998) radius *= 1.25;  // oblique views move more per unit of pose error
-    const auto near = frame.grid.query({static_cast<float>(px->x()), static_cast<float>(px->y())},
-                                       static_cast<float>(radius), min_level, max_level);
+    frame.grid.query({static_cast<float>(px->x()), static_cast<float>(px->y())}, static_cast<float>(radius), min_level,
+                     max_level, near);
     int best = std::numeric_limits<int>::max(), second = best, best_k = -1, best_level = -1, second_level = -1;
     for (int k : near) {
       if (best_dist[static_cast<size_t>(k)] < 0) continue;

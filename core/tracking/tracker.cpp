@@ -7,9 +7,11 @@
 #include <map>
 #include <opencv2/calib3d.hpp>
 #include <set>
+#include <unordered_set>
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
+#include "core/map/stage_clock.hpp"
 #include "core/mapping/bundle_adjustment.hpp"
 #include "core/tracking/pose_optimizer.hpp"
 #include "core/tracking/search.hpp"
@@ -69,6 +71,15 @@ void Tracker::reset(const std::string& reason) {
 
 TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, double timestamp,
                                 const MapSnapshotPtr& latest, bool mapping_accepts, const cv::Mat& mask) {
+  const double t0 = thread_cpu_ms();
+  TrackingOutput out = process_frame(image, frame_index, timestamp, latest, mapping_accepts, mask);
+  out.cpu.total_ms = thread_cpu_ms() - t0;
+  out.cpu.other_ms = std::max(0.0, out.cpu.total_ms - out.cpu.frame_ms - out.cpu.motion_ms - out.cpu.local_map_ms);
+  return out;
+}
+
+TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_index, double timestamp,
+                                      const MapSnapshotPtr& latest, bool mapping_accepts, const cv::Mat& mask) {
   TrackingOutput out;
   out.frame_index = frame_index;
   out.timestamp = timestamp;
@@ -80,13 +91,20 @@ TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, d
     return out;
   }
   FrameDataPtr frame;
+  double t = thread_cpu_ms();
+  auto lap = [&t](double& into) {
+    const double now = thread_cpu_ms();
+    into += now - t;
+    t = now;
+  };
   try {
-    frame = builder_.build(image, frame_index, timestamp, mask);
+    frame = builder_.build(image, frame_index, timestamp, mask, &out.cpu.frame);
   } catch (const InputError& e) {
     out.skipped = true;
     out.reason = std::string("frame skipped: ") + e.what();
     return out;
   }
+  lap(out.cpu.frame_ms);
   last_timestamp_ = timestamp;
   have_timestamp_ = true;
   out.features = static_cast<int>(frame->size());
@@ -115,16 +133,19 @@ TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, d
       std::fill(matches.begin(), matches.end(), kNoId);
       ok = track_reference(*frame, T_c_w, matches);
     }
+    lap(out.cpu.motion_ms);
     if (ok) {
       out.tracked = track_local_map(*frame, T_c_w, matches, reference);
       ok = out.tracked >= cfg_.min_tracked;
     }
+    lap(out.cpu.local_map_ms);
     if (!ok) {
       why = "only " + std::to_string(out.tracked) + " landmarks tracked (< " + std::to_string(cfg_.min_tracked) + ")";
     }
   } else {  // LOST
     ok = relocalize(*frame, T_c_w, matches, reference, why);
     if (ok) out.tracked = static_cast<int>(count_matches(matches));
+    lap(out.cpu.local_map_ms);
   }
 
   if (!ok) {
@@ -376,25 +397,27 @@ bool Tracker::track_reference(const FrameData& f, SE3d& T_c_w, std::vector<Landm
 int Tracker::track_local_map(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches,
                              KeyframeId& reference) {
   // Local keyframes: those sharing the matched landmarks, then their best covisible neighbours.
-  // Landmark -> observing keyframes is not in the snapshot; count through the keyframes instead.
-  std::map<KeyframeId, int> votes;
-  std::set<LandmarkId> matched(matches.begin(), matches.end());
-  matched.erase(kNoId);
-  for (const auto& [kid, kv] : map_->keyframes) {
-    int c = 0;
-    for (LandmarkId l : kv.landmarks)
-      if (l != kNoId && matched.count(l)) ++c;
-    if (c > 0) votes[kid] = c;
+  std::unordered_map<KeyframeId, int> votes;
+  std::vector<LandmarkId> matched;
+  for (LandmarkId l : matches) {
+    if (l == kNoId) continue;
+    const auto* lm = map_->landmark(l);
+    if (!lm) continue;
+    matched.push_back(l);
+    for (KeyframeId k : lm->observers) ++votes[k];
   }
   if (votes.empty()) return 0;
   std::vector<std::pair<int, KeyframeId>> ranked;
-  for (const auto& [kid, c] : votes) ranked.push_back({c, kid});
+  ranked.reserve(votes.size());
+  for (const auto& [kid, c] : votes)
+    if (map_->keyframe(kid)) ranked.push_back({c, kid});
+  if (ranked.empty()) return 0;
   std::sort(ranked.begin(), ranked.end(), [](const auto& a, const auto& b) {
     return a.first != b.first ? a.first > b.first : a.second > b.second;  // ties: the newer keyframe
   });
   reference = ranked.front().second;
   std::vector<KeyframeId> local;
-  std::set<KeyframeId> in_local;
+  std::unordered_set<KeyframeId> in_local;
   for (const auto& [c, kid] : ranked) {
     if (static_cast<int>(local.size()) >= cfg_.local_keyframes) break;
     local.push_back(kid);
@@ -405,17 +428,25 @@ int Tracker::track_local_map(const FrameData& f, SE3d& T_c_w, std::vector<Landma
     int added = 0;
     for (const auto& [nid, w] : kv->covisible) {
       if (added >= 3) break;
-      if (in_local.insert(nid).second) {
+      if (map_->keyframe(nid) && in_local.insert(nid).second) {
         local.push_back(nid);
         ++added;
       }
     }
   }
+  // Each landmark once: a stamp per landmark id (scratch kept across frames) instead of a set.
+  ++stamp_;
+  auto first_time = [this](LandmarkId l) {
+    if (l >= stamps_.size()) stamps_.resize(std::max<std::size_t>(l + 1, stamps_.size() * 2), 0);
+    if (stamps_[l] == stamp_) return false;
+    stamps_[l] = stamp_;
+    return true;
+  };
+  for (LandmarkId l : matched) first_time(l);
   std::vector<SearchCandidate> cands;
-  std::set<LandmarkId> seen = matched;
   for (KeyframeId kid : local) {
     for (LandmarkId l : map_->keyframe(kid)->landmarks) {
-      if (l == kNoId || !seen.insert(l).second) continue;
+      if (l == kNoId || !first_time(l)) continue;
       if (const auto* lm = map_->landmark(l)) cands.push_back({lm, -1});
     }
   }

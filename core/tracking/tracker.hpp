@@ -19,6 +19,16 @@ namespace qdslam {
 enum class TrackingState { kNotInitialized, kInitializing, kOk, kLost, kRelocalized };
 const char* to_string(TrackingState s);
 
+// CPU time of the tracking thread per step of one frame (ms, CLOCK_THREAD_CPUTIME_ID).
+struct TrackingProfile {
+  double frame_ms = 0;      // pre-processing, ORB extraction, undistortion, grid (the sum of the next three)
+  FrameBuildTimes frame;
+  double motion_ms = 0;     // motion-model or reference-keyframe tracking
+  double local_map_ms = 0;  // local-map tracking (or relocalisation when LOST)
+  double other_ms = 0;      // initialisation, keyframe decision, bookkeeping
+  double total_ms = 0;
+};
+
 struct TrackingOutput {
   std::size_t frame_index = 0;
   double timestamp = 0.0;
@@ -31,6 +41,7 @@ struct TrackingOutput {
   int tracked = 0;                 // inlier landmark matches
   std::optional<MappingRequest> request;
   MapSnapshotPtr map;              // the snapshot the tracker now works on (new after initialisation)
+  TrackingProfile cpu;             // thread CPU time of this call, per step
 };
 
 class Tracker {
@@ -57,6 +68,8 @@ class Tracker {
     SE3d T_c_ref;  // pose relative to the reference keyframe, to re-anchor after bundle adjustment
   };
 
+  TrackingOutput process_frame(const cv::Mat& image, std::size_t frame_index, double timestamp,
+                               const MapSnapshotPtr& latest, bool mapping_accepts, const cv::Mat& mask);
   void set_state(TrackingOutput& out, TrackingState s, const std::string& reason);
   void try_initialize(const FrameDataPtr& frame, TrackingOutput& out);
   bool track_with_motion(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches);
@@ -86,6 +99,9 @@ class Tracker {
   bool have_timestamp_ = false;
   std::size_t lost_frames_ = 0;
   std::unordered_map<LandmarkId, std::pair<int, int>> visibility_;  // since the last keyframe request
+  // Scratch of track_local_map: landmark id -> the call that last listed it.
+  std::vector<std::uint32_t> stamps_;
+  std::uint32_t stamp_ = 0;
 };
 
 }  // namespace qdslam

@@ -18,7 +18,8 @@ struct TrackingConfig {
   int local_keyframes = 20;             // covisible keyframes whose landmarks form the local map
   // Keyframe decision (ORB-SLAM-like).
   int keyframe_max_gap = 20;            // frames: insert at least this often while tracking
-  int keyframe_min_gap = 0;             // frames since the last keyframe before another may be inserted
+  int keyframe_min_gap = 2;             // frames since the last keyframe before another may be inserted:
+                                        // ORB-SLAM's "mapping is idle" as a rate, deterministic in sequential mode
   double keyframe_tracked_ratio = 0.9;  // insert when tracked < ratio x landmarks of the reference keyframe
   int keyframe_min_tracked = 15;
   // Relocalisation.

@@ -5,7 +5,9 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
+#include <mutex>
 #include <thread>
 
 #include "core/base/error.hpp"
@@ -52,25 +54,82 @@ fs::path ensure_sequence(const fs::path& work, Resolution r, int frames, std::ui
   return dir;
 }
 
-nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool paced) {
-  auto source = open_dataset(dir.string(), DatasetFormat::kSynth);
+// Per-step CPU times of the stages' threads: unlike wall time, not inflated by other processes.
+struct CpuTimes {
+  std::vector<double> total, frame, preprocess, orb, frame_rest, motion, local_map, other;
+  void add(const TrackingProfile& p) {
+    total.push_back(p.total_ms);
+    frame.push_back(p.frame_ms);
+    preprocess.push_back(p.frame.preprocess_ms);
+    orb.push_back(p.frame.orb_ms);
+    frame_rest.push_back(p.frame.rest_ms);
+    motion.push_back(p.motion_ms);
+    local_map.push_back(p.local_map_ms);
+    other.push_back(p.other_ms);
+  }
+  nlohmann::json json() const {
+    return {{"total", timing_summary(total)},
+            {"frame", timing_summary(frame)},
+            {"preprocess", timing_summary(preprocess)},
+            {"orb", timing_summary(orb)},
+            {"frame_rest", timing_summary(frame_rest)},
+            {"motion", timing_summary(motion)},
+            {"local_map", timing_summary(local_map)},
+            {"other", timing_summary(other)}};
+  }
+};
+
+struct MappingCpuTimes {
+  std::mutex mutex;  // filled on the mapping thread
+  std::vector<double> total, insert, triangulate, fuse, ba, cull, snapshot;
+  void add(const MappingProfile& p) {
+    std::lock_guard lock(mutex);
+    total.push_back(p.total_ms);
+    insert.push_back(p.insert_ms);
+    triangulate.push_back(p.triangulate_ms);
+    fuse.push_back(p.fuse_ms);
+    ba.push_back(p.ba_ms);
+    cull.push_back(p.cull_ms);
+    snapshot.push_back(p.snapshot_ms);
+  }
+  nlohmann::json json() {
+    std::lock_guard lock(mutex);
+    return {{"total", timing_summary(total)}, {"insert", timing_summary(insert)},
+            {"triangulate", timing_summary(triangulate)}, {"fuse", timing_summary(fuse)},
+            {"bundle_adjustment", timing_summary(ba)}, {"cull_keyframes", timing_summary(cull)},
+            {"snapshot", timing_summary(snapshot)}};
+  }
+};
+
+nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool paced, ExecutionMode mode) {
+  auto source = open_dataset(dir.string(), DatasetFormat::kAuto);
   const PinholeCamera camera(*source->calibration());
-  SlamSystem slam(config, camera, ExecutionMode::kThreaded);
+  SlamSystem slam(config, camera, mode);
+  MappingCpuTimes mapping_cpu;
+  slam.on_mapping_output([&mapping_cpu](const MappingOutput& m) {
+    if (m.keyframe != kNoId) mapping_cpu.add(m.cpu);
+  });
+  const cv::Mat mask = source->fov_mask();
   Trajectory est, gt;
+  CpuTimes tracking_cpu;
   std::size_t frames = 0;
   const auto start = std::chrono::steady_clock::now();
   while (auto f = source->next()) {
     if (paced) {
       std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / source->fps()));
     }
-    const TrackingOutput out = slam.track(f->image, f->index, f->timestamp);
+    const TrackingOutput out = slam.track(f->image, f->index, f->timestamp, mask);
     if (out.T_w_c) est.push_back({out.timestamp, *out.T_w_c});
     if (f->T_w_c_gt) gt.push_back({f->timestamp, *f->T_w_c_gt});
+    if (!out.skipped) tracking_cpu.add(out.cpu);
     ++frames;
   }
   slam.flush();
   const StageTimings t = slam.timings();
   nlohmann::json j;
+  j["keyframes_requested"] = slam.keyframes_requested();
+  j["tracking_cpu"] = tracking_cpu.json();
+  j["local_mapping_cpu_per_keyframe"] = mapping_cpu.json();
   j["sequence"] = dir.string();
   j["width"] = camera.width();
   j["height"] = camera.height();
@@ -99,38 +158,101 @@ nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool pac
   return j;
 }
 
+// Median, min and max over repeated runs of one number picked from each run's result.
+nlohmann::json spread(const std::vector<nlohmann::json>& runs, const std::function<double(const nlohmann::json&)>& pick) {
+  std::vector<double> v;
+  for (const auto& r : runs) v.push_back(pick(r));
+  std::sort(v.begin(), v.end());
+  if (v.empty()) return {};
+  const double median = v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+  return {{"median", median}, {"min", v.front()}, {"max", v.back()}};
+}
+
+double ms_of(const nlohmann::json& j, const char* stage, const char* key) {
+  return j.contains(stage) ? j[stage].value(key, 0.0) : 0.0;
+}
+
+void print_run(const std::string& name, const nlohmann::json& j) {
+  std::cout << name << ": tracking p50 " << ms_of(j, "tracking", "p50_ms") << " ms, p99 "
+            << ms_of(j, "tracking", "p99_ms") << " ms (thread CPU p50 " << j["tracking_cpu"]["total"].value("p50_ms", 0.0)
+            << ", p99 " << j["tracking_cpu"]["total"].value("p99_ms", 0.0) << " ms; pre-processing p50 "
+            << j["tracking_cpu"]["preprocess"].value("p50_ms", 0.0) << ", ORB p50 "
+            << j["tracking_cpu"]["orb"].value("p50_ms", 0.0) << " ms); mapping p50 "
+            << ms_of(j, "local_mapping_per_keyframe", "p50_ms") << " ms/keyframe (CPU "
+            << j["local_mapping_cpu_per_keyframe"]["total"].value("p50_ms", 0.0) << "); tracked " << j["frames_tracked"]
+            << "/" << j["frames"] << "; keyframes " << j.value("keyframes", 0) << " of "
+            << j.value("keyframes_requested", 0) << " requested; ATE " << j.value("ate_rmse_percent_of_path", -1.0)
+            << " %, keyframe ATE " << j.value("keyframe_ate_rmse_percent_of_path", -1.0) << " % of path" << std::endl;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"Benchmark tracking (per frame) and local mapping (per keyframe) on synthetic sequences"};
   std::vector<std::string> resolutions{"640x480", "1280x720", "1600x900"};
-  std::string work = "out/bench", json_out, config_path;
-  int frames = 300;
+  std::string work = "out/bench", json_out, config_path, dataset, mode_name = "threaded";
+  int frames = 300, repeat = 1;
   std::uint64_t seed = 1;
   bool fast = false;
   app.add_option("--resolutions", resolutions, "WIDTHxHEIGHT list");
   app.add_option("--frames", frames, "frames per sequence")->check(CLI::Range(10, 100000));
   app.add_option("--seed", seed, "synthetic scene seed");
   app.add_option("--work", work, "folder for the generated sequences (reused when present)");
+  app.add_option("--dataset", dataset, "run on this data set (any qdslam-run format) instead of synthetic sequences");
   app.add_option("--config", config_path, "qdslam config YAML");
   app.add_option("--json", json_out, "write the results as JSON here");
-  app.add_flag("--as-fast-as-possible", fast, "do not pace frames at 30 fps (mapping then lags behind)");
+  app.add_option("--repeat", repeat, "runs per sequence; with more than one, the spread (median, min, max) is reported")
+      ->check(CLI::Range(1, 1000));
+  app.add_option("--mode", mode_name, "threaded (mapping on its own thread) or sequential")
+      ->check(CLI::IsMember({"threaded", "sequential"}));
+  app.add_flag("--as-fast-as-possible", fast, "do not pace frames at the data set's rate (mapping then lags behind)");
   CLI11_PARSE(app, argc, argv);
   try {
     const SystemConfig config = config_path.empty() ? SystemConfig{} : load_system_config(config_path);
+    const ExecutionMode mode = mode_name == "threaded" ? ExecutionMode::kThreaded : ExecutionMode::kSequential;
     set_log_level("warn");
+    std::vector<std::pair<std::string, fs::path>> sequences;
+    if (!dataset.empty()) {
+      if (!fs::exists(dataset)) throw IoError("--dataset " + dataset + ": no such file or folder");
+      sequences.emplace_back(fs::path(dataset).filename().string(), dataset);
+    } else {
+      for (const auto& rs : resolutions) sequences.emplace_back(rs, ensure_sequence(work, parse_resolution(rs), frames, seed));
+    }
     nlohmann::json results = nlohmann::json::array();
-    for (const auto& rs : resolutions) {
-      const Resolution r = parse_resolution(rs);
-      const fs::path dir = ensure_sequence(work, r, frames, seed);
-      std::cerr << "running " << rs << " ..." << std::endl;
-      nlohmann::json j = run_one(dir, config, !fast);
-      std::cout << rs << ": tracking p50 " << j["tracking"].value("p50_ms", 0.0) << " ms, p99 "
-                << j["tracking"].value("p99_ms", 0.0) << " ms; mapping p50 "
-                << j["local_mapping_per_keyframe"].value("p50_ms", 0.0) << " ms/keyframe; tracked "
-                << j["frames_tracked"] << "/" << j["frames"] << "; keyframe ATE "
-                << j.value("keyframe_ate_rmse_percent_of_path", -1.0) << " % of path" << std::endl;
-      results.push_back(j);
+    for (const auto& [name, dir] : sequences) {
+      std::vector<nlohmann::json> runs;
+      for (int i = 0; i < repeat; ++i) {
+        std::cerr << "running " << name << " (" << mode_name << (fast ? "" : ", paced") << ") " << i + 1 << "/" << repeat
+                  << " ..." << std::endl;
+        runs.push_back(run_one(dir, config, !fast, mode));
+        print_run(name, runs.back());
+      }
+      if (repeat == 1) {
+        results.push_back(runs.front());
+        continue;
+      }
+      nlohmann::json s;
+      s["sequence"] = dir.string();
+      s["mode"] = mode_name;
+      s["runs"] = runs;
+      nlohmann::json sp;
+      sp["frames_tracked"] = spread(runs, [](const auto& j) { return j.value("frames_tracked", 0.0); });
+      sp["keyframes"] = spread(runs, [](const auto& j) { return j.value("keyframes", 0.0); });
+      sp["ate_rmse_percent_of_path"] = spread(runs, [](const auto& j) { return j.value("ate_rmse_percent_of_path", -1.0); });
+      sp["keyframe_ate_rmse_percent_of_path"] =
+          spread(runs, [](const auto& j) { return j.value("keyframe_ate_rmse_percent_of_path", -1.0); });
+      sp["tracking_p50_ms"] = spread(runs, [](const auto& j) { return ms_of(j, "tracking", "p50_ms"); });
+      sp["tracking_p99_ms"] = spread(runs, [](const auto& j) { return ms_of(j, "tracking", "p99_ms"); });
+      sp["tracking_cpu_p50_ms"] = spread(runs, [](const auto& j) { return j["tracking_cpu"]["total"].value("p50_ms", 0.0); });
+      sp["tracking_cpu_p99_ms"] = spread(runs, [](const auto& j) { return j["tracking_cpu"]["total"].value("p99_ms", 0.0); });
+      sp["mapping_p50_ms"] = spread(runs, [](const auto& j) { return ms_of(j, "local_mapping_per_keyframe", "p50_ms"); });
+      s["spread"] = sp;
+      std::cout << name << " over " << repeat << " runs (median [min, max]):";
+      for (const auto& [key, v] : sp.items())
+        std::cout << "\n  " << key << " " << v.value("median", 0.0) << " [" << v.value("min", 0.0) << ", "
+                  << v.value("max", 0.0) << "]";
+      std::cout << std::endl;
+      results.push_back(s);
     }
     if (!json_out.empty()) std::ofstream(json_out) << results.dump(2) << "\n";
   } catch (const Error& e) {
