@@ -99,7 +99,7 @@ void PostProcessor::set_denoiser(const std::string& name, const PluginParams& pa
 
 int PostProcessor::min_tile_points() const {
   // Enough points for the outlier statistic to describe a surface rather than a stray cluster.
-  return 10 * (std::max(config_.kappa, config_.eta) + 1);
+  return 2 * (std::max(config_.kappa, config_.eta) + 1);
 }
 
 std::uint64_t PostProcessor::version() const {

@@ -64,7 +64,7 @@ class PostProcessor {
   // Changes whenever set_outlier_filter / set_denoiser replaced a stage.
   std::uint64_t version() const;
   // TiledPostProcessor: the fewest points a tile is processed with (else whole neighbouring tiles
-  // are added): 10 x (max(kappa, eta) + 1).
+  // are added): 2 x (max(kappa, eta) + 1).
   int min_tile_points() const;
 
  private:
