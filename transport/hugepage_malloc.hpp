@@ -5,9 +5,10 @@
 // development VM a first touch costs ~20 us per 4 KB page, so the first two 1M-point clouds took
 // 0.3-0.8 s. glibc (>= 2.35) can back its large blocks with transparent huge pages
 // (GLIBC_TUNABLES=glibc.malloc.hugetlb=1, needs THP 'madvise' or 'always'): one fault per 2 MB.
-// Measured here (qdslam-bench-dds, docs/transport.md): the first clouds ~2.5x faster, later ones
-// and the publisher's CPU per cloud about halved. The tunable is read only when a process starts,
-// so a program that wants it re-executes itself once with it set.
+// Measured here (qdslam-bench-dds at load ~9, docs/transport.md): the first two 1M-point clouds
+// 70-253 ms instead of 90-302 ms, CPU per cloud ~30% lower in the publisher and ~20% in the
+// subscriber. The tunable is read only when a process starts, so a program that wants it
+// re-executes itself once with it set.
 #pragma once
 
 #include <unistd.h>
