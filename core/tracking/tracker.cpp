@@ -34,6 +34,7 @@ namespace {
 constexpr int kMinMotionMatches = 20;
 constexpr int kYoungMapKeyframes = 5;  // a map this small is rebuilt rather than relocalised against
 constexpr std::size_t kYoungMapLostFrames = 5;
+constexpr double kUrgentKeyframeRatio = 0.5;  // of the reference keyframe's tracked landmarks
 
 std::size_t count_matches(const std::vector<LandmarkId>& m) {
   return static_cast<std::size_t>(std::count_if(m.begin(), m.end(), [](LandmarkId l) { return l != kNoId; }));
@@ -527,7 +528,6 @@ bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_acce
   const auto* ref = map_->keyframe(reference);
   if (!ref) return false;
   const std::size_t since = frame_index >= last_keyframe_frame_ ? frame_index - last_keyframe_frame_ : 0;
-  if (since < static_cast<std::size_t>(cfg_.keyframe_min_gap)) return false;
   const int min_obs = map_->keyframes.size() <= 2 ? 2 : 3;
   int ref_tracked = 0;
   for (LandmarkId l : ref->landmarks) {
@@ -535,6 +535,10 @@ bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_acce
     if (const auto* lm = map_->landmark(l); lm && lm->observations >= min_obs) ++ref_tracked;
   }
   const bool weak = tracked < cfg_.keyframe_tracked_ratio * ref_tracked;
+  // The minimum gap throttles keyframes while tracking is comfortable; a frame that already lost
+  // half of the reference's landmarks (fast motion: KITTI, the sparse sinus frames) does not wait.
+  const bool urgent = tracked < kUrgentKeyframeRatio * ref_tracked;
+  if (since < static_cast<std::size_t>(cfg_.keyframe_min_gap) && !urgent) return false;
   const bool overdue = since >= static_cast<std::size_t>(cfg_.keyframe_max_gap);
   return tracked > cfg_.keyframe_min_tracked && (weak || overdue);
 }
