@@ -28,7 +28,7 @@ struct DensifyConfig {
   StringMap matcher_params;         // the matcher plugin's own parameters (qdslam-plugins lists them)
   int threads = 1;                  // background densification threads (own TBB arena)
   int background_nice = 10;         // nice increment of those threads: below tracking's priority
-  double voxel_footprints = 1.5;    // fused voxel edge in pixel footprints (median depth / focal length)
+  double voxel_footprints = 2.0;    // fused voxel edge in pixel footprints: ~ the paper's point count
   bool speculative = true;          // idle background: densify nearly settled pairs ahead of time
   // Not in the paper (subpixel_refine.hpp, window_texture.hpp):
   bool subpixel_refine = true;        // warped-window sub-pixel refinement of every match
