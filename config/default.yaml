@@ -67,7 +67,7 @@ densify:
   speculative: true  # with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move) — allowed true/false
   subpixel_refine: true  # refine every match with a window warped to the local surface plane — allowed true/false
   refine_window: 19  # window side of that refinement (px, odd) — allowed [3, 51]
-  refine_stride: 1  # the refinement samples every n-th pixel of its window (1 = all) — allowed [1, 8]
+  refine_stride: 1  # the refinement samples every n-th window row (column) across the epipolar line (1 = all) — allowed [1, 8]
   max_disparity_std_px: 0.2  # texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have — allowed [0, 100]
 postprocess:
   outlier_filter: fast_sor  # outlier filter plugin name (none = off) — allowed any

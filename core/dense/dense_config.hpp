@@ -33,7 +33,7 @@ struct DensifyConfig {
   // Not in the paper (subpixel_refine.hpp, window_texture.hpp):
   bool subpixel_refine = true;        // warped-window sub-pixel refinement of every match
   int refine_window = 19;             // its window side (px, odd)
-  int refine_stride = 1;              // it samples every refine_stride-th pixel of the window (2: ~2x faster, less exact)
+  int refine_stride = 1;              // it samples every refine_stride-th row (column) across the epipolar line
   double max_disparity_std_px = 0.2;  // texture test bound (px)
 
   template <class V>
@@ -62,7 +62,7 @@ struct DensifyConfig {
       "with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move)");
     v("subpixel_refine", subpixel_refine, "refine every match with a window warped to the local surface plane");
     v("refine_window", refine_window, "window side of that refinement (px, odd)", in_range(3, 51));
-    v("refine_stride", refine_stride, "the refinement samples every n-th pixel of its window (1 = all)", in_range(1, 8));
+    v("refine_stride", refine_stride, "the refinement samples every n-th window row (column) across the epipolar line (1 = all)", in_range(1, 8));
     v("max_disparity_std_px", max_disparity_std_px,
       "texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have",
       in_range(0.0, 100.0));

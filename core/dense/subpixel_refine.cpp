@@ -20,6 +20,15 @@ constexpr int kJacobianStep = 4;
 constexpr int kPlaneStride = 2;
 constexpr int kMinPlaneSamples = 12;
 
+// The sampled window: steps sx, sy (px), offsets -ex .. ex, -ey .. ey within radius r.
+struct Grid {
+  int sx, sy, r;
+  int ex() const { return r / sx * sx; }
+  int ey() const { return r / sy * sy; }
+  int nx() const { return 2 * (r / sx) + 1; }
+  int ny() const { return 2 * (r / sy) + 1; }
+};
+
 struct Plane {  // inverse depth = c + a * dx + b * dy around the match (dx, dy in pixels)
   double a = 0, b = 0, c = 0;
 };
@@ -29,7 +38,7 @@ class Refiner {
   // `depth`: the unrefined depth of every first pixel (0 = no match), row-major.
   Refiner(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second_f, const std::vector<float>& depth)
       : ctx_(ctx), first_(first), second_f_(second_f), depth_(depth), w_(first.cols), h_(first.rows),
-        r_(ctx.config.refine_window / 2), s_(ctx.config.refine_stride), side_(r_ / s_ * 2 + 1) {}
+        r_(ctx.config.refine_window / 2), s_(ctx.config.refine_stride) {}
 
   // `ref_`: scratch of the caller's thread.
   Outcome refine(PixelMatch& m, std::vector<float>& ref_) const {
@@ -47,15 +56,16 @@ class Refiner {
     if (!line) return Outcome::kKept;
     const Eigen::Vector2d dir = line->direction;
 
-    // Reference window, zero mean.
-    // Samples every s_ pixels, symmetric about the centre: offsets -q s_ .. q s_, q = r_ / s_.
-    const int q = r_ / s_;
-    const int n = side_ * side_;
+    // Reference window, zero mean. Every pixel along the line's dominant axis (where the shift is
+    // measured), every s_-th across it, symmetric about the centre.
+    const bool horizontal = std::abs(dir.x()) >= std::abs(dir.y());
+    const Grid grid{horizontal ? 1 : s_, horizontal ? s_ : 1, r_};
+    const int n = grid.nx() * grid.ny();
     ref_.resize(static_cast<std::size_t>(n));
     double mean = 0.0;
-    for (int dy = -q * s_, k = 0; dy <= q * s_; dy += s_) {
+    for (int dy = -grid.ey(), k = 0; dy <= grid.ey(); dy += grid.sy) {
       const std::uint8_t* row = first_.ptr<std::uint8_t>(y + dy);
-      for (int dx = -q * s_; dx <= q * s_; dx += s_, ++k) {
+      for (int dx = -grid.ex(); dx <= grid.ex(); dx += grid.sx, ++k) {
         ref_[static_cast<std::size_t>(k)] = row[x + dx];
         mean += row[x + dx];
       }
@@ -72,7 +82,7 @@ class Refiner {
     auto ncc = [&](double t, double& out) {
       const Eigen::Vector2d c[1] = {p0 + t * dir};
       double v[1];
-      if (!score(c, J, ref_, ref_ss, v)) return false;
+      if (!score(c, J, grid, ref_, ref_ss, v)) return false;
       out = v[0];
       return true;
     };
@@ -81,7 +91,7 @@ class Refiner {
     {
       const Eigen::Vector2d c[3] = {p0 - h * dir, p0, p0 + h * dir};
       double v[3];
-      if (!score(c, J, ref_, ref_ss, v)) return Outcome::kKept;
+      if (!score(c, J, grid, ref_, ref_ss, v)) return Outcome::kKept;
       cm = v[0];
       c0 = v[1];
       cp = v[2];
@@ -188,19 +198,19 @@ class Refiner {
   // ZNCC of the reference window against the second image sampled at centres[k] + J * offset,
   // for K centres in one pass over the window (they share the reference values and the loop).
   template <int K>
-  bool score(const Eigen::Vector2d (&centres)[K], const Eigen::Matrix2d& J, const std::vector<float>& ref,
-             double ref_ss, double (&out)[K]) const {
+  bool score(const Eigen::Vector2d (&centres)[K], const Eigen::Matrix2d& J, const Grid& grid,
+             const std::vector<float>& ref, double ref_ss, double (&out)[K]) const {
     // The warped window is a parallelogram: its corners bound it.
     const double ex = r_ * (std::abs(J(0, 0)) + std::abs(J(0, 1))), ey = r_ * (std::abs(J(1, 0)) + std::abs(J(1, 1)));
     for (const Eigen::Vector2d& c : centres)
       if (!(c.x() - ex >= 0.0 && c.y() - ey >= 0.0 && c.x() + ex < w2() - 1 && c.y() + ey < h2() - 1)) return false;
     double sg[K] = {}, sgg[K] = {}, sfg[K] = {};
-    const int side = side_, e = r_ / s_ * s_;
-    const float jxx = static_cast<float>(J(0, 0) * s_), jyx = static_cast<float>(J(1, 0) * s_);
+    const int side = grid.nx(), e = grid.ex();
+    const float jxx = static_cast<float>(J(0, 0) * grid.sx), jyx = static_cast<float>(J(1, 0) * grid.sx);
     const std::size_t stride = second_f_.step1();
     const float* base = second_f_.ptr<float>(0);
     const float* f = ref.data();
-    for (int dy = -e; dy <= e; dy += s_, f += side) {
+    for (int dy = -grid.ey(); dy <= grid.ey(); dy += grid.sy, f += side) {
       for (int k = 0; k < K; ++k) {
         const float rx = static_cast<float>(centres[k].x() + J(0, 1) * dy - J(0, 0) * e);
         const float ry = static_cast<float>(centres[k].y() + J(1, 1) * dy - J(1, 0) * e);
@@ -223,7 +233,7 @@ class Refiner {
         sfg[k] += rfg;
       }
     }
-    const double n = static_cast<double>(side) * side;
+    const double n = static_cast<double>(grid.nx()) * grid.ny();
     for (int k = 0; k < K; ++k) {
       const double var = sgg[k] - sg[k] * sg[k] / n;
       if (!(var > 0.0)) return false;
@@ -240,8 +250,7 @@ class Refiner {
   const cv::Mat& second_f_;
   const std::vector<float>& depth_;
   int w_, h_, r_;
-  int s_;     // sampling step of the window (px)
-  int side_;  // samples per window side
+  int s_;  // sampling step of the window across the epipolar line (px)
 };
 
 }  // namespace
