@@ -1,22 +1,8 @@
-// DenseStage (see dense_stage.hpp).
+// DenseStage (see dense_stage.hpp): the server's thread-safe wrapper of qdslam::DenseStage.
 #include "server/pipeline/dense_stage.hpp"
-
-#include <chrono>
-
-#include "core/base/log.hpp"
 
 namespace qdslam::server {
 namespace {
-
-std::shared_ptr<const Matcher> make_matcher(PluginRegistry& registry, const DensifyConfig& c) {
-  MatcherSettings settings;
-  settings.window = c.window;
-  return registry.create_matcher(c.matcher, settings, c.matcher_params);
-}
-
-double ms_between(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
 
 template <class T>
 bool same_yaml(const T& a, const T& b) {
@@ -27,43 +13,36 @@ bool same_yaml(const T& a, const T& b) {
 
 DenseStage::DenseStage(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry)
     : registry_(registry), config_(config), camera_(camera) {
-  densifier_ = std::make_shared<Densifier>(config.densify, camera, make_matcher(registry, config.densify));
-  postprocessor_ = std::make_shared<PostProcessor>(config.postprocess, registry);
+  config_.densify.enabled = true;  // the server makes this object only when densification is on
+  stage_ = std::make_shared<qdslam::DenseStage>(config_, camera_, registry_);
 }
 
 // The pointer is copied under the lock and used outside it, so that a slow call (fusion of a large
 // cloud) never holds up add_snapshot() on the mapping thread.
-std::shared_ptr<Densifier> DenseStage::densifier() const {
+std::shared_ptr<qdslam::DenseStage> DenseStage::stage() const {
   std::lock_guard lock(mutex_);
-  return densifier_;
+  return stage_;
 }
 
 DenseStage::~DenseStage() = default;
 
 void DenseStage::add_snapshot(MapSnapshotPtr snapshot, bool even_if_inactive) {
   if (!snapshot || (!active_ && !even_if_inactive)) return;
-  densifier()->add_snapshot(std::move(snapshot));
+  stage()->add_snapshot(std::move(snapshot));
 }
 
 DenseResult DenseStage::finish() {
   std::lock_guard finish_lock(finish_mutex_);
-  std::shared_ptr<Densifier> d;
-  std::shared_ptr<const PostProcessor> post;
-  {
-    std::lock_guard lock(mutex_);
-    d = densifier_;
-    post = postprocessor_;
-  }
+  const auto s = stage();
+  DenseStageReport report;
+  auto cloud = std::make_shared<const PointCloud>(s->finish(nullptr, &report));
   DenseResult r;
-  const auto t0 = std::chrono::steady_clock::now();
-  PointCloud fused = d->finish();
-  const auto t1 = std::chrono::steady_clock::now();
-  r.densify = d->stats();
-  auto cloud = std::make_shared<PointCloud>(post->process(fused, &r.postprocess));
-  const auto t2 = std::chrono::steady_clock::now();
-  r.finish_ms = ms_between(t0, t1);
-  r.postprocess_ms = ms_between(t1, t2);
   r.cloud = cloud;
+  r.densify = report.densify;
+  r.postprocess = report.postprocess;
+  r.finish_ms = report.finish_ms;
+  r.postprocess_ms = report.postprocess_ms;
+  r.postprocess_error = report.postprocess_error;
   std::lock_guard lock(mutex_);
   final_ = cloud;
   last_post_ = r.postprocess;
@@ -75,9 +54,9 @@ std::shared_ptr<const PointCloud> DenseStage::final_cloud() const {
   return final_;
 }
 
-PointCloud DenseStage::current_cloud() const { return densifier()->cloud(); }
+PointCloud DenseStage::current_cloud() const { return stage()->current(); }
 
-DensifyStats DenseStage::stats() const { return densifier()->stats(); }
+DensifyStats DenseStage::stats() const { return stage()->stats(); }
 
 PostprocessStats DenseStage::last_postprocess() const {
   std::lock_guard lock(mutex_);
@@ -86,19 +65,19 @@ PostprocessStats DenseStage::last_postprocess() const {
 
 void DenseStage::reset() {
   std::lock_guard finish_lock(finish_mutex_);
-  DensifyConfig c;
+  SystemConfig c;
   {
     std::lock_guard lock(mutex_);
-    c = config_.densify;
+    c = config_;
   }
-  // A fresh densifier also picks up densify settings changed by SIGHUP since the start; the old
-  // one is destroyed (its background pairs cancelled) outside the lock.
-  auto fresh = std::make_shared<Densifier>(c, camera_, make_matcher(registry_, c));
-  std::shared_ptr<Densifier> old;
+  // A fresh stage also picks up the settings SIGHUP changed since the start; the old one is
+  // destroyed (its background pairs cancelled) outside the lock.
+  auto fresh = std::make_shared<qdslam::DenseStage>(c, camera_, registry_);
+  std::shared_ptr<qdslam::DenseStage> old;
   {
     std::lock_guard lock(mutex_);
-    old = std::move(densifier_);
-    densifier_ = std::move(fresh);
+    old = std::move(stage_);
+    stage_ = std::move(fresh);
     final_.reset();
     last_post_ = {};
   }
@@ -106,19 +85,19 @@ void DenseStage::reset() {
 
 void DenseStage::set_matcher(const std::string& name) {
   std::lock_guard lock(mutex_);
-  DensifyConfig c = config_.densify;
-  c.matcher = name;
-  if (name != config_.densify.matcher) c.matcher_params.clear();  // another plugin's parameters do not carry over
-  densifier_->set_matcher(make_matcher(registry_, c));
-  config_.densify = c;
+  // Another plugin's parameters do not carry over.
+  const PluginParams params = name == config_.densify.matcher ? config_.densify.matcher_params : PluginParams{};
+  stage_->set_matcher(name, params);  // throws ConfigError for an unknown plugin; the old one stays
+  config_.densify.matcher = name;
+  config_.densify.matcher_params = params;
 }
 
 void DenseStage::set_denoiser(const std::string& name) {
   std::lock_guard lock(mutex_);
   const PluginParams params =
       name == config_.postprocess.denoiser ? config_.postprocess.denoiser_params : PluginParams{};
-  // PostProcessor::set_denoiser keeps the old stage on error; a running process() is not disturbed.
-  postprocessor_->set_denoiser(name, params);
+  // The post-processor keeps the old stage on error; a running post-processing is not disturbed.
+  stage_->set_denoiser(name, params);
   config_.postprocess.denoiser = name;
   config_.postprocess.denoiser_params = params;
 }
@@ -126,27 +105,38 @@ void DenseStage::set_denoiser(const std::string& name) {
 std::string DenseStage::reload(const SystemConfig& fresh) {
   std::lock_guard lock(mutex_);
   std::string msg;
-  if (fresh.densify.matcher != config_.densify.matcher ||
-      fresh.densify.matcher_params != config_.densify.matcher_params ||
-      fresh.densify.window != config_.densify.window) {
-    densifier_->set_matcher(make_matcher(registry_, fresh.densify));
-    msg += "matcher '" + fresh.densify.matcher + "' for new pairs";
+  const auto add = [&msg](const std::string& part) { msg += (msg.empty() ? "" : ", ") + part; };
+  // Plugins first: a bad name or parameter throws here, before anything has changed.
+  const PostprocessConfig& np = fresh.postprocess;
+  const PostprocessConfig& op = config_.postprocess;
+  if (fresh.densify.matcher != config_.densify.matcher || fresh.densify.matcher_params != config_.densify.matcher_params) {
+    stage_->set_matcher(fresh.densify.matcher, fresh.densify.matcher_params);
+    add("matcher '" + fresh.densify.matcher + "' for new pairs");
   }
-  if (!same_yaml(fresh.postprocess, config_.postprocess)) {
-    postprocessor_ = std::make_shared<PostProcessor>(fresh.postprocess, registry_);
-    msg += std::string(msg.empty() ? "" : ", ") + "post-processing (outlier filter '" +
-           fresh.postprocess.outlier_filter + "', denoiser '" + fresh.postprocess.denoiser + "')";
+  if (np.outlier_filter != op.outlier_filter || np.outlier_filter_params != op.outlier_filter_params) {
+    stage_->set_outlier_filter(np.outlier_filter, np.outlier_filter_params);
+    add("outlier filter '" + np.outlier_filter + "'");
   }
-  DensifyConfig rest_new = fresh.densify, rest_old = config_.densify;
-  rest_new.matcher = rest_old.matcher;
-  rest_new.matcher_params = rest_old.matcher_params;
-  rest_new.window = rest_old.window;
-  rest_new.enabled = rest_old.enabled;
-  if (!same_yaml(rest_new, rest_old))
-    msg += std::string(msg.empty() ? "" : ", ") + "other densify settings at the next reset";
-  const bool enabled = config_.densify.enabled;
+  if (np.denoiser != op.denoiser || np.denoiser_params != op.denoiser_params) {
+    stage_->set_denoiser(np.denoiser, np.denoiser_params);
+    add("denoiser '" + np.denoiser + "'");
+  }
+  // Everything else (window, Table I constants, kappa / rho / eta, tiles) takes effect with the
+  // next reset, when a fresh stage is built from the reloaded config.
+  SystemConfig rest_new = fresh, rest_old = config_;
+  for (SystemConfig* c : {&rest_new, &rest_old}) {
+    c->densify.matcher = rest_old.densify.matcher;
+    c->densify.matcher_params = rest_old.densify.matcher_params;
+    c->densify.enabled = true;
+    c->postprocess.outlier_filter = op.outlier_filter;
+    c->postprocess.outlier_filter_params = op.outlier_filter_params;
+    c->postprocess.denoiser = op.denoiser;
+    c->postprocess.denoiser_params = op.denoiser_params;
+  }
+  if (!same_yaml(rest_new.densify, rest_old.densify) || !same_yaml(rest_new.postprocess, rest_old.postprocess))
+    add("other densify / post-processing settings at the next reset");
   config_.densify = fresh.densify;
-  config_.densify.enabled = enabled;
+  config_.densify.enabled = true;
   config_.postprocess = fresh.postprocess;
   return msg.empty() ? "densification unchanged" : msg;
 }

@@ -1,6 +1,8 @@
-// The dense side of the server: incremental densification of settled keyframe pairs (Densifier,
-// on its own TBB background work), post-processing of the final cloud (PostProcessor: outlier
-// filter + denoiser plugins) and the plugin choices the command topic and SIGHUP may change.
+// The dense side of the server: qdslam::DenseStage (core/pipeline: incremental densification of
+// settled keyframe pairs in the background, tiled incremental post-processing, the plugins) made
+// safe to share between the mapping thread, the command topic and SIGHUP: an active flag (start /
+// stop densification), one finish() at a time, the last final cloud, reset to a fresh stage that
+// picks up reloaded settings, and reload() saying what changed.
 // All methods are thread-safe; add_snapshot() never blocks (it is called on the mapping thread).
 #pragma once
 
@@ -9,10 +11,9 @@
 #include <mutex>
 #include <string>
 
-#include "core/dense/densifier.hpp"
 #include "core/dense/plugin_registry.hpp"
-#include "core/dense/postprocess.hpp"
 #include "core/geometry/camera.hpp"
+#include "core/pipeline/dense_stage.hpp"
 #include "core/pipeline/system_config.hpp"
 
 namespace qdslam::server {
@@ -21,8 +22,9 @@ struct DenseResult {
   std::shared_ptr<const PointCloud> cloud;  // post-processed
   DensifyStats densify;
   PostprocessStats postprocess;
-  double finish_ms = 0.0;       // Densifier::finish()
-  double postprocess_ms = 0.0;  // PostProcessor::process()
+  double finish_ms = 0.0;       // remaining pairs + fusion
+  double postprocess_ms = 0.0;  // post-processing in finish() (only the changed tiles when tiled)
+  std::string postprocess_error;  // a post-processing plugin failed: the cloud is the fused one
 };
 
 class DenseStage {
@@ -61,16 +63,15 @@ class DenseStage {
   std::string denoiser() const;
 
  private:
-  std::shared_ptr<Densifier> densifier() const;
+  std::shared_ptr<qdslam::DenseStage> stage() const;
 
   PluginRegistry& registry_;
   SystemConfig config_;  // guarded by mutex_ (matcher and postprocess parts change at run time)
   PinholeCamera camera_;
   std::atomic<bool> active_{true};
   mutable std::mutex mutex_;  // guards the pointers (replaced by reset / reload) and the fields below
-  std::shared_ptr<Densifier> densifier_;
-  // Shared so that a finish() in progress keeps the one it started with when SIGHUP replaces it.
-  std::shared_ptr<PostProcessor> postprocessor_;
+  // Shared so that a call in progress keeps the stage it started with when reset() replaces it.
+  std::shared_ptr<qdslam::DenseStage> stage_;
   std::mutex finish_mutex_;  // one finish() at a time; reset() waits for it
   std::shared_ptr<const PointCloud> final_;
   PostprocessStats last_post_;

@@ -111,6 +111,8 @@ std::string ServerPipeline::finish_exploration_impl() {
                 "post-processing %.0f ms: %zu outliers removed, denoiser %s)",
                 r.cloud->size(), r.densify.pairs_done, r.finish_ms, r.postprocess_ms, r.postprocess.outliers_removed,
                 r.postprocess.denoiser.c_str());
+  if (!r.postprocess_error.empty())
+    return std::string(buf) + "; post-processing failed, the cloud is the fused one, unprocessed: " + r.postprocess_error;
   return buf;
 }
 
