@@ -101,6 +101,13 @@ struct PairResult {
 // matcher that throws): the result is empty with the reason.
 PairResult densify_pair(const PairInput& input, const DensifyConfig& config, const Matcher& matcher);
 
+// The stereo input of keyframe pair (a, b) of a map snapshot, as the Densifier densifies it: a's
+// keypoints that are map points become known points (seeds), the others features to search; the
+// depth range is b's median map-point depth (the paper). Both keyframes must have frames.
+PairInput keyframe_pair_input(const MapSnapshot& snapshot, const MapSnapshot::KeyframeView& a,
+                              const MapSnapshot::KeyframeView& b, const PinholeCamera& camera,
+                              std::shared_ptr<const RayTable> rays, bool with_color = true);
+
 class Densifier {
  public:
   // Throws ConfigError if the config fails its checks.

@@ -214,32 +214,8 @@ int run(const Options& o) {
     const Keyframe& B = kfs[kf_index.at(e.second)];
     const auto* a = snap->keyframe(e.first);
     const auto* b = snap->keyframe(e.second);
-    // Same input as the Densifier's run_pair().
-    PairInput in{.gray_first = a->frame->gray,
-                 .valid_first = a->frame->valid_mask,
-                 .color_first = {},
-                 .gray_second = b->frame->gray,
-                 .valid_second = b->frame->valid_mask,
-                 .cam_first = camera,
-                 .cam_second = camera,
-                 .T_second_first = b->T_w_c.inverse() * a->T_w_c,
-                 .features_first = {},
-                 .known_points_first = {},
-                 .median_depth = 0.0,
-                 .rays_first = rays,
-                 .rays_second = rays,
-                 .build_cloud = false};
-    const SE3d T_a_w = a->T_w_c.inverse();
-    const auto& kps = a->frame->keypoints;
-    for (std::size_t i = 0; i < kps.size(); ++i) {
-      const LandmarkId id = i < a->landmarks.size() ? a->landmarks[i] : kNoId;
-      const auto* lm = id == kNoId ? nullptr : snap->landmark(id);
-      if (lm)
-        in.known_points_first.push_back(T_a_w * lm->p_w);
-      else
-        in.features_first.push_back(kps[i]);
-    }
-    in.median_depth = keyframe_median_depth(*snap, *b).value_or(0.0);
+    // Same input as the Densifier.
+    const PairInput in = keyframe_pair_input(*snap, *a, *b, camera, rays, false);
     const PairResult r = densify_pair(in, dcfg, *matcher);
     const PairGeometry geo(camera, camera, in.T_second_first, rays, rays);
     const WindowTexture texture(a->frame->gray, dcfg.window, a->frame->valid_mask);
