@@ -135,6 +135,9 @@ struct Densifier::Impl {
   std::map<PairKey, PairRecordPtr> done;
   std::deque<PairKey> pending;
   std::set<PairKey> queued, running;
+  // Pairs a background thread is still on that finish() has densified itself: done, whatever the
+  // background's late (older-ticket, dropped) result; not counted as pending.
+  std::set<PairKey> superseded;
   std::set<KeyframeId> dirty;  // keyframes whose depth map must be rebuilt (their pairs changed)
   bool fusion_reset = false;
   bool fusion_needed = false;  // poses or keyframes changed: the background refreshes the cloud
@@ -282,6 +285,7 @@ struct Densifier::Impl {
         lock.lock();
         --in_pair;
         running.erase(k);
+        superseded.erase(k);
         if (stored) fusion_needed = true;
       }
       if (fusion_needed && !finished && hold == 0) {
@@ -666,6 +670,10 @@ PointCloud Densifier::finish() {
           ++redone;
         }
         d.process(todo[i]);
+        if (i >= mine) {
+          std::lock_guard lock(d.mutex);
+          if (d.running.count(todo[i])) d.superseded.insert(todo[i]);
+        }
       },
       tbb::simple_partitioner());
   {
@@ -731,7 +739,7 @@ DensifyStats Densifier::stats() const {
   std::lock_guard lock(impl_->mutex);
   DensifyStats s = impl_->stats;
   s.pairs_done = impl_->done.size();
-  s.pairs_pending = impl_->pending.size() + impl_->running.size();
+  s.pairs_pending = impl_->pending.size() + impl_->running.size() - impl_->superseded.size();
   s.pairs_failed = 0;
   for (const auto& [k, r] : impl_->done)
     if (r->samples.empty()) ++s.pairs_failed;
