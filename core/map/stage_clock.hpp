@@ -13,4 +13,19 @@ inline double thread_cpu_ms() {
   return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
 }
 
+// Splits a stage's thread CPU time into consecutive steps: each call adds the time since the
+// previous call (or construction) to `into`.
+class CpuLap {
+ public:
+  CpuLap() : t_(thread_cpu_ms()) {}
+  void operator()(double& into) {
+    const double now = thread_cpu_ms();
+    into += now - t_;
+    t_ = now;
+  }
+
+ private:
+  double t_;
+};
+
 }  // namespace qdslam

@@ -51,12 +51,7 @@ MappingOutput LocalMapper::process_request(MappingRequest request, const std::at
 
 MappingOutput LocalMapper::insert_keyframe(KeyframeRequest& req, const std::atomic<bool>* abort_ba) {
   MappingOutput out;
-  double t = thread_cpu_ms();
-  auto lap = [&t](double& into) {
-    const double now = thread_cpu_ms();
-    into += now - t;
-    t = now;
-  };
+  CpuLap lap;
   Map& map = *map_;
   for (const auto& [id, visible, found] : req.visibility) {
     if (Landmark* lm = map.landmark(id)) {

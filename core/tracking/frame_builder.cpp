@@ -23,12 +23,9 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
                      std::to_string(image.rows) + " but the calibration is for " + std::to_string(camera_.width()) +
                      "x" + std::to_string(camera_.height()));
   }
-  double t = times ? thread_cpu_ms() : 0.0;
-  auto lap = [&t, times](double FrameBuildTimes::*step) {
-    if (!times) return;
-    const double now = thread_cpu_ms();
-    times->*step += now - t;
-    t = now;
+  CpuLap clock;
+  auto lap = [&clock, times](double FrameBuildTimes::*step) {
+    if (times) clock(times->*step);
   };
   auto f = std::make_shared<FrameData>();
   f->frame_index = frame_index;

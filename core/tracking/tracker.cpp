@@ -92,12 +92,7 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
     return out;
   }
   FrameDataPtr frame;
-  double t = thread_cpu_ms();
-  auto lap = [&t](double& into) {
-    const double now = thread_cpu_ms();
-    into += now - t;
-    t = now;
-  };
+  CpuLap lap;
   try {
     frame = builder_.build(image, frame_index, timestamp, mask, &out.cpu.frame);
   } catch (const InputError& e) {

@@ -11,6 +11,7 @@
 #include <unordered_map>
 
 #include "core/base/log.hpp"
+#include "core/map/stage_clock.hpp"
 #include "server/pipeline/dense_stage.hpp"
 
 namespace qdslam::server {
@@ -46,12 +47,6 @@ struct ServerPipeline::Graph {
 };
 
 namespace {
-
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
-}
 
 double wall_clock_now() {
   timespec ts{};
