@@ -59,6 +59,7 @@ PairInput keyframe_pair_input(const MapSnapshot& snapshot, const MapSnapshot::Ke
   in.median_depth = keyframe_median_depth(snapshot, b).value_or(0.0);
   return in;
 }
+
 namespace {
 
 using PairKey = std::pair<KeyframeId, KeyframeId>;
@@ -290,8 +291,8 @@ struct Densifier::Impl {
       }
       if (fusion_needed && !finished && hold == 0) {
         fusion_needed = false;
+        const bool poses = pending.empty();  // read under the lock: finish() and add_snapshot() change it
         lock.unlock();
-        const bool poses = pending.empty();
         update_fusion(false, poses);
         lock.lock();
         hook_due = static_cast<bool>(hook);
