@@ -389,6 +389,16 @@ PointCloud TiledPostProcessor::update(const PointCloud& in, PostprocessStats* st
     std::size_t own;
   };
   const int min_points = post_.min_tile_points();
+  // Calls fn(tile key, segment) for the tiles with points in the cube of `ring` tiles around `key`.
+  const auto for_each_around = [&segments](std::uint64_t key, int ring, const auto& fn) {
+    const auto c = tile_coords(key);
+    for (int dx = -ring; dx <= ring; ++dx)
+      for (int dy = -ring; dy <= ring; ++dy)
+        for (int dz = -ring; dz <= ring; ++dz) {
+          const std::uint64_t k = tile_key(c[0] + dx, c[1] + dy, c[2] + dz);
+          if (const auto it = segments.find(k); it != segments.end()) fn(k, it->second);
+        }
+  };
   std::vector<Work> work;
   std::map<std::uint64_t, Tile> next;
   for (const auto& [key, sg] : segments) {
@@ -407,16 +417,11 @@ PointCloud TiledPostProcessor::update(const PointCloud& in, PostprocessStats* st
       ++ring;
       around = 0;
       sig = static_cast<std::uint64_t>(ring) * 0x51ed270b27e5bd1fULL;
-      const auto c = tile_coords(key);
-      for (int dx = -ring; dx <= ring; ++dx)
-        for (int dy = -ring; dy <= ring; ++dy)
-          for (int dz = -ring; dz <= ring; ++dz) {
-            const std::uint64_t k = tile_key(c[0] + dx, c[1] + dy, c[2] + dz);
-            const auto it = segments.find(k);
-            if (it == segments.end() || it->second.own == 0) continue;
-            around += it->second.own;
-            sig += mix(k, it->second.own_signature) + (k == key ? 1 : 0);
-          }
+      for_each_around(key, ring, [&](std::uint64_t k, const auto& seg) {
+        if (seg.own == 0) return;
+        around += seg.own;
+        sig += mix(k, seg.own_signature) + (k == key ? 1 : 0);
+      });
       count = around;
     }
     auto old = tiles_.find(key);
@@ -429,16 +434,10 @@ PointCloud TiledPostProcessor::update(const PointCloud& in, PostprocessStats* st
       wk.points.reserve(count);
       for (std::size_t m = sg.begin; m < sg.end; ++m) wk.points.emplace_back(members[m].index, members[m].own);
     } else {
-      const auto c = tile_coords(key);
-      for (int dx = -ring; dx <= ring; ++dx)
-        for (int dy = -ring; dy <= ring; ++dy)
-          for (int dz = -ring; dz <= ring; ++dz) {
-            const std::uint64_t k = tile_key(c[0] + dx, c[1] + dy, c[2] + dz);
-            const auto it = segments.find(k);
-            if (it == segments.end()) continue;
-            for (std::size_t m = it->second.begin; m < it->second.end; ++m)
-              if (members[m].own) wk.points.emplace_back(members[m].index, k == key);
-          }
+      for_each_around(key, ring, [&](std::uint64_t k, const auto& seg) {
+        for (std::size_t m = seg.begin; m < seg.end; ++m)
+          if (members[m].own) wk.points.emplace_back(members[m].index, k == key);
+      });
       std::sort(wk.points.begin(), wk.points.end());
     }
     work.push_back(std::move(wk));
