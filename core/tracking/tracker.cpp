@@ -186,7 +186,11 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
   lf.T_c_w = T_c_w;
   lf.matches = std::move(matches);
   lf.reference = reference;
-  if (const auto* ref = map_->keyframe(reference)) lf.T_c_ref = T_c_w * ref->T_w_c;
+  if (const auto* ref = map_->keyframe(reference)) {
+    lf.T_c_ref = T_c_w * ref->T_w_c;
+    out.reference = reference;
+    out.T_c_ref = lf.T_c_ref;
+  }
   last_ = std::move(lf);
   out.map = map_;
   return out;
@@ -313,6 +317,8 @@ void Tracker::try_initialize(const FrameDataPtr& frame, TrackingOutput& out) {
   init_ref_.reset();
   out.tracked = static_cast<int>(map->landmark_count());
   out.T_w_c = map->keyframe(k1)->T_w_c;
+  out.reference = k1;
+  out.T_c_ref = SE3d::Identity();
   out.request = InitialMapRequest{map};
   set_state(out, TrackingState::kOk,
             r.reason + " (" + std::to_string(map->landmark_count()) + " after bundle adjustment; frames " +

@@ -37,6 +37,10 @@ struct TrackingOutput {
   bool skipped = false;            // the frame was not used (bad input); `reason` says why
   std::string reason;              // why the state is what it is (always set when it changed or skipped)
   std::optional<SE3d> T_w_c;       // when OK or RELOCALIZED
+  // With T_w_c: the reference keyframe of `map` and the pose relative to it, so that a trajectory
+  // can follow the keyframe's later (bundle-adjusted) pose (RefinedTrajectory).
+  KeyframeId reference = kNoId;
+  SE3d T_c_ref = SE3d::Identity();
   int features = 0;
   int tracked = 0;                 // inlier landmark matches
   std::optional<MappingRequest> request;

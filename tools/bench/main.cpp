@@ -14,6 +14,7 @@
 #include "core/base/log.hpp"
 #include "core/eval/trajectory_eval.hpp"
 #include "core/io/frame_source.hpp"
+#include "core/pipeline/refined_trajectory.hpp"
 #include "core/pipeline/slam_system.hpp"
 #include "run_outputs.hpp"
 #include "tools/synth/sequence.hpp"
@@ -110,7 +111,8 @@ nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool pac
     if (m.keyframe != kNoId) mapping_cpu.add(m.cpu);
   });
   const cv::Mat mask = source->fov_mask();
-  Trajectory est, gt;
+  RefinedTrajectory est;
+  Trajectory gt;
   CpuTimes tracking_cpu;
   std::size_t frames = 0;
   const auto start = std::chrono::steady_clock::now();
@@ -119,7 +121,7 @@ nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool pac
       std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / source->fps()));
     }
     const TrackingOutput out = slam.track(f->image, f->index, f->timestamp, mask);
-    if (out.T_w_c) est.push_back({out.timestamp, *out.T_w_c});
+    est.add(out);
     if (f->T_w_c_gt) gt.push_back({f->timestamp, *f->T_w_c_gt});
     if (!out.skipped) tracking_cpu.add(out.cpu);
     ++frames;
@@ -149,9 +151,12 @@ nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool pac
     }
   }
   try {
-    const auto all = evaluate_trajectory(est, gt);
+    // Every frame re-anchored on its keyframe's final pose (qdslam-run's trajectory.tum), and as
+    // tracked live.
+    const auto all = evaluate_trajectory(est.compose(slam.map()), gt);
     j["ate_rmse_percent_of_path"] = all.ate_rmse_percent;
     j["ate_rmse"] = all.ate.rmse;
+    j["ate_live_rmse_percent_of_path"] = evaluate_trajectory(est.live(), gt).ate_rmse_percent;
   } catch (const Error& e) {
     j["ate_error"] = e.what();
   }

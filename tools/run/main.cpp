@@ -20,6 +20,7 @@
 #include "core/map/map_file.hpp"
 #include "core/io/ply.hpp"
 #include "core/pipeline/dense_stage.hpp"
+#include "core/pipeline/refined_trajectory.hpp"
 #include "core/pipeline/slam_system.hpp"
 #include "run_outputs.hpp"
 
@@ -93,7 +94,8 @@ int run(const Options& opt) {
   }
   const cv::Mat mask = source->fov_mask();
 
-  Trajectory trajectory, groundtruth;
+  RefinedTrajectory poses;
+  Trajectory groundtruth;
   std::map<std::string, int> state_frames;
   nlohmann::json transitions = nlohmann::json::array();
   std::size_t frames = 0, tracked = 0, skipped = 0;
@@ -119,8 +121,8 @@ int run(const Options& opt) {
       transitions.push_back({{"frame", out.frame_index}, {"state", to_string(out.state)}, {"reason", out.reason}});
       log().info("frame {}: {} — {}", out.frame_index, to_string(out.state), out.reason);
     }
+    poses.add(out);
     if (out.T_w_c) {
-      trajectory.push_back({out.timestamp, *out.T_w_c});
       ++tracked;
       if (!first_tracked) first_tracked = out.frame_index;
     }
@@ -136,7 +138,11 @@ int run(const Options& opt) {
   const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 
   const fs::path out_dir(opt.output);
+  // trajectory.tum: every frame re-anchored on its reference keyframe's final pose (as ORB-SLAM and
+  // stella_vslam write theirs); trajectory_live.tum: the poses as tracking published them.
+  const Trajectory trajectory = poses.compose(slam.map());
   write_tum((out_dir / "trajectory.tum").string(), trajectory);
+  write_tum((out_dir / "trajectory_live.tum").string(), poses.live());
   nlohmann::json summary;
   summary["dataset"] = opt.dataset;
   summary["source"] = source->description();
@@ -182,6 +188,7 @@ int run(const Options& opt) {
     if (trajectory.size() >= 3) {
       try {
         summary["ate"] = evaluate_trajectory(trajectory, groundtruth);
+        summary["ate_live"] = evaluate_trajectory(poses.live(), groundtruth);
       } catch (const Error& e) {
         summary["ate_error"] = e.what();
       }
@@ -194,7 +201,7 @@ int run(const Options& opt) {
             << summary["keyframes"] << ", landmarks " << summary["landmarks"] << "\n";
   if (summary.contains("ate")) {
     std::cout << "ATE RMSE (Sim3) " << summary["ate"]["ate"]["rmse"] << " = " << summary["ate"]["ate_rmse_percent_of_path"]
-              << "% of the path\n";
+              << "% of the path (as tracked live: " << summary["ate_live"]["ate_rmse_percent_of_path"] << "%)\n";
   }
   std::cout << "tracking p50 " << summary["timing"]["tracking"].value("p50_ms", 0.0) << " ms, p99 "
             << summary["timing"]["tracking"].value("p99_ms", 0.0) << " ms\n";
@@ -203,7 +210,8 @@ int run(const Options& opt) {
               << " keyframe pairs, ready " << summary["dense"]["last_keyframe_to_final_cloud_ms"]
               << " ms after the last keyframe\n";
   }
-  std::cout << "results in " << out_dir.string() << " (trajectory.tum, keyframes.tum, sparse.ply, map.qdmap, "
+  std::cout << "results in " << out_dir.string() << " (trajectory.tum, trajectory_live.tum, keyframes.tum, sparse.ply, "
+            << "map.qdmap, "
             << (summary.contains("dense") ? "dense.ply, " : "") << "summary.json)\n";
   return 0;
 }

@@ -1,0 +1,53 @@
+// The trajectory of every tracked frame, re-anchored at the end on the keyframes' final poses.
+//
+// A frame's pose is kept relative to its reference keyframe (TrackingOutput::reference / T_c_ref);
+// the trajectory is composed when asked, from the newest pose of that keyframe: the final map's if
+// the keyframe survived, else the last snapshot that held it (culled keyframes). A frame that became
+// a keyframe takes that keyframe's pose. So the bundle
+// adjustment that happened after a frame was tracked also corrects that frame, which is how
+// ORB-SLAM and stella_vslam write their frame trajectories. The poses as they were published live
+// are the other view (qdslam-run writes both).
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <utility>
+#include <vector>
+
+#include "core/geometry/pose.hpp"
+#include "core/map/map.hpp"
+#include "core/tracking/tracker.hpp"
+
+namespace qdslam {
+
+class RefinedTrajectory {
+ public:
+  // A tracker output; frames without a pose are ignored. Its snapshot's keyframe poses are noted.
+  void add(const TrackingOutput& out);
+  // Notes the keyframe poses of a snapshot not seen before (a newer version of a map replaces older
+  // poses; the same or an older version is skipped at the cost of one lookup).
+  void observe(const MapSnapshot& snapshot);
+  // Every added frame, in order; `final_map` (optional) is observed first.
+  Trajectory compose(const MapSnapshotPtr& final_map = nullptr);
+  // The same frames as tracked, before any later correction.
+  const Trajectory& live() const { return live_; }
+  std::size_t size() const { return frames_.size(); }
+
+ private:
+  struct Frame {
+    double timestamp = 0;
+    std::size_t frame_index = 0;
+    SE3d T_w_c;  // as tracked
+    std::uint64_t map_id = 0;
+    KeyframeId reference = kNoId;
+    SE3d T_c_ref;
+  };
+  using Key = std::pair<std::uint64_t, KeyframeId>;  // (map id, keyframe id): a reset starts a new map
+  std::vector<Frame> frames_;
+  Trajectory live_;
+  std::map<Key, SE3d> keyframe_pose_;                                           // newest known T_w_c per keyframe
+  std::map<std::pair<std::uint64_t, std::size_t>, KeyframeId> frame_keyframe_;  // (map, frame index) -> keyframe
+  std::map<std::uint64_t, std::uint64_t> version_;  // newest snapshot version observed per map
+};
+
+}  // namespace qdslam

@@ -1,0 +1,118 @@
+// RefinedTrajectory: frames follow their reference keyframe's final pose, a frame that became a
+// keyframe takes that keyframe's pose, culled keyframes keep their last known pose, older snapshots
+// never overwrite newer poses, and the live trajectory stays as tracked.
+#include "core/pipeline/refined_trajectory.hpp"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+
+namespace qdslam {
+namespace {
+
+SE3d pose(double x, double y, double yaw_deg) {
+  SE3d T = SE3d::Identity();
+  T.linear() = Eigen::AngleAxisd(yaw_deg * M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  T.translation() = Eigen::Vector3d(x, y, 0.5);
+  return T;
+}
+
+// A snapshot of map `map_id` at `version` holding keyframes (id, frame index, T_w_c).
+MapSnapshotPtr snapshot(std::uint64_t map_id, std::uint64_t version,
+                        const std::vector<std::tuple<KeyframeId, std::size_t, SE3d>>& kfs) {
+  auto s = std::make_shared<MapSnapshot>();
+  s->map_id = map_id;
+  s->version = version;
+  for (const auto& [id, frame_index, T] : kfs) {
+    auto f = std::make_shared<FrameData>();
+    f->frame_index = frame_index;
+    MapSnapshot::KeyframeView v;
+    v.id = id;
+    v.T_w_c = T;
+    v.frame = f;
+    s->keyframes[id] = v;
+    s->keyframe_order.push_back(id);
+  }
+  return s;
+}
+
+TrackingOutput tracked(std::size_t index, const MapSnapshotPtr& map, KeyframeId ref, const SE3d& T_w_c) {
+  TrackingOutput o;
+  o.frame_index = index;
+  o.timestamp = 0.1 * static_cast<double>(index);
+  o.map = map;
+  o.T_w_c = T_w_c;
+  o.reference = ref;
+  o.T_c_ref = T_w_c.inverse() * map->keyframe(ref)->T_w_c;
+  return o;
+}
+
+void expect_near(const SE3d& a, const SE3d& b) {
+  EXPECT_TRUE(a.isApprox(b, 1e-9)) << "\n" << a.matrix() << "\nvs\n" << b.matrix();
+}
+
+TEST(RefinedTrajectory, FramesFollowTheirKeyframesFinalPoses) {
+  const SE3d kf0 = pose(0, 0, 0), kf1 = pose(1, 0, 10);
+  const auto s1 = snapshot(7, 1, {{0, 0, kf0}, {1, 4, kf1}});
+  RefinedTrajectory t;
+  const SE3d f5 = pose(1.2, 0.1, 12), f6 = pose(1.4, 0.1, 14);
+  t.add(tracked(4, s1, 0, kf1));  // the frame that became keyframe 1 (tracked against keyframe 0)
+  t.add(tracked(5, s1, 1, f5));
+  t.add(tracked(6, s1, 1, f6));
+  TrackingOutput lost;
+  lost.frame_index = 7;
+  lost.map = s1;
+  t.add(lost);  // no pose: not part of the trajectory
+  ASSERT_EQ(t.size(), 3u);
+
+  // Bundle adjustment moves keyframe 1; keyframe 0 is culled (absent from the final map).
+  const SE3d kf1_ba = pose(1.1, -0.05, 11);
+  const auto final_map = snapshot(7, 5, {{1, 4, kf1_ba}});
+  const Trajectory refined = t.compose(final_map);
+  ASSERT_EQ(refined.size(), 3u);
+  expect_near(refined[0].T_w_c, kf1_ba);  // frame 4 is keyframe 1
+  expect_near(refined[1].T_w_c, kf1_ba * (kf1.inverse() * f5));
+  expect_near(refined[2].T_w_c, kf1_ba * (kf1.inverse() * f6));
+  EXPECT_DOUBLE_EQ(refined[2].timestamp, 0.6);
+  // The live trajectory is what tracking published.
+  ASSERT_EQ(t.live().size(), 3u);
+  expect_near(t.live()[1].T_w_c, f5);
+  EXPECT_FALSE(refined[1].T_w_c.isApprox(f5, 1e-6));  // the correction did change the frame
+}
+
+TEST(RefinedTrajectory, CulledKeyframesKeepTheirLastPoseAndOlderSnapshotsDoNotOverwrite) {
+  const SE3d kf0 = pose(0, 0, 0), kf0_v2 = pose(0.05, 0, 1);
+  RefinedTrajectory t;
+  const SE3d f1 = pose(0.3, 0, 3);
+  t.add(tracked(1, snapshot(3, 1, {{0, 0, kf0}}), 0, f1));
+  t.observe(*snapshot(3, 2, {{0, 0, kf0_v2}}));  // refined once more, then culled
+  t.observe(*snapshot(3, 1, {{0, 0, kf0}}));     // a stale copy arrives late: ignored
+  const Trajectory refined = t.compose(snapshot(3, 9, {}));
+  ASSERT_EQ(refined.size(), 1u);
+  expect_near(refined[0].T_w_c, kf0_v2 * (kf0.inverse() * f1));
+}
+
+TEST(RefinedTrajectory, AResetMapDoesNotLendItsKeyframesToOlderFrames) {
+  const SE3d kf0 = pose(0, 0, 0);
+  RefinedTrajectory t;
+  const SE3d f1 = pose(0.2, 0, 2);
+  t.add(tracked(1, snapshot(1, 1, {{0, 0, kf0}}), 0, f1));
+  // After a reset, map 2 reuses keyframe id 0 for another place.
+  const Trajectory refined = t.compose(snapshot(2, 1, {{0, 20, pose(5, 5, 50)}}));
+  ASSERT_EQ(refined.size(), 1u);
+  expect_near(refined[0].T_w_c, f1);  // map 1's keyframe 0 never moved
+}
+
+TEST(RefinedTrajectory, WithoutAReferenceTheTrackedPoseIsKept) {
+  RefinedTrajectory t;
+  TrackingOutput o;
+  o.frame_index = 3;
+  o.T_w_c = pose(1, 2, 3);
+  t.add(o);
+  const Trajectory refined = t.compose();
+  ASSERT_EQ(refined.size(), 1u);
+  expect_near(refined[0].T_w_c, pose(1, 2, 3));
+}
+
+}  // namespace
+}  // namespace qdslam
