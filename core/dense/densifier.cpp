@@ -506,7 +506,9 @@ struct Densifier::Impl {
     // Consistency and binning in parallel (reads the depth maps only), then the voxel updates.
     std::vector<VoxelCloud::Contribution> binned(ready.size());
     std::vector<std::shared_ptr<const std::vector<ConsistentPoint>>> checked(ready.size());
-    std::vector<bool> has(ready.size(), false);
+    // One byte per keyframe: the parallel bodies write neighbouring entries, which std::vector<bool>
+    // packs into shared words (a data race ThreadSanitizer found).
+    std::vector<char> has(ready.size(), 0);
     tbb::parallel_for(std::size_t{0}, ready.size(), [&](std::size_t i) {
       const KeyframeId id = ready[i];
       const auto fit = fused.find(id);
@@ -535,7 +537,7 @@ struct Densifier::Impl {
       if (frame && frame->color.size() == frame->gray.size()) surf.color = frame->color;
       if (frame) surf.gray = frame->gray;
       binned[i] = voxels->contribution(surf);
-      has[i] = true;
+      has[i] = 1;
     });
     for (std::size_t i = 0; i < ready.size(); ++i) {
       const auto fit = fused.find(ready[i]);
