@@ -2,4 +2,5 @@
 file(GLOB _sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 qdslam_module(map
   SOURCES ${_sources}
-  PUBLIC_DEPS qdslam::base qdslam::geometry qdslam::features opencv_core opencv_imgcodecs)
+  PUBLIC_DEPS qdslam::base qdslam::geometry qdslam::features opencv_core opencv_imgcodecs
+  PRIVATE_DEPS TBB::tbb)

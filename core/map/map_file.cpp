@@ -14,8 +14,8 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
-#include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <tbb/parallel_for.h>
 #include <type_traits>
 
 #include "core/base/error.hpp"
@@ -272,18 +272,16 @@ void get_mat(ByteReader& r, cv::Mat& dst, std::vector<PendingPng>* pngs, const c
 // Decodes every pending PNG (in parallel) into its image and checks the stored type and size.
 void decode_pngs(std::vector<PendingPng>& pngs, const std::string& source) {
   std::vector<std::string> errors(pngs.size());
-  cv::parallel_for_(cv::Range(0, static_cast<int>(pngs.size())), [&](const cv::Range& range) {
-    for (int i = range.start; i < range.end; ++i) {
-      PendingPng& p = pngs[static_cast<std::size_t>(i)];
-      std::string& error = errors[static_cast<std::size_t>(i)];
-      try {
-        *p.dst = cv::imdecode(cv::_InputArray(p.data.data(), static_cast<int>(p.data.size())), cv::IMREAD_UNCHANGED);
-      } catch (const cv::Exception& e) {
-        error = e.what();
-      }
-      if (error.empty() && (p.dst->type() != p.type || p.dst->rows != p.rows || p.dst->cols != p.cols))
-        error = p.dst->empty() ? "not a readable PNG" : "decodes to another type or size";
+  tbb::parallel_for(std::size_t{0}, pngs.size(), [&](std::size_t i) {
+    PendingPng& p = pngs[i];
+    std::string& error = errors[i];
+    try {
+      *p.dst = cv::imdecode(cv::_InputArray(p.data.data(), static_cast<int>(p.data.size())), cv::IMREAD_UNCHANGED);
+    } catch (const cv::Exception& e) {
+      error = e.what();
     }
+    if (error.empty() && (p.dst->type() != p.type || p.dst->rows != p.rows || p.dst->cols != p.cols))
+      error = p.dst->empty() ? "not a readable PNG" : "decodes to another type or size";
   });
   for (std::size_t k = 0; k < pngs.size(); ++k)
     if (!errors[k].empty()) fail(source, "corrupt " + pngs[k].what + ": " + errors[k]);
@@ -344,14 +342,13 @@ std::vector<Bytes> encode_keyframes(const Map& map, const std::string& source) {
   }
   std::vector<Bytes> chunks(kfs.size() + 1);
   std::vector<std::string> errors(kfs.size());
-  cv::parallel_for_(cv::Range(0, static_cast<int>(kfs.size())), [&](const cv::Range& range) {
-    for (int i = range.start; i < range.end; ++i) {
-      const auto k = static_cast<std::size_t>(i);
-      try {
-        chunks[k + 1] = encode_keyframe(*kfs[k]);
-      } catch (const std::exception& e) {
-        errors[k] = e.what();
-      }
+  // TBB, like every other parallel loop of ours (OpenCV's own thread pool synchronises in ways
+  // ThreadSanitizer cannot see, so every save was reported as racing with the map's destruction).
+  tbb::parallel_for(std::size_t{0}, kfs.size(), [&](std::size_t k) {
+    try {
+      chunks[k + 1] = encode_keyframe(*kfs[k]);
+    } catch (const std::exception& e) {
+      errors[k] = e.what();
     }
   });
   for (std::size_t k = 0; k < kfs.size(); ++k)

@@ -72,11 +72,12 @@ void expect_same_cloud(const PointCloud& a, const PointCloud& b) {
 
 TEST(TransportLoopback, EveryTopicRoundTrips) {
   SlamPublisher pub(loopback());
-  SlamSubscriber sub(loopback());
+  // The inboxes outlive the subscriber: its DDS threads call into them until it is destroyed.
   Inbox<StampedPose> poses;
   Inbox<std::pair<double, Trajectory>> keyframes;
   Inbox<std::pair<double, PointCloud>> sparse, dense;
   Inbox<Status> statuses;
+  SlamSubscriber sub(loopback());
   sub.on_pose([&](const StampedPose& p) { poses.push(p); });
   sub.on_keyframes([&](double t, const Trajectory& k) { keyframes.push({t, k}); });
   sub.on_sparse_map([&](double t, const PointCloud& c) { sparse.push({t, c}); });
@@ -148,9 +149,9 @@ TEST(TransportLoopback, EveryTopicRoundTrips) {
 
 TEST(TransportLoopback, NamespacesDoNotMix) {
   SlamPublisher pub(loopback("left"));
+  Inbox<StampedPose> got_other, got_same;
   SlamSubscriber other(loopback("right"));
   SlamSubscriber same(loopback("left"));
-  Inbox<StampedPose> got_other, got_same;
   other.on_pose([&](const StampedPose& p) { got_other.push(p); });
   same.on_pose([&](const StampedPose& p) { got_same.push(p); });
   ASSERT_TRUE(same.wait_for_server(10s));
@@ -278,11 +279,11 @@ TEST(TransportLoopback, LateJoinerGetsTransientLocalCloudAndStatus) {
   pub.publish_keyframes(1.0, {{1.0, SE3d::Identity()}});
   ASSERT_TRUE(pub.wait_for_acknowledgments(5s));  // written (no reader yet: nothing to acknowledge)
 
-  SlamSubscriber late(loopback());
-  ASSERT_TRUE(late.wait_for_server(10s));
   Inbox<std::pair<double, PointCloud>> dense, sparse;
   Inbox<Status> status;
   Inbox<double> keyframes;
+  SlamSubscriber late(loopback());
+  ASSERT_TRUE(late.wait_for_server(10s));
   late.on_dense_cloud([&](double t, const PointCloud& c) { dense.push({t, c}); });
   late.on_sparse_map([&](double t, const PointCloud& c) { sparse.push({t, c}); });
   late.on_status([&](const Status& s) { status.push(s); });
@@ -299,10 +300,10 @@ TEST(TransportLoopback, LateJoinerGetsTransientLocalCloudAndStatus) {
 
 TEST(TransportLoopback, StalledSubscriberDoesNotBlockPublishPose) {
   SlamPublisher pub(loopback());
-  SlamSubscriber stalled(loopback());
   std::promise<void> unblock;
   std::shared_future<void> unblocked = unblock.get_future().share();
   Inbox<int> entered;
+  SlamSubscriber stalled(loopback());
   // The subscriber's DDS thread is held inside its first callbacks: it stops taking samples and
   // acknowledging, like a hung navigation client.
   stalled.on_pose([&](const StampedPose&) {
@@ -327,8 +328,8 @@ TEST(TransportLoopback, StalledSubscriberDoesNotBlockPublishPose) {
 // CPU back) are queued, not thinned: the subscriber gets every one, in order.
 TEST(TransportLoopback, BurstOfPosesArrivesWhole) {
   SlamPublisher pub(loopback());
-  SlamSubscriber sub(loopback());
   Inbox<double> stamps;
+  SlamSubscriber sub(loopback());
   sub.on_pose([&](const StampedPose& p) { stamps.push(p.timestamp); });
   ASSERT_TRUE(sub.wait_for_server(10s));
   ASSERT_TRUE(pub.wait_for_subscribers(1, 10s));
