@@ -52,3 +52,11 @@ if(QDSLAM_BUILD_SERVER AND QDSLAM_BUILD_TOOLS)
   add_dependencies(qdslam_server_tests ${_qdslam_server_plugins})
   add_subdirectory(server_e2e)
 endif()
+
+# ThreadSanitizer builds: proof that the run uses the TSan-instrumented libtbb (see the file).
+if(QDSLAM_SANITIZE STREQUAL "thread")
+  add_executable(qdslam_tbb_handoff_check sanitizers/tbb_handoff_check.cpp)
+  target_link_libraries(qdslam_tbb_handoff_check PRIVATE qdslam::options TBB::tbb)
+  add_test(NAME tbb_handoff_check COMMAND qdslam_tbb_handoff_check)
+  set_tests_properties(tbb_handoff_check PROPERTIES TIMEOUT 120 LABELS sanitizers)
+endif()

@@ -7,4 +7,4 @@ target_compile_definitions(qdslam_interop_tests PRIVATE
   QDSLAM_CYCLONE_SUB="$<TARGET_FILE:qdslam-cyclone-sub>")
 add_dependencies(qdslam_interop_tests qdslam-cyclone-sub)
 set_target_properties(qdslam_interop_tests PROPERTIES CROSSCOMPILING_EMULATOR ${QDSLAM_NETNS_LAUNCHER})
-gtest_discover_tests(qdslam_interop_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS "interop;dds")
+gtest_discover_tests(qdslam_interop_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS interop)

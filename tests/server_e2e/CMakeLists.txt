@@ -12,4 +12,11 @@ target_compile_definitions(qdslam_server_e2e_tests PRIVATE
 get_property(_qdslam_e2e_plugins GLOBAL PROPERTY QDSLAM_PLUGIN_TARGETS)
 add_dependencies(qdslam_server_e2e_tests qdslam-server ${_qdslam_e2e_plugins})
 set_target_properties(qdslam_server_e2e_tests PROPERTIES CROSSCOMPILING_EMULATOR ${QDSLAM_NETNS_LAUNCHER})
-gtest_discover_tests(qdslam_server_e2e_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 180 LABELS "server;dds;e2e")
+# Under ThreadSanitizer the server runs about ten times slower; the test's own bounds grow with it.
+set(_qdslam_e2e_timeout 180)
+if(QDSLAM_SANITIZE STREQUAL "thread")
+  set(_qdslam_e2e_timeout 1800)
+endif()
+# One label: gtest_discover_tests splits a list value ("server;dds;e2e" set LABELS server only).
+gtest_discover_tests(qdslam_server_e2e_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${_qdslam_e2e_timeout}
+  LABELS e2e)

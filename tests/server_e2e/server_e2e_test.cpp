@@ -28,6 +28,15 @@ namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using transport::ChildProcess;
 
+// The bounds are a few times what the release build needs. Under ThreadSanitizer the server runs
+// 5-15x slower, so every bound grows with it (a stop that hangs still fails the test, later).
+#if defined(__SANITIZE_THREAD__)
+constexpr int kSlowdown = 10;
+#else
+constexpr int kSlowdown = 1;
+#endif
+constexpr std::chrono::milliseconds bound(std::chrono::milliseconds t) { return t * kSlowdown; }
+
 // Values from DDS threads, with a bounded wait for a condition on them.
 template <class T>
 class Collector {
@@ -97,10 +106,11 @@ class ServerE2e : public ::testing::Test {
 std::string ServerE2e::sequence_;
 
 TEST_F(ServerE2e, PosesCloudCommandsReloadAndSigterm) {
-  transport::SlamSubscriber sub(options_, "e2e-client");
+  // The collectors outlive the subscriber: its DDS threads call into them until it is destroyed.
   Collector<StampedPose> poses;
   Collector<PointCloud> dense, sparse;
   Collector<transport::Status> status;
+  transport::SlamSubscriber sub(options_, "e2e-client");
   sub.on_pose([&](const StampedPose& p) { poses.push(p); });
   sub.on_dense_cloud([&](double, const PointCloud& c) { dense.push(c); });
   sub.on_sparse_map([&](double, const PointCloud& c) { sparse.push(c); });
@@ -108,30 +118,31 @@ TEST_F(ServerE2e, PosesCloudCommandsReloadAndSigterm) {
 
   const std::string config = write_config("server.yaml", true);
   ChildProcess server({QDSLAM_SERVER_EXE, "--config", config, "--keep-running"});
-  ASSERT_TRUE(sub.wait_for_server(30s));
+  ASSERT_TRUE(sub.wait_for_server(bound(30s)));
 
   // The sequence ends, the exploration is finished, the server keeps serving.
   auto finished = [](const std::vector<transport::Status>& v) { return !v.empty() && v.back().exploration_finished; };
-  ASSERT_TRUE(status.wait(finished, 90s)) << "no status with exploration_finished";
+  ASSERT_TRUE(status.wait(finished, bound(90s))) << "no status with exploration_finished";
   const transport::Status last = status.items().back();
   EXPECT_EQ(last.source_state, "finished");
   const std::uint64_t published = published_poses(last);
   EXPECT_GE(published, 54u) << "most of the 60 frames tracked";
-  poses.wait([&](const auto& v) { return v.size() >= published; }, 5s);
+  poses.wait([&](const auto& v) { return v.size() >= published; }, bound(5s));
   const auto got = poses.items();
   EXPECT_GE(static_cast<double>(got.size()), std::ceil(0.99 * static_cast<double>(published)))
       << got.size() << " of " << published << " poses received";
   EXPECT_LE(got.size(), published);
   for (std::size_t i = 1; i < got.size(); ++i) EXPECT_GT(got[i].timestamp, got[i - 1].timestamp);
 
-  ASSERT_TRUE(dense.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, 30s)) << "final dense cloud";
+  ASSERT_TRUE(dense.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, bound(30s)))
+      << "final dense cloud";
   const std::size_t dense_points = dense.items().back().size();
   EXPECT_EQ(dense_points, last.dense_points);
-  ASSERT_TRUE(sparse.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, 10s));
+  ASSERT_TRUE(sparse.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, bound(10s)));
 
   // Every command round-trips.
   auto call = [&](const std::string& c, const std::string& a = "") {
-    auto r = sub.call(c, a, 60s);
+    auto r = sub.call(c, a, bound(60s));
     EXPECT_TRUE(r) << c << ": no reply";
     return r.value_or(transport::CommandReply{});
   };
@@ -156,10 +167,10 @@ TEST_F(ServerE2e, PosesCloudCommandsReloadAndSigterm) {
   const std::size_t clouds_before = dense.items().size();
   r = call("finish_exploration");
   ASSERT_TRUE(r.ok) << r.message;
-  EXPECT_TRUE(dense.wait([&](const auto& v) { return v.size() > clouds_before; }, 30s)) << "re-published";
+  EXPECT_TRUE(dense.wait([&](const auto& v) { return v.size() > clouds_before; }, bound(30s))) << "re-published";
   r = call("reset");
   ASSERT_TRUE(r.ok) << r.message;
-  EXPECT_TRUE(sparse.wait([](const auto& v) { return v.back().empty(); }, 10s)) << "subscribers see the reset";
+  EXPECT_TRUE(sparse.wait([](const auto& v) { return v.back().empty(); }, bound(10s))) << "subscribers see the reset";
   // Malformed and unknown commands are error replies, and the server lives on.
   EXPECT_FALSE(call("save_map").ok);
   EXPECT_FALSE(call("reset", "everything").ok);
@@ -171,37 +182,38 @@ TEST_F(ServerE2e, PosesCloudCommandsReloadAndSigterm) {
   write_config("server.yaml", true, "  save_cloud_on_exit: true\n", "debug");
   server.send_signal(SIGHUP);
   const std::size_t seen = status.items().size();
-  ASSERT_TRUE(status.wait([&](const auto& v) { return v.size() >= seen + 3; }, 10s)) << "still publishing status";
+  ASSERT_TRUE(status.wait([&](const auto& v) { return v.size() >= seen + 3; }, bound(10s)))
+      << "still publishing status";
   r = call("get_config");
   EXPECT_NE(r.payload.find("save_cloud_on_exit: true"), std::string::npos);
   EXPECT_NE(r.payload.find("log_level: debug"), std::string::npos);
 
   server.send_signal(SIGTERM);
-  EXPECT_EQ(server.wait(30s), std::optional<int>(0)) << "SIGTERM stops the server within the bound";
+  EXPECT_EQ(server.wait(bound(30s)), std::optional<int>(0)) << "SIGTERM stops the server within the bound";
 }
 
 TEST_F(ServerE2e, FiniteRunPublishesTheCloudAndExitsZeroByItself) {
-  transport::SlamSubscriber sub(options_, "e2e-finite");
   Collector<PointCloud> dense;
   Collector<StampedPose> poses;
+  transport::SlamSubscriber sub(options_, "e2e-finite");
   sub.on_dense_cloud([&](double, const PointCloud& c) { dense.push(c); });
   sub.on_pose([&](const StampedPose& p) { poses.push(p); });
   ChildProcess server({QDSLAM_SERVER_EXE, "--config", write_config("finite.yaml", true, "  save_map_on_exit: true\n")});
-  EXPECT_EQ(server.wait(120s), std::optional<int>(0));
-  EXPECT_TRUE(dense.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, 10s))
+  EXPECT_EQ(server.wait(bound(120s)), std::optional<int>(0));
+  EXPECT_TRUE(dense.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, bound(10s)))
       << "the final dense cloud reaches the subscriber before the server exits";
   EXPECT_GE(poses.items().size(), 54u);
   EXPECT_TRUE(fs::exists(out_->str("out/map.qdmap")));
 }
 
 TEST_F(ServerE2e, SigtermMidRunStopsWithinABoundAndSaves) {
-  transport::SlamSubscriber sub(options_, "e2e-stop");
   Collector<StampedPose> poses;
+  transport::SlamSubscriber sub(options_, "e2e-stop");
   sub.on_pose([&](const StampedPose& p) { poses.push(p); });
   ChildProcess server({QDSLAM_SERVER_EXE, "--config", write_config("stop.yaml", true, "  save_map_on_exit: true\n")});
-  ASSERT_TRUE(poses.wait([](const auto& v) { return v.size() >= 5; }, 60s)) << "tracking started";
+  ASSERT_TRUE(poses.wait([](const auto& v) { return v.size() >= 5; }, bound(60s))) << "tracking started";
   server.send_signal(SIGTERM);
-  EXPECT_EQ(server.wait(20s), std::optional<int>(0));
+  EXPECT_EQ(server.wait(bound(20s)), std::optional<int>(0));
   EXPECT_LT(poses.items().size(), 60u);
   EXPECT_NO_THROW(load_map(out_->str("out/map.qdmap")));
 }
@@ -211,29 +223,30 @@ TEST_F(ServerE2e, ExitCodesAndConfigModes) {
   const std::string good = write_config("good.yaml", true);
   {
     ChildProcess p({QDSLAM_SERVER_EXE, "--config", good, "--print-config"});
-    const auto line = p.read_line(20s);
+    const auto line = p.read_line(bound(20s));
     ASSERT_TRUE(line);
     EXPECT_NE(line->find("qdslam-server effective configuration"), std::string::npos);
-    EXPECT_EQ(p.wait(20s), std::optional<int>(0));
+    EXPECT_EQ(p.wait(bound(20s)), std::optional<int>(0));
   }
   {
     ChildProcess p({QDSLAM_SERVER_EXE, "--config", good, "--check-config"});
-    const auto line = p.read_line(30s);
+    const auto line = p.read_line(bound(30s));
     ASSERT_TRUE(line);
     EXPECT_NE(line->find("configuration OK"), std::string::npos) << *line;
-    EXPECT_EQ(p.wait(20s), std::optional<int>(0));
+    EXPECT_EQ(p.wait(bound(20s)), std::optional<int>(0));
   }
   {
     ChildProcess p({QDSLAM_SERVER_EXE, "--help"});
-    EXPECT_EQ(p.wait(20s), std::optional<int>(0));
+    EXPECT_EQ(p.wait(bound(20s)), std::optional<int>(0));
   }
   // 1: bad config (unknown key, out of range, missing file).
   const std::string bad = out_->str("bad.yaml");
   std::ofstream(bad) << "source: {path: /tmp, colour: red}\n";
-  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", bad}).wait(20s), std::optional<int>(1));
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", bad}).wait(bound(20s)), std::optional<int>(1));
   std::ofstream(bad) << "transport: {domain_id: 999}\nsource: {path: /tmp}\n";
-  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", bad}).wait(20s), std::optional<int>(1));
-  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", out_->str("none.yaml")}).wait(20s), std::optional<int>(1));
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", bad}).wait(bound(20s)), std::optional<int>(1));
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", out_->str("none.yaml")}).wait(bound(20s)),
+            std::optional<int>(1));
   // 2: the camera is not there.
   CameraIntrinsics k;
   k.width = 1280;
@@ -245,8 +258,9 @@ TEST_F(ServerE2e, ExitCodesAndConfigModes) {
   const std::string v4l2 = out_->str("v4l2.yaml");
   std::ofstream(v4l2) << "source:\n  kind: v4l2\n  device: /dev/video99\n  calibration: " << out_->str("calib.yaml")
                       << "\ntransport: {loopback_only: true}\n";
-  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", v4l2}).wait(20s), std::optional<int>(2));
-  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", v4l2, "--check-config"}).wait(20s), std::optional<int>(2));
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", v4l2}).wait(bound(20s)), std::optional<int>(2));
+  EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", v4l2, "--check-config"}).wait(bound(20s)),
+            std::optional<int>(2));
   const std::string lc = out_->str("libcamera.yaml");
   std::ofstream(lc) << "source:\n  kind: libcamera\n  calibration: " << out_->str("calib.yaml")
                     << "\ntransport: {loopback_only: true}\n";
@@ -254,7 +268,7 @@ TEST_F(ServerE2e, ExitCodesAndConfigModes) {
   for (const auto& e : fs::directory_iterator("/dev"))
     if (e.path().filename().string().rfind("media", 0) == 0) media_nodes = true;
   if (!media_nodes) {  // no camera can exist: libcamera lists none and the server must say so
-    EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", lc}).wait(30s), std::optional<int>(2));
+    EXPECT_EQ(ChildProcess({QDSLAM_SERVER_EXE, "--config", lc}).wait(bound(30s)), std::optional<int>(2));
   }
 }
 

@@ -23,4 +23,4 @@ target_compile_definitions(qdslam_transport_tests PRIVATE
   QDSLAM_NAV_EXAMPLE_EXE="$<TARGET_FILE:qdslam-nav-example>")
 add_dependencies(qdslam_transport_tests qdslam_dds_peer qdslam-ctl qdslam-echo qdslam-record qdslam-nav-example)
 set_target_properties(qdslam_transport_tests PROPERTIES CROSSCOMPILING_EMULATOR ${QDSLAM_NETNS_LAUNCHER})
-gtest_discover_tests(qdslam_transport_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS "transport;dds")
+gtest_discover_tests(qdslam_transport_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS transport)
