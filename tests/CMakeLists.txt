@@ -1,5 +1,10 @@
 # One GoogleTest executable per module: tests/<module>/*_test.cpp -> qdslam_<module>_tests.
 include(GoogleTest)
+# ThreadSanitizer runs the tests 10-50x slower (scripts/tsan): the per-test bound grows with it.
+set(QDSLAM_TEST_TIMEOUT 120)
+if(QDSLAM_SANITIZE STREQUAL "thread")
+  set(QDSLAM_TEST_TIMEOUT 1200)
+endif()
 
 function(qdslam_test module)
   cmake_parse_arguments(T "" "" "LIBS" ${ARGN})
@@ -14,7 +19,7 @@ function(qdslam_test module)
     QDSLAM_DATA_DIR="${QDSLAM_DATA_DIR}"
     QDSLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     QDSLAM_BINARY_DIR="${PROJECT_BINARY_DIR}")
-  gtest_discover_tests(qdslam_${module}_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS ${module})
+  gtest_discover_tests(qdslam_${module}_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${QDSLAM_TEST_TIMEOUT} LABELS ${module})
 endfunction()
 
 qdslam_test(base LIBS qdslam::base)
