@@ -15,6 +15,7 @@
 #include <mutex>
 
 #include "core/base/log.hpp"
+#include "core/base/malloc_tuning.hpp"
 #include "server/commands.hpp"
 #include "server/daemon/sd_notify.hpp"
 #include "server/daemon/signals.hpp"
@@ -198,6 +199,7 @@ int serve(const Options& opt, SignalFd& signals) {
 int main(int argc, char** argv) {
   // Before anything else: clouds are packed into huge pages (transport/hugepage_malloc.hpp).
   qdslam::transport::reexec_with_hugepage_malloc(argv);
+  qdslam::keep_freed_memory_for_reuse();  // per-frame buffers are reused (core/base/malloc_tuning.hpp)
   CLI::App app{
       "qdslam-server: real-time monocular quasi-dense SLAM daemon. Publishes poses, keyframes, the sparse map, the "
       "dense cloud and status over DDS (ROS 2 wire types) and takes commands on rt/<namespace>/command.\n"

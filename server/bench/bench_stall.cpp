@@ -36,6 +36,7 @@
 #include <thread>
 
 #include "core/base/log.hpp"
+#include "core/base/malloc_tuning.hpp"
 #include "core/dense/plugin_registry.hpp"
 #include "server/pipeline/server_pipeline.hpp"
 #include "server/preflight.hpp"
@@ -354,6 +355,7 @@ std::vector<std::string> split_cases(const std::string& s) {
 int main(int argc, char** argv) {
   // As the server does (transport/hugepage_malloc.hpp).
   qdslam::transport::reexec_with_hugepage_malloc(argv);
+  qdslam::keep_freed_memory_for_reuse();
   CLI::App app{
       "qdslam-bench-stall: tracking latency of the server pipeline with no subscriber, a normal one, a stalled "
       "(SIGSTOP) one and a killed (SIGKILL) one; loopback-only DDS, JSON on stdout. Run inside "

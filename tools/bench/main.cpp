@@ -12,6 +12,7 @@
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
+#include "core/base/malloc_tuning.hpp"
 #include "core/eval/trajectory_eval.hpp"
 #include "core/io/frame_source.hpp"
 #include "core/pipeline/refined_trajectory.hpp"
@@ -193,6 +194,7 @@ void print_run(const std::string& name, const nlohmann::json& j) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  qdslam::keep_freed_memory_for_reuse();  // as qdslam-run and qdslam-server
   CLI::App app{"Benchmark tracking (per frame) and local mapping (per keyframe) on synthetic sequences"};
   std::vector<std::string> resolutions{"640x480", "1280x720", "1600x900"};
   std::string work = "out/bench", json_out, config_path, dataset, mode_name = "threaded";

@@ -13,6 +13,7 @@
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
+#include "core/base/malloc_tuning.hpp"
 #include "core/eval/trajectory_eval.hpp"
 #include "core/io/calibration.hpp"
 #include "core/io/frame_source.hpp"
@@ -219,6 +220,7 @@ int run(const Options& opt) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  qdslam::keep_freed_memory_for_reuse();  // per-frame buffers are reused, not faulted in again
   CLI::App app{"Run qdslam's tracking and local mapping over a recorded data set"};
   Options opt;
   app.add_option("--dataset", opt.dataset, "data set: folder (synth, TUM-style, KITTI) or video file")->required();
