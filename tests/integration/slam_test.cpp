@@ -16,21 +16,10 @@
 #include "integration/run_program.hpp"
 #include "tools/synth/sequence.hpp"
 
-#if defined(__SANITIZE_THREAD__)
-#include <tbb/global_control.h>
-#endif
-
 namespace qdslam {
 namespace {
 
 namespace fs = std::filesystem;
-
-#if defined(__SANITIZE_THREAD__)
-// Debian's libtbb is not instrumented: TSan cannot see the synchronisation at the end of a
-// parallel_for and reports the worker's writes as races. Under TSan, TBB loops (scene generation
-// here) run on the calling thread; the SLAM stages' own threads, queues and locks are still checked.
-const tbb::global_control kSerialTbbUnderTsan(tbb::global_control::max_allowed_parallelism, 1);
-#endif
 
 struct RunResult {
   std::size_t frames = 0;

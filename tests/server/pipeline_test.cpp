@@ -18,20 +18,12 @@
 #include "server/sources/source_factory.hpp"
 #include "server_test_util.hpp"
 
-#if defined(__SANITIZE_THREAD__)
-#include <tbb/global_control.h>
-#endif
-
 namespace qdslam::server {
 namespace {
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using test::RecordingSink;
-
-#if defined(__SANITIZE_THREAD__)
-const tbb::global_control kSerialTbbUnderTsan(tbb::global_control::max_allowed_parallelism, 1);
-#endif
 
 ServerConfig small_config() {
   ServerConfig c;
