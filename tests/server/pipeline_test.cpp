@@ -229,6 +229,11 @@ TEST(ServerPipeline, CameraFasterThanTrackingDropsTheOldestFramesAndCountsThem) 
 }
 
 TEST(ServerPipeline, StopRequestEndsAPacedRunEarlyAndSavesOnExit) {
+#if defined(__SANITIZE_THREAD__)
+  // The 3 s paced source outruns tracking ten times slowed down: it drops most frames and may end
+  // before 5 poses. The stop path runs under TSan in ServerE2e.SigtermMidRunStopsWithinABoundAndSaves.
+  GTEST_SKIP() << "paced source too fast for tracking under ThreadSanitizer";
+#endif
   testing::TempDir out;
   ServerConfig cfg = small_config();
   cfg.source.pace = "realtime";  // 90 frames = 3 s

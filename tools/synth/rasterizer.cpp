@@ -83,32 +83,38 @@ void Rasterizer::render(const SE3d& T_w_c, const RasterCamera& cam, VisibilityBu
     visible_.push_back(static_cast<int>(b));
   }
 
-  // Camera-frame vertices of the visible blocks (shared border vertices are computed twice,
-  // identically).
+  // Camera-frame vertices of the visible blocks. Neighbouring blocks share their border vertices:
+  // the parallel pass writes each block's vertices but its last row and column (no two tasks write
+  // one vertex: that was a data race, if a harmless-looking one), a serial pass then those borders.
   const Eigen::Matrix3f Rf = R.cast<float>();
   const Eigen::Vector3f tf = t.cast<float>();
   const float ffx = static_cast<float>(fx), ffy = static_cast<float>(fy);
   const float fcx = static_cast<float>(cx), fcy = static_cast<float>(cy);
   const int nx = scene_->grid_nx();
+  const auto transform = [&](int i, int j) {
+    const auto v = static_cast<std::size_t>(j) * static_cast<std::size_t>(nx) + static_cast<std::size_t>(i);
+    const Eigen::Vector3f p = Rf * vertices_[v] + tf;
+    CameraVertex& c = cv_[v];
+    c.x = p.x();
+    c.y = p.y();
+    c.z = p.z();
+    if (p.z() >= kNear) {
+      c.sx = ffx * p.x() / p.z() + fcx;
+      c.sy = ffy * p.y() / p.z() + fcy;
+    } else {
+      c.sx = c.sy = std::numeric_limits<float>::quiet_NaN();
+    }
+  };
   tbb::parallel_for(std::size_t{0}, visible_.size(), [&](std::size_t k) {
     const auto& blk = blocks[static_cast<std::size_t>(visible_[k])];
-    for (int j = blk.cell_j0; j <= blk.cell_j1; ++j) {
-      for (int i = blk.cell_i0; i <= blk.cell_i1; ++i) {
-        const auto v = static_cast<std::size_t>(j) * static_cast<std::size_t>(nx) + static_cast<std::size_t>(i);
-        const Eigen::Vector3f p = Rf * vertices_[v] + tf;
-        CameraVertex& c = cv_[v];
-        c.x = p.x();
-        c.y = p.y();
-        c.z = p.z();
-        if (p.z() >= kNear) {
-          c.sx = ffx * p.x() / p.z() + fcx;
-          c.sy = ffy * p.y() / p.z() + fcy;
-        } else {
-          c.sx = c.sy = std::numeric_limits<float>::quiet_NaN();
-        }
-      }
-    }
+    for (int j = blk.cell_j0; j < blk.cell_j1; ++j)
+      for (int i = blk.cell_i0; i < blk.cell_i1; ++i) transform(i, j);
   });
+  for (int b : visible_) {
+    const auto& blk = blocks[static_cast<std::size_t>(b)];
+    for (int i = blk.cell_i0; i <= blk.cell_i1; ++i) transform(i, blk.cell_j1);
+    for (int j = blk.cell_j0; j < blk.cell_j1; ++j) transform(blk.cell_i1, j);
+  }
 
   out.width = cam.width;
   out.height = cam.height;
