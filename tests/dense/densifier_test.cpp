@@ -20,16 +20,10 @@
 #include "core/dense/neighbourhood_graph.hpp"
 #include "dense/dense_test_scene.hpp"
 #include "plugins/ncc/ncc_matcher.hpp"
+#include "sanitizers/bounds.hpp"
 
 namespace qdslam {
 namespace {
-
-// The background thread's wait bound; ThreadSanitizer runs it ~50x slower (scripts/tsan).
-#if defined(__SANITIZE_THREAD__)
-constexpr auto kHookWait = std::chrono::seconds(600);
-#else
-constexpr auto kHookWait = std::chrono::seconds(60);
-#endif
 
 // Counts prepare() calls (= pairs densified with it).
 class CountingMatcher final : public Matcher {
@@ -266,7 +260,7 @@ TEST(Densifier, BackgroundThreadIsNicedInAOneThreadArenaAndCallsTheHook) {
   for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(s.full);
   {
     std::unique_lock lock(m);
-    ASSERT_TRUE(cv.wait_for(lock, kHookWait, [&] { return calls > 0; }))
+    ASSERT_TRUE(cv.wait_for(lock, test::bound(std::chrono::seconds(60)), [&] { return calls > 0; }))
         << "the hook never ran; " << d.stats().pairs_done << " pairs done";
     EXPECT_NE(tid, gettid());
     EXPECT_EQ(nice, std::min(19, getpriority(PRIO_PROCESS, 0) + 4));

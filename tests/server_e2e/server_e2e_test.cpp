@@ -16,6 +16,7 @@
 #include "core/io/ply.hpp"
 #include "core/map/map_file.hpp"
 #include "integration/run_program.hpp"
+#include "sanitizers/bounds.hpp"
 #include "server/server_test_util.hpp"
 #include "transport/bench/child_process.hpp"
 #include "transport/inbox.hpp"
@@ -27,15 +28,7 @@ namespace {
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using transport::ChildProcess;
-
-// The bounds are a few times what the release build needs. Under ThreadSanitizer the server runs
-// 5-15x slower, so every bound grows with it (a stop that hangs still fails the test, later).
-#if defined(__SANITIZE_THREAD__)
-constexpr int kSlowdown = 10;
-#else
-constexpr int kSlowdown = 1;
-#endif
-constexpr std::chrono::milliseconds bound(std::chrono::milliseconds t) { return t * kSlowdown; }
+using test::bound;  // every wait below: ten times longer under ThreadSanitizer
 
 // Values from DDS threads, with a bounded wait for a condition on them.
 template <class T>
