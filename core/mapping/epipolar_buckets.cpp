@@ -63,12 +63,12 @@ void EpipolarBuckets::near_line(const Eigen::Vector3d& line, std::vector<const P
   const double a = by_column ? nx : ny, b = by_column ? ny : nx;  // a*s + b*t + c = 0, |b| >= |a|
   const double s0 = by_column ? u0_ : v0_, t0 = by_column ? v0_ : u0_;
   const double widen = max_band_ / std::abs(b);
+  const double span = static_cast<double>(across);
   for (int lane = 0; lane < lanes; ++lane) {
     const double sa = s0 + lane * cell_, sb = sa + cell_;
     const double ta = -(a * sa + c) / b, tb = -(a * sb + c) / b;
     const double lo = std::min(ta, tb) - widen, hi = std::max(ta, tb) + widen;
     // Clamped as doubles first: a line far outside the grid must not overflow the int cast.
-    const double span = static_cast<double>(across);
     const int first = static_cast<int>(std::clamp(std::floor((lo - t0) / cell_), 0.0, span));
     const int last = static_cast<int>(std::clamp(std::floor((hi - t0) / cell_), -1.0, span - 1.0));
     for (int k = first; k <= last; ++k) {

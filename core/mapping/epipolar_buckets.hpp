@@ -23,7 +23,7 @@ class EpipolarBuckets {
 
   // Every point whose squared distance to the line a*u + b*v + c = 0 is at most its band2, in
   // bucket order (not index order); `out` is cleared first. Exact: the same set as testing every
-  // point, which tests/core/mapping/epipolar_buckets_test.cpp checks.
+  // point, which tests/mapping/epipolar_buckets_test.cpp checks.
   void near_line(const Eigen::Vector3d& line, std::vector<const Point*>& out) const;
 
   std::size_t size() const { return points_.size(); }

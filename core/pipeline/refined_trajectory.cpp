@@ -30,7 +30,13 @@ void RefinedTrajectory::add(const TrackingOutput& out) {
     f.T_c_ref = out.T_c_ref;
   }
   frames_.push_back(f);
-  live_.push_back({out.timestamp, *out.T_w_c});
+}
+
+Trajectory RefinedTrajectory::live() const {
+  Trajectory t;
+  t.reserve(frames_.size());
+  for (const auto& f : frames_) t.push_back({f.timestamp, f.T_w_c});
+  return t;
 }
 
 Trajectory RefinedTrajectory::compose(const MapSnapshotPtr& final_map) {

@@ -30,7 +30,7 @@ class RefinedTrajectory {
   // Every added frame, in order; `final_map` (optional) is observed first.
   Trajectory compose(const MapSnapshotPtr& final_map = nullptr);
   // The same frames as tracked, before any later correction.
-  const Trajectory& live() const { return live_; }
+  Trajectory live() const;
   std::size_t size() const { return frames_.size(); }
 
  private:
@@ -44,7 +44,6 @@ class RefinedTrajectory {
   };
   using Key = std::pair<std::uint64_t, KeyframeId>;  // (map id, keyframe id): a reset starts a new map
   std::vector<Frame> frames_;
-  Trajectory live_;
   std::map<Key, SE3d> keyframe_pose_;                                           // newest known T_w_c per keyframe
   std::map<std::pair<std::uint64_t, std::size_t>, KeyframeId> frame_keyframe_;  // (map, frame index) -> keyframe
   std::map<std::uint64_t, std::uint64_t> version_;  // newest snapshot version observed per map

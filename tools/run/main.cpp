@@ -141,9 +141,9 @@ int run(const Options& opt) {
   const fs::path out_dir(opt.output);
   // trajectory.tum: every frame re-anchored on its reference keyframe's final pose (as ORB-SLAM and
   // stella_vslam write theirs); trajectory_live.tum: the poses as tracking published them.
-  const Trajectory trajectory = poses.compose(slam.map());
+  const Trajectory trajectory = poses.compose(slam.map()), live = poses.live();
   write_tum((out_dir / "trajectory.tum").string(), trajectory);
-  write_tum((out_dir / "trajectory_live.tum").string(), poses.live());
+  write_tum((out_dir / "trajectory_live.tum").string(), live);
   nlohmann::json summary;
   summary["dataset"] = opt.dataset;
   summary["source"] = source->description();
@@ -189,7 +189,7 @@ int run(const Options& opt) {
     if (trajectory.size() >= 3) {
       try {
         summary["ate"] = evaluate_trajectory(trajectory, groundtruth);
-        summary["ate_live"] = evaluate_trajectory(poses.live(), groundtruth);
+        summary["ate_live"] = evaluate_trajectory(live, groundtruth);
       } catch (const Error& e) {
         summary["ate_error"] = e.what();
       }
