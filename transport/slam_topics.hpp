@@ -138,7 +138,8 @@ class SlamPublisher {
 // time per topic; the values they get are valid during the call (copy what you keep). Until a
 // topic's callback is set its samples wait in the reader, so a transient-local cloud that
 // arrived during construction is delivered when on_dense_cloud() is called. A callback must not
-// set its own topic's callback.
+// set its own topic's callback. Callbacks can run until the destructor returns: whatever they
+// capture must outlive the subscriber (declare it before the subscriber).
 class SlamSubscriber {
  public:
   explicit SlamSubscriber(const DdsOptions& options, std::string client_id = {});
