@@ -1,4 +1,4 @@
-# qdslam default configuration: every key at its default (the paper's Table I). Regenerate with qdslam-config.
+# qdslam effective configuration
 log_level: info  # stderr log level — allowed one of {trace, debug, info, warn, error, off}
 preprocess:
   specular_max_saturation: 40  # HSV saturation at or below which a bright pixel is specular — allowed [0, 255]
@@ -25,6 +25,7 @@ tracking:
   min_tracked: 30  # inliers below which tracking is LOST — allowed [6, 1000]
   local_keyframes: 20  # covisible keyframes forming the local map — allowed [1, 200]
   keyframe_max_gap: 20  # insert a keyframe at least every N frames — allowed [1, 1000]
+  keyframe_max_baseline_ratio: 0.02  # insert a keyframe once the baseline to the reference keyframe exceeds this x its median depth (0 = off) — allowed [0, 1]
   keyframe_min_gap: 2  # frames between keyframes at least — allowed [0, 1000]
   keyframe_tracked_ratio: 0.9  # insert a keyframe when tracked landmarks fall below this fraction of the reference keyframe's — allowed [0.1, 1]
   keyframe_min_tracked: 15  # tracked landmarks a new keyframe needs — allowed [6, 1000]

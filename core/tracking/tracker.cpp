@@ -170,7 +170,7 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
   for (size_t k = 0; k < matches.size(); ++k)
     if (matches[k] != kNoId) ++visibility_[matches[k]].second;
 
-  if (need_keyframe(out.tracked, reference, mapping_accepts, frame->frame_index)) {
+  if (need_keyframe(out.tracked, reference, mapping_accepts, frame->frame_index, T_c_w)) {
     KeyframeRequest req;
     req.frame = frame;
     req.T_w_c = T_c_w.inverse();
@@ -524,7 +524,8 @@ bool Tracker::relocalize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId
   return false;
 }
 
-bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_accepts, std::size_t frame_index) const {
+bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_accepts, std::size_t frame_index,
+                            const SE3d& T_c_w) const {
   if (!mapping_accepts || !map_ || cfg_.localization_only) return false;
   const auto* ref = map_->keyframe(reference);
   if (!ref) return false;
@@ -540,7 +541,25 @@ bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_acce
   // half of the reference's landmarks (fast motion: KITTI, the sparse sinus frames) does not wait.
   const bool urgent = tracked < kUrgentKeyframeRatio * ref_tracked;
   if (since < static_cast<std::size_t>(cfg_.keyframe_min_gap) && !urgent) return false;
-  const bool overdue = since >= static_cast<std::size_t>(cfg_.keyframe_max_gap);
+  bool overdue = since >= static_cast<std::size_t>(cfg_.keyframe_max_gap);
+  if (!overdue && cfg_.keyframe_max_baseline_ratio > 0) {
+    std::vector<double> depths;
+    depths.reserve(ref->landmarks.size());
+    const SE3d T_ref_w = ref->T_w_c.inverse();
+    for (LandmarkId l : ref->landmarks) {
+      if (l == kNoId) continue;
+      if (const auto* lm = map_->landmark(l)) {
+        const double z = (T_ref_w * lm->p_w).z();
+        if (z > 0) depths.push_back(z);
+      }
+    }
+    if (!depths.empty()) {
+      auto mid = depths.begin() + static_cast<std::ptrdiff_t>(depths.size() / 2);
+      std::nth_element(depths.begin(), mid, depths.end());
+      const double baseline = (T_c_w.inverse().translation() - ref->T_w_c.translation()).norm();
+      overdue = baseline > cfg_.keyframe_max_baseline_ratio * *mid;
+    }
+  }
   return tracked > cfg_.keyframe_min_tracked && (weak || overdue);
 }
 

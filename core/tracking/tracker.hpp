@@ -82,7 +82,8 @@ class Tracker {
   bool relocalize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches, KeyframeId& reference,
                   std::string& why);
   int optimize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches) const;
-  bool need_keyframe(int tracked, KeyframeId reference, bool mapping_accepts, std::size_t frame_index) const;
+  bool need_keyframe(int tracked, KeyframeId reference, bool mapping_accepts, std::size_t frame_index,
+                     const SE3d& T_c_w) const;
   void reanchor_last_frame();
 
   SystemConfig config_;

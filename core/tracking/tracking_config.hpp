@@ -18,6 +18,11 @@ struct TrackingConfig {
   int local_keyframes = 20;             // covisible keyframes whose landmarks form the local map
   // Keyframe decision (ORB-SLAM-like).
   int keyframe_max_gap = 20;            // frames: insert at least this often while tracking
+  // Insert once the baseline to the reference keyframe exceeds this x its median depth (0 = off):
+  // 0.02 is ~1.1 degrees of parallax at that depth, what a new landmark needs (mapping's
+  // min_parallax_deg 1). Without it a slow, steady motion that keeps tracking comfortable waits
+  // for keyframe_max_gap, and the map grows only in large steps.
+  double keyframe_max_baseline_ratio = 0.02;
   int keyframe_min_gap = 2;             // frames since the last keyframe before another may be inserted:
                                         // ORB-SLAM's "mapping is idle" as a rate, deterministic in sequential mode
   double keyframe_tracked_ratio = 0.9;  // insert when tracked < ratio x landmarks of the reference keyframe
@@ -41,6 +46,9 @@ struct TrackingConfig {
     v("min_tracked", min_tracked, "inliers below which tracking is LOST", in_range(6, 1000));
     v("local_keyframes", local_keyframes, "covisible keyframes forming the local map", in_range(1, 200));
     v("keyframe_max_gap", keyframe_max_gap, "insert a keyframe at least every N frames", in_range(1, 1000));
+    v("keyframe_max_baseline_ratio", keyframe_max_baseline_ratio,
+      "insert a keyframe once the baseline to the reference keyframe exceeds this x its median depth (0 = off)",
+      in_range(0.0, 1.0));
     v("keyframe_min_gap", keyframe_min_gap, "frames between keyframes at least", in_range(0, 1000));
     v("keyframe_tracked_ratio", keyframe_tracked_ratio,
       "insert a keyframe when tracked landmarks fall below this fraction of the reference keyframe's",

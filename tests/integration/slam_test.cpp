@@ -114,6 +114,27 @@ TEST_F(SynthSlam, SequentialModeIsDeterministic) {
   }
 }
 
+// The baseline criterion alone keeps the map growing: with the landmark-ratio and frame-count
+// triggers out of reach, keyframes come only from keyframe_max_baseline_ratio and their number
+// follows it (a smaller ratio, more keyframes); with it off, tracking runs off the two initial
+// keyframes' map.
+TEST_F(SynthSlam, KeyframesFollowTheBaselineOverDepth) {
+  auto run_with = [&](double ratio) {
+    SystemConfig c = small_config();
+    c.tracking.keyframe_tracked_ratio = 0.1;  // "weak" only after losing 90 % of the landmarks
+    c.tracking.keyframe_max_gap = 1000;       // never "overdue" by frame count
+    c.tracking.keyframe_max_baseline_ratio = ratio;
+    return run_slam(dir_->str("seq"), ExecutionMode::kSequential, c, 60);
+  };
+  const RunResult off = run_with(0.0), coarse = run_with(0.08), fine = run_with(0.02);
+  ASSERT_TRUE(off.map && coarse.map && fine.map);
+  EXPECT_LE(off.map->keyframes.size(), 2u) << join(off.reasons);
+  EXPECT_GT(coarse.map->keyframes.size(), 2u) << join(coarse.reasons);
+  EXPECT_GT(fine.map->keyframes.size(), coarse.map->keyframes.size());
+  ASSERT_TRUE(fine.first_tracked.has_value());
+  EXPECT_EQ(fine.estimate.size(), fine.frames - *fine.first_tracked) << join(fine.reasons);
+}
+
 // Threaded mode with frames arriving at 30 fps: mapping runs on its own thread and tracking must not
 // wait for it. Known limit (issue 3 notes): at this size local mapping cannot keep up with the keyframe
 // rate tracking asks for, and tracking is lost after ~40 frames; the guard below is what holds today.
