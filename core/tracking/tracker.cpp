@@ -170,7 +170,10 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
   for (size_t k = 0; k < matches.size(); ++k)
     if (matches[k] != kNoId) ++visibility_[matches[k]].second;
 
-  if (need_keyframe(out.tracked, reference, mapping_accepts, frame->frame_index, T_c_w)) {
+  const bool keyframe = need_keyframe(out.tracked, reference, mapping_accepts, frame->frame_index, T_c_w);
+  log().trace("frame {}: {} landmarks tracked, reference keyframe {}{}", frame->frame_index, out.tracked, reference,
+              keyframe ? ", keyframe requested" : "");
+  if (keyframe) {
     KeyframeRequest req;
     req.frame = frame;
     req.T_w_c = T_c_w.inverse();
