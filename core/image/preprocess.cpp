@@ -99,11 +99,21 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
 
   PreprocessedFrame out;
   cv::Mat brightness;  // max(B, G, R), i.e. HSV value
+  // Highlight pixels before the dilation, and whether any pixel is at or below the field-of-view
+  // threshold: the steps below are skipped on frames without any (each is a few passes over a
+  // full-size plane and, for the buffers OpenCV allocates, page faults: ~1 ms per HD plane on the
+  // development VM).
+  int specular_pixels = 0;
+  bool any_dark = false;
   if (channels == 1) {
     out.gray = image.clone();
     brightness = out.gray;
     // Without colour there is no saturation: brightness alone marks a highlight.
     out.specular_mask = image >= config_.specular_min_value;
+    specular_pixels = cv::countNonZero(out.specular_mask);
+    double darkest = 0;
+    cv::minMaxLoc(image, &darkest);
+    any_dark = darkest <= config_.fov_dark_threshold;
   } else {
     cv::Mat bgr;
     if (channels == 4) {
@@ -131,21 +141,31 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
         if (green_blue_) g[x] = static_cast<uchar>((b + gr + 1) >> 1);
       }
     }
+    specular_pixels = cv::countNonZero(out.specular_mask);
+    double darkest = 0;
+    cv::minMaxLoc(brightness, &darkest);
+    any_dark = darkest <= config_.fov_dark_threshold;
     if (!green_blue_) cv::cvtColor(bgr, out.gray, cv::COLOR_BGR2GRAY);
   }
   // Morphology is skipped where it cannot change anything (no highlight; nothing outside the view):
   // on an HD frame each costs milliseconds of the tracking budget.
-  if (!specular_kernel_.empty() && cv::countNonZero(out.specular_mask) > 0)
+  if (!specular_kernel_.empty() && specular_pixels > 0)
     cv::dilate(out.specular_mask, out.specular_mask, specular_kernel_);
 
-  if (config_.fov_mask) {
+  if (config_.fov_mask && any_dark) {
     out.fov_mask = field_of_view_mask(brightness, config_.fov_dark_threshold, 0);
     if (!fov_kernel_.empty() && cv::countNonZero(out.fov_mask) < out.fov_mask.rows * out.fov_mask.cols)
       cv::erode(out.fov_mask, out.fov_mask, fov_kernel_);
   } else {
+    // Nothing at or below the dark threshold: the whole frame is in view (the largest bright
+    // region is the frame itself).
     out.fov_mask = cv::Mat(image.size(), CV_8UC1, cv::Scalar(255));
   }
-  cv::bitwise_and(out.fov_mask, ~out.specular_mask, out.valid_mask);
+  if (specular_pixels > 0) {
+    cv::bitwise_and(out.fov_mask, ~out.specular_mask, out.valid_mask);
+  } else {
+    out.valid_mask = out.fov_mask;  // shares the buffer (see PreprocessedFrame)
+  }
   return out;
 }
 

@@ -13,7 +13,8 @@ struct PreprocessedFrame {
   cv::Mat gray;           // CV_8U monochrome image for feature detection
   cv::Mat specular_mask;  // 255 = specular highlight (dilated)
   cv::Mat fov_mask;       // 255 = inside the endoscope's field of view
-  cv::Mat valid_mask;     // fov_mask & ~specular_mask: where features may be used
+  cv::Mat valid_mask;     // fov_mask & ~specular_mask: where features may be used (shares fov_mask's
+                          // buffer when there is no highlight: clone before changing one of them)
 };
 
 class Preprocessor {

@@ -219,6 +219,34 @@ TEST(Preprocess, AllBlackFrameHasAnEmptyFieldOfView) {
   EXPECT_EQ(cv::countNonZero(f.gray), 0);
 }
 
+// The shortcuts for frames without dark or highlight pixels give what the full path gives: a frame
+// with no pixel at or below the dark threshold is all in view; one dark pixel takes the full path
+// (the largest bright region then has the pixel as a hole, filled again); a highlight still masks.
+TEST(Preprocess, BrightFramesWithoutHighlightsKeepTheWholeView) {
+  const PreprocessConfig cfg;
+  cv::Mat img = tissue(160, 120);
+  PreprocessedFrame f = Preprocessor(cfg).process(img);
+  EXPECT_EQ(cv::countNonZero(f.fov_mask), 160 * 120);
+  EXPECT_EQ(cv::countNonZero(f.valid_mask), 160 * 120);
+  EXPECT_EQ(cv::countNonZero(f.specular_mask), 0);
+
+  img.at<cv::Vec3b>(60, 80) = cv::Vec3b(2, 3, 4);  // one dark pixel inside the view
+  f = Preprocessor(cfg).process(img);
+  EXPECT_EQ(cv::countNonZero(f.fov_mask), 160 * 120);
+
+  img.at<cv::Vec3b>(0, 0) = cv::Vec3b(1, 1, 1);  // one in the corner: eroded around it
+  f = Preprocessor(cfg).process(img);
+  EXPECT_EQ(f.fov_mask.at<uchar>(0, 0), 0);
+  EXPECT_EQ(f.fov_mask.at<uchar>(119, 159), 255);
+
+  cv::Mat lit = tissue(160, 120);
+  cv::circle(lit, cv::Point(40, 40), 4, cv::Scalar(250, 250, 250), cv::FILLED);
+  f = Preprocessor(cfg).process(lit);
+  EXPECT_EQ(cv::countNonZero(f.fov_mask), 160 * 120);
+  EXPECT_EQ(f.valid_mask.at<uchar>(40, 40), 0);
+  EXPECT_EQ(cv::countNonZero(f.valid_mask ^ (f.fov_mask & ~f.specular_mask)), 0);
+}
+
 TEST(Preprocess, FieldOfViewMaskCanBeDisabled) {
   PreprocessConfig cfg;
   cfg.fov_mask = false;
