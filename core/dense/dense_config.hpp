@@ -35,6 +35,7 @@ struct DensifyConfig {
   int refine_window = 19;             // its window side (px, odd)
   int refine_stride = 1;              // it samples every refine_stride-th row (column) across the epipolar line
   double max_disparity_std_px = 0.2;  // texture test bound (px)
+  double consistency_relative = 0.01;  // fusion: a neighbour's depth agrees within this x depth
 
   template <class V>
   void visit(V& v) {
@@ -66,6 +67,9 @@ struct DensifyConfig {
     v("max_disparity_std_px", max_disparity_std_px,
       "texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have",
       in_range(0.0, 100.0));
+    v("consistency_relative", consistency_relative,
+      "fusion: a neighbouring keyframe's depth agrees with a point within this fraction of its depth",
+      in_range(0.001, 0.5));
   }
   void check() const {
     if (alpha_min > alpha_max)

@@ -527,7 +527,8 @@ struct Densifier::Impl {
           if (fn != fused.end() && fn->second.depth && vn != views.end() && vn->second.first.matrix().allFinite())
             others.push_back({fn->second.depth.get(), rays.get(), &camera, vn->second.first});
         }
-        checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(consistent_points(ref, others));
+        checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(
+            consistent_points(ref, others, config.consistency_relative));
       }
       KeyframeSurface surf;
       surf.points = *checked[i];

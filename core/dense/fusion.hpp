@@ -34,8 +34,9 @@ namespace qdslam {
 
 // Samples of one pixel further than this (relative to their median) from the median disagree.
 inline constexpr double kMaxRelativeDepthDifference = 0.01;
-// A neighbouring keyframe's depth agrees with a point within this relative difference.
-inline constexpr double kConsistencyRelative = 0.02;
+// A neighbouring keyframe's depth agrees with a point within this relative difference (the
+// default of DensifyConfig::consistency_relative).
+inline constexpr double kConsistencyRelative = 0.01;
 // Voxel edge in pixel footprints (median depth / focal length).
 inline constexpr double kVoxelFootprints = 1.5;
 
