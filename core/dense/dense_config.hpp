@@ -36,6 +36,7 @@ struct DensifyConfig {
   int refine_stride = 1;              // it samples every refine_stride-th row (column) across the epipolar line
   double max_disparity_std_px = 0.2;  // texture test bound (px)
   double consistency_relative = 0.01;  // fusion: a neighbour's depth agrees within this x depth
+  int consistency_min_agreeing = 2;    // fusion: agreeing neighbours a point needs where that many observe it
 
   template <class V>
   void visit(V& v) {
@@ -70,6 +71,9 @@ struct DensifyConfig {
     v("consistency_relative", consistency_relative,
       "fusion: a neighbouring keyframe's depth agrees with a point within this fraction of its depth",
       in_range(0.001, 0.5));
+    v("consistency_min_agreeing", consistency_min_agreeing,
+      "fusion: neighbouring keyframes that must agree with a point where at least that many observe it",
+      in_range(1, 10));
   }
   void check() const {
     if (alpha_min > alpha_max)

@@ -528,7 +528,7 @@ struct Densifier::Impl {
             others.push_back({fn->second.depth.get(), rays.get(), &camera, vn->second.first});
         }
         checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(
-            consistent_points(ref, others, config.consistency_relative));
+            consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing));
       }
       KeyframeSurface surf;
       surf.points = *checked[i];

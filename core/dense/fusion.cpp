@@ -80,7 +80,7 @@ DepthMap fuse_reference_depths(std::span<const std::span<const DepthSample>> pai
 }
 
 std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<const DepthView> neighbours,
-                                               double max_relative_difference) {
+                                               double max_relative_difference, int min_agreeing) {
   std::vector<ConsistentPoint> out;
   if (!ref.map || !ref.rays || ref.map->valid == 0) return out;
   const DepthMap& d = *ref.map;
@@ -134,7 +134,11 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
     }
     // Unconfirmable points are only kept when there is nothing to check against at all (a map of
     // two keyframes, pair mode): at the rim of the explored area they are mostly wrong.
-    if (!((agree >= 1 && agree >= contradict) || (observed == 0 && nbs.empty()))) continue;
+    // One agreeing neighbour among several that see the point is weak evidence: the neighbours'
+    // depth maps come partly from the same image pairs as ref's, so a shared wrong match agrees
+    // with itself. Where two or more observe it, `min_agreeing` of them must agree.
+    const int need = std::max(1, std::min(min_agreeing, observed));
+    if (!((agree >= need && agree >= contradict) || (observed == 0 && nbs.empty()))) continue;
     ConsistentPoint c;
     c.pixel = static_cast<std::uint32_t>(i);
     c.depth = static_cast<float>(zsum / wsum);

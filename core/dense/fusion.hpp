@@ -7,9 +7,10 @@
 //  2. across keyframes (multi-view consistency): each pixel's point is projected into the depth
 //     maps of the neighbouring keyframes. It agrees with one whose depth there is within
 //     kConsistencyRelative; a neighbour seeing a nearer surface there is neutral (occlusion); a
-//     farther one contradicts it. A point is kept when at least one neighbour agrees and no more
-//     contradict it than agree; unconfirmable points (no neighbour has a depth there) are kept
-//     only when the keyframe has no neighbour depth map at all (two-keyframe maps, pair mode).
+//     farther one contradicts it. A point is kept when at least one neighbour agrees (two when
+//     two or more observe it: kMinAgreeingViews) and no more contradict it than agree;
+//     unconfirmable points (no neighbour has a depth there) are kept only when the keyframe has
+//     no neighbour depth map at all (two-keyframe maps, pair mode).
 //     Kept depths are averaged with the agreeing neighbours' (independent pairs: the noise drops);
 //  3. the keyframes' consistent points, in world coordinates, are accumulated in a voxel hash
 //     whose cell is about the pixel footprint (kVoxelFootprints pixels at the median depth), each
@@ -37,6 +38,9 @@ inline constexpr double kMaxRelativeDepthDifference = 0.01;
 // A neighbouring keyframe's depth agrees with a point within this relative difference (the
 // default of DensifyConfig::consistency_relative).
 inline constexpr double kConsistencyRelative = 0.01;
+// Where at least this many neighbouring depth maps observe a point, this many must agree (where
+// fewer observe it, all of them; the default of DensifyConfig::consistency_min_agreeing).
+inline constexpr int kMinAgreeingViews = 2;
 // Voxel edge in pixel footprints (median depth / focal length).
 inline constexpr double kVoxelFootprints = 1.5;
 
@@ -75,7 +79,8 @@ struct ConsistentPoint {
 
 // Step 2: the pixels of `ref` that survive the check against `neighbours` (see the file comment).
 std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<const DepthView> neighbours,
-                                               double max_relative_difference = kConsistencyRelative);
+                                               double max_relative_difference = kConsistencyRelative,
+                                               int min_agreeing = kMinAgreeingViews);
 
 // One keyframe's points with what is needed to place and colour them.
 struct KeyframeSurface {

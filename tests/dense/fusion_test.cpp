@@ -3,6 +3,7 @@
 // removed contribution leaves exactly the previous cloud, normals face the camera).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 
 #include "core/base/error.hpp"
@@ -95,6 +96,33 @@ TEST(ConsistentPoints, KeepsConfirmedAveragedDepthsAndDropsContradictedOnes) {
   const DepthMap off = plane_depths(scene, T2, 1, 3.0f);
   const std::vector<DepthView> bad = {{&off, &rays, &cam, T2}};
   EXPECT_LT(consistent_points({&ref, &rays, &cam, T1}, bad).size(), ref.valid / 4);
+}
+
+// Where two neighbours see a point, one agreeing is not enough by default: the other must agree
+// too (it does not contradict: it sees a nearer surface there, which is neutral). With
+// min_agreeing 1 the single agreement keeps it, as where only one neighbour sees it at all.
+TEST(ConsistentPoints, TwoObserversMustBothAgreeByDefault) {
+  const test::PlaneScene scene(test::test_intrinsics(), 60.0, 2.0);
+  const PinholeCamera cam(scene.intrinsics());
+  const RayTable rays(cam);
+  const SE3d T1 = test::looking_down({0, 0, 100}), T2 = test::looking_down({6, 0, 100}),
+             T3 = test::looking_down({-6, 0, 100});
+  const DepthMap ref = plane_depths(scene, T1);
+  const DepthMap agrees = plane_depths(scene, T2);
+  const DepthMap nearer = plane_depths(scene, T3, 1, -4.0f);  // 4 % nearer: neither agrees nor contradicts
+  const std::vector<DepthView> both = {{&agrees, &rays, &cam, T2}, {&nearer, &rays, &cam, T3}};
+  const std::vector<DepthView> one = {{&agrees, &rays, &cam, T2}};
+  const DepthView r{&ref, &rays, &cam, T1};
+  const std::size_t centre = 120 * 320 + 160;
+  auto has_centre = [&](const std::vector<ConsistentPoint>& pts) {
+    return std::any_of(pts.begin(), pts.end(), [&](const ConsistentPoint& p) { return p.pixel == centre; });
+  };
+  EXPECT_FALSE(has_centre(consistent_points(r, both)));
+  EXPECT_TRUE(has_centre(consistent_points(r, both, kConsistencyRelative, 1)));
+  EXPECT_TRUE(has_centre(consistent_points(r, one)));
+  const auto kept = consistent_points(r, one);
+  EXPECT_GT(kept.size(), ref.valid / 2);
+  EXPECT_TRUE(consistent_points(r, both).size() < kept.size() / 10) << "only pixels the nearer map does not see";
 }
 
 TEST(VoxelCloud, MergesDuplicatesOfTwoKeyframesAndRemovesExactly) {
