@@ -35,7 +35,7 @@ struct DensifyConfig {
   int refine_window = 19;             // its window side (px, odd)
   int refine_stride = 1;              // it samples every refine_stride-th row (column) across the epipolar line
   double max_disparity_std_px = 0.2;  // texture test bound (px)
-  double consistency_relative = 0.01;  // fusion: a neighbour's depth agrees within this x depth
+  double consistency_relative = 0.004;  // fusion: a neighbour's depth agrees within this x depth
   int consistency_min_agreeing = 2;    // fusion: agreeing neighbours a point needs where that many observe it
 
   template <class V>

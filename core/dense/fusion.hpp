@@ -37,7 +37,7 @@ namespace qdslam {
 inline constexpr double kMaxRelativeDepthDifference = 0.01;
 // A neighbouring keyframe's depth agrees with a point within this relative difference (the
 // default of DensifyConfig::consistency_relative).
-inline constexpr double kConsistencyRelative = 0.01;
+inline constexpr double kConsistencyRelative = 0.004;
 // Where at least this many neighbouring depth maps observe a point, this many must agree (where
 // fewer observe it, all of them; the default of DensifyConfig::consistency_min_agreeing).
 inline constexpr int kMinAgreeingViews = 2;

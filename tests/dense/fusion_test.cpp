@@ -77,14 +77,15 @@ TEST(ConsistentPoints, KeepsConfirmedAveragedDepthsAndDropsContradictedOnes) {
   const std::size_t near_px = 120 * 320 + 100, far_px = 100 * 320 + 200;
   ref.depth[near_px] -= 5.0f;
   ref.depth[far_px] += 5.0f;
-  const DepthMap n2 = plane_depths(scene, T2, 1, 0.6f), n3 = plane_depths(scene, T3, 1, -0.6f);
+  const DepthMap n2 = plane_depths(scene, T2, 1, 0.3f), n3 = plane_depths(scene, T3, 1, -0.3f);
   const std::vector<DepthView> nbs = {{&n2, &rays, &cam, T2}, {&n3, &rays, &cam, T3}};
   const auto pts = consistent_points({&ref, &rays, &cam, T1}, nbs);
   std::map<std::uint32_t, ConsistentPoint> by;
   for (const auto& p : pts) by[p.pixel] = p;
   EXPECT_FALSE(by.count(near_px));
   EXPECT_FALSE(by.count(far_px));
-  // A pixel the three maps see: averaged; the +-0.6 mm biases of the neighbours cancel.
+  // A pixel the three maps see: averaged; the +-0.3 mm biases of the neighbours (within the
+  // default 0.4 % at this depth) cancel.
   const std::size_t centre = 120 * 320 + 160;
   ASSERT_TRUE(by.count(centre));
   EXPECT_EQ(by[centre].views, 3);
