@@ -67,8 +67,8 @@ densify:
   voxel_footprints: 2  # fused voxel edge in pixel footprints at the median depth — allowed [0.25, 20]
   speculative: true  # with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move) — allowed true/false
   subpixel_refine: true  # refine every match with a window warped to the local surface plane — allowed true/false
-  refine_window: 19  # window side of that refinement (px, odd) — allowed [3, 51]
-  refine_stride: 1  # the refinement samples every n-th window row (column) across the epipolar line (1 = all) — allowed [1, 8]
+  refine_window: 13  # window side of that refinement (px, odd) — allowed [3, 51]
+  refine_stride: 2  # the refinement samples every n-th window row (column) across the epipolar line (1 = all) — allowed [1, 8]
   max_disparity_std_px: 0.2  # texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have — allowed [0, 100]
   consistency_relative: 0.004  # fusion: a neighbouring keyframe's depth agrees with a point within this fraction of its depth — allowed [0.001, 0.5]
   consistency_min_agreeing: 2  # fusion: neighbouring keyframes that must agree with a point where at least that many observe it — allowed [1, 10]

@@ -32,8 +32,8 @@ struct DensifyConfig {
   bool speculative = true;          // idle background: densify nearly settled pairs ahead of time
   // Not in the paper (subpixel_refine.hpp, window_texture.hpp):
   bool subpixel_refine = true;        // warped-window sub-pixel refinement of every match
-  int refine_window = 19;             // its window side (px, odd)
-  int refine_stride = 1;              // it samples every refine_stride-th row (column) across the epipolar line
+  int refine_window = 13;             // its window side (px, odd)
+  int refine_stride = 2;              // it samples every refine_stride-th row (column) across the epipolar line
   double max_disparity_std_px = 0.2;  // texture test bound (px)
   double consistency_relative = 0.004;  // fusion: a neighbour's depth agrees within this x depth
   int consistency_min_agreeing = 2;    // fusion: agreeing neighbours a point needs where that many observe it

@@ -127,13 +127,14 @@ TEST(DensifyPair, WarpedRefinementReducesTheErrorOfSlantedForeshortenedWindows) 
   const double plain_mm = median_plane_error(a.cloud_first, T1), refined_mm = median_plane_error(b.cloud_first, T1);
   EXPECT_LT(refined_mm, 0.7 * plain_mm) << "median error: plain " << plain_mm << " mm, refined " << refined_mm << " mm";
   EXPECT_LE(plane_error(b.cloud_first, T1).first, plane_error(a.cloud_first, T1).first);
-  // Every second row (column) across the epipolar line: cheaper, still most of the gain.
-  DensifyConfig sparse;
-  sparse.refine_stride = 2;
-  const PairResult c = densify_pair(in, sparse, ncc());
+  // The paper's window size and every row (the defaults before 2026-12-18): the gain as well.
+  DensifyConfig full;
+  full.refine_window = 19;
+  full.refine_stride = 1;
+  const PairResult c = densify_pair(in, full, ncc());
   ASSERT_TRUE(c.reason.empty()) << c.reason;
-  const double sparse_mm = median_plane_error(c.cloud_first, T1);
-  EXPECT_LT(sparse_mm, 0.85 * plain_mm) << "median error: plain " << plain_mm << " mm, stride 2 " << sparse_mm << " mm";
+  const double full_mm = median_plane_error(c.cloud_first, T1);
+  EXPECT_LT(full_mm, 0.85 * plain_mm) << "median error: plain " << plain_mm << " mm, 19 px every row " << full_mm << " mm";
 }
 
 TEST(DensifyPair, BadRefinementSettingsAreConfigErrors) {
