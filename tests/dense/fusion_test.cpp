@@ -65,12 +65,17 @@ std::vector<ConsistentPoint> all_points(const DepthMap& d) {
   return p;
 }
 
-TEST(ConsistentPoints, KeepsConfirmedAveragedDepthsAndDropsContradictedOnes) {
-  const test::PlaneScene scene(test::test_intrinsics(), 60.0, 2.0);
-  const PinholeCamera cam(scene.intrinsics());
-  const RayTable rays(cam);
+// A plane 60 mm below three keyframes 6 mm apart, looking down (the consistency tests' set-up).
+class ConsistentPoints : public ::testing::Test {
+ protected:
+  const test::PlaneScene scene{test::test_intrinsics(), 60.0, 2.0};
+  const PinholeCamera cam{scene.intrinsics()};
+  const RayTable rays{cam};
   const SE3d T1 = test::looking_down({0, 0, 100}), T2 = test::looking_down({6, 0, 100}),
              T3 = test::looking_down({-6, 0, 100});
+};
+
+TEST_F(ConsistentPoints, KeepsConfirmedAveragedDepthsAndDropsContradictedOnes) {
   DepthMap ref = plane_depths(scene, T1);
   // Wrong depths in the reference: 5 mm too near (a neighbour sees through it), 5 mm too far
   // (hidden for the neighbours, but nobody confirms it).
@@ -102,12 +107,7 @@ TEST(ConsistentPoints, KeepsConfirmedAveragedDepthsAndDropsContradictedOnes) {
 // Where two neighbours see a point, one agreeing is not enough by default: the other must agree
 // too (it does not contradict: it sees a nearer surface there, which is neutral). With
 // min_agreeing 1 the single agreement keeps it, as where only one neighbour sees it at all.
-TEST(ConsistentPoints, TwoObserversMustBothAgreeByDefault) {
-  const test::PlaneScene scene(test::test_intrinsics(), 60.0, 2.0);
-  const PinholeCamera cam(scene.intrinsics());
-  const RayTable rays(cam);
-  const SE3d T1 = test::looking_down({0, 0, 100}), T2 = test::looking_down({6, 0, 100}),
-             T3 = test::looking_down({-6, 0, 100});
+TEST_F(ConsistentPoints, TwoObserversMustBothAgreeByDefault) {
   const DepthMap ref = plane_depths(scene, T1);
   const DepthMap agrees = plane_depths(scene, T2);
   const DepthMap nearer = plane_depths(scene, T3, 1, -4.0f);  // 4 % nearer: neither agrees nor contradicts
