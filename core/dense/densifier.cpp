@@ -74,6 +74,13 @@ struct PairRecord {
 };
 using PairRecordPtr = std::shared_ptr<const PairRecord>;
 
+// The voxel grid is sized by the keyframes' median depth when the first points are fused; in an
+// incremental run that is the depth of the first few keyframes. When the median over all
+// keyframes has since moved by more than this fraction, the grid is rebuilt at the new size and
+// every keyframe re-binned (the points per cell scale with the square of the size: without it the
+// incremental cloud of a sweep that starts far away was 36 % sparser than the batch one).
+constexpr double kVoxelRegridRelative = 0.1;
+
 struct KeyframeState {
   SE3d last_pose = SE3d::Identity();
   int stable = 0;  // consecutive snapshots without a significant pose change
@@ -156,6 +163,7 @@ struct Densifier::Impl {
 
   mutable std::mutex fusion_mutex;  // guards the fusion state below
   std::unique_ptr<VoxelCloud> voxels;
+  double voxel_depth = 0.0;  // median keyframe depth the grid was sized with
   std::map<KeyframeId, FusedKeyframe> fused;
   std::set<KeyframeId> recheck;  // keyframes whose consistency / contribution must be redone
   std::set<KeyframeId> rebin;    // keyframes that only moved: their points are binned again
@@ -382,6 +390,7 @@ struct Densifier::Impl {
   std::size_t update_fusion(bool all = false, bool poses = true) {
     std::lock_guard flock(fusion_mutex);
     const auto t0 = std::chrono::steady_clock::now();
+    bool regridded = false;  // the voxel grid was rebuilt: every stored keyframe is re-binned now
     struct DepthWork {
       KeyframeId id = kNoId;
       std::vector<PairRecordPtr> records;
@@ -401,14 +410,27 @@ struct Densifier::Impl {
         fusion_reset = false;
       }
       if (!latest) return 0;
-      if (!voxels) {
-        std::vector<double> depths;
-        for (const auto& [id, st] : keyframes)
-          if (st.median_depth > 0.0) depths.push_back(st.median_depth);
-        if (depths.empty()) return 0;  // nothing can have been densified yet
+      std::vector<double> depths;
+      for (const auto& [id, st] : keyframes)
+        if (st.median_depth > 0.0) depths.push_back(st.median_depth);
+      if (depths.empty() && !voxels) return 0;  // nothing can have been densified yet
+      if (!depths.empty()) {
         std::nth_element(depths.begin(), depths.begin() + static_cast<std::ptrdiff_t>(depths.size() / 2), depths.end());
-        voxels =
-            std::make_unique<VoxelCloud>(config.voxel_footprints * depths[depths.size() / 2] / camera.intrinsics().fx);
+        const double median = depths[depths.size() / 2];
+        if (!voxels || std::abs(median - voxel_depth) > kVoxelRegridRelative * voxel_depth) {
+          if (voxels) {
+            // Rebuilt: every contribution belongs to the old grid; binned again below.
+            for (auto& [id, f] : fused) {
+              if (!f.contributed) continue;
+              f.contribution.clear();
+              f.contributed = false;
+              (f.points ? rebin : recheck).insert(id);
+            }
+            regridded = true;
+          }
+          voxels = std::make_unique<VoxelCloud>(config.voxel_footprints * median / camera.intrinsics().fx);
+          voxel_depth = median;
+        }
       }
       for (KeyframeId id : dirty) {
         DepthWork w;
@@ -496,7 +518,7 @@ struct Densifier::Impl {
       } else if (!views.count(*it) || fit == fused.end() || !fit->second.points) {
         recheck.insert(*it);  // nothing stored to re-bin: a full check when its neighbourhood is ready
         it = rebin.erase(it);
-      } else if (poses) {
+      } else if (poses || regridded) {
         ready.push_back(*it);
         it = rebin.erase(it);
       } else {

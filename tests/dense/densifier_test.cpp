@@ -10,6 +10,7 @@
 #include <tbb/task_arena.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -107,6 +108,47 @@ TEST(Densifier, IncrementalEqualsBatch) {
   EXPECT_EQ(st.pairs_pending, 0u);
   EXPECT_EQ(st.pairs_done, d.graph_edges());
   EXPECT_EQ(d.cloud().size(), inc.size());
+}
+
+// A sweep that starts far from the surface and comes closer: the grid sized with the first
+// keyframes' depth is rebuilt once the median over all keyframes moved by more than 10 %, so the
+// incremental cloud ends with (about) the batch cloud's voxel size and point count.
+TEST(Densifier, IncrementalGridFollowsTheMedianDepth) {
+  const test::PlaneScene plane{test::test_intrinsics(), 80.0, 4.0, 1.5};
+  const PinholeCamera cam{plane.intrinsics()};
+  std::vector<SE3d> poses;
+  for (int i = 0; i < 7; ++i) poses.push_back(test::looking_down({1.5 * i, 0.3 * i, 100.0 - 6.0 * i}, 5.0));
+  const auto map = test::plane_map(plane, poses);
+  const MapSnapshotPtr full = map->snapshot();
+  std::vector<double> depths;
+  for (KeyframeId id : full->keyframe_order) depths.push_back(*keyframe_median_depth(*full, full->keyframes.at(id)));
+  std::sort(depths.begin(), depths.end());
+  const double expected = DensifyConfig{}.voxel_footprints * depths[depths.size() / 2] / cam.intrinsics().fx;
+
+  auto m = std::make_shared<NccMatcher>(NccOptions{});
+  const PointCloud batch = densify_map_batch(*full, cam, DensifyConfig{}, *m);
+  Densifier d(DensifyConfig{}, cam, m);
+  auto first = [&](std::size_t n) {
+    auto s = std::make_shared<MapSnapshot>(*full);
+    s->keyframe_order.resize(n);
+    for (auto it = s->keyframes.begin(); it != s->keyframes.end();)
+      it = std::find(s->keyframe_order.begin(), s->keyframe_order.end(), it->first) == s->keyframe_order.end()
+               ? s->keyframes.erase(it)
+               : std::next(it);
+    return s;
+  };
+  // The first three keyframes fused (finish() mid-sweep fuses what there is), then the rest.
+  for (std::size_t n = 1; n <= 3; ++n) d.add_snapshot(first(n));
+  d.finish();
+  const double first_size = d.voxel_size();
+  for (std::size_t n = 4; n <= full->keyframe_order.size(); ++n) d.add_snapshot(first(n));
+  for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(full);
+  const PointCloud inc = d.finish();
+  ASSERT_GT(first_size, 0.0);
+  EXPECT_GT(first_size, 1.1 * expected) << "the first keyframes are farther away than the median";
+  EXPECT_NEAR(d.voxel_size(), expected, 0.1 * expected);
+  ASSERT_GT(batch.size(), 2000u);
+  EXPECT_NEAR(static_cast<double>(inc.size()), static_cast<double>(batch.size()), 0.25 * static_cast<double>(batch.size()));
 }
 
 TEST(Densifier, CulledKeyframeDropsItsPairs) {
