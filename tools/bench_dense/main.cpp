@@ -20,6 +20,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <thread>
+#include <unistd.h>
 
 #include "core/base/error.hpp"
 #include "core/dense/densifier.hpp"
@@ -177,6 +178,7 @@ int run(const Options& o) {
 
   // Keyframes every `keyframe_stride` frames with their GT poses.
   std::vector<KeyframeInput> kfs;
+  const bool tty = isatty(STDERR_FILENO) != 0;
   std::size_t index = 0;
   while (auto f = source->next()) {
     if (index++ % static_cast<std::size_t>(o.keyframe_stride) != 0) continue;
@@ -192,9 +194,13 @@ int run(const Options& o) {
       d16.convertTo(k.depth, CV_32F, 0.01);
     }
     kfs.push_back(std::move(k));
-    std::cerr << "\rqdslam-bench-dense: keyframe " << kfs.size() << " (frame " << index - 1 << ")" << std::flush;
+    // A terminal gets one line redrawn; a log file a line every 10 keyframes.
+    if (tty)
+      std::cerr << "\rqdslam-bench-dense: keyframe " << kfs.size() << " (frame " << index - 1 << ")" << std::flush;
+    else if (kfs.size() % 10 == 0)
+      std::cerr << "qdslam-bench-dense: keyframe " << kfs.size() << " (frame " << index - 1 << ")\n";
   }
-  std::cerr << "\n";
+  if (tty) std::cerr << "\n";
   if (kfs.size() < 2) throw InputError("fewer than two keyframes: lower --keyframe-stride");
 
   // Sparse map from the GT poses, built keyframe by keyframe as local mapping would.
@@ -213,10 +219,10 @@ int run(const Options& o) {
     ids.push_back(id);
     if (inc) stage.add_snapshot(map.snapshot());
     if (inc && (i + 1) % 10 == 0)
-      std::cerr << "\rqdslam-bench-dense: fed " << i + 1 << "/" << kfs.size() << " keyframes, "
-                << stage.stats().pairs_done << " pairs done" << std::flush;
+      std::cerr << (tty ? "\r" : "") << "qdslam-bench-dense: fed " << i + 1 << "/" << kfs.size() << " keyframes, "
+                << stage.stats().pairs_done << " pairs done" << (tty ? "" : "\n") << std::flush;
   }
-  if (inc) std::cerr << "\n";
+  if (inc && tty) std::cerr << "\n";
   const auto t_last = Clock::now();
   const double cpu_last = process_cpu_ms();
   // Batch: the whole map at once (nothing settled yet, so finish() densifies every pair).

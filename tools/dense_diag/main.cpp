@@ -18,6 +18,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <unistd.h>
 
 #include "core/base/error.hpp"
 #include "core/dense/densifier.hpp"
@@ -156,6 +157,7 @@ int run(const Options& o) {
       PluginRegistry::instance().create_matcher(dcfg.matcher, MatcherSettings{dcfg.window}, dcfg.matcher_params);
 
   std::vector<Keyframe> kfs;
+  const bool tty = isatty(STDERR_FILENO) != 0;
   std::size_t index = 0;
   while (auto f = source->next()) {
     if (index++ % static_cast<std::size_t>(o.keyframe_stride) != 0) continue;
@@ -170,9 +172,13 @@ int run(const Options& o) {
       throw IoError(dpath.string() + ": not a 16-bit depth PNG of the frame's size");
     d16.convertTo(k.depth, CV_32F, 0.01);
     kfs.push_back(std::move(k));
-    std::cerr << "\rqdslam-dense-diag: keyframe " << kfs.size() << std::flush;
+    // A terminal gets one line redrawn; a log file a line every 10 keyframes.
+    if (tty)
+      std::cerr << "\rqdslam-dense-diag: keyframe " << kfs.size() << std::flush;
+    else if (kfs.size() % 10 == 0)
+      std::cerr << "qdslam-dense-diag: keyframe " << kfs.size() << "\n";
   }
-  std::cerr << "\n";
+  if (tty) std::cerr << "\n";
   if (kfs.size() < 2) throw InputError("fewer than two keyframes: lower --keyframe-stride");
 
   Map map;
