@@ -87,6 +87,12 @@ Preprocessor::Preprocessor(PreprocessConfig config) : config_(std::move(config))
   fov_kernel_ = disc(config_.fov_erosion_px);
 }
 
+cv::Mat Preprocessor::full_view(cv::Size size) const {
+  std::lock_guard lock(full_view_->mutex);
+  if (full_view_->mask.size() != size) full_view_->mask = cv::Mat(size, CV_8UC1, cv::Scalar(255));
+  return full_view_->mask;
+}
+
 PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
   if (image.empty()) throw InputError("Preprocessor: received an empty image");
   if (image.depth() != CV_8U) {
@@ -149,8 +155,17 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
   }
   // Morphology is skipped where it cannot change anything (no highlight; nothing outside the view):
   // on an HD frame each costs milliseconds of the tracking budget.
-  if (!specular_kernel_.empty() && specular_pixels > 0)
-    cv::dilate(out.specular_mask, out.specular_mask, specular_kernel_);
+  if (!specular_kernel_.empty() && specular_pixels > 0) {
+    // Only around the highlights: outside their bounding box grown by the kernel's radius the
+    // dilated mask stays zero (highlights are small and few: a fraction of the frame's cost).
+    const int r = specular_kernel_.cols / 2;
+    const cv::Rect box = cv::boundingRect(out.specular_mask);
+    const cv::Rect grown = cv::Rect(box.x - r, box.y - r, box.width + 2 * r, box.height + 2 * r) &
+                           cv::Rect(0, 0, out.specular_mask.cols, out.specular_mask.rows);
+    cv::Mat region = out.specular_mask(grown), dilated;
+    cv::dilate(region, dilated, specular_kernel_);
+    dilated.copyTo(region);
+  }
 
   if (config_.fov_mask && any_dark) {
     out.fov_mask = field_of_view_mask(brightness, config_.fov_dark_threshold, 0);
@@ -159,10 +174,16 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
   } else {
     // Nothing at or below the dark threshold: the whole frame is in view (the largest bright
     // region is the frame itself).
-    out.fov_mask = cv::Mat(image.size(), CV_8UC1, cv::Scalar(255));
+    out.fov_mask = full_view(image.size());
   }
   if (specular_pixels > 0) {
-    cv::bitwise_and(out.fov_mask, ~out.specular_mask, out.valid_mask);
+    out.valid_mask.create(out.fov_mask.size(), CV_8UC1);  // fov & ~specular in one pass, no temporary
+    for (int y = 0; y < out.valid_mask.rows; ++y) {
+      const uchar* f = out.fov_mask.ptr<uchar>(y);
+      const uchar* m = out.specular_mask.ptr<uchar>(y);
+      uchar* v = out.valid_mask.ptr<uchar>(y);
+      for (int x = 0; x < out.valid_mask.cols; ++x) v[x] = static_cast<uchar>(f[x] & ~m[x]);
+    }
   } else {
     out.valid_mask = out.fov_mask;  // shares the buffer (see PreprocessedFrame)
   }

@@ -2,6 +2,8 @@
 // endoscope's field-of-view mask, computed once per frame before feature extraction.
 #pragma once
 
+#include <memory>
+#include <mutex>
 #include <opencv2/core.hpp>
 
 #include "core/image/preprocess_config.hpp"
@@ -13,8 +15,11 @@ struct PreprocessedFrame {
   cv::Mat gray;           // CV_8U monochrome image for feature detection
   cv::Mat specular_mask;  // 255 = specular highlight (dilated)
   cv::Mat fov_mask;       // 255 = inside the endoscope's field of view
-  cv::Mat valid_mask;     // fov_mask & ~specular_mask: where features may be used (shares fov_mask's
-                          // buffer when there is no highlight: clone before changing one of them)
+  cv::Mat valid_mask;     // fov_mask & ~specular_mask: where features may be used
+  // fov_mask and valid_mask are read-only: valid_mask is fov_mask's buffer when there is no
+  // highlight, and a frame entirely in view gets the Preprocessor's one shared all-255 mask (a
+  // keyframe keeps its masks for densification: a fresh full-size buffer per frame cost page
+  // faults, ~1-4 ms per HD frame on the development VM). Clone before changing them.
 };
 
 class Preprocessor {
@@ -23,7 +28,7 @@ class Preprocessor {
   explicit Preprocessor(PreprocessConfig config);
 
   // Accepts 8-bit BGR, BGRA (alpha ignored) or single-channel images. The outputs never share
-  // memory with the input. Throws InputError for an empty image, a depth other than 8 bits or a
+  // memory with the input. Thread-safe. Throws InputError for an empty image, a depth other than 8 bits or a
   // channel count other than 1, 3 or 4.
   PreprocessedFrame process(const cv::Mat& image) const;
 
@@ -34,6 +39,14 @@ class Preprocessor {
   bool green_blue_ = true;
   cv::Mat specular_kernel_;  // empty when no dilation
   cv::Mat fov_kernel_;       // empty when no erosion
+  // The all-255 mask of the last frame size, shared by every frame entirely in view (copies of
+  // the Preprocessor share it too).
+  struct FullView {
+    std::mutex mutex;
+    cv::Mat mask;
+  };
+  std::shared_ptr<FullView> full_view_ = std::make_shared<FullView>();
+  cv::Mat full_view(cv::Size size) const;
 };
 
 // The building blocks of Preprocessor::process, for tools and tests. `bgr` is CV_8UC3.

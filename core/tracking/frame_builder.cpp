@@ -39,7 +39,9 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
     if (extra_mask.size() != image.size() || extra_mask.type() != CV_8UC1)
       throw InputError("the data set's mask is not an 8-bit " + std::to_string(image.cols) + "x" +
                        std::to_string(image.rows) + " image");
-    cv::bitwise_and(f->valid_mask, extra_mask, f->valid_mask);
+    cv::Mat combined;  // not in place: the pre-processing masks are read-only (may be shared)
+    cv::bitwise_and(f->valid_mask, extra_mask, combined);
+    f->valid_mask = combined;
   }
   if (image.channels() == 3) f->color = image;
   lap(&FrameBuildTimes::preprocess_ms);

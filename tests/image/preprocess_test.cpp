@@ -247,6 +247,24 @@ TEST(Preprocess, BrightFramesWithoutHighlightsKeepTheWholeView) {
   EXPECT_EQ(cv::countNonZero(f.valid_mask ^ (f.fov_mask & ~f.specular_mask)), 0);
 }
 
+// The dilation is computed only around the highlights' bounding box: the same mask as a dilation
+// of the whole frame, for highlights far apart and touching the image border.
+TEST(Preprocess, SpecularDilationAroundTheHighlightsEqualsTheFullDilation) {
+  const PreprocessConfig cfg;
+  cv::Mat img = tissue(200, 150);
+  cv::circle(img, cv::Point(2, 3), 3, cv::Scalar(252, 252, 252), cv::FILLED);
+  cv::circle(img, cv::Point(150, 100), 4, cv::Scalar(250, 251, 250), cv::FILLED);
+  cv::rectangle(img, cv::Rect(196, 60, 4, 5), cv::Scalar(255, 255, 255), cv::FILLED);
+  const PreprocessedFrame f = Preprocessor(cfg).process(img);
+  cv::Mat expected;
+  const int r = cfg.specular_dilation_px;
+  cv::dilate(specular_highlights(img, cfg.specular_max_saturation, cfg.specular_min_value), expected,
+             cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * r + 1, 2 * r + 1)));
+  EXPECT_EQ(cv::countNonZero(f.specular_mask ^ expected), 0);
+  EXPECT_GT(cv::countNonZero(f.specular_mask), 3 * 20);
+  EXPECT_EQ(cv::countNonZero(f.valid_mask ^ (f.fov_mask & ~f.specular_mask)), 0);
+}
+
 TEST(Preprocess, FieldOfViewMaskCanBeDisabled) {
   PreprocessConfig cfg;
   cfg.fov_mask = false;

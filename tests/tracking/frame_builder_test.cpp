@@ -1,0 +1,45 @@
+// FrameBuilder: the pre-processing masks it receives are read-only and may be shared between
+// frames (Preprocessor's one all-255 mask for frames entirely in view); a data set's own mask is
+// combined into a new buffer, never written into the shared one.
+#include "core/tracking/frame_builder.hpp"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+namespace qdslam {
+namespace {
+
+cv::Mat textured(int width, int height) {
+  cv::Mat img(height, width, CV_8UC3);
+  cv::RNG rng(11);
+  rng.fill(img, cv::RNG::UNIFORM, cv::Scalar(40, 50, 120), cv::Scalar(120, 140, 210));
+  cv::GaussianBlur(img, img, cv::Size(3, 3), 0.8);
+  return img;
+}
+
+TEST(FrameBuilder, ADataSetMaskNeverChangesTheSharedFullViewMask) {
+  CameraIntrinsics k;
+  k.width = 160;
+  k.height = 120;
+  k.fx = k.fy = 150;
+  k.cx = 80;
+  k.cy = 60;
+  const FrameBuilder builder(PreprocessConfig{}, FeatureConfig{}, PinholeCamera(k));
+  const cv::Mat img = textured(160, 120);
+  const FrameDataPtr a = builder.build(img, 0, 0.0, {});
+  const FrameDataPtr b = builder.build(img, 1, 0.1, {});
+  ASSERT_EQ(cv::countNonZero(a->valid_mask), 160 * 120);
+  EXPECT_EQ(a->valid_mask.data, b->valid_mask.data) << "frames entirely in view share one mask";
+
+  cv::Mat left_half(120, 160, CV_8UC1, cv::Scalar(0));
+  left_half(cv::Rect(0, 0, 80, 120)).setTo(255);
+  const FrameDataPtr c = builder.build(img, 2, 0.2, left_half);
+  EXPECT_EQ(cv::countNonZero(c->valid_mask), 80 * 120);
+  EXPECT_NE(c->valid_mask.data, a->valid_mask.data);
+  EXPECT_EQ(cv::countNonZero(a->valid_mask), 160 * 120) << "the shared mask was written into";
+  for (const auto& kp : c->keypoints) EXPECT_LT(kp.pt.x, 80.0f);
+}
+
+}  // namespace
+}  // namespace qdslam
