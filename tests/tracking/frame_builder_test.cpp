@@ -7,6 +7,8 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "dense/dense_test_scene.hpp"
+
 namespace qdslam {
 namespace {
 
@@ -19,13 +21,7 @@ cv::Mat textured(int width, int height) {
 }
 
 TEST(FrameBuilder, ADataSetMaskNeverChangesTheSharedFullViewMask) {
-  CameraIntrinsics k;
-  k.width = 160;
-  k.height = 120;
-  k.fx = k.fy = 150;
-  k.cx = 80;
-  k.cy = 60;
-  const FrameBuilder builder(PreprocessConfig{}, FeatureConfig{}, PinholeCamera(k));
+  const FrameBuilder builder(PreprocessConfig{}, FeatureConfig{}, PinholeCamera(test::test_intrinsics(160, 120, 150.0)));
   const cv::Mat img = textured(160, 120);
   const FrameDataPtr a = builder.build(img, 0, 0.0, {});
   const FrameDataPtr b = builder.build(img, 1, 0.1, {});
