@@ -172,8 +172,8 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     if (!fov_kernel_.empty() && cv::countNonZero(out.fov_mask) < out.fov_mask.rows * out.fov_mask.cols)
       cv::erode(out.fov_mask, out.fov_mask, fov_kernel_);
   } else {
-    // Nothing at or below the dark threshold: the whole frame is in view (the largest bright
-    // region is the frame itself).
+    // Nothing at or below the dark threshold (the largest bright region is the frame itself), or
+    // the field-of-view mask is off: the whole frame is in view.
     out.fov_mask = full_view(image.size());
   }
   if (specular_pixels > 0) {
