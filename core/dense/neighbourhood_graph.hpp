@@ -49,10 +49,6 @@ inline constexpr double kMaxAxisAngleDeg = 45.0;
 NeighbourhoodGraph build_neighbourhood_graph(std::span<const GraphKeyframe> keyframes, const DensifyConfig& config,
                                              const PinholeCamera& camera);
 
-// Median z, in the keyframe's camera, of the snapshot's landmarks it observes (positive depths
-// only); nullopt when it observes none.
-std::optional<double> keyframe_median_depth(const MapSnapshot& snapshot, const MapSnapshot::KeyframeView& keyframe);
-
 // The graph of a snapshot's keyframes with their median depths.
 NeighbourhoodGraph build_neighbourhood_graph(const MapSnapshot& snapshot, const DensifyConfig& config,
                                              const PinholeCamera& camera);

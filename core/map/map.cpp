@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 
 #include "core/base/error.hpp"
 
@@ -261,6 +262,24 @@ std::optional<double> Map::median_depth(KeyframeId kf_id) const {
   if (z.empty()) return std::nullopt;
   std::nth_element(z.begin(), z.begin() + static_cast<long>(z.size() / 2), z.end());
   return z[z.size() / 2];
+}
+
+std::optional<double> keyframe_median_depth(const MapSnapshot& snapshot, const MapSnapshot::KeyframeView& keyframe) {
+  if (!keyframe.T_w_c.matrix().allFinite()) return std::nullopt;
+  const SE3d T_c_w = keyframe.T_w_c.inverse();
+  std::vector<double> z;
+  z.reserve(keyframe.landmarks.size());
+  for (LandmarkId id : keyframe.landmarks) {
+    if (id == kNoId) continue;
+    const auto* lm = snapshot.landmark(id);
+    if (!lm) continue;
+    const double d = (T_c_w * lm->p_w).z();
+    if (d > 0.0 && std::isfinite(d)) z.push_back(d);
+  }
+  if (z.empty()) return std::nullopt;
+  auto mid = z.begin() + static_cast<std::ptrdiff_t>(z.size() / 2);
+  std::nth_element(z.begin(), mid, z.end());
+  return *mid;
 }
 
 MapSnapshotPtr Map::snapshot() const {

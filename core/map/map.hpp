@@ -79,6 +79,10 @@ struct MapSnapshot {
 };
 using MapSnapshotPtr = std::shared_ptr<const MapSnapshot>;
 
+// Median z, in the keyframe's camera, of the snapshot's landmarks it observes (positive, finite
+// depths only); nullopt when it observes none or its pose is not finite.
+std::optional<double> keyframe_median_depth(const MapSnapshot& snapshot, const MapSnapshot::KeyframeView& keyframe);
+
 class Map {
  public:
   Map();

@@ -546,21 +546,9 @@ bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_acce
   if (since < static_cast<std::size_t>(cfg_.keyframe_min_gap) && !urgent) return false;
   bool overdue = since >= static_cast<std::size_t>(cfg_.keyframe_max_gap);
   if (!overdue && cfg_.keyframe_max_baseline_ratio > 0) {
-    std::vector<double> depths;
-    depths.reserve(ref->landmarks.size());
-    const SE3d T_ref_w = ref->T_w_c.inverse();
-    for (LandmarkId l : ref->landmarks) {
-      if (l == kNoId) continue;
-      if (const auto* lm = map_->landmark(l)) {
-        const double z = (T_ref_w * lm->p_w).z();
-        if (z > 0) depths.push_back(z);
-      }
-    }
-    if (!depths.empty()) {
-      auto mid = depths.begin() + static_cast<std::ptrdiff_t>(depths.size() / 2);
-      std::nth_element(depths.begin(), mid, depths.end());
+    if (const auto depth = keyframe_median_depth(*map_, *ref)) {
       const double baseline = (T_c_w.inverse().translation() - ref->T_w_c.translation()).norm();
-      overdue = baseline > cfg_.keyframe_max_baseline_ratio * *mid;
+      overdue = baseline > cfg_.keyframe_max_baseline_ratio * *depth;
     }
   }
   return tracked > cfg_.keyframe_min_tracked && (weak || overdue);
