@@ -8,6 +8,12 @@
 
 namespace qdslam {
 
+// Fusion's multi-view consistency (fusion.hpp): a neighbouring keyframe's depth agrees with a
+// point within this relative difference; where at least kMinAgreeingViews neighbouring depth maps
+// observe a point, that many must agree (where fewer observe it, all of them).
+inline constexpr double kConsistencyRelative = 0.004;
+inline constexpr int kMinAgreeingViews = 2;
+
 // Keyframe neighbourhood graph (§II-C) and the pair matching (§II-D, §II-E).
 struct DensifyConfig {
   bool enabled = true;
@@ -35,8 +41,8 @@ struct DensifyConfig {
   int refine_window = 13;             // its window side (px, odd)
   int refine_stride = 2;              // it samples every refine_stride-th row (column) across the epipolar line
   double max_disparity_std_px = 0.2;  // texture test bound (px)
-  double consistency_relative = 0.004;  // fusion: a neighbour's depth agrees within this x depth
-  int consistency_min_agreeing = 2;    // fusion: agreeing neighbours a point needs where that many observe it
+  double consistency_relative = kConsistencyRelative;  // fusion: a neighbour's depth agrees within this x depth
+  int consistency_min_agreeing = kMinAgreeingViews;    // fusion: agreeing neighbours a point needs where that many observe it
 
   template <class V>
   void visit(V& v) {

@@ -26,6 +26,7 @@
 #include <span>
 #include <vector>
 
+#include "core/dense/dense_config.hpp"  // kConsistencyRelative, kMinAgreeingViews
 #include "core/dense/dense_types.hpp"
 #include "core/dense/epipolar.hpp"
 #include "core/geometry/point_cloud.hpp"
@@ -35,12 +36,6 @@ namespace qdslam {
 
 // Samples of one pixel further than this (relative to their median) from the median disagree.
 inline constexpr double kMaxRelativeDepthDifference = 0.01;
-// A neighbouring keyframe's depth agrees with a point within this relative difference (the
-// default of DensifyConfig::consistency_relative).
-inline constexpr double kConsistencyRelative = 0.004;
-// Where at least this many neighbouring depth maps observe a point, this many must agree (where
-// fewer observe it, all of them; the default of DensifyConfig::consistency_min_agreeing).
-inline constexpr int kMinAgreeingViews = 2;
 // Voxel edge in pixel footprints (median depth / focal length).
 inline constexpr double kVoxelFootprints = 1.5;
 
