@@ -40,6 +40,19 @@ class CountingMatcher final : public Matcher {
   NccMatcher inner_{NccOptions{}};
 };
 
+// The snapshot with only the first n keyframes (same map id).
+MapSnapshotPtr first_keyframes(const MapSnapshot& full, std::size_t n) {
+  auto s = std::make_shared<MapSnapshot>(full);
+  s->keyframe_order.resize(n);
+  for (auto it = s->keyframes.begin(); it != s->keyframes.end();) {
+    if (std::find(s->keyframe_order.begin(), s->keyframe_order.end(), it->first) == s->keyframe_order.end())
+      it = s->keyframes.erase(it);
+    else
+      ++it;
+  }
+  return s;
+}
+
 struct Scene {
   test::PlaneScene plane{test::test_intrinsics(), 80.0, 4.0, 1.5};
   PinholeCamera cam{plane.intrinsics()};
@@ -51,18 +64,7 @@ struct Scene {
     map = test::plane_map(plane, poses);
     full = map->snapshot();
   }
-  // The snapshot with only the first n keyframes (same map id).
-  MapSnapshotPtr first(std::size_t n) const {
-    auto s = std::make_shared<MapSnapshot>(*full);
-    s->keyframe_order.resize(n);
-    for (auto it = s->keyframes.begin(); it != s->keyframes.end();) {
-      if (std::find(s->keyframe_order.begin(), s->keyframe_order.end(), it->first) == s->keyframe_order.end())
-        it = s->keyframes.erase(it);
-      else
-        ++it;
-    }
-    return s;
-  }
+  MapSnapshotPtr first(std::size_t n) const { return first_keyframes(*full, n); }
 };
 
 double plane_rmse(const PointCloud& c, const SE3d& T = SE3d::Identity()) {
@@ -128,20 +130,11 @@ TEST(Densifier, IncrementalGridFollowsTheMedianDepth) {
   auto m = std::make_shared<NccMatcher>(NccOptions{});
   const PointCloud batch = densify_map_batch(*full, cam, DensifyConfig{}, *m);
   Densifier d(DensifyConfig{}, cam, m);
-  auto first = [&](std::size_t n) {
-    auto s = std::make_shared<MapSnapshot>(*full);
-    s->keyframe_order.resize(n);
-    for (auto it = s->keyframes.begin(); it != s->keyframes.end();)
-      it = std::find(s->keyframe_order.begin(), s->keyframe_order.end(), it->first) == s->keyframe_order.end()
-               ? s->keyframes.erase(it)
-               : std::next(it);
-    return s;
-  };
   // The first three keyframes fused (finish() mid-sweep fuses what there is), then the rest.
-  for (std::size_t n = 1; n <= 3; ++n) d.add_snapshot(first(n));
+  for (std::size_t n = 1; n <= 3; ++n) d.add_snapshot(first_keyframes(*full, n));
   d.finish();
   const double first_size = d.voxel_size();
-  for (std::size_t n = 4; n <= full->keyframe_order.size(); ++n) d.add_snapshot(first(n));
+  for (std::size_t n = 4; n <= full->keyframe_order.size(); ++n) d.add_snapshot(first_keyframes(*full, n));
   for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(full);
   const PointCloud inc = d.finish();
   ASSERT_GT(first_size, 0.0);
