@@ -28,38 +28,6 @@
 
 namespace qdslam {
 
-PairInput keyframe_pair_input(const MapSnapshot& snapshot, const MapSnapshot::KeyframeView& a,
-                              const MapSnapshot::KeyframeView& b, const PinholeCamera& camera,
-                              std::shared_ptr<const RayTable> rays, bool with_color) {
-  PairInput in{.gray_first = a.frame->gray,
-               .valid_first = a.frame->valid_mask,
-               .color_first = with_color ? a.frame->color : cv::Mat(),
-               .gray_second = b.frame->gray,
-               .valid_second = b.frame->valid_mask,
-               .cam_first = camera,
-               .cam_second = camera,
-               .T_second_first = b.T_w_c.inverse() * a.T_w_c,
-               .features_first = {},
-               .known_points_first = {},
-               .median_depth = 0.0,
-               .rays_first = rays,
-               .rays_second = rays,
-               .build_cloud = false};
-  const SE3d T_a_w = a.T_w_c.inverse();
-  const auto& kps = a.frame->keypoints;
-  for (std::size_t i = 0; i < kps.size(); ++i) {
-    const LandmarkId id = i < a.landmarks.size() ? a.landmarks[i] : kNoId;
-    const auto* lm = id == kNoId ? nullptr : snapshot.landmark(id);
-    if (lm)
-      in.known_points_first.push_back(T_a_w * lm->p_w);
-    else
-      in.features_first.push_back(kps[i]);
-  }
-  // The paper bounds the segment with the median depth of the second keyframe's map points.
-  in.median_depth = keyframe_median_depth(snapshot, b).value_or(0.0);
-  return in;
-}
-
 namespace {
 
 using PairKey = std::pair<KeyframeId, KeyframeId>;
