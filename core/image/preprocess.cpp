@@ -105,18 +105,18 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
 
   PreprocessedFrame out;
   cv::Mat brightness;  // max(B, G, R), i.e. HSV value
-  // Highlight pixels before the dilation, and whether any pixel is at or below the field-of-view
-  // threshold: the steps below are skipped on frames without any (each is a few passes over a
-  // full-size plane and, for the buffers OpenCV allocates, page faults: ~1 ms per HD plane on the
-  // development VM).
-  int specular_pixels = 0;
+  // The bounding box of the highlight pixels before the dilation (empty: none), and whether any
+  // pixel is at or below the field-of-view threshold: the steps below are skipped on frames
+  // without any (each is a few passes over a full-size plane and, for the buffers OpenCV
+  // allocates, page faults: ~1 ms per HD plane on the development VM).
+  cv::Rect highlights;
   bool any_dark = false;
   if (channels == 1) {
     out.gray = image.clone();
     brightness = out.gray;
     // Without colour there is no saturation: brightness alone marks a highlight.
     out.specular_mask = image >= config_.specular_min_value;
-    specular_pixels = cv::countNonZero(out.specular_mask);
+    highlights = cv::boundingRect(out.specular_mask);
     double darkest = 0;
     cv::minMaxLoc(image, &darkest);
     any_dark = darkest <= config_.fov_dark_threshold;
@@ -147,7 +147,7 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
         if (green_blue_) g[x] = static_cast<uchar>((b + gr + 1) >> 1);
       }
     }
-    specular_pixels = cv::countNonZero(out.specular_mask);
+    highlights = cv::boundingRect(out.specular_mask);
     double darkest = 0;
     cv::minMaxLoc(brightness, &darkest);
     any_dark = darkest <= config_.fov_dark_threshold;
@@ -155,11 +155,11 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
   }
   // Morphology is skipped where it cannot change anything (no highlight; nothing outside the view):
   // on an HD frame each costs milliseconds of the tracking budget.
-  if (!specular_kernel_.empty() && specular_pixels > 0) {
+  if (!specular_kernel_.empty() && !highlights.empty()) {
     // Only around the highlights: outside their bounding box grown by the kernel's radius the
     // dilated mask stays zero (highlights are small and few: a fraction of the frame's cost).
     const int r = specular_kernel_.cols / 2;
-    const cv::Rect box = cv::boundingRect(out.specular_mask);
+    const cv::Rect& box = highlights;
     const cv::Rect grown = cv::Rect(box.x - r, box.y - r, box.width + 2 * r, box.height + 2 * r) &
                            cv::Rect(0, 0, out.specular_mask.cols, out.specular_mask.rows);
     cv::Mat region = out.specular_mask(grown), dilated;
@@ -176,7 +176,7 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     // the field-of-view mask is off: the whole frame is in view.
     out.fov_mask = full_view(image.size());
   }
-  if (specular_pixels > 0) {
+  if (!highlights.empty()) {
     out.valid_mask.create(out.fov_mask.size(), CV_8UC1);  // fov & ~specular in one pass, no temporary
     for (int y = 0; y < out.valid_mask.rows; ++y) {
       const uchar* f = out.fov_mask.ptr<uchar>(y);
