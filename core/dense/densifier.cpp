@@ -126,6 +126,7 @@ struct Densifier::Impl {
   int hold = 0;               // finish() / reset() in progress: no new background work
   bool finished = false;      // after finish(), until the next snapshot: no background fusion or hook
   bool hook_due = false;      // the fused cloud changed since the hook last ran
+  bool in_hook = false;       // a background thread runs the hook: the others do not wait on it
   UpdateHook hook;
   std::atomic<bool> interrupt{false};
 
@@ -235,7 +236,7 @@ struct Densifier::Impl {
   bool background_work_locked() const {
     if (stop) return true;
     if (hold > 0) return false;
-    return !pending.empty() || (!finished && (fusion_needed || (hook_due && hook))) || speculative_locked().has_value();
+    return !pending.empty() || (!finished && (fusion_needed || (hook_due && hook && !in_hook))) || speculative_locked().has_value();
   }
 
   // One background thread: a pair, then the fusion update; the hook once nothing is waiting.
@@ -250,15 +251,18 @@ struct Densifier::Impl {
         next = pending.front();
         pending.pop_front();
         queued.erase(*next);
-      } else if (!fusion_needed && !hook_due) {
-        next = speculative_locked();  // only when the cloud is up to date
+      } else if (!fusion_needed && !(hook_due && !in_hook)) {
+        next = speculative_locked();  // only when the cloud is up to date (or another thread has the hook)
       }
       if (next) {
         const PairKey k = *next;
         running.insert(k);
         ++in_pair;
         lock.unlock();
-        const bool stored = process(k);
+        // Isolated: while this thread waits inside the pair's own parallel loops it must not steal
+        // a chunk of the other thread's post-processing (the hook) and hold its pair up with it.
+        bool stored = false;
+        tbb::this_task_arena::isolate([&] { stored = process(k); });
         lock.lock();
         --in_pair;
         running.erase(k);
@@ -273,17 +277,19 @@ struct Densifier::Impl {
         lock.lock();
         hook_due = static_cast<bool>(hook);
       }
-      if (hook_due && hook && pending.empty() && hold == 0 && !finished && !stop) {
+      if (hook_due && hook && !in_hook && pending.empty() && hold == 0 && !finished && !stop) {
         hook_due = false;
+        in_hook = true;
         interrupt = false;  // set again by new pairs, finish(), reset() or the destructor
         const UpdateHook h = hook;
         lock.unlock();
         try {
-          h(interrupt);
+          tbb::this_task_arena::isolate([&] { h(interrupt); });
         } catch (const std::exception& e) {
           log().error("densifier: the update hook failed: {}", e.what());
         }
         lock.lock();
+        in_hook = false;
       }
       --busy;
       idle.notify_all();

@@ -51,7 +51,11 @@ void DenseStage::background_postprocess(const std::atomic<bool>& interrupt) {
   if (!t || interrupt) return;
   const PointCloud fused = densifier_->cloud();
   try {
-    t->update(fused, nullptr, &interrupt);
+    PostprocessStats stats;
+    const auto t0 = std::chrono::steady_clock::now();
+    t->update(fused, &stats, &interrupt);
+    log().debug("background post-processing: {} of {} tiles redone ({} points) in {:.0f} ms{}", stats.tiles_processed,
+                stats.tiles, fused.size(), ms_since(t0), interrupt ? " (interrupted)" : "");
   } catch (const Error& e) {
     log().debug("background post-processing failed (finish() will retry): {}", e.what());
   }

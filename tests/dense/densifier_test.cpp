@@ -17,6 +17,7 @@
 #include <limits>
 #include <mutex>
 #include <set>
+#include <thread>
 
 #include "core/dense/neighbourhood_graph.hpp"
 #include "dense/dense_test_scene.hpp"
@@ -307,6 +308,38 @@ TEST(Densifier, BackgroundThreadIsNicedInAOneThreadArenaAndCallsTheHook) {
   const PointCloud out = d.finish();
   EXPECT_FALSE(out.empty());
   EXPECT_EQ(d.stats().pairs_pending, 0u);
+}
+
+// With two background threads, one runs the hook while the other goes on with pairs and fusion;
+// the fusion it finishes in the meantime makes the hook due again, and it must then wait for the
+// running hook rather than run a second one beside it (which would block on the tiled
+// post-processor's lock and hold up its pairs).
+TEST(Densifier, TwoBackgroundThreadsRunTheHookOneAtATime) {
+  const Scene s;
+  DensifyConfig c;
+  c.threads = 2;
+  Densifier d(c, s.cam, std::make_shared<NccMatcher>(NccOptions{}));
+  std::atomic<int> active{0}, most{0}, calls{0};
+  d.set_update_hook([&](const std::atomic<bool>& interrupt) {
+    const int now = ++active;
+    int seen = most.load();
+    while (now > seen && !most.compare_exchange_weak(seen, now)) {
+    }
+    ++calls;
+    // Long enough for the other thread to finish a pair and its fusion meanwhile.
+    for (int i = 0; i < 40 && !interrupt; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    --active;
+  });
+  for (std::size_t n = 1; n <= s.full->keyframe_order.size(); ++n) {
+    d.add_snapshot(s.first(n));
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(s.full);
+  const auto deadline = std::chrono::steady_clock::now() + test::bound(std::chrono::seconds(60));
+  while (calls < 2 && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  EXPECT_GE(calls.load(), 2) << d.stats().pairs_done << " pairs done";
+  EXPECT_FALSE(d.finish().empty());
+  EXPECT_EQ(most.load(), 1);
 }
 
 }  // namespace

@@ -23,6 +23,7 @@
 #include <unistd.h>
 
 #include "core/base/error.hpp"
+#include "core/base/log.hpp"
 #include "core/dense/densifier.hpp"
 #include "core/dense/neighbourhood_graph.hpp"
 #include "core/dense/plugin_registry.hpp"
@@ -159,6 +160,7 @@ int run(const Options& o) {
     dir = o.generate;
   }
   SystemConfig config = o.config.empty() ? SystemConfig{} : load_system_config(o.config);
+  set_log_level(config.log_level);
   if (!o.matcher.empty()) config.densify.matcher = o.matcher;
   config.densify.enabled = true;
   if (o.no_postprocess) {
