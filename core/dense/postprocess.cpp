@@ -409,20 +409,54 @@ PointCloud TiledPostProcessor::update(const PointCloud& in, PostprocessStats* st
       sig += hash[members[m].index] * (members[m].own ? 3 : 1) + (members[m].own ? 1 : 0);
     std::uint64_t count = sg.end - sg.begin;
     // Too few points around for the outlier statistic (a tile of stray points above the surface
-    // would only be compared with itself): the tile is read with whole neighbouring tiles, one
-    // and then two rings, so that its points are judged against the surface nearby.
+    // would only be compared with itself): the tile is read with the nearest points of its
+    // neighbouring tiles, those within `reach` of the tile's box, the reach doubling from two halos
+    // up to two tile edges (the two rings of neighbouring tiles), so that its points are judged
+    // against the surface nearby without reading whole neighbouring tiles (a lone corner of the
+    // surface in a large tile would otherwise read most of the cloud).
+    double reach = 0.0;
     int ring = 0;
-    std::size_t around = count;
-    while (static_cast<int>(around) < min_points && ring < 2) {
-      ++ring;
-      around = 0;
-      sig = static_cast<std::uint64_t>(ring) * 0x51ed270b27e5bd1fULL;
+    if (static_cast<int>(count) < min_points) {
+      const auto c = tile_coords(key);
+      const Eigen::Vector3d lo(static_cast<double>(c[0]) * tile_edge_, static_cast<double>(c[1]) * tile_edge_,
+                               static_cast<double>(c[2]) * tile_edge_);
+      const Eigen::Vector3d hi = lo + Eigen::Vector3d::Constant(tile_edge_);
+      const auto within = [&](std::uint32_t index, double r) {
+        const Eigen::Vector3d q = in.points[index].cast<double>();
+        return ((lo - q).cwiseMax(0.0) + (q - hi).cwiseMax(0.0)).squaredNorm() <= r * r;
+      };
+      reach = std::max(2.0 * halo_, tile_edge_ / 8.0);
+      for (;;) {
+        reach = std::min(reach, 2.0 * tile_edge_);
+        ring = reach > tile_edge_ ? 2 : 1;
+        std::size_t around = 0;
+        for_each_around(key, ring, [&](std::uint64_t, const auto& seg) {
+          for (std::size_t m = seg.begin; m < seg.end; ++m)
+            if (members[m].own && within(members[m].index, reach)) ++around;
+        });
+        count = around;
+        if (static_cast<int>(around) >= min_points || reach >= 2.0 * tile_edge_) break;
+        reach *= 2.0;
+      }
+      // Whatever changes in the tiles read from makes this tile stale (a conservative signature).
+      sig = static_cast<std::uint64_t>(ring) * 0x51ed270b27e5bd1fULL + std::bit_cast<std::uint64_t>(reach);
       for_each_around(key, ring, [&](std::uint64_t k, const auto& seg) {
-        if (seg.own == 0) return;
-        around += seg.own;
-        sig += mix(k, seg.own_signature) + (k == key ? 1 : 0);
+        if (seg.own > 0) sig += mix(k, seg.own_signature) + (k == key ? 1 : 0);
       });
-      count = around;
+      Work wk{key, {}, sig, count, sg.own};
+      auto old = tiles_.find(key);
+      if (old != tiles_.end() && old->second.signature == sig && old->second.count == count) {
+        next.emplace(key, std::move(old->second));
+        continue;
+      }
+      for_each_around(key, ring, [&](std::uint64_t k, const auto& seg) {
+        for (std::size_t m = seg.begin; m < seg.end; ++m)
+          if (members[m].own && within(members[m].index, reach)) wk.points.emplace_back(members[m].index, k == key);
+      });
+      std::sort(wk.points.begin(), wk.points.end());
+      work.push_back(std::move(wk));
+      if (old != tiles_.end()) next.emplace(key, std::move(old->second));  // kept if interrupted
+      continue;
     }
     auto old = tiles_.find(key);
     if (old != tiles_.end() && old->second.signature == sig && old->second.count == count) {
@@ -430,16 +464,8 @@ PointCloud TiledPostProcessor::update(const PointCloud& in, PostprocessStats* st
       continue;
     }
     Work wk{key, {}, sig, count, sg.own};
-    if (ring == 0) {
-      wk.points.reserve(count);
-      for (std::size_t m = sg.begin; m < sg.end; ++m) wk.points.emplace_back(members[m].index, members[m].own);
-    } else {
-      for_each_around(key, ring, [&](std::uint64_t k, const auto& seg) {
-        for (std::size_t m = seg.begin; m < seg.end; ++m)
-          if (members[m].own) wk.points.emplace_back(members[m].index, k == key);
-      });
-      std::sort(wk.points.begin(), wk.points.end());
-    }
+    wk.points.reserve(count);
+    for (std::size_t m = sg.begin; m < sg.end; ++m) wk.points.emplace_back(members[m].index, members[m].own);
     work.push_back(std::move(wk));
     if (old != tiles_.end()) next.emplace(key, std::move(old->second));  // kept if interrupted
   }

@@ -88,8 +88,9 @@ class PostProcessor {
 // whole cloud (for an evenly sampled surface nearly the same; where density changes, more local),
 // and points whose kNN reach beyond the halo see a truncated neighbourhood. A tile with fewer than
 // PostProcessor::min_tile_points() points in it and its halo (stray points off the surface, the
-// rim of the reconstruction) is read with its whole neighbouring tiles instead (one ring, or two),
-// so that stray points are judged against the surface around them, not only against each other.
+// rim of the reconstruction) is read with the points of the neighbouring tiles within a reach of
+// it that doubles from two halos up to two tile edges until there are enough, so that stray
+// points are judged against the surface around them, not only against each other.
 // update() redoes only the tiles whose halo box content changed since the last update (a
 // signature over every attribute of the points in it), so after a keyframe only the tiles around
 // the changed surface are processed. The result is a function of the input alone, in whatever

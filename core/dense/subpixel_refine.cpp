@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 
 namespace qdslam {
 namespace {
@@ -19,6 +20,12 @@ constexpr int kJacobianStep = 4;
 // Plane fit: every kPlaneStride-th neighbour in each direction, at least kMinPlaneSamples of them.
 constexpr int kPlaneStride = 2;
 constexpr int kMinPlaneSamples = 12;
+
+// Four floats / int32 in vector lanes (GCC / Clang vector extensions: SSE2 on x86-64, NEON on
+// ARM, plain scalar code elsewhere).
+using F4 = float __attribute__((vector_size(16)));
+using I4 = std::int32_t __attribute__((vector_size(16)));
+constexpr F4 kLanes = {0.0f, 1.0f, 2.0f, 3.0f};
 
 // The sampled window: steps sx, sy (px), offsets -ex .. ex, -ey .. ey within radius r.
 struct Grid {
@@ -214,9 +221,42 @@ class Refiner {
       for (int k = 0; k < K; ++k) {
         const float rx = static_cast<float>(centres[k].x() + J(0, 1) * dy - J(0, 0) * e);
         const float ry = static_cast<float>(centres[k].y() + J(1, 1) * dy - J(1, 0) * e);
-        // Row sums in float (at most 51 terms of <= 255^2), the window sums in double.
-        float rg = 0.0f, rgg = 0.0f, rfg = 0.0f;
-        for (int i = 0; i < side; ++i) {
+        // Row sums in float (at most 51 terms of <= 255^2), the window sums in double. Four
+        // samples at a time in vector lanes (the corner loads are scalar: the warped positions
+        // are arbitrary), the rest one by one.
+        F4 vg = {0, 0, 0, 0}, vgg = vg, vfg = vg;
+        int i = 0;
+        for (; i + 4 <= side; i += 4) {
+          const F4 fi = kLanes + static_cast<float>(i);
+          const F4 px = rx + jxx * fi, py = ry + jyx * fi;
+          // Truncation is the floor here: the bounds check above keeps every position >= 0.
+          const I4 ix = __builtin_convertvector(px, I4), iy = __builtin_convertvector(py, I4);
+          const F4 fx = px - __builtin_convertvector(ix, F4), fy = py - __builtin_convertvector(iy, F4);
+          alignas(16) float c00[4], c01[4], c10[4], c11[4];
+          for (int l = 0; l < 4; ++l) {
+            const float* p = base + static_cast<std::size_t>(iy[l]) * stride + static_cast<std::size_t>(ix[l]);
+            c00[l] = p[0];
+            c01[l] = p[1];
+            c10[l] = p[stride];
+            c11[l] = p[stride + 1];
+          }
+          F4 v00, v01, v10, v11, fv;
+          std::memcpy(&v00, c00, sizeof(F4));
+          std::memcpy(&v01, c01, sizeof(F4));
+          std::memcpy(&v10, c10, sizeof(F4));
+          std::memcpy(&v11, c11, sizeof(F4));
+          std::memcpy(&fv, f + i, sizeof(F4));
+          const F4 top = v00 + fx * (v01 - v00);
+          const F4 bot = v10 + fx * (v11 - v10);
+          const F4 g = top + fy * (bot - top);
+          vg += g;
+          vgg += g * g;
+          vfg += fv * g;
+        }
+        float rg = (vg[0] + vg[1]) + (vg[2] + vg[3]);
+        float rgg = (vgg[0] + vgg[1]) + (vgg[2] + vgg[3]);
+        float rfg = (vfg[0] + vfg[1]) + (vfg[2] + vfg[3]);
+        for (; i < side; ++i) {
           const float px = rx + jxx * static_cast<float>(i), py = ry + jyx * static_cast<float>(i);
           const int ix = static_cast<int>(px), iy = static_cast<int>(py);
           const float fx = px - static_cast<float>(ix), fy = py - static_cast<float>(iy);

@@ -333,7 +333,7 @@ TEST(TiledPostProcess, OnlyChangedTilesAreRedoneAndTheResultDoesNotDependOnTheUp
   EXPECT_TRUE(same_cloud(inc, incremental.update(full_rgb, &s3)));
   EXPECT_EQ(s3.tiles_processed, 0u);
   // One point moved: only the tiles whose halo box holds it (at most 8) and the sparse tiles (stray
-  // points) that are read with whole neighbouring tiles.
+  // points) that read the points of their neighbouring tiles.
   PointCloud moved = full_rgb;
   moved.points[0].z() += 0.01f;
   PostprocessStats s4;
