@@ -13,7 +13,7 @@
 //     no neighbour depth map at all (two-keyframe maps, pair mode).
 //     Kept depths are averaged with the agreeing neighbours' (independent pairs: the noise drops);
 //  3. the keyframes' consistent points, in world coordinates, are accumulated in a voxel hash
-//     whose cell is about the pixel footprint (kVoxelFootprints pixels at the median depth), each
+//     whose cell is about the pixel footprint (DensifyConfig::voxel_footprints pixels at the median depth), each
 //     cell giving one weighted-mean point. Cell sums are additive, so a keyframe's contribution can
 //     be subtracted again exactly when it is re-densified, moves (loop closure) or is culled.
 // Points keep the reference keyframe's colour (its colour image, else grey), a normal from the
@@ -36,8 +36,6 @@ namespace qdslam {
 
 // Samples of one pixel further than this (relative to their median) from the median disagree.
 inline constexpr double kMaxRelativeDepthDifference = 0.01;
-// Voxel edge in pixel footprints (median depth / focal length).
-inline constexpr double kVoxelFootprints = 1.5;
 
 // A keyframe's fused depth, one entry per pixel (row-major); depth 0 = no estimate.
 struct DepthMap {

@@ -140,33 +140,42 @@ class Refiner {
   // kPlaneDepthGate of depth z; `ok` false (and the fronto-parallel plane) without enough spread.
   Plane fit_plane(int x, int y, double z, bool& ok) const {
     const int R = std::max(r_, ctx_.config.window / 2);
-    double S[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}}, T[3] = {0, 0, 0};
-    int count = 0;
+    // Sums over the samples within the gate, branch-free (a sample outside it has weight 0):
+    // count, dx, dy, dx^2, dx dy, dy^2, and inverse depth relative to the match's (r = 1/d - 1/z,
+    // small, so that float sums keep its slope) times 1, dx, dy.
+    const float zf = static_cast<float>(z), gate = static_cast<float>(kPlaneDepthGate * z), rz = 1.0f / zf;
+    float m1 = 0, mx = 0, my = 0, mxx = 0, mxy = 0, myy = 0, t0 = 0, tx = 0, ty = 0;
     for (int dy = -R; dy <= R; dy += kPlaneStride) {
       const int yy = y + dy;
       if (yy < 0 || yy >= h_) continue;
+      const float* row = &depth_[index(0, yy)];
+      const float fy = static_cast<float>(dy);
       for (int dx = -R; dx <= R; dx += kPlaneStride) {
         const int xx = x + dx;
         if (xx < 0 || xx >= w_) continue;
-        const float d = depth_[index(xx, yy)];
-        if (!(d > 0.0f) || std::abs(d - z) > kPlaneDepthGate * z) continue;
-        const double v[3] = {1.0, static_cast<double>(dx), static_cast<double>(dy)}, rho = 1.0 / d;
-        for (int i = 0; i < 3; ++i) {
-          for (int j = 0; j < 3; ++j) S[i][j] += v[i] * v[j];
-          T[i] += v[i] * rho;
-        }
-        ++count;
+        const float d = row[xx];
+        const bool in = d > 0.0f && std::abs(d - zf) <= gate;
+        const float w = in ? 1.0f : 0.0f;
+        const float r = in ? 1.0f / d - rz : 0.0f;
+        const float fx = static_cast<float>(dx);
+        m1 += w;
+        mx += w * fx;
+        my += w * fy;
+        mxx += w * fx * fx;
+        mxy += w * fx * fy;
+        myy += w * fy * fy;
+        t0 += r;
+        tx += r * fx;
+        ty += r * fy;
       }
     }
+    const int count = static_cast<int>(m1);
     Plane p{0.0, 0.0, 1.0 / z};
     ok = false;
     if (count < kMinPlaneSamples) return p;
     Eigen::Matrix3d A;
-    Eigen::Vector3d bvec;
-    for (int i = 0; i < 3; ++i) {
-      for (int j = 0; j < 3; ++j) A(i, j) = S[i][j];
-      bvec(i) = T[i];
-    }
+    A << m1, mx, my, mx, mxx, mxy, my, mxy, myy;
+    const Eigen::Vector3d bvec(t0, tx, ty);
     // Spread: the offsets' covariance must not be degenerate (a line of samples).
     const double sxx = A(1, 1) / count - (A(0, 1) / count) * (A(0, 1) / count);
     const double syy = A(2, 2) / count - (A(0, 2) / count) * (A(0, 2) / count);

@@ -134,7 +134,7 @@ TEST(VoxelCloud, MergesDuplicatesOfTwoKeyframesAndRemovesExactly) {
   const DepthMap d1 = plane_depths(scene, T1), d2 = plane_depths(scene, T2);
   const auto p1 = all_points(d1), p2 = all_points(d2);
   const double footprint = 100.0 / scene.intrinsics().fx;
-  VoxelCloud v(kVoxelFootprints * footprint);
+  VoxelCloud v(DensifyConfig{}.voxel_footprints * footprint);
   const auto c1 = v.add({p1, &d1, &rays, T1, {}, {}});
   const PointCloud one = v.cloud();
   const auto c2 = v.add({p2, &d2, &rays, T2, {}, {}});

@@ -20,7 +20,6 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <thread>
-#include <unistd.h>
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
@@ -34,6 +33,7 @@
 #include "core/pipeline/dense_stage.hpp"
 #include "core/pipeline/system_config.hpp"
 #include "core/tracking/frame_builder.hpp"
+#include "tools/common/progress.hpp"
 #include "tools/synth/sequence.hpp"
 
 namespace fs = std::filesystem;
@@ -180,7 +180,7 @@ int run(const Options& o) {
 
   // Keyframes every `keyframe_stride` frames with their GT poses.
   std::vector<KeyframeInput> kfs;
-  const bool tty = isatty(STDERR_FILENO) != 0;
+  tools::Progress reading(10);
   std::size_t index = 0;
   while (auto f = source->next()) {
     if (index++ % static_cast<std::size_t>(o.keyframe_stride) != 0) continue;
@@ -196,13 +196,10 @@ int run(const Options& o) {
       d16.convertTo(k.depth, CV_32F, 0.01);
     }
     kfs.push_back(std::move(k));
-    // A terminal gets one line redrawn; a log file a line every 10 keyframes.
-    if (tty)
-      std::cerr << "\rqdslam-bench-dense: keyframe " << kfs.size() << " (frame " << index - 1 << ")" << std::flush;
-    else if (kfs.size() % 10 == 0)
-      std::cerr << "qdslam-bench-dense: keyframe " << kfs.size() << " (frame " << index - 1 << ")\n";
+    reading.update(kfs.size(), "qdslam-bench-dense: keyframe " + std::to_string(kfs.size()) + " (frame " +
+                                   std::to_string(index - 1) + ")");
   }
-  if (tty) std::cerr << "\n";
+  reading.done();
   if (kfs.size() < 2) throw InputError("fewer than two keyframes: lower --keyframe-stride");
 
   // Sparse map from the GT poses, built keyframe by keyframe as local mapping would.
@@ -210,6 +207,7 @@ int run(const Options& o) {
   const bool inc = o.mode == "incremental";
   const auto t_start = Clock::now();
   std::vector<KeyframeId> ids;
+  tools::Progress feeding(1, inc);
   for (std::size_t i = 0; i < kfs.size(); ++i) {
     if (inc && o.realtime)
       std::this_thread::sleep_until(t_start +
@@ -220,11 +218,11 @@ int run(const Options& o) {
     map.update_covisibility(id);
     ids.push_back(id);
     if (inc) stage.add_snapshot(map.snapshot());
-    if (inc && (i + 1) % 10 == 0)
-      std::cerr << (tty ? "\r" : "") << "qdslam-bench-dense: fed " << i + 1 << "/" << kfs.size() << " keyframes, "
-                << stage.stats().pairs_done << " pairs done" << (tty ? "" : "\n") << std::flush;
+    if ((i + 1) % 10 == 0)
+      feeding.update(i + 1, "qdslam-bench-dense: fed " + std::to_string(i + 1) + "/" + std::to_string(kfs.size()) +
+                                " keyframes, " + std::to_string(stage.stats().pairs_done) + " pairs done");
   }
-  if (inc && tty) std::cerr << "\n";
+  feeding.done();
   const auto t_last = Clock::now();
   const double cpu_last = process_cpu_ms();
   // Batch: the whole map at once (nothing settled yet, so finish() densifies every pair).

@@ -18,7 +18,6 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <unistd.h>
 
 #include "core/base/error.hpp"
 #include "core/dense/densifier.hpp"
@@ -30,6 +29,7 @@
 #include "core/mapping/landmark_creation.hpp"
 #include "core/pipeline/system_config.hpp"
 #include "core/tracking/frame_builder.hpp"
+#include "tools/common/progress.hpp"
 
 namespace fs = std::filesystem;
 using namespace qdslam;
@@ -157,7 +157,7 @@ int run(const Options& o) {
       PluginRegistry::instance().create_matcher(dcfg.matcher, MatcherSettings{dcfg.window}, dcfg.matcher_params);
 
   std::vector<Keyframe> kfs;
-  const bool tty = isatty(STDERR_FILENO) != 0;
+  tools::Progress reading(10);
   std::size_t index = 0;
   while (auto f = source->next()) {
     if (index++ % static_cast<std::size_t>(o.keyframe_stride) != 0) continue;
@@ -172,13 +172,9 @@ int run(const Options& o) {
       throw IoError(dpath.string() + ": not a 16-bit depth PNG of the frame's size");
     d16.convertTo(k.depth, CV_32F, 0.01);
     kfs.push_back(std::move(k));
-    // A terminal gets one line redrawn; a log file a line every 10 keyframes.
-    if (tty)
-      std::cerr << "\rqdslam-dense-diag: keyframe " << kfs.size() << std::flush;
-    else if (kfs.size() % 10 == 0)
-      std::cerr << "qdslam-dense-diag: keyframe " << kfs.size() << "\n";
+    reading.update(kfs.size(), "qdslam-dense-diag: keyframe " + std::to_string(kfs.size()));
   }
-  if (tty) std::cerr << "\n";
+  reading.done();
   if (kfs.size() < 2) throw InputError("fewer than two keyframes: lower --keyframe-stride");
 
   Map map;

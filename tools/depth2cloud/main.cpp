@@ -12,6 +12,7 @@
 #include "core/io/calibration.hpp"
 #include "core/io/ply.hpp"
 #include "core/io/tum.hpp"
+#include "tools/common/progress.hpp"
 
 namespace fs = std::filesystem;
 using namespace qdslam;
@@ -62,6 +63,8 @@ int main(int argc, char** argv) {
         if (auto r = camera.unproject({u, v})) rays[static_cast<size_t>(v) * w + u] = *r;
 
     PointCloud cloud;
+    tools::Progress progress(50);
+    std::size_t done = 0;
     for (size_t i = 0; i < depths.size(); i += static_cast<size_t>(stride)) {
       const cv::Mat depth = cv::imread(depths[i].string(), cv::IMREAD_UNCHANGED);
       if (depth.empty() || depth.type() != CV_16UC1 || depth.cols != w || depth.rows != h) {
@@ -84,9 +87,10 @@ int main(int argc, char** argv) {
           }
         }
       }
-      std::cerr << "\rframe " << i + 1 << "/" << depths.size() << ", " << cloud.size() << " points" << std::flush;
+      progress.update(++done, "frame " + std::to_string(i + 1) + "/" + std::to_string(depths.size()) + ", " +
+                                 std::to_string(cloud.size()) + " points");
     }
-    std::cerr << "\n";
+    progress.done();
     if (cloud.colors.size() != cloud.points.size()) cloud.colors.clear();
     write_ply(output, cloud, ascii ? PlyFormat::kAscii : PlyFormat::kBinary);
     std::cout << "wrote " << cloud.size() << " points to " << output << "\n";
