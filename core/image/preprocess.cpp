@@ -36,10 +36,11 @@ void require_bgr(const cv::Mat& bgr, const char* who) {
 cv::Mat green_blue_gray(const cv::Mat& bgr) {
   require_bgr(bgr, "green_blue_gray");
   cv::Mat gray(bgr.size(), CV_8UC1);
-  for (int y = 0; y < bgr.rows; ++y) {
-    const uchar* in = bgr.ptr<uchar>(y);
-    uchar* out = gray.ptr<uchar>(y);
-    for (int x = 0; x < bgr.cols; ++x) {
+  const int rows = bgr.rows, cols = bgr.cols;
+  for (int y = 0; y < rows; ++y) {
+    const uchar* __restrict in = bgr.ptr<uchar>(y);
+    uchar* __restrict out = gray.ptr<uchar>(y);
+    for (int x = 0; x < cols; ++x) {
       out[x] = static_cast<uchar>((in[3 * x] + in[3 * x + 1] + 1) >> 1);
     }
   }
@@ -134,17 +135,21 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     brightness.create(bgr.size(), CV_8UC1);
     const int s_max2 = 2 * config_.specular_max_saturation + 1;
     const int v_min = config_.specular_min_value;
-    for (int y = 0; y < bgr.rows; ++y) {
-      const uchar* in = bgr.ptr<uchar>(y);
-      uchar* g = out.gray.ptr<uchar>(y);
-      uchar* m = out.specular_mask.ptr<uchar>(y);
-      uchar* v = brightness.ptr<uchar>(y);
-      for (int x = 0; x < bgr.cols; ++x) {
+    // Bounds in locals, restrict pointers and no branch around the grey store: the byte stores may
+    // alias anything, so with `bgr.cols` in the loop condition it was reloaded for every pixel.
+    // The whole pre-processing of a 1280x720 frame went from 2.2-2.5 to 1.55 ms with this.
+    const int rows = bgr.rows, cols = bgr.cols;
+    for (int y = 0; y < rows; ++y) {
+      const uchar* __restrict in = bgr.ptr<uchar>(y);
+      uchar* __restrict g = out.gray.ptr<uchar>(y);
+      uchar* __restrict m = out.specular_mask.ptr<uchar>(y);
+      uchar* __restrict v = brightness.ptr<uchar>(y);
+      for (int x = 0; x < cols; ++x) {
         const int b = in[3 * x], gr = in[3 * x + 1], r = in[3 * x + 2];
         const int hi = std::max(b, std::max(gr, r)), lo = std::min(b, std::min(gr, r));
         v[x] = static_cast<uchar>(hi);
         m[x] = (hi >= v_min && 510 * (hi - lo) < s_max2 * hi) ? 255 : 0;
-        if (green_blue_) g[x] = static_cast<uchar>((b + gr + 1) >> 1);
+        g[x] = static_cast<uchar>((b + gr + 1) >> 1);  // unconditional (vectorises); BGR2GRAY overwrites it
       }
     }
     highlights = cv::boundingRect(out.specular_mask);
@@ -178,11 +183,12 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
   }
   if (!highlights.empty()) {
     out.valid_mask.create(out.fov_mask.size(), CV_8UC1);  // fov & ~specular in one pass, no temporary
-    for (int y = 0; y < out.valid_mask.rows; ++y) {
-      const uchar* f = out.fov_mask.ptr<uchar>(y);
-      const uchar* m = out.specular_mask.ptr<uchar>(y);
-      uchar* v = out.valid_mask.ptr<uchar>(y);
-      for (int x = 0; x < out.valid_mask.cols; ++x) v[x] = static_cast<uchar>(f[x] & ~m[x]);
+    const int rows = out.valid_mask.rows, cols = out.valid_mask.cols;  // not reloaded per byte stored
+    for (int y = 0; y < rows; ++y) {
+      const uchar* __restrict f = out.fov_mask.ptr<uchar>(y);
+      const uchar* __restrict m = out.specular_mask.ptr<uchar>(y);
+      uchar* __restrict v = out.valid_mask.ptr<uchar>(y);
+      for (int x = 0; x < cols; ++x) v[x] = static_cast<uchar>(f[x] & ~m[x]);
     }
   } else {
     out.valid_mask = out.fov_mask;  // shares the buffer (see PreprocessedFrame)
