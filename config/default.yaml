@@ -70,8 +70,8 @@ densify:
   refine_window: 13  # window side of that refinement (px, odd) — allowed [3, 51]
   refine_stride: 2  # the refinement samples every n-th window row (column) across the epipolar line (1 = all) — allowed [1, 8]
   max_disparity_std_px: 0.2  # texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have — allowed [0, 100]
-  consistency_relative: 0.004  # fusion: a neighbouring keyframe's depth agrees with a point within this fraction of its depth — allowed [0.001, 0.5]
-  consistency_min_agreeing: 2  # fusion: neighbouring keyframes that must agree with a point where at least that many observe it — allowed [1, 10]
+  consistency_relative: 0.0035  # fusion: a neighbouring keyframe's depth agrees with a point within this fraction of its depth — allowed [0.001, 0.5]
+  consistency_min_agreeing: 3  # fusion: neighbouring keyframes that must agree with a point where at least that many observe it — allowed [1, 10]
 postprocess:
   outlier_filter: fast_sor  # outlier filter plugin name (none = off) — allowed any
   kappa: 40  # kappa: neighbours of the statistical outlier filter — allowed [1, 1000]

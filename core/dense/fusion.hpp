@@ -7,8 +7,9 @@
 //  2. across keyframes (multi-view consistency): each pixel's point is projected into the depth
 //     maps of the neighbouring keyframes. It agrees with one whose depth there is within
 //     kConsistencyRelative; a neighbour seeing a nearer surface there is neutral (occlusion); a
-//     farther one contradicts it. A point is kept when at least one neighbour agrees (two when
-//     two or more observe it: kMinAgreeingViews) and no more contradict it than agree;
+//     farther one contradicts it. A point is kept when min(kMinAgreeingViews, observers) neighbours
+//     agree (at least one; with the default 3: every observer up to three) and no more contradict
+//     it than agree;
 //     unconfirmable points (no neighbour has a depth there) are kept only when the keyframe has
 //     no neighbour depth map at all (two-keyframe maps, pair mode).
 //     Kept depths are averaged with the agreeing neighbours' (independent pairs: the noise drops);

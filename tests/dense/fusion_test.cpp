@@ -126,6 +126,27 @@ TEST_F(ConsistentPoints, TwoObserversMustBothAgreeByDefault) {
   EXPECT_TRUE(consistent_points(r, both).size() < kept.size() / 10) << "only pixels the nearer map does not see";
 }
 
+// Three or more observers: three must agree by default (kMinAgreeingViews), so two agreeing
+// neighbours beside one that neither agrees nor contradicts are not enough.
+TEST_F(ConsistentPoints, ThreeObserversMustAllAgreeByDefault) {
+  const SE3d T4 = test::looking_down({0, 6, 100});
+  const DepthMap ref = plane_depths(scene, T1);
+  const DepthMap agrees = plane_depths(scene, T2), agrees_too = plane_depths(scene, T4);
+  const DepthMap nearer = plane_depths(scene, T3, 1, -4.0f);
+  const std::vector<DepthView> three = {
+      {&agrees, &rays, &cam, T2}, {&agrees_too, &rays, &cam, T4}, {&nearer, &rays, &cam, T3}};
+  const std::vector<DepthView> two_agree = {{&agrees, &rays, &cam, T2}, {&agrees_too, &rays, &cam, T4}};
+  const DepthView r{&ref, &rays, &cam, T1};
+  const std::size_t centre = 120 * 320 + 160;
+  auto has_centre = [&](const std::vector<ConsistentPoint>& pts) {
+    return std::any_of(pts.begin(), pts.end(), [&](const ConsistentPoint& p) { return p.pixel == centre; });
+  };
+  ASSERT_EQ(kMinAgreeingViews, 3);
+  EXPECT_FALSE(has_centre(consistent_points(r, three)));
+  EXPECT_TRUE(has_centre(consistent_points(r, three, kConsistencyRelative, 2)));
+  EXPECT_TRUE(has_centre(consistent_points(r, two_agree)));  // two observers: both agreeing is enough
+}
+
 TEST(VoxelCloud, MergesDuplicatesOfTwoKeyframesAndRemovesExactly) {
   const test::PlaneScene scene(test::test_intrinsics(), 60.0, 2.0);
   const PinholeCamera cam(scene.intrinsics());
