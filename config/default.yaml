@@ -45,7 +45,7 @@ mapping:
   ba_window_min_weight: 15  # shared landmarks for a keyframe to join the local BA window — allowed [1, 10000]
   culling_min_found_ratio: 0.25  # found / visible ratio below which recent landmarks go — allowed [0, 1]
   redundant_keyframe_ratio: 0.9  # fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull) — allowed [0.5, 1]
-  queue_capacity: 4  # keyframe requests queued for local mapping — allowed [1, 64]
+  queue_capacity: 1  # keyframe requests queued for local mapping — allowed [1, 64]
 densify:
   enabled: true  # densify keyframe pairs — allowed true/false
   alpha_min: 0.05  # alpha_0: minimum baseline / median depth of a pair — allowed [0, 10]

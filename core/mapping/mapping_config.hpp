@@ -17,7 +17,11 @@ struct MappingConfig {
   int ba_window_min_weight = 15;         // shared landmarks for a keyframe to join the window (ORB-SLAM's 15)
   double culling_min_found_ratio = 0.25; // recent landmarks found less often than this are dropped
   double redundant_keyframe_ratio = 0.9; // a keyframe whose landmarks are this often seen elsewhere is culled
-  int queue_capacity = 4;                // keyframe requests waiting for local mapping (threaded mode)
+  // Keyframe requests waiting for local mapping (threaded mode). 1: tracking asks for a keyframe
+  // only while none is waiting, so every local BA runs to the end (ORB-SLAM's "accepts keyframes");
+  // with 4 the queue filled on the synthetic sweep and the backlog cut BA short: keyframe ATE
+  // 0.31-0.40 % against 0.07-0.10 % (docs/slam.md, "Threaded mode").
+  int queue_capacity = 1;
 
   template <class V>
   void visit(V& v) {
