@@ -27,6 +27,7 @@ struct CompareOptions {
   std::vector<std::string> configs;
   std::string align = "icp";
   int min_views = 2;
+  double coverage_distance = 0.0;  // mesh units; 0 = qdslam-eval's default (1 % of the mesh box diagonal)
 };
 
 int run_pair(const PairOptions& opt);

@@ -50,6 +50,10 @@ int main(int argc, char** argv) {
   c->add_option("--transform", cmp.transform, "4x4 map->mesh transform instead of --groundtruth");
   c->add_option("--align", cmp.align, "refinement after the initial alignment")->check(CLI::IsMember({"icp", "none"}));
   c->add_option("--min-views", cmp.min_views, "coverage counts mesh triangles seen by at least this many frames");
+  c->add_option("--coverage-distance", cmp.coverage_distance,
+                "a surface point counts as covered within this distance of the cloud (mesh units; default 1 % of the "
+                "mesh box diagonal; qdslam-bench-dense uses 1 % of the median scene depth)")
+      ->check(CLI::PositiveNumber);
   c->add_option("--output-dir", cmp.output_dir, "also write each configuration's cloud here");
   c->add_option("--json", cmp.json, "write the table as JSON to this file");
 

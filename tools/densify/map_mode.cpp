@@ -98,6 +98,7 @@ int run_compare(const CompareOptions& opt) {
   CloudEvalOptions eval;
   eval.alignment = parse_cloud_alignment(opt.align);
   eval.min_views = opt.min_views;
+  if (opt.coverage_distance > 0.0) eval.coverage_distance = opt.coverage_distance;
   if (!opt.groundtruth.empty()) {
     const TrajectoryEvalResult te = evaluate_trajectory(keyframe_poses(*snapshot), read_tum(opt.groundtruth));
     eval.initial = te.alignment;
