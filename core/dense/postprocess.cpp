@@ -425,17 +425,19 @@ PointCloud TiledPostProcessor::update(const PointCloud& in, PostprocessStats* st
         const Eigen::Vector3d q = in.points[index].cast<double>();
         return ((lo - q).cwiseMax(0.0) + (q - hi).cwiseMax(0.0)).squaredNorm() <= r * r;
       };
+      // The points read, collected at each reach; the last reach's are the tile's input.
+      std::vector<std::pair<std::uint32_t, bool>> points;
       reach = std::max(2.0 * halo_, tile_edge_ / 8.0);
       for (;;) {
         reach = std::min(reach, 2.0 * tile_edge_);
         ring = reach > tile_edge_ ? 2 : 1;
-        std::size_t around = 0;
-        for_each_around(key, ring, [&](std::uint64_t, const auto& seg) {
+        points.clear();
+        for_each_around(key, ring, [&](std::uint64_t k, const auto& seg) {
           for (std::size_t m = seg.begin; m < seg.end; ++m)
-            if (members[m].own && within(members[m].index, reach)) ++around;
+            if (members[m].own && within(members[m].index, reach)) points.emplace_back(members[m].index, k == key);
         });
-        count = around;
-        if (static_cast<int>(around) >= min_points || reach >= 2.0 * tile_edge_) break;
+        count = points.size();
+        if (static_cast<int>(count) >= min_points || reach >= 2.0 * tile_edge_) break;
         reach *= 2.0;
       }
       // Whatever changes in the tiles read from makes this tile stale (a conservative signature).
@@ -443,18 +445,13 @@ PointCloud TiledPostProcessor::update(const PointCloud& in, PostprocessStats* st
       for_each_around(key, ring, [&](std::uint64_t k, const auto& seg) {
         if (seg.own > 0) sig += mix(k, seg.own_signature) + (k == key ? 1 : 0);
       });
-      Work wk{key, {}, sig, count, sg.own};
       auto old = tiles_.find(key);
       if (old != tiles_.end() && old->second.signature == sig && old->second.count == count) {
         next.emplace(key, std::move(old->second));
         continue;
       }
-      for_each_around(key, ring, [&](std::uint64_t k, const auto& seg) {
-        for (std::size_t m = seg.begin; m < seg.end; ++m)
-          if (members[m].own && within(members[m].index, reach)) wk.points.emplace_back(members[m].index, k == key);
-      });
-      std::sort(wk.points.begin(), wk.points.end());
-      work.push_back(std::move(wk));
+      std::sort(points.begin(), points.end());
+      work.push_back(Work{key, std::move(points), sig, count, sg.own});
       if (old != tiles_.end()) next.emplace(key, std::move(old->second));  // kept if interrupted
       continue;
     }

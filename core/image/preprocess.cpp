@@ -149,7 +149,7 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
         const int hi = std::max(b, std::max(gr, r)), lo = std::min(b, std::min(gr, r));
         v[x] = static_cast<uchar>(hi);
         m[x] = (hi >= v_min && 510 * (hi - lo) < s_max2 * hi) ? 255 : 0;
-        g[x] = static_cast<uchar>((b + gr + 1) >> 1);  // unconditional (vectorises); BGR2GRAY overwrites it
+        g[x] = static_cast<uchar>((b + gr + 1) >> 1);  // unconditional (no branch in the loop); BGR2GRAY overwrites it
       }
     }
     highlights = cv::boundingRect(out.specular_mask);

@@ -20,8 +20,6 @@ class Progress {
   Progress& operator=(const Progress&) = delete;
   ~Progress() { done(); }
 
-  bool tty() const { return tty_; }
-
   // Step `step` (counted from 1) with its text.
   void update(std::size_t step, const std::string& text) {
     if (!enabled_) return;
