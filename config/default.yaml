@@ -72,6 +72,10 @@ densify:
   max_disparity_std_px: 0.2  # texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have — allowed [0, 100]
   consistency_relative: 0.0035  # fusion: a neighbouring keyframe's depth agrees with a point within this fraction of its depth — allowed [0.001, 0.5]
   consistency_min_agreeing: 3  # fusion: neighbouring keyframes that must agree with a point where at least that many observe it — allowed [1, 10]
+  fill_holes: true  # interpolate holes (no texture, highlights) that measured surface encloses; their points are marked 'interpolated' — allowed true/false
+  fill_radius_px: 96  # hole filling: support is looked for within this distance of a hole (px) — allowed [8, 400]
+  fill_min_sectors: 6  # hole filling: directions of 8 around a hole that must hold support — allowed [1, 8]
+  fill_max_residual: 0.0035  # hole filling: largest weighted RMS relative depth residual of the support to its fitted surface — allowed [0, 0.1]
 postprocess:
   outlier_filter: fast_sor  # outlier filter plugin name (none = off) — allowed any
   kappa: 40  # kappa: neighbours of the statistical outlier filter — allowed [1, 1000]

@@ -46,6 +46,11 @@ struct DensifyConfig {
   double max_disparity_std_px = 0.2;  // texture test bound (px)
   double consistency_relative = kConsistencyRelative;  // fusion: a neighbour's depth agrees within this x depth
   int consistency_min_agreeing = kMinAgreeingViews;    // fusion: agreeing neighbours a point needs where that many observe it
+  // Hole filling (hole_fill.hpp): enclosed holes of a keyframe's consistent depth are interpolated.
+  bool fill_holes = true;
+  double fill_radius_px = 96.0;      // support is looked for within this distance of a hole (px)
+  int fill_min_sectors = 6;          // of 8 directions around a hole that must hold support
+  double fill_max_residual = 0.0035; // weighted RMS relative depth residual of the support to its fitted surface
 
   template <class V>
   void visit(V& v) {
@@ -83,6 +88,15 @@ struct DensifyConfig {
     v("consistency_min_agreeing", consistency_min_agreeing,
       "fusion: neighbouring keyframes that must agree with a point where at least that many observe it",
       in_range(1, 10));
+    v("fill_holes", fill_holes,
+      "interpolate holes (no texture, highlights) that measured surface encloses; their points are marked 'interpolated'");
+    v("fill_radius_px", fill_radius_px, "hole filling: support is looked for within this distance of a hole (px)",
+      in_range(8.0, 400.0));
+    v("fill_min_sectors", fill_min_sectors, "hole filling: directions of 8 around a hole that must hold support",
+      in_range(1, 8));
+    v("fill_max_residual", fill_max_residual,
+      "hole filling: largest weighted RMS relative depth residual of the support to its fitted surface",
+      in_range(0.0, 0.1));
   }
   void check() const {
     if (alpha_min > alpha_max)

@@ -24,6 +24,7 @@
 
 #include "core/base/log.hpp"
 #include "core/dense/fusion.hpp"
+#include "core/dense/hole_fill.hpp"
 #include "core/dense/neighbourhood_graph.hpp"
 
 namespace qdslam {
@@ -523,8 +524,13 @@ struct Densifier::Impl {
           if (fn != fused.end() && fn->second.depth && vn != views.end() && vn->second.first.matrix().allFinite())
             others.push_back({fn->second.depth.get(), rays.get(), &camera, vn->second.first});
         }
-        checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(
-            consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing));
+        std::vector<ConsistentPoint> pts =
+            consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing);
+        if (config.fill_holes) {
+          const std::vector<ConsistentPoint> filled = fill_holes(pts, *rays, hole_fill_options(config));
+          pts.insert(pts.end(), filled.begin(), filled.end());
+        }
+        checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(std::move(pts));
       }
       KeyframeSurface surf;
       surf.points = *checked[i];

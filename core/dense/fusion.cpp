@@ -16,6 +16,8 @@ constexpr double kNormalDiscontinuity = 0.05;
 // Lowest weight of a sample in the voxel mean (scores may be close to tau = 0.3, or below 0 for
 // other matchers' conventions; every kept sample still counts a little).
 constexpr float kMinWeightScore = 0.05f;
+// Weight of an interpolated sample (hole_fill.hpp): a fifth of the least measured one's.
+constexpr double kInterpolatedWeight = 0.01;
 // Voxel coordinates are packed into 21 bits each around this offset.
 constexpr std::int64_t kKeyOffset = 1 << 20;
 
@@ -158,6 +160,7 @@ VoxelSum& VoxelSum::operator+=(const VoxelSum& o) {
   score_sum += o.score_sum;
   samples += o.samples;
   views += o.views;
+  interpolated += o.interpolated;
   return *this;
 }
 
@@ -169,6 +172,7 @@ VoxelSum& VoxelSum::operator-=(const VoxelSum& o) {
   score_sum -= o.score_sum;
   samples -= std::min(samples, o.samples);
   views -= std::min(views, o.views);
+  interpolated -= std::min(interpolated, o.interpolated);
   return *this;
 }
 
@@ -243,32 +247,41 @@ void VoxelCloud::grow() {
 VoxelCloud::Contribution VoxelCloud::contribution(const KeyframeSurface& s) const {
   Contribution out;
   if (!s.rays || !s.depth || s.points.empty()) return out;
-  const DepthMap& dm = *s.depth;
-  const int w = dm.width, h = dm.height;
+  const int w = s.depth->width, h = s.depth->height;
+  const std::size_t npix = static_cast<std::size_t>(w) * static_cast<std::size_t>(h);
+  // The normals come from the keyframe's own points (interpolated ones lie on every second pixel).
+  std::vector<float> depth(npix, 0.0f);
+  for (const ConsistentPoint& c : s.points)
+    if (c.pixel < npix) depth[c.pixel] = c.depth;
   auto point = [&](int x, int y, float z) {
     const Eigen::Vector2d xn = s.rays->normalized(x, y);
     return Eigen::Vector3d(xn.x() * z, xn.y() * z, z);
   };
-  // The neighbour at (x, y) if it has a depth on the same surface.
-  auto neighbour = [&](int x, int y, float z, Eigen::Vector3d& p) {
-    if (x < 0 || y < 0 || x >= w || y >= h) return false;
-    const float zn = dm.at(x, y);
-    if (zn <= 0.0f || std::abs(zn - z) > kNormalDiscontinuity * z) return false;
-    p = point(x, y, zn);
-    return true;
+  // The nearest point one or two pixels away in direction (dx, dy), if it is on the same surface.
+  auto neighbour = [&](int x, int y, int dx, int dy, float z, Eigen::Vector3d& p) {
+    for (int step = 1; step <= 2; ++step) {
+      const int nx = x + step * dx, ny = y + step * dy;
+      if (nx < 0 || ny < 0 || nx >= w || ny >= h) return false;
+      const float zn = depth[static_cast<std::size_t>(ny) * static_cast<std::size_t>(w) + static_cast<std::size_t>(nx)];
+      if (zn <= 0.0f) continue;
+      if (std::abs(zn - z) > kNormalDiscontinuity * z) return false;
+      p = point(nx, ny, zn);
+      return true;
+    }
+    return false;
   };
   const Eigen::Matrix3d R = s.T_w_c.linear();
   // Aggregate per cell first, so that a keyframe counts once in a cell's `views`.
   std::vector<std::pair<std::uint64_t, VoxelSum>> local;
   local.reserve(s.points.size());
   for (const ConsistentPoint& c : s.points) {
-    if (c.pixel >= dm.depth.size()) continue;
+    if (c.pixel >= npix) continue;
     const int x = static_cast<int>(c.pixel % static_cast<std::uint32_t>(w));
     const int y = static_cast<int>(c.pixel / static_cast<std::uint32_t>(w));
     const Eigen::Vector3d pc = point(x, y, c.depth);
     Eigen::Vector3d l, r, u, dn;
-    const bool hl = neighbour(x - 1, y, c.depth, l), hr = neighbour(x + 1, y, c.depth, r);
-    const bool hu = neighbour(x, y - 1, c.depth, u), hd = neighbour(x, y + 1, c.depth, dn);
+    const bool hl = neighbour(x, y, -1, 0, c.depth, l), hr = neighbour(x, y, 1, 0, c.depth, r);
+    const bool hu = neighbour(x, y, 0, -1, c.depth, u), hd = neighbour(x, y, 0, 1, c.depth, dn);
     Eigen::Vector3d normal_c = -pc.normalized();
     if ((hl || hr) && (hu || hd)) {
       const Eigen::Vector3d gx = (hr ? r : pc) - (hl ? l : pc), gy = (hd ? dn : pc) - (hu ? u : pc);
@@ -285,8 +298,9 @@ VoxelCloud::Contribution VoxelCloud::contribution(const KeyframeSurface& s) cons
       rgb = Eigen::Vector3f(g, g, g);
     }
     const Eigen::Vector3d pw = s.T_w_c * pc;
-    const double wgt = static_cast<double>(c.samples) *
-                       std::max(c.score_sum / std::max<float>(1.0f, c.samples), kMinWeightScore);
+    const double wgt = c.interpolated() ? kInterpolatedWeight
+                                        : static_cast<double>(c.samples) *
+                                              std::max(c.score_sum / std::max<float>(1.0f, c.samples), kMinWeightScore);
     VoxelSum v;
     v.weight = wgt;
     v.weighted_point = wgt * pw;
@@ -294,6 +308,7 @@ VoxelCloud::Contribution VoxelCloud::contribution(const KeyframeSurface& s) cons
     v.weighted_color = static_cast<float>(wgt) * rgb;
     v.score_sum = c.score_sum;
     v.samples = c.samples;
+    v.interpolated = c.interpolated() ? c.samples : 0;
     local.emplace_back(key(pw), v);
   }
   std::sort(local.begin(), local.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
@@ -301,7 +316,7 @@ VoxelCloud::Contribution VoxelCloud::contribution(const KeyframeSurface& s) cons
     std::size_t j = i + 1;
     VoxelSum sum = local[i].second;
     for (; j < local.size() && local[j].first == local[i].first; ++j) sum += local[j].second;
-    sum.views = 1;  // this keyframe, once per cell
+    sum.views = sum.interpolated < sum.samples ? 1 : 0;  // this keyframe, once per cell, if it measured there
     out.emplace_back(local[i].first, sum);
     i = j;
   }
@@ -342,10 +357,12 @@ PointCloud VoxelCloud::cloud() const {
   c.points.reserve(slots.size());
   c.normals.reserve(slots.size());
   c.colors.reserve(slots.size());
-  ScalarField confidence{"confidence", {}}, support{"support", {}}, views{"views", {}};
+  ScalarField confidence{"confidence", {}}, support{"support", {}}, views{"views", {}},
+      interpolated{"interpolated", {}};
   confidence.values.reserve(slots.size());
   support.values.reserve(slots.size());
   views.values.reserve(slots.size());
+  interpolated.values.reserve(slots.size());
   for (std::size_t i : slots) {
     const VoxelSum& v = sums_[i];
     c.points.push_back((v.weighted_point / v.weight).cast<float>());
@@ -355,10 +372,11 @@ PointCloud VoxelCloud::cloud() const {
     c.colors.push_back({static_cast<std::uint8_t>(std::lround(rgb.x())), static_cast<std::uint8_t>(std::lround(rgb.y())),
                         static_cast<std::uint8_t>(std::lround(rgb.z()))});
     confidence.values.push_back(v.score_sum);
-    support.values.push_back(static_cast<float>(v.samples));
+    support.values.push_back(static_cast<float>(v.samples - std::min(v.samples, v.interpolated)));
     views.values.push_back(static_cast<float>(v.views));
+    interpolated.values.push_back(static_cast<float>(v.interpolated) / static_cast<float>(v.samples));
   }
-  c.scalars = {std::move(confidence), std::move(support), std::move(views)};
+  c.scalars = {std::move(confidence), std::move(support), std::move(views), std::move(interpolated)};
   return c;
 }
 

@@ -18,8 +18,11 @@
 //     cell giving one weighted-mean point. Cell sums are additive, so a keyframe's contribution can
 //     be subtracted again exactly when it is re-densified, moves (loop closure) or is culled.
 // Points keep the reference keyframe's colour (its colour image, else grey), a normal from the
-// depth map's neighbours, a `confidence` (sum of the scores of the merged samples, i.e. mean score
-// x support), `support` (samples merged) and `views` (keyframes whose points fell in the cell).
+// neighbouring points of the same keyframe, a `confidence` (sum of the scores of the merged
+// samples, i.e. mean score x support), `support` (measured samples merged), `views` (keyframes
+// whose measured points fell in the cell) and `interpolated` (the share of the cell's samples that were
+// interpolated across a hole, hole_fill.hpp: 1 = no measurement in the cell; such samples weigh
+// little in the cell's mean).
 #pragma once
 
 #include <cstdint>
@@ -68,7 +71,10 @@ struct ConsistentPoint {
   float depth = 0.0f;          // averaged with the agreeing neighbours
   float score_sum = 0.0f;      // of every merged sample
   std::uint16_t samples = 0;   // merged samples (own pairs + agreeing neighbours' pairs)
-  std::uint16_t views = 0;     // depth maps that agreed, the reference included
+  std::uint16_t views = 0;     // depth maps that agreed, the reference included; 0 = interpolated
+
+  // Not measured but interpolated across a hole (hole_fill.hpp).
+  bool interpolated() const { return views == 0; }
 };
 
 // Step 2: the pixels of `ref` that survive the check against `neighbours` (see the file comment).
@@ -79,7 +85,7 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
 // One keyframe's points with what is needed to place and colour them.
 struct KeyframeSurface {
   std::span<const ConsistentPoint> points;
-  const DepthMap* depth = nullptr;  // for the normals
+  const DepthMap* depth = nullptr;  // its size is the image's
   const RayTable* rays = nullptr;
   SE3d T_w_c = SE3d::Identity();
   cv::Mat color;  // BGR, or empty
@@ -94,6 +100,7 @@ struct VoxelSum {
   float score_sum = 0.0f;
   std::uint32_t samples = 0;
   std::uint32_t views = 0;
+  std::uint32_t interpolated = 0;  // of the samples, those interpolated across a hole
 
   VoxelSum& operator+=(const VoxelSum& o);
   VoxelSum& operator-=(const VoxelSum& o);
@@ -123,7 +130,7 @@ class VoxelCloud {
   std::size_t size() const { return occupied_; }  // cells holding samples
 
   // One point per occupied cell, in key order: weighted mean position, colour, normal; scalars
-  // confidence, support and views.
+  // confidence, support, views and interpolated.
   PointCloud cloud() const;
 
  private:
