@@ -16,8 +16,6 @@ constexpr double kNormalDiscontinuity = 0.05;
 // Lowest weight of a sample in the voxel mean (scores may be close to tau = 0.3, or below 0 for
 // other matchers' conventions; every kept sample still counts a little).
 constexpr float kMinWeightScore = 0.05f;
-// Weight of an interpolated sample (hole_fill.hpp): a fifth of the least measured one's.
-constexpr double kInterpolatedWeight = 0.01;
 // Voxel coordinates are packed into 21 bits each around this offset.
 constexpr std::int64_t kKeyOffset = 1 << 20;
 
@@ -157,6 +155,9 @@ VoxelSum& VoxelSum::operator+=(const VoxelSum& o) {
   weighted_point += o.weighted_point;
   weighted_normal += o.weighted_normal;
   weighted_color += o.weighted_color;
+  interpolated_point += o.interpolated_point;
+  interpolated_normal += o.interpolated_normal;
+  interpolated_color += o.interpolated_color;
   score_sum += o.score_sum;
   samples += o.samples;
   views += o.views;
@@ -169,6 +170,9 @@ VoxelSum& VoxelSum::operator-=(const VoxelSum& o) {
   weighted_point -= o.weighted_point;
   weighted_normal -= o.weighted_normal;
   weighted_color -= o.weighted_color;
+  interpolated_point -= o.interpolated_point;
+  interpolated_normal -= o.interpolated_normal;
+  interpolated_color -= o.interpolated_color;
   score_sum -= o.score_sum;
   samples -= std::min(samples, o.samples);
   views -= std::min(views, o.views);
@@ -298,17 +302,22 @@ VoxelCloud::Contribution VoxelCloud::contribution(const KeyframeSurface& s) cons
       rgb = Eigen::Vector3f(g, g, g);
     }
     const Eigen::Vector3d pw = s.T_w_c * pc;
-    const double wgt = c.interpolated() ? kInterpolatedWeight
-                                        : static_cast<double>(c.samples) *
-                                              std::max(c.score_sum / std::max<float>(1.0f, c.samples), kMinWeightScore);
     VoxelSum v;
-    v.weight = wgt;
-    v.weighted_point = wgt * pw;
-    v.weighted_normal = static_cast<float>(wgt) * (R * normal_c).cast<float>();
-    v.weighted_color = static_cast<float>(wgt) * rgb;
+    if (c.interpolated()) {
+      v.interpolated_point = pw;
+      v.interpolated_normal = (R * normal_c).cast<float>();
+      v.interpolated_color = rgb;
+      v.interpolated = c.samples;
+    } else {
+      const double wgt = static_cast<double>(c.samples) *
+                         std::max(c.score_sum / std::max<float>(1.0f, c.samples), kMinWeightScore);
+      v.weight = wgt;
+      v.weighted_point = wgt * pw;
+      v.weighted_normal = static_cast<float>(wgt) * (R * normal_c).cast<float>();
+      v.weighted_color = static_cast<float>(wgt) * rgb;
+    }
     v.score_sum = c.score_sum;
     v.samples = c.samples;
-    v.interpolated = c.interpolated() ? c.samples : 0;
     local.emplace_back(key(pw), v);
   }
   std::sort(local.begin(), local.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
@@ -350,7 +359,8 @@ PointCloud VoxelCloud::cloud() const {
   std::vector<std::size_t> slots;
   slots.reserve(occupied_);
   for (std::size_t i = 0; i < keys_.size(); ++i)
-    if (keys_[i] != kEmpty && sums_[i].samples > 0 && sums_[i].weight > 0.0) slots.push_back(i);
+    if (keys_[i] != kEmpty && sums_[i].samples > 0 && (sums_[i].measured() ? sums_[i].weight > 0.0 : true))
+      slots.push_back(i);
   // Key order: the same cells give the same cloud in the same order on every run.
   std::sort(slots.begin(), slots.end(), [&](std::size_t a, std::size_t b) { return keys_[a] < keys_[b]; });
   PointCloud c;
@@ -365,16 +375,26 @@ PointCloud VoxelCloud::cloud() const {
   interpolated.values.reserve(slots.size());
   for (std::size_t i : slots) {
     const VoxelSum& v = sums_[i];
-    c.points.push_back((v.weighted_point / v.weight).cast<float>());
-    const float nn = v.weighted_normal.norm();
-    c.normals.push_back(nn > 0.0f ? Eigen::Vector3f(v.weighted_normal / nn) : Eigen::Vector3f(0.0f, 0.0f, 1.0f));
-    const Eigen::Vector3f rgb = (v.weighted_color / static_cast<float>(v.weight)).cwiseMax(0.0f).cwiseMin(255.0f);
+    // A cell a measurement reached is placed by its measurements alone; interpolated samples only
+    // place the cells no measurement reached (their plain mean: they are all alike).
+    const bool measured = v.measured();
+    const double n_interpolated = std::max<double>(1.0, v.interpolated);
+    const Eigen::Vector3d p = measured ? Eigen::Vector3d(v.weighted_point / v.weight)
+                                       : Eigen::Vector3d(v.interpolated_point / n_interpolated);
+    c.points.push_back(p.cast<float>());
+    const Eigen::Vector3f n = measured ? v.weighted_normal : v.interpolated_normal;
+    const float nn = n.norm();
+    c.normals.push_back(nn > 0.0f ? Eigen::Vector3f(n / nn) : Eigen::Vector3f(0.0f, 0.0f, 1.0f));
+    const Eigen::Vector3f rgb = (measured ? Eigen::Vector3f(v.weighted_color / static_cast<float>(v.weight))
+                                          : Eigen::Vector3f(v.interpolated_color / static_cast<float>(n_interpolated)))
+                                    .cwiseMax(0.0f)
+                                    .cwiseMin(255.0f);
     c.colors.push_back({static_cast<std::uint8_t>(std::lround(rgb.x())), static_cast<std::uint8_t>(std::lround(rgb.y())),
                         static_cast<std::uint8_t>(std::lround(rgb.z()))});
     confidence.values.push_back(v.score_sum);
     support.values.push_back(static_cast<float>(v.samples - std::min(v.samples, v.interpolated)));
     views.values.push_back(static_cast<float>(v.views));
-    interpolated.values.push_back(static_cast<float>(v.interpolated) / static_cast<float>(v.samples));
+    interpolated.values.push_back(measured ? 0.0f : 1.0f);
   }
   c.scalars = {std::move(confidence), std::move(support), std::move(views), std::move(interpolated)};
   return c;

@@ -20,9 +20,9 @@
 // Points keep the reference keyframe's colour (its colour image, else grey), a normal from the
 // neighbouring points of the same keyframe, a `confidence` (sum of the scores of the merged
 // samples, i.e. mean score x support), `support` (measured samples merged), `views` (keyframes
-// whose measured points fell in the cell) and `interpolated` (the share of the cell's samples that were
-// interpolated across a hole, hole_fill.hpp: 1 = no measurement in the cell; such samples weigh
-// little in the cell's mean).
+// whose measured points fell in the cell) and `interpolated` (1 where no measurement reached the
+// cell and the point is the mean of samples interpolated across a hole, hole_fill.hpp; 0 else: a
+// cell a measurement reached is placed by its measurements alone).
 #pragma once
 
 #include <cstdint>
@@ -92,15 +92,21 @@ struct KeyframeSurface {
   cv::Mat gray;   // used when there is no colour image; may be empty (then mid grey)
 };
 
+// The sums of a cell: weighted sums of its measured samples, plain sums of its interpolated ones.
 struct VoxelSum {
   double weight = 0.0;
   Eigen::Vector3d weighted_point = Eigen::Vector3d::Zero();
   Eigen::Vector3f weighted_normal = Eigen::Vector3f::Zero();
   Eigen::Vector3f weighted_color = Eigen::Vector3f::Zero();
+  Eigen::Vector3d interpolated_point = Eigen::Vector3d::Zero();
+  Eigen::Vector3f interpolated_normal = Eigen::Vector3f::Zero();
+  Eigen::Vector3f interpolated_color = Eigen::Vector3f::Zero();
   float score_sum = 0.0f;
   std::uint32_t samples = 0;
   std::uint32_t views = 0;
   std::uint32_t interpolated = 0;  // of the samples, those interpolated across a hole
+
+  bool measured() const { return samples > interpolated; }
 
   VoxelSum& operator+=(const VoxelSum& o);
   VoxelSum& operator-=(const VoxelSum& o);

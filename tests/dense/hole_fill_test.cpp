@@ -1,6 +1,6 @@
 // Hole filling: an enclosed hole in a plane or a sphere is interpolated to the surface; a hole open
-// to the image border, and one across a depth step, stay open; interpolated samples weigh little
-// in the voxel cloud and are marked there.
+// to the image border, and one across a depth step, stay open; in the voxel cloud a measured
+// sample places its cell alone and cells of interpolated samples only are marked.
 #include "core/dense/hole_fill.hpp"
 
 #include <gtest/gtest.h>
@@ -116,7 +116,7 @@ TEST_F(HoleFill, NothingToFillWithoutPointsOrHoles) {
   EXPECT_TRUE(fill_holes(full, rays).empty());
 }
 
-TEST_F(HoleFill, InterpolatedSamplesWeighLittleAndAreMarkedInTheCloud) {
+TEST_F(HoleFill, MeasuredSamplesPlaceTheirCellAloneAndInterpolatedCellsAreMarked) {
   DepthMap dm;
   dm.width = 320;
   dm.height = 240;
@@ -143,8 +143,8 @@ TEST_F(HoleFill, InterpolatedSamplesWeighLittleAndAreMarkedInTheCloud) {
   ASSERT_TRUE(interp && support && views);
   for (std::size_t i = 0; i < c.size(); ++i) {
     if (std::abs(c.points[i].x()) < 1.0f) {  // the centre pixel's cell
-      EXPECT_NEAR(c.points[i].z(), 100.0f + 0.05f * 0.01f / 0.81f, 1e-4f) << "the measured point dominates";
-      EXPECT_FLOAT_EQ(interp->values[i], 0.5f);
+      EXPECT_NEAR(c.points[i].z(), 100.0f, 1e-4f) << "the measured point alone places the cell";
+      EXPECT_EQ(interp->values[i], 0.0f);
       EXPECT_EQ(support->values[i], 1.0f);
       EXPECT_EQ(views->values[i], 1.0f);
     } else {
