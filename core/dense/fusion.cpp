@@ -13,6 +13,7 @@ namespace {
 // Neighbouring depths differing by more than this fraction are treated as a depth discontinuity
 // and not used for the normal.
 constexpr double kNormalDiscontinuity = 0.05;
+constexpr int kNormalReach = 4;
 // Lowest weight of a sample in the voxel mean (scores may be close to tau = 0.3, or below 0 for
 // other matchers' conventions; every kept sample still counts a little).
 constexpr float kMinWeightScore = 0.05f;
@@ -253,7 +254,8 @@ VoxelCloud::Contribution VoxelCloud::contribution(const KeyframeSurface& s) cons
   if (!s.rays || !s.depth || s.points.empty()) return out;
   const int w = s.depth->width, h = s.depth->height;
   const std::size_t npix = static_cast<std::size_t>(w) * static_cast<std::size_t>(h);
-  // The normals come from the keyframe's own points (interpolated ones lie on every second pixel).
+  // The normals come from the keyframe's own points, the nearest up to kNormalReach pixels away in
+  // each direction (interpolated points lie 4 pixels apart, hole_fill.hpp).
   std::vector<float> depth(npix, 0.0f);
   for (const ConsistentPoint& c : s.points)
     if (c.pixel < npix) depth[c.pixel] = c.depth;
@@ -261,9 +263,9 @@ VoxelCloud::Contribution VoxelCloud::contribution(const KeyframeSurface& s) cons
     const Eigen::Vector2d xn = s.rays->normalized(x, y);
     return Eigen::Vector3d(xn.x() * z, xn.y() * z, z);
   };
-  // The nearest point one or two pixels away in direction (dx, dy), if it is on the same surface.
+  // The nearest point up to kNormalReach pixels away in direction (dx, dy), if on the same surface.
   auto neighbour = [&](int x, int y, int dx, int dy, float z, Eigen::Vector3d& p) {
-    for (int step = 1; step <= 2; ++step) {
+    for (int step = 1; step <= kNormalReach; ++step) {
       const int nx = x + step * dx, ny = y + step * dy;
       if (nx < 0 || ny < 0 || nx >= w || ny >= h) return false;
       const float zn = depth[static_cast<std::size_t>(ny) * static_cast<std::size_t>(w) + static_cast<std::size_t>(nx)];

@@ -41,7 +41,8 @@ struct Sample {
 constexpr int kTerms = 6;
 using Basis = Eigen::Matrix<double, kTerms, 1>;
 // [1, du, dv, du^2, du dv, dv^2] (the first three for a plane). A cubic fits the rim of a hole
-// more often but swings inside it (default sweep: interpolated points 0.73 instead of 0.51 mm RMSE).
+// more often but swings inside it (default sweep, one point per 2x2 block: interpolated points
+// 0.73 instead of 0.51 mm RMSE).
 Basis basis(double du, double dv) {
   Basis b;
   b << 1.0, du, dv, du * du, du * dv, dv * dv;
