@@ -7,7 +7,7 @@
 //  * the keyframe's consistent points are averaged in square cells (`cell_px`); a cell with
 //    fewer than a quarter of its pixels measured is a hole cell, a cell with a few is support;
 //  * a hole cell is filled only when support cells lie within `radius_px` in at least
-//    `min_sectors` of 8 directions around it (interpolation, never extrapolation: the rim of the
+//    `min_sectors` of 8 directions around it (interpolation, not extrapolation: the rim of the
 //    explored area and the image border stay open);
 //  * the inverse depth of the support around it is fitted, weighted by distance, with a quadric in
 //    normalised image coordinates (exact for a plane, whose inverse depth is affine there); where
@@ -15,13 +15,13 @@
 //    weighted RMS of its relative depth residuals exceeds `max_residual` and the cell stays open;
 //  * each 4x4 pixel block of the hole cell without a measured pixel gets one point at the fitted
 //    depth: a quarter of the measured density (a fused voxel is 2 pixel footprints), enough for
-//    the surface and a third of the points and post-processing time of one point per 2x2 block,
-//    whose points also lay closer to the ragged rim of the measured area and were less accurate
+//    the surface and 40 % of the points of one point per 2x2 block, whose points also lay
+//    closer to the ragged rim of the measured area and were less accurate
 //    (default synthetic sweep: 95k interpolated points at 0.47 mm RMSE, final RMSE 0.417 %,
 //    coverage 66.7 %; with 4x4 blocks 37k at 0.39 mm, 0.384 %, 65.3 %).
-// The filled points are marked (ConsistentPoint::views == 0): fusion gives them a small weight, so
-// a measured point in the same voxel dominates, and the cloud's `interpolated` field says which
-// points come from interpolation alone (docs/dense.md, "Hole filling").
+// The filled points are marked (ConsistentPoint::views == 0): in fusion a voxel a measurement
+// reached ignores them, and the cloud's `interpolated` field says which points come from
+// interpolation alone (docs/dense.md, "Hole filling").
 #pragma once
 
 #include <span>
