@@ -1,6 +1,7 @@
 // DenseStage (dense_stage.hpp): plugins from the registry, the incremental densifier, post-processing.
 #include "core/pipeline/dense_stage.hpp"
 
+#include <algorithm>
 #include <chrono>
 
 #include "core/base/log.hpp"
@@ -104,6 +105,8 @@ PointCloud DenseStage::finish(const MapSnapshotPtr& final_map, DenseStageReport*
   if (fused) *fused = std::move(raw);
   r.postprocess_ms = ms_since(t1);
   r.final_points = out.size();
+  if (const ScalarField* f = out.scalar("interpolated"); f && f->values.size() == out.size())
+    r.interpolated_points = static_cast<std::size_t>(std::count(f->values.begin(), f->values.end(), 1.0f));
   if (report) *report = std::move(r);
   return out;
 }

@@ -22,6 +22,7 @@ struct DenseStageReport {
   PostprocessStats postprocess;
   std::size_t raw_points = 0;     // fused cloud before post-processing
   std::size_t final_points = 0;
+  std::size_t interpolated_points = 0;  // of those, placed by hole filling alone (field `interpolated` 1)
   double finish_ms = 0.0;         // finish(): remaining pairs + fusion
   double postprocess_ms = 0.0;    // post-processing in finish() (only the changed tiles when tiled)
   bool tiled = false;             // tiled, incremental post-processing

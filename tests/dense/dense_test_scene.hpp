@@ -37,9 +37,10 @@ inline SE3d looking_down(const Eigen::Vector3d& center, double tilt_deg = 0.0) {
 class PlaneScene {
  public:
   // Texture covering [-extent, extent]^2 mm at `px_per_mm`, white noise blurred by `blur_px`
-  // texture pixels; `flat` gives a uniform grey plane (textureless).
+  // texture pixels; `flat` gives a uniform grey plane (textureless), `flat_disc_mm` a uniform grey
+  // disc of that radius around the world origin in the textured plane.
   explicit PlaneScene(const CameraIntrinsics& k, double extent = 120.0, double px_per_mm = 8.0, double blur_px = 2.5,
-                      bool flat = false, unsigned seed = 7)
+                      bool flat = false, unsigned seed = 7, double flat_disc_mm = 0.0)
       : k_(k), scale_(px_per_mm), extent_(extent) {
     const int n = static_cast<int>(std::lround(2.0 * extent * px_per_mm));
     texture_ = cv::Mat(n, n, CV_32F);
@@ -51,6 +52,9 @@ class PlaneScene {
       cv::GaussianBlur(texture_, texture_, cv::Size(0, 0), blur_px);
       cv::normalize(texture_, texture_, 20, 235, cv::NORM_MINMAX);
     }
+    if (flat_disc_mm > 0.0)
+      cv::circle(texture_, cv::Point(n / 2, n / 2), static_cast<int>(std::lround(flat_disc_mm * px_per_mm)),
+                 cv::Scalar(128.0), cv::FILLED);
   }
 
   // Texture pixel -> image pixel homography of camera T_w_c.

@@ -97,6 +97,36 @@ TEST(Densifier, BatchCloudLiesOnThePlane) {
   EXPECT_GT(up, c.size() * 9 / 10);
 }
 
+// A textureless disc (radius 5 mm, ~19 px) in the textured plane: without hole filling nothing
+// there is interpolated; with it (the default) the disc is filled on the plane, and those points
+// are marked interpolated.
+TEST(Densifier, FillsATexturelessDiscOnThePlaneAndMarksIt) {
+  const test::PlaneScene plane(test::test_intrinsics(), 80.0, 4.0, 1.5, false, 7, 5.0);
+  const PinholeCamera cam(plane.intrinsics());
+  std::vector<SE3d> poses;
+  for (int i = 0; i < 7; ++i) poses.push_back(test::looking_down({1.5 * i - 4.5, 0.3 * i - 0.9, 80.0}, 5.0));
+  const MapSnapshotPtr map = test::plane_map(plane, poses)->snapshot();
+  auto m = std::make_shared<NccMatcher>(NccOptions{});
+  auto in_disc = [](const Eigen::Vector3f& p) { return std::hypot(p.x(), p.y()) < 3.0f; };
+  auto interpolated_in_disc = [&](const PointCloud& c) {
+    const ScalarField* f = c.scalar("interpolated");
+    std::size_t n = 0;
+    for (std::size_t i = 0; f && i < c.size(); ++i) {
+      if (f->values[i] != 1.0f) continue;
+      EXPECT_LT(std::hypot(c.points[i].x(), c.points[i].y()), 6.0f) << "interpolated outside the disc";
+      EXPECT_LT(std::abs(c.points[i].z()), 0.05f) << "on the plane z = 0";
+      n += in_disc(c.points[i]);
+    }
+    return n;
+  };
+  DensifyConfig off;
+  off.fill_holes = false;
+  EXPECT_EQ(interpolated_in_disc(densify_map_batch(*map, cam, off, *m)), 0u);
+  // The inner 3 mm disc is ~28 mm^2, at one interpolated point per 4x4 px (~1.1 mm^2 at 80 mm):
+  // a few dozen where nothing was measured.
+  EXPECT_GT(interpolated_in_disc(densify_map_batch(*map, cam, DensifyConfig{}, *m)), 30u);  // 68 here
+}
+
 TEST(Densifier, IncrementalEqualsBatch) {
   const Scene s;
   auto m = std::make_shared<NccMatcher>(NccOptions{});

@@ -236,7 +236,8 @@ int run(const Options& o) {
   const DensifyStats& stats = report.densify;
   const double total_ms = ms_between(t_start, Clock::now());
   std::cerr << "qdslam-bench-dense: " << fused.size() << " fused points from " << stats.pairs_done << " pairs, "
-            << cloud.size() << " after post-processing, final cloud " << finish_ms << " ms after the last keyframe\n";
+            << cloud.size() << " after post-processing (" << report.interpolated_points
+            << " interpolated), final cloud " << finish_ms << " ms after the last keyframe\n";
   if (!report.postprocess_error.empty())
     std::cerr << "qdslam-bench-dense: post-processing failed: " << report.postprocess_error << "\n";
 
@@ -280,6 +281,7 @@ int run(const Options& o) {
   j["voxel_footprints"] = dcfg.voxel_footprints;
   j["points"] = fused.size();
   j["final_points"] = cloud.size();
+  j["interpolated_points"] = report.interpolated_points;
 
   // The whole-cloud post-processing of the same fused cloud, for comparison with the tiled one.
   PointCloud whole;

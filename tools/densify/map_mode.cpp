@@ -56,6 +56,7 @@ nlohmann::json report_json(const DenseRun& r) {
           {"propagated", r.report.densify.propagated},
           {"fused_points", r.report.raw_points},
           {"points", r.report.final_points},
+          {"interpolated_points", r.report.interpolated_points},
           {"densify_s", r.report.finish_ms / 1000.0},
           {"postprocess_s", r.report.postprocess_ms / 1000.0},
           {"total_s", r.total_s},
@@ -84,7 +85,8 @@ int run_map(const MapOptions& opt) {
   const nlohmann::json j = report_json(run);
   if (!opt.json.empty()) std::ofstream(opt.json) << j.dump(2) << "\n";
   std::cout << "map: " << run.report.densify.pairs_done << " keyframe pairs, " << run.report.raw_points
-            << " fused points, " << run.cloud.size() << " after post-processing, " << std::fixed
+            << " fused points, " << run.cloud.size() << " after post-processing (" << run.report.interpolated_points
+            << " interpolated), " << std::fixed
             << std::setprecision(2) << run.total_s << " s -> " << opt.output << "\n";
   if (!run.report.postprocess_error.empty()) std::cerr << "post-processing failed: " << run.report.postprocess_error << "\n";
   return 0;

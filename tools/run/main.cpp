@@ -47,6 +47,7 @@ nlohmann::json dense_report_json(const DenseStageReport& r) {
   j["propagated"] = r.densify.propagated;
   j["fused_points"] = r.raw_points;
   j["points"] = r.final_points;
+  j["interpolated_points"] = r.interpolated_points;
   j["outliers_removed"] = r.postprocess.outliers_removed;
   j["feature_ms_total"] = r.densify.feature_ms;
   j["propagation_ms_total"] = r.densify.propagation_ms;
@@ -207,7 +208,8 @@ int run(const Options& opt) {
   std::cout << "tracking p50 " << summary["timing"]["tracking"].value("p50_ms", 0.0) << " ms, p99 "
             << summary["timing"]["tracking"].value("p99_ms", 0.0) << " ms\n";
   if (summary.contains("dense")) {
-    std::cout << "dense cloud " << summary["dense"]["points"] << " points from " << summary["dense"]["pairs_densified"]
+    std::cout << "dense cloud " << summary["dense"]["points"] << " points (" << summary["dense"]["interpolated_points"]
+              << " interpolated) from " << summary["dense"]["pairs_densified"]
               << " keyframe pairs, ready " << summary["dense"]["last_keyframe_to_final_cloud_ms"]
               << " ms after the last keyframe\n";
   }
