@@ -102,96 +102,88 @@ std::vector<ConsistentPoint> fill_holes(std::span<const ConsistentPoint> points,
   };
   auto inside = [&](int x, int y) { return x >= 0 && y >= 0 && x < gw && y < gh; };
 
-  // Hole cells that measured support encloses (the rim of the measured area stays open).
+  // Each hole cell: its support, one pass over the cells around it; filled only when that support
+  // encloses it (the rim of the measured area stays open) and fits one smooth surface.
   const int hole_below = c * c / 4;
   const unsigned min_sectors = static_cast<unsigned>(std::min(o.min_sectors, 8));
-  std::vector<std::size_t> holes;
+  std::vector<Sample> samples;
+  samples.reserve(enclosing.size());
   for (int cy = 0; cy < gh; ++cy)
     for (int cx = 0; cx < gw; ++cx) {
       if (at(cx, cy).n >= hole_below) continue;
+      samples.clear();
       unsigned sectors = 0;
-      for (const Offset& off : enclosing)
-        if (inside(cx + off.dx, cy + off.dy) && at(cx + off.dx, cy + off.dy).n >= o.min_cell_support)
-          sectors |= 1u << off.sector;
-      if (static_cast<unsigned>(std::popcount(sectors)) >= min_sectors)
-        holes.push_back(static_cast<std::size_t>(cy) * static_cast<std::size_t>(gw) + static_cast<std::size_t>(cx));
-    }
-
-  std::vector<Sample> samples;
-  samples.reserve(enclosing.size());
-  for (const std::size_t hole : holes) {
-    const int cx = static_cast<int>(hole % static_cast<std::size_t>(gw));
-    const int cy = static_cast<int>(hole / static_cast<std::size_t>(gw));
-    samples.clear();
-    double z_min = std::numeric_limits<double>::infinity(), z_max = 0.0;
-    for (const Offset& off : enclosing) {
-      if (!inside(cx + off.dx, cy + off.dy)) continue;
-      const Cell& s = at(cx + off.dx, cy + off.dy);
-      if (s.n < o.min_cell_support) continue;
-      samples.push_back({s.u, s.v, s.inv, off.weight * s.n});
-      z_min = std::min(z_min, s.z_min);
-      z_max = std::max(z_max, s.z_max);
-    }
-    // Fit in coordinates centred on the hole cell and scaled to about unit spread.
-    const int px0 = std::min(cx * c + c / 2, w - 1), py0 = std::min(cy * c + c / 2, h - 1);
-    const Eigen::Vector2d centre = rays.normalized(px0, py0);
-    double wsum = 0.0, spread = 0.0;
-    for (const Sample& s : samples) {
-      wsum += s.weight;
-      spread += s.weight * ((s.u - centre.x()) * (s.u - centre.x()) + (s.v - centre.y()) * (s.v - centre.y()));
-    }
-    if (!(wsum > 0.0) || !(spread > 0.0)) continue;
-    const double scale = 1.0 / std::sqrt(spread / wsum);
-    auto term = [&](double u, double v) { return basis((u - centre.x()) * scale, (v - centre.y()) * scale); };
-    const int terms = samples.size() >= kMinQuadricSamples ? 6 : 3;
-    Eigen::Matrix<double, kTerms, kTerms> ata = Eigen::Matrix<double, kTerms, kTerms>::Zero();
-    Basis atb = Basis::Zero();
-    for (const Sample& s : samples) {
-      const Basis b = term(s.u, s.v);
-      ata.noalias() += s.weight * b * b.transpose();
-      atb.noalias() += s.weight * s.inv * b;
-    }
-    const Eigen::LDLT<Eigen::MatrixXd> ldlt(ata.topLeftCorner(terms, terms));
-    if (ldlt.info() != Eigen::Success) continue;
-    Basis coef = Basis::Zero();
-    coef.head(terms) = ldlt.solve(atb.head(terms));
-    if (!coef.allFinite()) continue;
-    double r2 = 0.0;
-    for (const Sample& s : samples) {
-      const double rel = (s.inv - coef.dot(term(s.u, s.v))) / s.inv;
-      r2 += s.weight * rel * rel;
-    }
-    if (!(std::sqrt(r2 / wsum) <= o.max_residual)) continue;
-
-    // One point per unmeasured kBlock x kBlock block of the cell, at the block's centre pixel.
-    const double z_lo = z_min / kDepthRangeMargin, z_hi = z_max * kDepthRangeMargin;
-    const int x_end = std::min(w, (cx + 1) * c), y_end = std::min(h, (cy + 1) * c);
-    for (int by = cy * c; by < y_end; by += kBlock)
-      for (int bx = cx * c; bx < x_end; bx += kBlock) {
-        bool free = true;
-        for (int y = by; free && y < std::min(by + kBlock, h); ++y)
-          for (int x = bx; x < std::min(bx + kBlock, w); ++x)
-            if (measured[static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x)]) {
-              free = false;
-              break;
-            }
-        const int x = std::min(bx + kBlock / 2, w - 1), y = std::min(by + kBlock / 2, h - 1);
-        if (!free || !rays.valid(x, y)) continue;
-        const std::size_t i = static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x);
-        const Eigen::Vector2d xn = rays.normalized(x, y);
-        const double inv = coef.dot(term(xn.x(), xn.y()));
-        if (!(inv > 0.0)) continue;
-        const double z = 1.0 / inv;
-        if (!(z >= z_lo && z <= z_hi)) continue;
-        ConsistentPoint f;
-        f.pixel = static_cast<std::uint32_t>(i);
-        f.depth = static_cast<float>(z);
-        f.score_sum = 0.0f;
-        f.samples = 1;
-        f.views = 0;
-        out.push_back(f);
+      double z_min = std::numeric_limits<double>::infinity(), z_max = 0.0;
+      for (const Offset& off : enclosing) {
+        if (!inside(cx + off.dx, cy + off.dy)) continue;
+        const Cell& s = at(cx + off.dx, cy + off.dy);
+        if (s.n < o.min_cell_support) continue;
+        sectors |= 1u << off.sector;
+        samples.push_back({s.u, s.v, s.inv, off.weight * s.n});
+        z_min = std::min(z_min, s.z_min);
+        z_max = std::max(z_max, s.z_max);
       }
-  }
+      if (static_cast<unsigned>(std::popcount(sectors)) < min_sectors) continue;
+      // Fit in coordinates centred on the hole cell and scaled to about unit spread.
+      const int px0 = std::min(cx * c + c / 2, w - 1), py0 = std::min(cy * c + c / 2, h - 1);
+      const Eigen::Vector2d centre = rays.normalized(px0, py0);
+      double wsum = 0.0, spread = 0.0;
+      for (const Sample& s : samples) {
+        wsum += s.weight;
+        spread += s.weight * ((s.u - centre.x()) * (s.u - centre.x()) + (s.v - centre.y()) * (s.v - centre.y()));
+      }
+      if (!(wsum > 0.0) || !(spread > 0.0)) continue;
+      const double scale = 1.0 / std::sqrt(spread / wsum);
+      auto term = [&](double u, double v) { return basis((u - centre.x()) * scale, (v - centre.y()) * scale); };
+      const int terms = samples.size() >= kMinQuadricSamples ? 6 : 3;
+      Eigen::Matrix<double, kTerms, kTerms> ata = Eigen::Matrix<double, kTerms, kTerms>::Zero();
+      Basis atb = Basis::Zero();
+      for (const Sample& s : samples) {
+        const Basis b = term(s.u, s.v);
+        ata.noalias() += s.weight * b * b.transpose();
+        atb.noalias() += s.weight * s.inv * b;
+      }
+      const Eigen::LDLT<Eigen::MatrixXd> ldlt(ata.topLeftCorner(terms, terms));
+      if (ldlt.info() != Eigen::Success) continue;
+      Basis coef = Basis::Zero();
+      coef.head(terms) = ldlt.solve(atb.head(terms));
+      if (!coef.allFinite()) continue;
+      double r2 = 0.0;
+      for (const Sample& s : samples) {
+        const double rel = (s.inv - coef.dot(term(s.u, s.v))) / s.inv;
+        r2 += s.weight * rel * rel;
+      }
+      if (!(std::sqrt(r2 / wsum) <= o.max_residual)) continue;
+
+      // One point per unmeasured kBlock x kBlock block of the cell, at the block's centre pixel.
+      const double z_lo = z_min / kDepthRangeMargin, z_hi = z_max * kDepthRangeMargin;
+      const int x_end = std::min(w, (cx + 1) * c), y_end = std::min(h, (cy + 1) * c);
+      for (int by = cy * c; by < y_end; by += kBlock)
+        for (int bx = cx * c; bx < x_end; bx += kBlock) {
+          bool free = true;
+          for (int y = by; free && y < std::min(by + kBlock, h); ++y)
+            for (int x = bx; x < std::min(bx + kBlock, w); ++x)
+              if (measured[static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x)]) {
+                free = false;
+                break;
+              }
+          const int x = std::min(bx + kBlock / 2, w - 1), y = std::min(by + kBlock / 2, h - 1);
+          if (!free || !rays.valid(x, y)) continue;
+          const std::size_t i = static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x);
+          const Eigen::Vector2d xn = rays.normalized(x, y);
+          const double inv = coef.dot(term(xn.x(), xn.y()));
+          if (!(inv > 0.0)) continue;
+          const double z = 1.0 / inv;
+          if (!(z >= z_lo && z <= z_hi)) continue;
+          ConsistentPoint f;
+          f.pixel = static_cast<std::uint32_t>(i);
+          f.depth = static_cast<float>(z);
+          f.score_sum = 0.0f;
+          f.samples = 1;
+          f.views = 0;
+          out.push_back(f);
+        }
+    }
   return out;
 }
 
