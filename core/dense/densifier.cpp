@@ -534,7 +534,6 @@ struct Densifier::Impl {
       }
       KeyframeSurface surf;
       surf.points = *checked[i];
-      surf.depth = f.depth.get();
       surf.rays = rays.get();
       surf.T_w_c = T_w_c;
       if (frame && frame->color.size() == frame->gray.size()) surf.color = frame->color;

@@ -251,8 +251,8 @@ void VoxelCloud::grow() {
 
 VoxelCloud::Contribution VoxelCloud::contribution(const KeyframeSurface& s) const {
   Contribution out;
-  if (!s.rays || !s.depth || s.points.empty()) return out;
-  const int w = s.depth->width, h = s.depth->height;
+  if (!s.rays || s.points.empty()) return out;
+  const int w = s.rays->width(), h = s.rays->height();
   const std::size_t npix = static_cast<std::size_t>(w) * static_cast<std::size_t>(h);
   // The normals come from the keyframe's own points, the nearest up to kNormalReach pixels away in
   // each direction (interpolated points lie 4 pixels apart, hole_fill.hpp).
@@ -361,7 +361,7 @@ PointCloud VoxelCloud::cloud() const {
   std::vector<std::size_t> slots;
   slots.reserve(occupied_);
   for (std::size_t i = 0; i < keys_.size(); ++i)
-    if (keys_[i] != kEmpty && sums_[i].samples > 0 && (sums_[i].measured() ? sums_[i].weight > 0.0 : true))
+    if (keys_[i] != kEmpty && sums_[i].samples > 0 && (!sums_[i].measured() || sums_[i].weight > 0.0))
       slots.push_back(i);
   // Key order: the same cells give the same cloud in the same order on every run.
   std::sort(slots.begin(), slots.end(), [&](std::size_t a, std::size_t b) { return keys_[a] < keys_[b]; });
@@ -380,17 +380,14 @@ PointCloud VoxelCloud::cloud() const {
     // A cell a measurement reached is placed by its measurements alone; interpolated samples only
     // place the cells no measurement reached (their plain mean: they are all alike).
     const bool measured = v.measured();
-    const double n_interpolated = std::max<double>(1.0, v.interpolated);
-    const Eigen::Vector3d p = measured ? Eigen::Vector3d(v.weighted_point / v.weight)
-                                       : Eigen::Vector3d(v.interpolated_point / n_interpolated);
-    c.points.push_back(p.cast<float>());
-    const Eigen::Vector3f n = measured ? v.weighted_normal : v.interpolated_normal;
-    const float nn = n.norm();
-    c.normals.push_back(nn > 0.0f ? Eigen::Vector3f(n / nn) : Eigen::Vector3f(0.0f, 0.0f, 1.0f));
-    const Eigen::Vector3f rgb = (measured ? Eigen::Vector3f(v.weighted_color / static_cast<float>(v.weight))
-                                          : Eigen::Vector3f(v.interpolated_color / static_cast<float>(n_interpolated)))
-                                    .cwiseMax(0.0f)
-                                    .cwiseMin(255.0f);
+    const double weight = measured ? v.weight : std::max<double>(1.0, v.interpolated);
+    const Eigen::Vector3d& point_sum = measured ? v.weighted_point : v.interpolated_point;
+    const Eigen::Vector3f& normal_sum = measured ? v.weighted_normal : v.interpolated_normal;
+    const Eigen::Vector3f& color_sum = measured ? v.weighted_color : v.interpolated_color;
+    c.points.push_back((point_sum / weight).cast<float>());
+    const float nn = normal_sum.norm();
+    c.normals.push_back(nn > 0.0f ? Eigen::Vector3f(normal_sum / nn) : Eigen::Vector3f(0.0f, 0.0f, 1.0f));
+    const Eigen::Vector3f rgb = (color_sum / static_cast<float>(weight)).cwiseMax(0.0f).cwiseMin(255.0f);
     c.colors.push_back({static_cast<std::uint8_t>(std::lround(rgb.x())), static_cast<std::uint8_t>(std::lround(rgb.y())),
                         static_cast<std::uint8_t>(std::lround(rgb.z()))});
     confidence.values.push_back(v.score_sum);

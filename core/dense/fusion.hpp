@@ -85,8 +85,7 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
 // One keyframe's points with what is needed to place and colour them.
 struct KeyframeSurface {
   std::span<const ConsistentPoint> points;
-  const DepthMap* depth = nullptr;  // its size is the image's
-  const RayTable* rays = nullptr;
+  const RayTable* rays = nullptr;  // the keyframe's (its size is the image's)
   SE3d T_w_c = SE3d::Identity();
   cv::Mat color;  // BGR, or empty
   cv::Mat gray;   // used when there is no colour image; may be empty (then mid grey)

@@ -156,9 +156,9 @@ TEST(VoxelCloud, MergesDuplicatesOfTwoKeyframesAndRemovesExactly) {
   const auto p1 = all_points(d1), p2 = all_points(d2);
   const double footprint = 100.0 / scene.intrinsics().fx;
   VoxelCloud v(DensifyConfig{}.voxel_footprints * footprint);
-  const auto c1 = v.add({p1, &d1, &rays, T1, {}, {}});
+  const auto c1 = v.add({p1, &rays, T1, {}, {}});
   const PointCloud one = v.cloud();
-  const auto c2 = v.add({p2, &d2, &rays, T2, {}, {}});
+  const auto c2 = v.add({p2, &rays, T2, {}, {}});
   const PointCloud two = v.cloud();
   // Two nearly identical views: far fewer than twice the points (one per cell, not per pixel).
   EXPECT_LT(two.size(), static_cast<std::size_t>(1.2 * static_cast<double>(one.size())));
@@ -182,7 +182,7 @@ TEST(VoxelCloud, MergesDuplicatesOfTwoKeyframesAndRemovesExactly) {
   EXPECT_EQ(v.size(), 0u);
   EXPECT_TRUE(v.cloud().empty());
   // Re-adding after removal (emptied cells are reused) gives the first cloud again.
-  v.add({p1, &d1, &rays, T1, {}, {}});
+  v.add({p1, &rays, T1, {}, {}});
   EXPECT_EQ(v.cloud().size(), one.size());
   EXPECT_THROW(VoxelCloud(0.0), InputError);
 }
@@ -195,7 +195,7 @@ TEST(VoxelCloud, GrowsPastItsInitialCapacity) {
   const SE3d T = test::looking_down({0, 0, 100});
   const DepthMap d = plane_depths(scene, T);
   const auto p = all_points(d);
-  v.add({p, &d, &rays, T, {}, {}});
+  v.add({p, &rays, T, {}, {}});
   EXPECT_GT(v.size(), 200000u);  // several times the initial 65536 slots
   EXPECT_EQ(v.cloud().size(), v.size());
 }
@@ -208,12 +208,12 @@ TEST(VoxelCloud, KeepsColourAndGrey) {
   const DepthMap d = plane_depths(scene, T, 4);
   const auto p = all_points(d);
   VoxelCloud v(0.5);
-  v.add({p, &d, &rays, T, cv::Mat(48, 64, CV_8UC3, cv::Scalar(0, 100, 250)), {}});
+  v.add({p, &rays, T, cv::Mat(48, 64, CV_8UC3, cv::Scalar(0, 100, 250)), {}});
   const PointCloud c = v.cloud();
   ASSERT_FALSE(c.empty());
   EXPECT_EQ(c.colors.front(), (Rgb{250, 100, 0}));
   VoxelCloud g(0.5);
-  g.add({p, &d, &rays, T, {}, cv::Mat(48, 64, CV_8UC1, cv::Scalar(77))});
+  g.add({p, &rays, T, {}, cv::Mat(48, 64, CV_8UC1, cv::Scalar(77))});
   EXPECT_EQ(g.cloud().colors.front(), (Rgb{77, 77, 77}));
 }
 

@@ -117,9 +117,6 @@ TEST_F(HoleFill, NothingToFillWithoutPointsOrHoles) {
 }
 
 TEST_F(HoleFill, MeasuredSamplesPlaceTheirCellAloneAndInterpolatedCellsAreMarked) {
-  DepthMap dm;
-  dm.width = 320;
-  dm.height = 240;
   ConsistentPoint measured;
   measured.pixel = 120 * 320 + 160;
   measured.depth = 100.0f;
@@ -134,7 +131,7 @@ TEST_F(HoleFill, MeasuredSamplesPlaceTheirCellAloneAndInterpolatedCellsAreMarked
   alone.pixel = 20 * 320 + 20;
   const std::vector<ConsistentPoint> pts = {measured, guess, alone};
   VoxelCloud v(1.0);
-  v.add({pts, &dm, &rays, SE3d::Identity(), {}, {}});
+  v.add({pts, &rays, SE3d::Identity(), {}, {}});
   const PointCloud c = v.cloud();
   ASSERT_EQ(c.size(), 2u);
   const ScalarField* interp = c.scalar("interpolated");
