@@ -5,6 +5,8 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <array>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -20,6 +22,7 @@ constexpr int kJacobianStep = 4;
 // Plane fit: every kPlaneStride-th neighbour in each direction, at least kMinPlaneSamples of them.
 constexpr int kPlaneStride = 2;
 constexpr int kMinPlaneSamples = 12;
+static_assert(kPlaneStride == 2, "PlaneGrids splits the depths by the parity of x and y");
 
 // Four floats / int32 in vector lanes (GCC / Clang vector extensions: SSE2 on x86-64, NEON on
 // ARM, plain scalar code elsewhere).
@@ -40,11 +43,55 @@ struct Plane {  // inverse depth = c + a * dx + b * dy around the match (dx, dy 
   double a = 0, b = 0, c = 0;
 };
 
+// The pair's unrefined depths (and their inverses) split into four grids by the parity of x and y,
+// so that the plane fit's samples, every kPlaneStride-th pixel, lie side by side. Columns are
+// padded with zeros (no match) on both sides: a window row reaching out of the image, and the
+// last vector of a row, read zeros instead of being clipped.
+struct PlaneGrids {
+  struct Grid {
+    int width = 0, height = 0, pad = 0;
+    std::size_t stride = 0;
+    std::vector<float> depth, inverse;
+    const float* depth_at(int i, int j) const { return depth.data() + offset(i, j); }
+    const float* inverse_at(int i, int j) const { return inverse.data() + offset(i, j); }
+    std::size_t offset(int i, int j) const {
+      return static_cast<std::size_t>(j) * stride + static_cast<std::size_t>(i + pad);
+    }
+  };
+  std::array<Grid, 4> grids;
+  const Grid& of(int px, int py) const { return grids[static_cast<std::size_t>(2 * py + px)]; }
+
+  // `depth`: w x h, 0 = no match. `reach`: the farthest sample offset (px) from a window's centre.
+  PlaneGrids(const std::vector<float>& depth, int w, int h, int reach) {
+    const int pad = reach / kPlaneStride + 8;  // reach in grid columns, plus a vector and rounding
+    for (int py = 0; py < 2; ++py)
+      for (int px = 0; px < 2; ++px) {
+        Grid& g = grids[static_cast<std::size_t>(2 * py + px)];
+        g.width = (w - px + 1) / 2;
+        g.height = (h - py + 1) / 2;
+        g.pad = pad;
+        g.stride = static_cast<std::size_t>(g.width + 2 * pad);
+        g.depth.assign(g.stride * static_cast<std::size_t>(std::max(g.height, 0)), 0.0f);
+        g.inverse.assign(g.depth.size(), 0.0f);
+        for (int j = 0; j < g.height; ++j) {
+          const float* src = depth.data() + static_cast<std::size_t>(2 * j + py) * static_cast<std::size_t>(w);
+          float* d = g.depth.data() + g.offset(0, j);
+          float* inv = g.inverse.data() + g.offset(0, j);
+          for (int i = 0; i < g.width; ++i) {
+            const float v = src[2 * i + px];
+            d[i] = v;
+            inv[i] = v > 0.0f ? 1.0f / v : 0.0f;
+          }
+        }
+      }
+  }
+};
+
 class Refiner {
  public:
-  // `depth`: the unrefined depth of every first pixel (0 = no match), row-major.
-  Refiner(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second_f, const std::vector<float>& depth)
-      : ctx_(ctx), first_(first), second_f_(second_f), depth_(depth), w_(first.cols), h_(first.rows),
+  // `grids`: the unrefined depth of every first pixel (0 = no match), by parity.
+  Refiner(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second_f, const PlaneGrids& grids)
+      : ctx_(ctx), first_(first), second_f_(second_f), grids_(grids), w_(first.cols), h_(first.rows),
         r_(ctx.config.refine_window / 2), s_(ctx.config.refine_stride) {}
 
   // `ref_`: scratch of the caller's thread.
@@ -132,9 +179,6 @@ class Refiner {
   }
 
  private:
-  std::size_t index(int x, int y) const {
-    return static_cast<std::size_t>(y) * static_cast<std::size_t>(w_) + static_cast<std::size_t>(x);
-  }
 
   // Least-squares plane of inverse depth over the pair's matches around (x, y) that lie within
   // kPlaneDepthGate of depth z; `ok` false (and the fronto-parallel plane) without enough spread.
@@ -142,33 +186,51 @@ class Refiner {
     const int R = std::max(r_, ctx_.config.window / 2);
     // Sums over the samples within the gate, branch-free (a sample outside it has weight 0):
     // count, dx, dy, dx^2, dx dy, dy^2, and inverse depth relative to the match's (r = 1/d - 1/z,
-    // small, so that float sums keep its slope) times 1, dx, dy.
+    // small, so that float sums keep its slope) times 1, dx, dy. The samples of one window row
+    // are contiguous in the parity grid of the row's first sample (PlaneGrids), four per vector.
     const float zf = static_cast<float>(z), gate = static_cast<float>(kPlaneDepthGate * z), rz = 1.0f / zf;
-    float m1 = 0, mx = 0, my = 0, mxx = 0, mxy = 0, myy = 0, t0 = 0, tx = 0, ty = 0;
-    for (int dy = -R; dy <= R; dy += kPlaneStride) {
-      const int yy = y + dy;
-      if (yy < 0 || yy >= h_) continue;
-      const float* row = &depth_[index(0, yy)];
-      const float fy = static_cast<float>(dy);
-      for (int dx = -R; dx <= R; dx += kPlaneStride) {
-        const int xx = x + dx;
-        if (xx < 0 || xx >= w_) continue;
-        const float d = row[xx];
-        const bool in = d > 0.0f && std::abs(d - zf) <= gate;
-        const float w = in ? 1.0f : 0.0f;
-        const float r = in ? 1.0f / d - rz : 0.0f;
-        const float fx = static_cast<float>(dx);
-        m1 += w;
-        mx += w * fx;
-        my += w * fy;
-        mxx += w * fx * fx;
-        mxy += w * fx * fy;
-        myy += w * fy * fy;
-        t0 += r;
-        tx += r * fx;
-        ty += r * fy;
+    const int x0 = x - R, y0 = y - R;
+    const PlaneGrids::Grid& g = grids_.of(x0 & 1, y0 & 1);
+    const int i0 = x0 >> 1, j0 = y0 >> 1;  // arithmetic shifts: floor, also left of the image
+    const int per_row = 2 * R / kPlaneStride + 1;  // samples per window row (and rows)
+    const int vectors = (per_row + 3) / 4;
+    const int j_begin = std::max(j0, 0), j_end = std::min(j0 + per_row, g.height);
+    const F4 one = {1.0f, 1.0f, 1.0f, 1.0f};
+    F4 sw = {0, 0, 0, 0}, swx = sw, swxx = sw, sr = sw, srx = sw, swy = sw, swxy = sw, swyy = sw, sry = sw;
+    for (int j = j_begin; j < j_end; ++j) {
+      const float fy = static_cast<float>(kPlaneStride * (j - j0) - R);
+      const float* drow = g.depth_at(i0, j);
+      const float* irow = g.inverse_at(i0, j);
+      F4 rw = {0, 0, 0, 0}, rwx = rw, rwxx = rw, rr = rw, rrx = rw;
+      for (int v = 0; v < vectors; ++v) {
+        F4 d, inv;
+        std::memcpy(&d, drow + 4 * v, sizeof(F4));
+        std::memcpy(&inv, irow + 4 * v, sizeof(F4));
+        const F4 fx = kLanes * static_cast<float>(kPlaneStride) + static_cast<float>(kPlaneStride * 4 * v - R);
+        const F4 diff = d - zf;
+        const I4 lane = {0, 1, 2, 3};
+        const I4 in = (d > 0.0f) & (diff <= gate) & (diff >= -gate) & ((lane + 4 * v) < per_row);
+        const F4 w = std::bit_cast<F4>(std::bit_cast<I4>(one) & in);
+        const F4 r = std::bit_cast<F4>(std::bit_cast<I4>(inv - rz) & in);
+        rw += w;
+        rwx += w * fx;
+        rwxx += w * fx * fx;
+        rr += r;
+        rrx += r * fx;
       }
+      sw += rw;
+      swx += rwx;
+      swxx += rwxx;
+      sr += rr;
+      srx += rrx;
+      swy += rw * fy;
+      swxy += rwx * fy;
+      swyy += rw * (fy * fy);
+      sry += rr * fy;
     }
+    auto total = [](F4 v) { return (v[0] + v[1]) + (v[2] + v[3]); };
+    const float m1 = total(sw), mx = total(swx), my = total(swy), mxx = total(swxx), mxy = total(swxy),
+                myy = total(swyy), t0 = total(sr), tx = total(srx), ty = total(sry);
     const int count = static_cast<int>(m1);
     Plane p{0.0, 0.0, 1.0 / z};
     ok = false;
@@ -297,7 +359,7 @@ class Refiner {
   const PairContext& ctx_;
   const cv::Mat& first_;
   const cv::Mat& second_f_;
-  const std::vector<float>& depth_;
+  const PlaneGrids& grids_;
   int w_, h_, r_;
   int s_;  // sampling step of the window across the epipolar line (px)
 };
@@ -315,7 +377,8 @@ void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat&
   std::vector<Outcome> outcome(matches.size(), Outcome::kKept);
   // Every match reads only the unrefined depths, so the result does not depend on the order or
   // the threads.
-  const Refiner refiner(ctx, first, second_f, depth);
+  const PlaneGrids grids(depth, first.cols, first.rows, std::max(ctx.config.refine_window / 2, ctx.config.window / 2));
+  const Refiner refiner(ctx, first, second_f, grids);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, matches.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
     std::vector<float> scratch;
     for (std::size_t i = r.begin(); i != r.end(); ++i) outcome[i] = refiner.refine(matches[i], scratch);
