@@ -11,6 +11,10 @@
 #include <cstdint>
 #include <cstring>
 
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#endif
+
 namespace qdslam {
 namespace {
 
@@ -42,6 +46,66 @@ struct Grid {
 struct Plane {  // inverse depth = c + a * dx + b * dy around the match (dx, dy in pixels)
   double a = 0, b = 0, c = 0;
 };
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#define QDSLAM_REFINE_AVX2 1
+// The warped windows' sums with AVX2 gathers, eight samples at a time over the whole window
+// (the portable path goes row by row, four at a time, with scalar corner loads: on the
+// development VM ~2/3 of the refinement's time). Only called after __builtin_cpu_supports("avx2").
+// `offx`, `offy`: the window's sample offsets (px), `f` its zero-mean reference values, `n` of each,
+// all padded with zeros to a multiple of 8. For each of `k` centres, sums of g, g^2 and f g.
+__attribute__((target("avx2"))) void warped_sums_avx2(const float* base, int stride, const float* offx,
+                                                      const float* offy, const float* f, int n,
+                                                      const Eigen::Matrix2d& J, const double* cx, const double* cy,
+                                                      int k, double* sg, double* sgg, double* sfg) {
+  const __m256 j00 = _mm256_set1_ps(static_cast<float>(J(0, 0))), j01 = _mm256_set1_ps(static_cast<float>(J(0, 1)));
+  const __m256 j10 = _mm256_set1_ps(static_cast<float>(J(1, 0))), j11 = _mm256_set1_ps(static_cast<float>(J(1, 1)));
+  const __m256i lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  const __m256i vstride = _mm256_set1_epi32(stride);
+  __m256 vg[3], vgg[3], vfg[3], vcx[3], vcy[3];
+  for (int c = 0; c < k; ++c) {
+    vg[c] = vgg[c] = vfg[c] = _mm256_setzero_ps();
+    vcx[c] = _mm256_set1_ps(static_cast<float>(cx[c]));
+    vcy[c] = _mm256_set1_ps(static_cast<float>(cy[c]));
+  }
+  for (int i = 0; i < n; i += 8) {
+    const __m256 live = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(n - i), lanes));
+    const __m256 ox = _mm256_loadu_ps(offx + i), oy = _mm256_loadu_ps(offy + i), fv = _mm256_loadu_ps(f + i);
+    const __m256 dx = _mm256_add_ps(_mm256_mul_ps(j00, ox), _mm256_mul_ps(j01, oy));
+    const __m256 dy = _mm256_add_ps(_mm256_mul_ps(j10, ox), _mm256_mul_ps(j11, oy));
+    for (int c = 0; c < k; ++c) {
+      const __m256 px = _mm256_add_ps(vcx[c], dx), py = _mm256_add_ps(vcy[c], dy);
+      // Truncation is the floor: the caller's bounds check keeps every position >= 0.
+      const __m256i ix = _mm256_cvttps_epi32(px), iy = _mm256_cvttps_epi32(py);
+      const __m256 fx = _mm256_sub_ps(px, _mm256_cvtepi32_ps(ix)), fy = _mm256_sub_ps(py, _mm256_cvtepi32_ps(iy));
+      const __m256i idx = _mm256_add_epi32(_mm256_mullo_epi32(iy, vstride), ix);
+      const __m256 v00 = _mm256_i32gather_ps(base, idx, 4);
+      const __m256 v01 = _mm256_i32gather_ps(base + 1, idx, 4);
+      const __m256 v10 = _mm256_i32gather_ps(base + stride, idx, 4);
+      const __m256 v11 = _mm256_i32gather_ps(base + stride + 1, idx, 4);
+      const __m256 top = _mm256_add_ps(v00, _mm256_mul_ps(fx, _mm256_sub_ps(v01, v00)));
+      const __m256 bot = _mm256_add_ps(v10, _mm256_mul_ps(fx, _mm256_sub_ps(v11, v10)));
+      const __m256 g = _mm256_and_ps(_mm256_add_ps(top, _mm256_mul_ps(fy, _mm256_sub_ps(bot, top))), live);
+      vg[c] = _mm256_add_ps(vg[c], g);
+      vgg[c] = _mm256_add_ps(vgg[c], _mm256_mul_ps(g, g));
+      vfg[c] = _mm256_add_ps(vfg[c], _mm256_mul_ps(fv, g));
+    }
+  }
+  // Each lane summed at most ceil(51 * 51 / 8) terms in float; the lanes are added in double.
+  for (int c = 0; c < k; ++c) {
+    alignas(32) float a[8], b[8], d[8];
+    _mm256_store_ps(a, vg[c]);
+    _mm256_store_ps(b, vgg[c]);
+    _mm256_store_ps(d, vfg[c]);
+    sg[c] = sgg[c] = sfg[c] = 0.0;
+    for (int l = 0; l < 8; ++l) {
+      sg[c] += a[l];
+      sgg[c] += b[l];
+      sfg[c] += d[l];
+    }
+  }
+}
+#endif
 
 // The pair's unrefined depths (and their inverses) split into four grids by the parity of x and y,
 // so that the plane fit's samples, every kPlaneStride-th pixel, lie side by side. Columns are
@@ -90,9 +154,17 @@ struct PlaneGrids {
 class Refiner {
  public:
   // `grids`: the unrefined depth of every first pixel (0 = no match), by parity.
-  Refiner(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second_f, const PlaneGrids& grids)
+  Refiner(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second_f, const PlaneGrids& grids,
+          RefineKernel kernel)
       : ctx_(ctx), first_(first), second_f_(second_f), grids_(grids), w_(first.cols), h_(first.rows),
-        r_(ctx.config.refine_window / 2), s_(ctx.config.refine_stride) {}
+        r_(ctx.config.refine_window / 2), s_(ctx.config.refine_stride),
+        along_x_(Grid{1, s_, r_}), along_y_(Grid{s_, 1, r_}) {
+#ifdef QDSLAM_REFINE_AVX2
+    avx2_ = kernel == RefineKernel::kAuto && __builtin_cpu_supports("avx2");
+#else
+    (void)kernel;
+#endif
+  }
 
   // `ref_`: scratch of the caller's thread.
   Outcome refine(PixelMatch& m, std::vector<float>& ref_) const {
@@ -115,7 +187,8 @@ class Refiner {
     const bool horizontal = std::abs(dir.x()) >= std::abs(dir.y());
     const Grid grid{horizontal ? 1 : s_, horizontal ? s_ : 1, r_};
     const int n = grid.nx() * grid.ny();
-    ref_.resize(static_cast<std::size_t>(n));
+    // Zero-padded to a multiple of 8 for the vector kernel (which masks the padding's samples).
+    ref_.assign(static_cast<std::size_t>((n + 7) / 8 * 8), 0.0f);
     double mean = 0.0;
     for (int dy = -grid.ey(), k = 0; dy <= grid.ey(); dy += grid.sy) {
       const std::uint8_t* row = first_.ptr<std::uint8_t>(y + dy);
@@ -126,7 +199,8 @@ class Refiner {
     }
     mean /= n;
     double ref_ss = 0.0;
-    for (float& v : ref_) {
+    for (int k = 0; k < n; ++k) {
+      float& v = ref_[static_cast<std::size_t>(k)];
       v = static_cast<float>(v - mean);
       ref_ss += static_cast<double>(v) * v;
     }
@@ -283,6 +357,19 @@ class Refiner {
     for (const Eigen::Vector2d& c : centres)
       if (!(c.x() - ex >= 0.0 && c.y() - ey >= 0.0 && c.x() + ex < w2() - 1 && c.y() + ey < h2() - 1)) return false;
     double sg[K] = {}, sgg[K] = {}, sfg[K] = {};
+#ifdef QDSLAM_REFINE_AVX2
+    if (avx2_) {
+      const WindowOffsets& o = grid.sx == 1 ? along_x_ : along_y_;
+      double cx[K], cy[K];
+      for (int k = 0; k < K; ++k) {
+        cx[k] = centres[k].x();
+        cy[k] = centres[k].y();
+      }
+      warped_sums_avx2(second_f_.ptr<float>(0), static_cast<int>(second_f_.step1()), o.x.data(), o.y.data(), ref.data(),
+                       o.n, J, cx, cy, K, sg, sgg, sfg);
+      return ncc_of(sg, sgg, sfg, o.n, ref_ss, out);
+    }
+#endif
     const int side = grid.nx(), e = grid.ex();
     const float jxx = static_cast<float>(J(0, 0) * grid.sx), jyx = static_cast<float>(J(1, 0) * grid.sx);
     const std::size_t stride = second_f_.step1();
@@ -344,7 +431,13 @@ class Refiner {
         sfg[k] += rfg;
       }
     }
-    const double n = static_cast<double>(grid.nx()) * grid.ny();
+    return ncc_of(sg, sgg, sfg, grid.nx() * grid.ny(), ref_ss, out);
+  }
+
+  // ZNCC from the window sums of n samples (false for a flat window).
+  template <int K>
+  static bool ncc_of(const double (&sg)[K], const double (&sgg)[K], const double (&sfg)[K], int n, double ref_ss,
+                     double (&out)[K]) {
     for (int k = 0; k < K; ++k) {
       const double var = sgg[k] - sg[k] * sg[k] / n;
       if (!(var > 0.0)) return false;
@@ -362,12 +455,31 @@ class Refiner {
   const PlaneGrids& grids_;
   int w_, h_, r_;
   int s_;  // sampling step of the window across the epipolar line (px)
+  // The window's sample offsets in the reference window's order, for the vector kernel: lines
+  // along x (every column, every s_-th row) and along y.
+  struct WindowOffsets {
+    explicit WindowOffsets(const Grid& g) : n(g.nx() * g.ny()) {
+      const std::size_t padded = static_cast<std::size_t>((n + 7) / 8 * 8);
+      x.assign(padded, 0.0f);
+      y.assign(padded, 0.0f);
+      std::size_t k = 0;
+      for (int dy = -g.ey(); dy <= g.ey(); dy += g.sy)
+        for (int dx = -g.ex(); dx <= g.ex(); dx += g.sx, ++k) {
+          x[k] = static_cast<float>(dx);
+          y[k] = static_cast<float>(dy);
+        }
+    }
+    int n;
+    std::vector<float> x, y;
+  };
+  WindowOffsets along_x_, along_y_;
+  bool avx2_ = false;
 };
 
 }  // namespace
 
 void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second,
-                    std::vector<PixelMatch>& matches, RefineCounts& counts, std::size_t* leading) {
+                    std::vector<PixelMatch>& matches, RefineCounts& counts, std::size_t* leading, RefineKernel kernel) {
   if (matches.empty()) return;
   std::vector<float> depth(static_cast<std::size_t>(first.cols) * static_cast<std::size_t>(first.rows), 0.0f);
   for (const PixelMatch& m : matches)
@@ -378,7 +490,7 @@ void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat&
   // Every match reads only the unrefined depths, so the result does not depend on the order or
   // the threads.
   const PlaneGrids grids(depth, first.cols, first.rows, std::max(ctx.config.refine_window / 2, ctx.config.window / 2));
-  const Refiner refiner(ctx, first, second_f, grids);
+  const Refiner refiner(ctx, first, second_f, grids, kernel);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, matches.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
     std::vector<float> scratch;
     for (std::size_t i = r.begin(); i != r.end(); ++i) outcome[i] = refiner.refine(matches[i], scratch);

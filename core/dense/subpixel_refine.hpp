@@ -40,10 +40,15 @@ struct RefineCounts {
   std::size_t kept = 0;             // could not be refined (window leaves the image): kept unrefined
 };
 
+// Which implementation samples the warped windows: kAuto picks AVX2 gathers where the CPU has
+// them (x86-64), else the portable vector code; kPortable forces the latter (tests compare them).
+enum class RefineKernel { kAuto, kPortable };
+
 // Refines `matches` in place; dropped matches are removed (the order of the rest is kept).
 // `first`, `second`: the pair's 8-bit grey images. `leading` (optional): on entry the number of
 // leading matches of interest (the seeds), on return how many of them are left.
 void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second,
-                    std::vector<PixelMatch>& matches, RefineCounts& counts, std::size_t* leading = nullptr);
+                    std::vector<PixelMatch>& matches, RefineCounts& counts, std::size_t* leading = nullptr,
+                    RefineKernel kernel = RefineKernel::kAuto);
 
 }  // namespace qdslam

@@ -8,6 +8,10 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/dense/densifier.hpp"
+#include "core/dense/feature_densify.hpp"
+#include "core/dense/propagation.hpp"
+#include "core/dense/subpixel_refine.hpp"
+#include "core/dense/window_texture.hpp"
 #include "dense/dense_test_scene.hpp"
 #include "plugins/ncc/ncc_matcher.hpp"
 
@@ -135,6 +139,60 @@ TEST(DensifyPair, WarpedRefinementReducesTheErrorOfSlantedForeshortenedWindows) 
   ASSERT_TRUE(c.reason.empty()) << c.reason;
   const double full_mm = median_plane_error(c.cloud_first, T1);
   EXPECT_LT(full_mm, 0.85 * plain_mm) << "median error: plain " << plain_mm << " mm, 19 px every row " << full_mm << " mm";
+}
+
+// The refinement's vector kernel (AVX2 gathers where the CPU has them) and the portable code
+// sample the same warped windows: the same matches survive and land at the same sub-pixel
+// positions up to float summation order. Both layouts of the window (a line along x or along y)
+// are exercised: the second pair's baseline is vertical.
+TEST(DensifyPair, RefinementKernelsAgree) {
+  const CameraIntrinsics k = test::test_intrinsics();
+  const PlaneScene scene(k, 120.0, 8.0, 1.5);
+  const PinholeCamera cam(k);
+  for (const Eigen::Vector3d& baseline : {Eigen::Vector3d(6.0, 1.0, 4.0), Eigen::Vector3d(1.0, 6.0, 2.0)}) {
+    const SE3d T1 = test::looking_down({0.0, 0.0, 100.0}, 30.0);
+    SE3d T2 = T1;
+    T2.translation() += T1.linear() * baseline;
+    const cv::Mat g1 = scene.render(T1, 1.0, 1), g2 = scene.render(T2, 1.0, 2);
+    const DensifyConfig config;
+    const PairGeometry geo(cam, cam, T2.inverse() * T1, std::make_shared<const RayTable>(cam),
+                           std::make_shared<const RayTable>(cam));
+    const NccMatcher matcher = ncc();
+    const cv::Mat all_valid;  // PairContext keeps references: no temporaries
+    const auto pm = matcher.prepare(g1, all_valid, g2, all_valid);
+    const WindowTexture texture(g1, config.window, all_valid);
+    const PairContext ctx(geo, *pm, config, scene.depth(T1, k.cx, k.cy), all_valid, all_valid, &texture);
+    RejectCounts counts;
+    const PropagationResult prop =
+        propagate(ctx, densify_features(ctx, test::grid_keypoints(k.width, k.height, 16), counts));
+    ASSERT_GT(prop.matches.size(), 10000u);
+    std::vector<PixelMatch> fast = prop.matches, portable = prop.matches;
+    RefineCounts cf, cp;
+    refine_matches(ctx, g1, g2, fast, cf, nullptr, RefineKernel::kAuto);
+    refine_matches(ctx, g1, g2, portable, cp, nullptr, RefineKernel::kPortable);
+    EXPECT_GT(cp.refined, prop.matches.size() / 2);
+    // A match at a parabola's edge may tip either way; nearly all must agree.
+    ASSERT_NEAR(static_cast<double>(fast.size()), static_cast<double>(portable.size()), 1e-3 * portable.size());
+    std::size_t i = 0, j = 0, compared = 0, far = 0;
+    while (i < fast.size() && j < portable.size()) {
+      if (fast[i].first != portable[j].first) {  // one side dropped it: skip it on both lists' orders
+        const auto fi = std::find_if(portable.begin() + static_cast<std::ptrdiff_t>(j), portable.end(),
+                                     [&](const PixelMatch& m) { return m.first == fast[i].first; });
+        if (fi == portable.end()) {
+          ++i;
+        } else {
+          ++j;
+        }
+        continue;
+      }
+      ++compared;
+      if ((fast[i].second_px - portable[j].second_px).norm() > 1e-3) ++far;
+      ++i;
+      ++j;
+    }
+    EXPECT_GT(compared, portable.size() * 99 / 100);
+    EXPECT_LT(far, compared / 1000 + 1) << far << " of " << compared << " matches moved by more than 1e-3 px";
+  }
 }
 
 TEST(DensifyPair, BadRefinementSettingsAreConfigErrors) {
