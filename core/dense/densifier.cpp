@@ -237,7 +237,16 @@ struct Densifier::Impl {
   bool background_work_locked() const {
     if (stop) return true;
     if (hold > 0) return false;
-    return !pending.empty() || (!finished && (fusion_needed || (hook_due && hook && !in_hook))) || speculative_locked().has_value();
+    return !pending.empty() || (!finished && (fusion_needed || hook_ready_locked())) || speculative_locked().has_value();
+  }
+
+  // The hook (background post-processing) runs only when the densifier has nothing else to do: no
+  // pair waiting or running, no pair to speculate on. Its clouds are superseded by the next pair
+  // anyway, and beside a pair it took half of the two cores: in a real-time sweep the pairs then
+  // fell behind (default sweep, two threads: 5-8 pairs left at finish() instead of 2, 1.75-2.0 s
+  // to the final cloud instead of 1.2-1.3 s).
+  bool hook_ready_locked() const {
+    return hook_due && hook && !in_hook && pending.empty() && in_pair == 0 && !speculative_locked().has_value();
   }
 
   // One background thread: a pair, then the fusion update; the hook once nothing is waiting.
@@ -252,8 +261,8 @@ struct Densifier::Impl {
         next = pending.front();
         pending.pop_front();
         queued.erase(*next);
-      } else if (!fusion_needed && !(hook_due && !in_hook)) {
-        next = speculative_locked();  // only when the cloud is up to date (or another thread has the hook)
+      } else if (!fusion_needed) {
+        next = speculative_locked();  // only when the cloud is up to date; before the hook
       }
       if (next) {
         const PairKey k = *next;
@@ -278,7 +287,7 @@ struct Densifier::Impl {
         lock.lock();
         hook_due = static_cast<bool>(hook);
       }
-      if (hook_due && hook && !in_hook && pending.empty() && hold == 0 && !finished && !stop) {
+      if (hook_ready_locked() && hold == 0 && !finished && !stop) {
         hook_due = false;
         in_hook = true;
         interrupt = false;  // set again by new pairs, finish(), reset() or the destructor

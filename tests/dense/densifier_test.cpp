@@ -340,10 +340,11 @@ TEST(Densifier, BackgroundThreadIsNicedInAOneThreadArenaAndCallsTheHook) {
   EXPECT_EQ(d.stats().pairs_pending, 0u);
 }
 
-// With two background threads, one runs the hook while the other goes on with pairs and fusion;
-// the fusion it finishes in the meantime makes the hook due again, and it must then wait for the
-// running hook rather than run a second one beside it (which would block on the tiled
-// post-processor's lock and hold up its pairs).
+// With two background threads the hook starts only when neither has a pair to do; a keyframe
+// that arrives meanwhile is densified by the other thread, whose fusion makes the hook due again,
+// and it must then wait for the running hook rather than run a second one beside it (which would
+// block on the tiled post-processor's lock and hold up its pairs). Each keyframe comes once the
+// densifier fell idle and started the hook after the previous one.
 TEST(Densifier, TwoBackgroundThreadsRunTheHookOneAtATime) {
   const Scene s;
   DensifyConfig c;
@@ -361,8 +362,13 @@ TEST(Densifier, TwoBackgroundThreadsRunTheHookOneAtATime) {
     --active;
   });
   for (std::size_t n = 1; n <= s.full->keyframe_order.size(); ++n) {
+    // The next keyframe comes once the hook has started (or after a while if it did not): its pair
+    // then runs beside the hook.
+    const int before = calls.load();
     d.add_snapshot(s.first(n));
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
+    while (calls.load() == before && std::chrono::steady_clock::now() < until)
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
   for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(s.full);
   const auto deadline = std::chrono::steady_clock::now() + test::bound(std::chrono::seconds(60));
