@@ -36,11 +36,15 @@ DenseStage::DenseStage(const SystemConfig& config, const PinholeCamera& camera, 
 std::shared_ptr<TiledPostProcessor> DenseStage::tiled() {
   if (!densifier_ || config_.postprocess.tile_voxels <= 0.0) return nullptr;
   std::lock_guard lock(mutex_);
-  if (!tiled_) {
-    const double voxel = densifier_->voxel_size();
-    if (voxel <= 0.0) return nullptr;
+  const double voxel = densifier_->voxel_size();
+  if (voxel <= 0.0) return nullptr;
+  // Tiles follow the fusion's voxel size, which the densifier may still change (it regrids as
+  // the map grows): otherwise the tiles would keep the size of whenever the first background
+  // update ran, and the final cloud would depend on that moment rather than on the fused cloud.
+  if (!tiled_ || tiled_voxel_ != voxel) {
     tiled_ = std::make_shared<TiledPostProcessor>(*post_, config_.postprocess.tile_voxels * voxel,
                                                   config_.postprocess.halo_voxels * voxel);
+    tiled_voxel_ = voxel;
   }
   return tiled_;
 }

@@ -71,6 +71,7 @@ class DenseStage {
   // Declared before the densifier: its background thread (which uses them) stops first.
   std::unique_ptr<PostProcessor> post_;
   std::shared_ptr<TiledPostProcessor> tiled_;
+  double tiled_voxel_ = 0.0;  // the voxel size its tiles were cut for
   std::unique_ptr<Densifier> densifier_;
 };
 
