@@ -84,5 +84,5 @@ postprocess:
   eta: 40  # eta: neighbours of the MLS plane fit — allowed [3, 1000]
   outlier_filter_params: {}  # outlier filter plugin parameters, key: value (qdslam-plugins lists them)
   denoiser_params: {}  # denoiser plugin parameters, key: value (qdslam-plugins lists them)
-  tile_voxels: 96  # incremental post-processing: tile edge in fused voxel edges (0 = whole cloud) — allowed [0, 1e+06]
+  tile_voxels: 144  # incremental post-processing: tile edge in fused voxel edges (0 = whole cloud) — allowed [0, 1e+06]
   halo_voxels: 10  # incremental post-processing: halo around a tile in fused voxel edges — allowed [0, 1e+06]

@@ -126,7 +126,7 @@ struct PostprocessConfig {
   StringMap denoiser_params;
   // Incremental post-processing (DenseStage): the cloud is processed in cubic tiles, each with the
   // points within `halo_voxels` around it, so that only tiles whose neighbourhood changed are redone.
-  double tile_voxels = 96.0;  // tile edge in fused voxel edges; 0 = the whole cloud at once
+  double tile_voxels = 144.0;  // tile edge in fused voxel edges; 0 = the whole cloud at once (docs/dense.md)
   double halo_voxels = 10.0;  // halo around a tile, in fused voxel edges (>= 2 kNN radii)
 
   template <class V>
