@@ -237,17 +237,18 @@ struct Densifier::Impl {
   bool background_work_locked() const {
     if (stop) return true;
     if (hold > 0) return false;
-    return !pending.empty() || (!finished && (fusion_needed || hook_ready_locked())) || speculative_locked().has_value();
+    if (!pending.empty()) return true;
+    if (finished) return false;
+    if (fusion_needed || hook_ready_locked()) return true;
+    // A due hook goes before speculation (a thread may speculate once another runs the hook).
+    return !(hook_due && hook && !in_hook) && speculative_locked().has_value();
   }
 
-  // The hook (background post-processing) runs only when the densifier has nothing else to do: no
-  // pair waiting or running, no pair to speculate on. Its clouds are superseded by the next pair
-  // anyway, and beside a pair it took half of the two cores: in a real-time sweep the pairs then
-  // fell behind (default sweep, two threads: 5-8 pairs left at finish() instead of 2, 1.75-2.0 s
-  // to the final cloud instead of 1.2-1.3 s).
-  bool hook_ready_locked() const {
-    return hook_due && hook && !in_hook && pending.empty() && in_pair == 0 && !speculative_locked().has_value();
-  }
+  // The hook (background post-processing) starts only when no pair waits and none runs on another
+  // thread: its cloud is superseded by the next pair anyway, and started beside a pair it took one
+  // of the two cores for a whole update, so that in a real-time sweep the pairs fell behind
+  // (default sweep, densify.threads 2: 5-8 pairs left at finish() instead of 2-4).
+  bool hook_ready_locked() const { return hook_due && hook && !in_hook && pending.empty() && in_pair == 0; }
 
   // One background thread: a pair, then the fusion update; the hook once nothing is waiting.
   void background_loop() {
@@ -261,8 +262,8 @@ struct Densifier::Impl {
         next = pending.front();
         pending.pop_front();
         queued.erase(*next);
-      } else if (!fusion_needed) {
-        next = speculative_locked();  // only when the cloud is up to date; before the hook
+      } else if (!fusion_needed && !(hook_due && !in_hook)) {
+        next = speculative_locked();  // only when the cloud is up to date (or another thread has the hook)
       }
       if (next) {
         const PairKey k = *next;
