@@ -253,7 +253,6 @@ class Refiner {
   }
 
  private:
-
   // Least-squares plane of inverse depth over the pair's matches around (x, y) that lie within
   // kPlaneDepthGate of depth z; `ok` false (and the fronto-parallel plane) without enough spread.
   Plane fit_plane(int x, int y, double z, bool& ok) const {
