@@ -340,41 +340,44 @@ TEST(Densifier, BackgroundThreadIsNicedInAOneThreadArenaAndCallsTheHook) {
   EXPECT_EQ(d.stats().pairs_pending, 0u);
 }
 
-// With two background threads the hook starts only when neither has a pair to do; a keyframe
-// that arrives meanwhile is densified by the other thread, whose fusion makes the hook due again,
+// With two background threads the hook starts only when no pair waits or runs. A keyframe that
+// arrives while it runs is densified by the other thread, whose fusion makes the hook due again,
 // and it must then wait for the running hook rather than run a second one beside it (which would
-// block on the tiled post-processor's lock and hold up its pairs). Each keyframe comes once the
-// densifier fell idle and started the hook after the previous one.
+// block on the tiled post-processor's lock and hold up its pairs). So: all keyframes but the last,
+// until the densifier falls idle and starts the hook (which then takes its time, whatever the
+// interrupt says); then the last keyframe, whose pairs run beside it; then the hook once more.
 TEST(Densifier, TwoBackgroundThreadsRunTheHookOneAtATime) {
   const Scene s;
   DensifyConfig c;
   c.threads = 2;
   Densifier d(c, s.cam, std::make_shared<NccMatcher>(NccOptions{}));
   std::atomic<int> active{0}, most{0}, calls{0};
-  d.set_update_hook([&](const std::atomic<bool>& interrupt) {
+  d.set_update_hook([&](const std::atomic<bool>&) {
     const int now = ++active;
     int seen = most.load();
     while (now > seen && !most.compare_exchange_weak(seen, now)) {
     }
     ++calls;
     // Long enough for the other thread to finish a pair and its fusion meanwhile.
-    for (int i = 0; i < 40 && !interrupt; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    std::this_thread::sleep_for(test::bound(std::chrono::milliseconds(300)));
     --active;
   });
-  for (std::size_t n = 1; n <= s.full->keyframe_order.size(); ++n) {
-    // The next keyframe comes once the hook has started (or after a while if it did not): its pair
-    // then runs beside the hook.
-    const int before = calls.load();
-    d.add_snapshot(s.first(n));
-    const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
-    while (calls.load() == before && std::chrono::steady_clock::now() < until)
+  const std::size_t n = s.full->keyframe_order.size();
+  ASSERT_GE(n, 3u);
+  auto wait_for_calls = [&](int want) {
+    const auto deadline = std::chrono::steady_clock::now() + test::bound(std::chrono::seconds(60));
+    while (calls.load() < want && std::chrono::steady_clock::now() < deadline)
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  }
-  for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(s.full);
-  const auto deadline = std::chrono::steady_clock::now() + test::bound(std::chrono::seconds(60));
-  while (calls < 2 && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  EXPECT_GE(calls.load(), 2) << d.stats().pairs_done << " pairs done";
+    return calls.load() >= want;
+  };
+  for (std::size_t k = 1; k < n; ++k) d.add_snapshot(s.first(k));
+  for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(s.first(n - 1));
+  ASSERT_TRUE(wait_for_calls(1)) << "the hook never ran; " << d.stats().pairs_done << " pairs done";
+  const std::size_t pairs_before = d.stats().pairs_done;
+  for (int i = 0; i <= kSettleSnapshots; ++i) d.add_snapshot(s.full);
+  EXPECT_TRUE(wait_for_calls(2)) << d.stats().pairs_done << " pairs done";
   EXPECT_FALSE(d.finish().empty());
+  EXPECT_GT(d.stats().pairs_done, pairs_before);
   EXPECT_EQ(most.load(), 1);
 }
 
