@@ -247,7 +247,7 @@ struct Densifier::Impl {
   // The hook (background post-processing) starts only when no pair waits and none runs on another
   // thread: its cloud is superseded by the next pair anyway, and started beside a pair it took one
   // of the two cores for a whole update, so that in a real-time sweep the pairs fell behind
-  // (default sweep, densify.threads 2: 5-8 pairs left at finish() instead of 2-4).
+  // (docs/dense.md, "Incremental post-processing").
   bool hook_ready_locked() const { return hook_due && hook && !in_hook && pending.empty() && in_pair == 0; }
 
   // One background thread: a pair, then the fusion update; the hook once nothing is waiting.
