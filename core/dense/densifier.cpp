@@ -241,14 +241,17 @@ struct Densifier::Impl {
     if (finished) return false;
     if (fusion_needed || hook_ready_locked()) return true;
     // A due hook goes before speculation (a thread may speculate once another runs the hook).
-    return !(hook_due && hook && !in_hook) && speculative_locked().has_value();
+    return !hook_waiting_locked() && speculative_locked().has_value();
   }
+
+  // The fused cloud changed since the hook last ran and no thread is running it.
+  bool hook_waiting_locked() const { return hook_due && hook && !in_hook; }
 
   // The hook (background post-processing) starts only when no pair waits and none runs on another
   // thread: its cloud is superseded by the next pair anyway, and started beside a pair it took one
   // of the two cores for a whole update, so that in a real-time sweep the pairs fell behind
   // (docs/dense.md, "Incremental post-processing").
-  bool hook_ready_locked() const { return hook_due && hook && !in_hook && pending.empty() && in_pair == 0; }
+  bool hook_ready_locked() const { return hook_waiting_locked() && pending.empty() && in_pair == 0; }
 
   // One background thread: a pair, then the fusion update; the hook once nothing is waiting.
   void background_loop() {
@@ -262,7 +265,7 @@ struct Densifier::Impl {
         next = pending.front();
         pending.pop_front();
         queued.erase(*next);
-      } else if (!fusion_needed && !(hook_due && !in_hook)) {
+      } else if (!fusion_needed && !hook_waiting_locked()) {
         next = speculative_locked();  // only when the cloud is up to date (or another thread has the hook)
       }
       if (next) {

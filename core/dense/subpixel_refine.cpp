@@ -125,8 +125,9 @@ struct PlaneGrids {
   std::array<Grid, 4> grids;
   const Grid& of(int px, int py) const { return grids[static_cast<std::size_t>(2 * py + px)]; }
 
-  // `depth`: w x h, 0 = no match. `reach`: the farthest sample offset (px) from a window's centre.
-  PlaneGrids(const std::vector<float>& depth, int w, int h, int reach) {
+  // The depths of `matches` in a w x h first image (other pixels: no match). `reach`: the
+  // farthest sample offset (px) from a window's centre.
+  PlaneGrids(const std::vector<PixelMatch>& matches, int w, int h, int reach) {
     const int pad = reach / kPlaneStride + 8;  // reach in grid columns, plus a vector and rounding
     for (int py = 0; py < 2; ++py)
       for (int px = 0; px < 2; ++px) {
@@ -137,17 +138,13 @@ struct PlaneGrids {
         g.stride = static_cast<std::size_t>(g.width + 2 * pad);
         g.depth.assign(g.stride * static_cast<std::size_t>(std::max(g.height, 0)), 0.0f);
         g.inverse.assign(g.depth.size(), 0.0f);
-        for (int j = 0; j < g.height; ++j) {
-          const float* src = depth.data() + static_cast<std::size_t>(2 * j + py) * static_cast<std::size_t>(w);
-          float* d = g.depth.data() + g.offset(0, j);
-          float* inv = g.inverse.data() + g.offset(0, j);
-          for (int i = 0; i < g.width; ++i) {
-            const float v = src[2 * i + px];
-            d[i] = v;
-            inv[i] = v > 0.0f ? 1.0f / v : 0.0f;
-          }
-        }
       }
+    for (const PixelMatch& m : matches) {
+      Grid& g = grids[static_cast<std::size_t>(2 * (m.first.y & 1) + (m.first.x & 1))];
+      const std::size_t i = g.offset(m.first.x >> 1, m.first.y >> 1);
+      g.depth[i] = m.depth;
+      g.inverse[i] = m.depth > 0.0f ? 1.0f / m.depth : 0.0f;
+    }
   }
 };
 
@@ -480,15 +477,12 @@ class Refiner {
 void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second,
                     std::vector<PixelMatch>& matches, RefineCounts& counts, std::size_t* leading, RefineKernel kernel) {
   if (matches.empty()) return;
-  std::vector<float> depth(static_cast<std::size_t>(first.cols) * static_cast<std::size_t>(first.rows), 0.0f);
-  for (const PixelMatch& m : matches)
-    depth[static_cast<std::size_t>(m.first.y) * static_cast<std::size_t>(first.cols) + static_cast<std::size_t>(m.first.x)] = m.depth;
   cv::Mat second_f;
   second.convertTo(second_f, CV_32F);
   std::vector<Outcome> outcome(matches.size(), Outcome::kKept);
   // Every match reads only the unrefined depths, so the result does not depend on the order or
   // the threads.
-  const PlaneGrids grids(depth, first.cols, first.rows, std::max(ctx.config.refine_window / 2, ctx.config.window / 2));
+  const PlaneGrids grids(matches, first.cols, first.rows, std::max(ctx.config.refine_window / 2, ctx.config.window / 2));
   const Refiner refiner(ctx, first, second_f, grids, kernel);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, matches.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
     std::vector<float> scratch;
