@@ -4,7 +4,6 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <list>
 #include <numbers>
 #include <opencv2/imgproc.hpp>
 
@@ -51,10 +50,13 @@ std::array<int, kHalfPatch + 1> disc_half_widths() {
   return w;
 }
 
+// A quadtree node: its region and the run [begin, end) of the index array holding its keypoints
+// (in input order: ties of the response are broken by that order).
 struct QuadNode {
   cv::Point2f lo, hi;
-  std::vector<cv::KeyPoint> kps;
-  bool splittable() const { return kps.size() > 1 && (hi.x - lo.x) > 1.0f && (hi.y - lo.y) > 1.0f; }
+  int begin = 0, end = 0;
+  int size() const { return end - begin; }
+  bool splittable() const { return size() > 1 && (hi.x - lo.x) > 1.0f && (hi.y - lo.y) > 1.0f; }
 };
 
 }  // namespace
@@ -63,48 +65,86 @@ std::vector<cv::KeyPoint> spread_keypoints(std::vector<cv::KeyPoint> keypoints, 
   if (target <= 0 || keypoints.empty()) return {};
   if (static_cast<int>(keypoints.size()) <= target) return keypoints;
 
+  // The nodes hold runs of one index array, split in place (stably, so each child keeps its
+  // parent's order): no keypoint is copied and no per-node container allocated while the tree
+  // grows. `nodes` lists the live nodes in creation order; a split node is replaced by its
+  // children at the end.
+  std::vector<int> index(keypoints.size()), scratch(keypoints.size()), held(keypoints.size());
+  std::vector<QuadNode> nodes, next;
   // Root nodes: square-ish cells over the region so the tree splits evenly in x and y.
   const int roots = std::max(1, static_cast<int>(std::lround(static_cast<double>(width) / height)));
   const float root_w = static_cast<float>(width) / roots;
-  std::list<QuadNode> nodes;
-  for (int r = 0; r < roots; ++r) {
-    nodes.push_back({{r * root_w, 0.0f}, {(r + 1) * root_w, static_cast<float>(height)}, {}});
+  {
+    std::vector<int> count(static_cast<std::size_t>(roots) + 1, 0);
+    for (std::size_t i = 0; i < keypoints.size(); ++i) {
+      scratch[i] = std::clamp(static_cast<int>(keypoints[i].pt.x / root_w), 0, roots - 1);
+      ++count[static_cast<std::size_t>(scratch[i]) + 1];
+    }
+    for (int r = 0; r < roots; ++r) count[static_cast<std::size_t>(r) + 1] += count[static_cast<std::size_t>(r)];
+    for (int r = 0; r < roots; ++r) {
+      const int b = count[static_cast<std::size_t>(r)], e = count[static_cast<std::size_t>(r) + 1];
+      if (e > b)
+        nodes.push_back({{r * root_w, 0.0f}, {(r + 1) * root_w, static_cast<float>(height)}, b, e});
+    }
+    for (std::size_t i = 0; i < keypoints.size(); ++i)
+      index[static_cast<std::size_t>(count[static_cast<std::size_t>(scratch[i])]++)] = static_cast<int>(i);
   }
-  for (auto& kp : keypoints) {
-    const int r = std::clamp(static_cast<int>(kp.pt.x / root_w), 0, roots - 1);
-    std::next(nodes.begin(), r)->kps.push_back(kp);
-  }
-  nodes.remove_if([](const QuadNode& n) { return n.kps.empty(); });
 
   // Split the most populated nodes first until there are enough leaves.
+  std::vector<char> split;
+  std::vector<std::size_t> order;
   while (static_cast<int>(nodes.size()) < target) {
-    std::vector<std::list<QuadNode>::iterator> order;
-    for (auto it = nodes.begin(); it != nodes.end(); ++it)
-      if (it->splittable()) order.push_back(it);
+    order.clear();
+    for (std::size_t n = 0; n < nodes.size(); ++n)
+      if (nodes[n].splittable()) order.push_back(n);
     if (order.empty()) break;
-    std::sort(order.begin(), order.end(), [](auto a, auto b) { return a->kps.size() > b->kps.size(); });
-    for (auto it : order) {
-      const cv::Point2f mid = (it->lo + it->hi) * 0.5f;
-      QuadNode child[4] = {{it->lo, mid, {}},
-                           {{mid.x, it->lo.y}, {it->hi.x, mid.y}, {}},
-                           {{it->lo.x, mid.y}, {mid.x, it->hi.y}, {}},
-                           {mid, it->hi, {}}};
-      for (auto& kp : it->kps) {
-        const int idx = (kp.pt.x >= mid.x ? 1 : 0) + (kp.pt.y >= mid.y ? 2 : 0);
-        child[idx].kps.push_back(kp);
+    std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return nodes[a].size() > nodes[b].size(); });
+    split.assign(nodes.size(), 0);
+    std::vector<QuadNode> children;
+    std::size_t live = nodes.size();
+    for (const std::size_t n : order) {
+      const QuadNode parent = nodes[n];
+      const cv::Point2f mid = (parent.lo + parent.hi) * 0.5f;
+      const cv::Point2f lo[4] = {parent.lo, {mid.x, parent.lo.y}, {parent.lo.x, mid.y}, mid};
+      const cv::Point2f hi[4] = {mid, {parent.hi.x, mid.y}, {mid.x, parent.hi.y}, parent.hi};
+      int count[4] = {0, 0, 0, 0};
+      for (int i = parent.begin; i < parent.end; ++i) {
+        const cv::Point2f& pt = keypoints[static_cast<std::size_t>(index[static_cast<std::size_t>(i)])].pt;
+        const int q = (pt.x >= mid.x ? 1 : 0) + (pt.y >= mid.y ? 2 : 0);
+        scratch[static_cast<std::size_t>(i)] = q;
+        ++count[q];
       }
-      for (auto& c : child)
-        if (!c.kps.empty()) nodes.push_back(std::move(c));
-      nodes.erase(it);
-      if (static_cast<int>(nodes.size()) >= target) break;
+      int start[4], fill[4];
+      start[0] = parent.begin;
+      for (int q = 1; q < 4; ++q) start[q] = start[q - 1] + count[q - 1];
+      std::copy(start, start + 4, fill);
+      // Stable: through a copy of the run, each quadrant's keypoints in their old order.
+      std::copy(index.begin() + parent.begin, index.begin() + parent.end, held.begin() + parent.begin);
+      for (int i = parent.begin; i < parent.end; ++i)
+        index[static_cast<std::size_t>(fill[scratch[static_cast<std::size_t>(i)]]++)] = held[static_cast<std::size_t>(i)];
+      for (int q = 0; q < 4; ++q)
+        if (count[q] > 0) children.push_back({lo[q], hi[q], start[q], start[q] + count[q]});
+      split[n] = 1;
+      live = live - 1 + static_cast<std::size_t>((count[0] > 0) + (count[1] > 0) + (count[2] > 0) + (count[3] > 0));
+      if (static_cast<int>(live) >= target) break;
     }
+    next.clear();
+    for (std::size_t n = 0; n < nodes.size(); ++n)
+      if (!split[n]) next.push_back(nodes[n]);
+    next.insert(next.end(), children.begin(), children.end());
+    nodes.swap(next);
   }
 
+  // The strongest keypoint of each leaf (the first of equals).
   std::vector<cv::KeyPoint> out;
   out.reserve(nodes.size());
   for (const auto& n : nodes) {
-    out.push_back(*std::max_element(n.kps.begin(), n.kps.end(),
-                                    [](const cv::KeyPoint& a, const cv::KeyPoint& b) { return a.response < b.response; }));
+    int best = index[static_cast<std::size_t>(n.begin)];
+    for (int i = n.begin + 1; i < n.end; ++i) {
+      const int k = index[static_cast<std::size_t>(i)];
+      if (keypoints[static_cast<std::size_t>(best)].response < keypoints[static_cast<std::size_t>(k)].response) best = k;
+    }
+    out.push_back(keypoints[static_cast<std::size_t>(best)]);
   }
   if (static_cast<int>(out.size()) > target) {
     std::nth_element(out.begin(), out.begin() + target, out.end(),
@@ -151,10 +191,14 @@ std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const c
   cv::FAST(img(roi), found, config_.fast_min_threshold, true);
   const int nx = std::max(1, (x1 - x0) / cell), ny = std::max(1, (y1 - y0) / cell);
   const float cw = static_cast<float>(x1 - x0) / nx, ch = static_cast<float>(y1 - y0) / ny;
-  std::vector<std::vector<cv::KeyPoint>> cells(static_cast<size_t>(nx * ny));
+  // Each corner's grid cell (-1: dropped), then the kept ones grouped by cell in FAST's order
+  // within each (a counting sort: the quadtree breaks ties by this order).
+  std::vector<int> cell_of(found.size(), -1);
+  std::vector<int> start(static_cast<size_t>(nx * ny) + 1, 0);
   std::vector<char> strong(static_cast<size_t>(nx * ny), 0);
   const auto strong_response = static_cast<float>(config_.fast_threshold);
-  for (auto& kp : found) {
+  for (size_t i = 0; i < found.size(); ++i) {
+    cv::KeyPoint& kp = found[i];
     kp.pt.x += static_cast<float>(roi.x - x0);
     kp.pt.y += static_cast<float>(roi.y - y0);
     if (kp.pt.x < 0 || kp.pt.y < 0 || kp.pt.x >= x1 - x0 || kp.pt.y >= y1 - y0) continue;
@@ -165,14 +209,24 @@ std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const c
       if (full_mask.at<std::uint8_t>(v, u) == 0) continue;
     }
     const int gx = std::min(nx - 1, static_cast<int>(kp.pt.x / cw)), gy = std::min(ny - 1, static_cast<int>(kp.pt.y / ch));
-    const auto c = static_cast<size_t>(gy * nx + gx);
-    if (kp.response >= strong_response) strong[c] = 1;
-    cells[c].push_back(kp);
+    const int c = gy * nx + gx;
+    if (kp.response >= strong_response) strong[static_cast<size_t>(c)] = 1;
+    cell_of[i] = c;
   }
-  for (size_t c = 0; c < cells.size(); ++c) {
-    for (auto& kp : cells[c])
-      if (!strong[c] || kp.response >= strong_response) all.push_back(kp);
+  // In a cell with a corner above the normal threshold only those stay; elsewhere all of them.
+  for (size_t i = 0; i < found.size(); ++i) {
+    const int c = cell_of[i];
+    if (c < 0) continue;
+    if (strong[static_cast<size_t>(c)] && found[i].response < strong_response) {
+      cell_of[i] = -1;
+      continue;
+    }
+    ++start[static_cast<size_t>(c) + 1];
   }
+  for (size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
+  all.resize(static_cast<size_t>(start.back()));
+  for (size_t i = 0; i < found.size(); ++i)
+    if (cell_of[i] >= 0) all[static_cast<size_t>(start[static_cast<size_t>(cell_of[i])]++)] = found[i];
   auto kept = spread_keypoints(std::move(all), x1 - x0, y1 - y0, targets_[static_cast<size_t>(level)]);
   for (auto& kp : kept) {
     kp.pt += cv::Point2f(static_cast<float>(x0), static_cast<float>(y0));

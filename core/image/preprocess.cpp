@@ -3,6 +3,7 @@
 #include "core/image/preprocess.hpp"
 
 #include <algorithm>
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 #include <string>
 #include <utility>
@@ -13,6 +14,59 @@
 
 namespace qdslam {
 namespace {
+
+// The colour pass over one BGR row: V = max(B, G, R) (`value`), the specular test on V and on
+// OpenCV's rounded HSV saturation S = 255 (V - min) / V, i.e. V >= v_min and
+// 510 (V - min) < (2 s_max + 1) V or V = min (S = 0, black included), and the green/blue grey (G + B + 1) / 2. Returns the darkest V
+// of the row and sets `any_specular` when a pixel passed. Sixteen pixels at a time with OpenCV's
+// universal intrinsics (SSE2 / NEON; the build's baseline), the row's tail scalar. In 16-bit lanes
+// the saturation test reads 255 (V - min) < s_max V + ceil(V / 2): both sides stay below 2^16, and
+// since 2 s_max + 1 is odd, halving the right-hand side and rounding up keeps the strict inequality.
+uchar colour_row(const uchar* __restrict in, int cols, int s_max, int v_min, uchar* __restrict gray,
+                 uchar* __restrict mask, uchar* __restrict value, bool& any_specular) {
+  int x = 0;
+  uchar darkest = 255;
+#if CV_SIMD128
+  const cv::v_uint16x8 vmin16 = cv::v_setall_u16(static_cast<ushort>(v_min));
+  const cv::v_uint16x8 smax16 = cv::v_setall_u16(static_cast<ushort>(s_max));
+  const cv::v_uint16x8 k255 = cv::v_setall_u16(255), one = cv::v_setall_u16(1), zero = cv::v_setzero_u16();
+  cv::v_uint8x16 dark = cv::v_setall_u8(255), found = cv::v_setzero_u8();
+  const auto specular = [&](const cv::v_uint16x8& v, const cv::v_uint16x8& d) {
+    const cv::v_uint16x8 rhs = cv::v_mul_wrap(smax16, v) + ((v + one) >> 1);
+    return (v >= vmin16) & ((cv::v_mul_wrap(d, k255) < rhs) | (d == zero));
+  };
+  for (; x + 16 <= cols; x += 16) {
+    cv::v_uint8x16 b, g, r;
+    cv::v_load_deinterleave(in + 3 * x, b, g, r);
+    const cv::v_uint8x16 hi = cv::v_max(b, cv::v_max(g, r)), lo = cv::v_min(b, cv::v_min(g, r));
+    cv::v_store(value + x, hi);
+    dark = cv::v_min(dark, hi);
+    cv::v_uint16x8 b0, b1, g0, g1, v0, v1, d0, d1;
+    cv::v_expand(b, b0, b1);
+    cv::v_expand(g, g0, g1);
+    cv::v_store(gray + x, cv::v_rshr_pack<1>(b0 + g0, b1 + g1));
+    cv::v_expand(hi, v0, v1);
+    cv::v_expand(hi - lo, d0, d1);
+    const cv::v_uint8x16 m = cv::v_pack(specular(v0, d0), specular(v1, d1));
+    cv::v_store(mask + x, m);
+    found = found | m;
+  }
+  darkest = cv::v_reduce_min(dark);
+  if (cv::v_check_any(cv::v_reinterpret_as_s8(found))) any_specular = true;
+#endif
+  const int s_max2 = 2 * s_max + 1;
+  for (; x < cols; ++x) {
+    const int b = in[3 * x], gr = in[3 * x + 1], r = in[3 * x + 2];
+    const int hi = std::max(b, std::max(gr, r)), lo = std::min(b, std::min(gr, r));
+    value[x] = static_cast<uchar>(hi);
+    darkest = std::min(darkest, static_cast<uchar>(hi));
+    const bool spec = hi >= v_min && (510 * (hi - lo) < s_max2 * hi || hi == lo);
+    mask[x] = spec ? 255 : 0;
+    any_specular = any_specular || spec;
+    gray[x] = static_cast<uchar>((b + gr + 1) >> 1);
+  }
+  return darkest;
+}
 
 // Disc of the given radius (px); empty for radius 0.
 cv::Mat disc(int radius) {
@@ -128,33 +182,20 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     } else {
       bgr = image;
     }
-    // One pass instead of a full HSV conversion (which cost 25-90 ms per HD frame): V = max(B,G,R),
-    // and OpenCV's rounded S = 255 (V - min) / V <= s_max  <=>  510 (V - min) < (2 s_max + 1) V.
+    // One pass instead of a full HSV conversion (which cost 25-90 ms per HD frame), which also finds
+    // the darkest value and whether any pixel is specular (no separate passes for those).
     out.gray.create(bgr.size(), CV_8UC1);
     out.specular_mask.create(bgr.size(), CV_8UC1);
     brightness.create(bgr.size(), CV_8UC1);
-    const int s_max2 = 2 * config_.specular_max_saturation + 1;
-    const int v_min = config_.specular_min_value;
-    // Bounds in locals, restrict pointers and no branch around the grey store: the byte stores may
-    // alias anything, so with `bgr.cols` in the loop condition it was reloaded for every pixel.
-    // The whole pre-processing of a 1280x720 frame went from 2.2-2.5 to 1.55 ms with this.
     const int rows = bgr.rows, cols = bgr.cols;
+    uchar darkest = 255;
+    bool any_specular = false;
     for (int y = 0; y < rows; ++y) {
-      const uchar* __restrict in = bgr.ptr<uchar>(y);
-      uchar* __restrict g = out.gray.ptr<uchar>(y);
-      uchar* __restrict m = out.specular_mask.ptr<uchar>(y);
-      uchar* __restrict v = brightness.ptr<uchar>(y);
-      for (int x = 0; x < cols; ++x) {
-        const int b = in[3 * x], gr = in[3 * x + 1], r = in[3 * x + 2];
-        const int hi = std::max(b, std::max(gr, r)), lo = std::min(b, std::min(gr, r));
-        v[x] = static_cast<uchar>(hi);
-        m[x] = (hi >= v_min && 510 * (hi - lo) < s_max2 * hi) ? 255 : 0;
-        g[x] = static_cast<uchar>((b + gr + 1) >> 1);  // unconditional (no branch in the loop); BGR2GRAY overwrites it
-      }
+      darkest = std::min(darkest, colour_row(bgr.ptr<uchar>(y), cols, config_.specular_max_saturation,
+                                             config_.specular_min_value, out.gray.ptr<uchar>(y),
+                                             out.specular_mask.ptr<uchar>(y), brightness.ptr<uchar>(y), any_specular));
     }
-    highlights = cv::boundingRect(out.specular_mask);
-    double darkest = 0;
-    cv::minMaxLoc(brightness, &darkest);
+    if (any_specular) highlights = cv::boundingRect(out.specular_mask);
     any_dark = darkest <= config_.fov_dark_threshold;
     if (!green_blue_) cv::cvtColor(bgr, out.gray, cv::COLOR_BGR2GRAY);
   }

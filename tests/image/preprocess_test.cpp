@@ -133,11 +133,41 @@ TEST(Preprocess, FastSpecularTestEqualsHsvReference) {
   }
 }
 
+// The test depends on a pixel's largest and smallest channel only: every such pair, in all three
+// channel orders, on rows of 257 pixels (so both the vector loop and its scalar tail see them).
+TEST(Preprocess, SpecularTestIsExactForEveryValueAndMinimum) {
+  std::vector<cv::Vec3b> colours;
+  for (int hi = 0; hi < 256; ++hi) {
+    for (int lo = 0; lo <= hi; ++lo) {
+      const auto h = static_cast<uchar>(hi), l = static_cast<uchar>(lo), m = static_cast<uchar>((hi + lo) / 2);
+      colours.push_back({l, m, h});
+      colours.push_back({h, l, m});
+      colours.push_back({m, h, l});
+    }
+  }
+  const int cols = 257;
+  cv::Mat img(static_cast<int>((colours.size() + cols - 1) / cols), cols, CV_8UC3, cv::Scalar(0, 0, 0));
+  for (std::size_t i = 0; i < colours.size(); ++i) img.at<cv::Vec3b>(static_cast<int>(i / cols), static_cast<int>(i % cols)) = colours[i];
+  PreprocessConfig cfg;
+  cfg.fov_mask = false;
+  cfg.specular_dilation_px = 0;
+  for (int s_max : {0, 1, 39, 40, 41, 128, 254, 255}) {
+    for (int v_min : {0, 1, 220, 255}) {
+      cfg.specular_max_saturation = s_max;
+      cfg.specular_min_value = v_min;
+      const PreprocessedFrame f = Preprocessor(cfg).process(img);
+      ASSERT_EQ(cv::countNonZero(specular_highlights(img, s_max, v_min) ^ f.specular_mask), 0)
+          << "S <= " << s_max << ", V >= " << v_min;
+    }
+  }
+}
+
 TEST(Preprocess, GreenBlueMonochromeIsExact) {
   PreprocessConfig cfg;
   cfg.fov_mask = false;
-  cv::Mat img = tissue(64, 48);
-  img.at<cv::Vec3b>(10, 20) = cv::Vec3b(101, 50, 7);   // (101 + 50) / 2 = 75.5 -> 76
+  cv::Mat img = tissue(67, 48);  // not a multiple of the vector width: the row tails too
+  img.at<cv::Vec3b>(10, 20) = cv::Vec3b(101, 50, 7);
+  img.at<cv::Vec3b>(13, 66) = cv::Vec3b(9, 12, 200);  // in a row's scalar tail: (9 + 12) / 2 = 10.5 -> 11   // (101 + 50) / 2 = 75.5 -> 76
   img.at<cv::Vec3b>(11, 20) = cv::Vec3b(255, 254, 0);  // 254.5 -> 255
   img.at<cv::Vec3b>(12, 20) = cv::Vec3b(0, 0, 255);    // red does not count
   const PreprocessedFrame f = Preprocessor(cfg).process(img);
@@ -145,6 +175,7 @@ TEST(Preprocess, GreenBlueMonochromeIsExact) {
   EXPECT_EQ(f.gray.at<uchar>(10, 20), 76);
   EXPECT_EQ(f.gray.at<uchar>(11, 20), 255);
   EXPECT_EQ(f.gray.at<uchar>(12, 20), 0);
+  EXPECT_EQ(f.gray.at<uchar>(13, 66), 11);
   for (int y = 0; y < img.rows; ++y) {
     for (int x = 0; x < img.cols; ++x) {
       const auto p = img.at<cv::Vec3b>(y, x);
