@@ -55,6 +55,16 @@ nlohmann::json dense_report_json(const DenseStageReport& r) {
   j["finish_ms"] = r.finish_ms;
   j["postprocess_ms"] = r.postprocess_ms;
   j["last_keyframe_to_final_cloud_ms"] = r.finish_ms + r.postprocess_ms;
+  // Where that time went: the pairs still to do when the sweep ended, the fusion of the keyframes
+  // they touched, the cloud, and the post-processing of the tiles that changed.
+  j["finish"] = {{"pairs", r.densify.finish_pairs},
+                 {"pairs_ms", r.densify.finish_pairs_ms},
+                 {"wait_background_ms", r.densify.finish_wait_ms},
+                 {"fusion_keyframes", r.densify.finish_keyframes},
+                 {"fusion_ms", r.densify.finish_fusion_ms},
+                 {"cloud_ms", r.densify.finish_cloud_ms},
+                 {"postprocess_tiles", r.postprocess.tiles_processed},
+                 {"postprocess_tiles_total", r.postprocess.tiles}};
   if (!r.densify.last_reason.empty()) j["last_reason"] = r.densify.last_reason;
   if (!r.postprocess_error.empty()) j["postprocess_error"] = r.postprocess_error;
   return j;
