@@ -267,6 +267,7 @@ struct Densifier::Impl {
         queued.erase(*next);
       } else if (!fusion_needed && !hook_waiting_locked()) {
         next = speculative_locked();  // only when the cloud is up to date (or another thread has the hook)
+        if (next) ++stats.pairs_speculative;
       }
       if (next) {
         const PairKey k = *next;
@@ -276,8 +277,11 @@ struct Densifier::Impl {
         // Isolated: while this thread waits inside the pair's own parallel loops it must not steal
         // a chunk of the other thread's post-processing (the hook) and hold its pair up with it.
         bool stored = false;
+        const auto t0 = std::chrono::steady_clock::now();
         tbb::this_task_arena::isolate([&] { stored = process(k); });
+        const double ms = ms_since(t0);
         lock.lock();
+        stats.background_pair_ms += ms;
         --in_pair;
         running.erase(k);
         superseded.erase(k);
@@ -287,8 +291,11 @@ struct Densifier::Impl {
         fusion_needed = false;
         const bool poses = pending.empty();  // read under the lock: finish() and add_snapshot() change it
         lock.unlock();
+        const auto t0 = std::chrono::steady_clock::now();
         update_fusion(false, poses);
+        const double ms = ms_since(t0);
         lock.lock();
+        stats.background_fusion_ms += ms;
         hook_due = static_cast<bool>(hook);
       }
       if (hook_ready_locked() && hold == 0 && !finished && !stop) {
@@ -297,12 +304,15 @@ struct Densifier::Impl {
         interrupt = false;  // set again by new pairs, finish(), reset() or the destructor
         const UpdateHook h = hook;
         lock.unlock();
+        const auto t0 = std::chrono::steady_clock::now();
         try {
           tbb::this_task_arena::isolate([&] { h(interrupt); });
         } catch (const std::exception& e) {
           log().error("densifier: the update hook failed: {}", e.what());
         }
+        const double ms = ms_since(t0);
         lock.lock();
+        stats.background_hook_ms += ms;
         in_hook = false;
       }
       --busy;
@@ -353,7 +363,10 @@ struct Densifier::Impl {
     rec->ticket = ticket;
     std::lock_guard lock(mutex);
     if (gen != generation || !latest || !latest->keyframe(k.first) || !latest->keyframe(k.second)) return false;
-    if (const auto d = done.find(k); d != done.end() && d->second->ticket > ticket) return false;
+    if (const auto d = done.find(k); d != done.end()) {
+      if (d->second->ticket > ticket) return false;
+      ++stats.pairs_redone;
+    }
     done[k] = rec;
     dirty.insert(k.first);
     stats.seeds += rec->seeds;

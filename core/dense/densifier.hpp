@@ -64,6 +64,11 @@ struct DensifyStats {
   double feature_ms = 0, propagation_ms = 0, fusion_ms = 0;  // totals
   std::string last_reason;
   std::size_t pairs_failed = 0;  // densified pairs that gave no point (their reason: last_reason)
+  // How the background threads kept up: pairs they started on speculation, pairs densified again
+  // (a pose moved past the re-densification bounds, or a speculation went stale), and their wall
+  // time in pairs, in fusion updates and in the hook (post-processing).
+  std::size_t pairs_speculative = 0, pairs_redone = 0;
+  double background_pair_ms = 0, background_fusion_ms = 0, background_hook_ms = 0;
   // The last finish(), step by step (wall time).
   std::size_t finish_pairs = 0;      // pairs finish() densified itself
   std::size_t finish_keyframes = 0;  // keyframes whose fusion finish() redid

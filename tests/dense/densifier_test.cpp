@@ -228,6 +228,7 @@ TEST(Densifier, RigidMoveFollowsAndRelativeChangeRedensifies) {
   d.add_snapshot(moved);
   const PointCloud after = d.finish();
   EXPECT_EQ(counting->calls, densified);
+  EXPECT_EQ(d.stats().pairs_redone, 0u);
   EXPECT_LT(plane_rmse(after, T), 0.3);
   // The same points moved: as many as densifying the moved map from scratch gives (the voxel
   // grid does not move with the map, so the count before the move differs).
@@ -243,6 +244,29 @@ TEST(Densifier, RigidMoveFollowsAndRelativeChangeRedensifies) {
   d.add_snapshot(bent);
   d.finish();
   EXPECT_GT(counting->calls, densified);
+  EXPECT_GT(d.stats().pairs_redone, 0u);
+}
+
+// Keyframes that held still for kSpeculateSnapshots snapshots but not kSettleSnapshots: nothing
+// is settled, yet the idle background densifies their pairs on speculation, so that finish() has
+// none left to do when they do not move afterwards.
+TEST(Densifier, IdleBackgroundSpeculatesAndFinishHasNothingLeft) {
+  static_assert(kSpeculateSnapshots < kSettleSnapshots);
+  const Scene s;
+  Densifier d(DensifyConfig{}, s.cam, std::make_shared<NccMatcher>(NccOptions{}));
+  for (int i = 0; i < kSpeculateSnapshots; ++i) d.add_snapshot(s.full);
+  const std::size_t edges = d.graph_edges();
+  ASSERT_GT(edges, 0u);
+  const auto deadline = std::chrono::steady_clock::now() + test::bound(std::chrono::seconds(60));
+  while (d.stats().pairs_done < edges && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  const DensifyStats before = d.stats();
+  ASSERT_EQ(before.pairs_done, edges) << "the background did not speculate on every pair";
+  EXPECT_EQ(before.pairs_speculative, edges);
+  EXPECT_EQ(before.pairs_redone, 0u);
+  EXPECT_GT(before.background_pair_ms, 0.0);
+  EXPECT_FALSE(d.finish().empty());
+  EXPECT_EQ(d.stats().finish_pairs, 0u);
 }
 
 TEST(Densifier, SetMatcherAppliesToLaterPairs) {

@@ -65,6 +65,12 @@ nlohmann::json dense_report_json(const DenseStageReport& r) {
                  {"cloud_ms", r.densify.finish_cloud_ms},
                  {"postprocess_tiles", r.postprocess.tiles_processed},
                  {"postprocess_tiles_total", r.postprocess.tiles}};
+  // How the background kept up during the run (pairs redone, speculated; where its time went).
+  j["background"] = {{"pairs_speculative", r.densify.pairs_speculative},
+                     {"pairs_redone", r.densify.pairs_redone},
+                     {"pair_ms", r.densify.background_pair_ms},
+                     {"fusion_ms", r.densify.background_fusion_ms},
+                     {"hook_ms", r.densify.background_hook_ms}};
   if (!r.densify.last_reason.empty()) j["last_reason"] = r.densify.last_reason;
   if (!r.postprocess_error.empty()) j["postprocess_error"] = r.postprocess_error;
   return j;
