@@ -588,6 +588,8 @@ struct Densifier::Impl {
     const double ms = ms_since(t0);
     std::lock_guard lock(mutex);
     stats.fusion_ms += ms;
+    ++stats.fusion_updates;
+    stats.fusion_keyframes += ready.size();
     return ready.size();
   }
 

@@ -62,6 +62,7 @@ inline constexpr double kRedensifyAngleDeg = 0.1;
 struct DensifyStats {
   std::size_t pairs_done = 0, pairs_pending = 0, seeds = 0, propagated = 0, points = 0;
   double feature_ms = 0, propagation_ms = 0, fusion_ms = 0;  // totals
+  std::size_t fusion_updates = 0, fusion_keyframes = 0;      // fusion updates, and keyframe (re)fusions in them
   std::string last_reason;
   std::size_t pairs_failed = 0;  // densified pairs that gave no point (their reason: last_reason)
   // How the background threads kept up: pairs they started on speculation, pairs densified again

@@ -11,13 +11,22 @@
 
 #include "core/base/error.hpp"
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#define QDSLAM_NCC_SSE2 1
+#endif
+
 namespace qdslam {
 namespace {
 
 // One image prepared for scoring windows centred at its pixels.
+// Zero int16 elements after the last pixel: the SSE2 dot product of a 19-wide window reads one
+// 8-element block for its last 3 columns, up to 5 elements past the window's last pixel.
+constexpr std::size_t kPixelPadding = 8;
+
 struct PreparedImage {
   int width = 0, height = 0;
-  std::vector<std::int16_t> pixels;  // row-major copy, int16 so that the dot product vectorises
+  std::vector<std::int16_t> pixels;  // row-major copy (+ kPixelPadding), int16 so that the dot product vectorises
   std::vector<std::int32_t> sum;     // window sum per centre pixel
   std::vector<float> inv_norm;       // 1 / sqrt(n * sum(I^2) - sum(I)^2); 0 = window not scorable
 };
@@ -35,7 +44,7 @@ PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const Nc
   p.width = image.cols;
   p.height = image.rows;
   const std::size_t w = static_cast<std::size_t>(p.width), h = static_cast<std::size_t>(p.height);
-  p.pixels.resize(w * h);
+  p.pixels.assign(w * h + kPixelPadding, 0);
   p.sum.assign(w * h, 0);
   p.inv_norm.assign(w * h, 0.0f);
   for (std::size_t y = 0; y < h; ++y) {
@@ -92,15 +101,30 @@ PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const Nc
   return p;
 }
 
-template <int N>
-std::int32_t window_dot(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b) {
-  std::int32_t dot = 0;
-  for (int y = 0; y < N; ++y, pa += stride_a, pb += stride_b) {
-    std::int32_t row = 0;
-    for (int x = 0; x < N; ++x) row += static_cast<std::int32_t>(pa[x]) * static_cast<std::int32_t>(pb[x]);
-    dot += row;
+// The paper's N = 19. With SSE2 (every x86-64 CPU) a row is three 8-lane multiply-adds, the
+// last with lanes 3..7 of the second window zeroed (they belong to the next columns, or to the
+// padding after the last row); integer sums, so the result is exactly the scalar loop's, which
+// the compiler otherwise vectorises for 16 columns and finishes with 3 scalar products per row.
+std::int32_t window_dot19(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b) {
+#ifdef QDSLAM_NCC_SSE2
+  const __m128i tail = _mm_setr_epi16(-1, -1, -1, 0, 0, 0, 0, 0);
+  __m128i acc = _mm_setzero_si128();
+  for (int y = 0; y < 19; ++y, pa += stride_a, pb += stride_b) {
+    const auto* a = reinterpret_cast<const __m128i*>(pa);
+    const auto* b = reinterpret_cast<const __m128i*>(pb);
+    acc = _mm_add_epi32(acc, _mm_madd_epi16(_mm_loadu_si128(a), _mm_loadu_si128(b)));
+    acc = _mm_add_epi32(acc, _mm_madd_epi16(_mm_loadu_si128(a + 1), _mm_loadu_si128(b + 1)));
+    acc = _mm_add_epi32(acc, _mm_madd_epi16(_mm_loadu_si128(a + 2), _mm_and_si128(_mm_loadu_si128(b + 2), tail)));
   }
+  acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(1, 0, 3, 2)));
+  acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(2, 3, 0, 1)));
+  return _mm_cvtsi128_si32(acc);
+#else
+  std::int32_t dot = 0;
+  for (int y = 0; y < 19; ++y, pa += stride_a, pb += stride_b)
+    for (int x = 0; x < 19; ++x) dot += static_cast<std::int32_t>(pa[x]) * static_cast<std::int32_t>(pb[x]);
   return dot;
+#endif
 }
 
 std::int32_t window_dot(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b, int n) {
@@ -125,8 +149,7 @@ class NccPairMatcher final : public PairMatcher {
     if (ka == 0.0f || kb == 0.0f) return -1.0f;
     const std::int16_t* pa = &a_.pixels[index(a_, {a.x - r_, a.y - r_})];
     const std::int16_t* pb = &b_.pixels[index(b_, {b.x - r_, b.y - r_})];
-    // The paper's N = 19 gets a fixed-size loop the compiler unrolls and vectorises fully.
-    const std::int32_t dot = n_ == 19 ? window_dot<19>(pa, pb, a_.width, b_.width) : window_dot(pa, pb, a_.width, b_.width, n_);
+    const std::int32_t dot = n_ == 19 ? window_dot19(pa, pb, a_.width, b_.width) : window_dot(pa, pb, a_.width, b_.width, n_);
     const std::int64_t num = static_cast<std::int64_t>(n_) * n_ * dot -
                              static_cast<std::int64_t>(a_.sum[ia]) * static_cast<std::int64_t>(b_.sum[ib]);
     const double s = static_cast<double>(num) * static_cast<double>(ka) * static_cast<double>(kb);

@@ -35,6 +35,11 @@ TEST(NccMatcher, FastScoresEqualTheDefinition) {
       const cv::Point p(x(rng), y(rng)), q(x(rng), y(rng));
       EXPECT_NEAR(pm->score(p, q), ncc_reference(a, b, p, q, window), 1e-5) << window << " " << p << " " << q;
     }
+    // Windows that end at the last column and row (the vectorised dot product reads past them).
+    const int r = window / 2;
+    for (const cv::Point p : {cv::Point(119 - r, 89 - r), cv::Point(119 - r, r), cv::Point(r, 89 - r)})
+      for (const cv::Point q : {cv::Point(119 - r, 89 - r), cv::Point(60, 45)})
+        EXPECT_NEAR(pm->score(p, q), ncc_reference(a, b, p, q, window), 1e-5) << window << " " << p << " " << q;
   }
 }
 

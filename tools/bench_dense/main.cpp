@@ -137,6 +137,8 @@ nlohmann::json stats_json(const DensifyStats& s, double wall_ms) {
           {"feature_ms_total", s.feature_ms},
           {"propagation_ms_total", s.propagation_ms},
           {"fusion_ms_total", s.fusion_ms},
+          {"fusion_updates", s.fusion_updates},
+          {"fusion_keyframes", s.fusion_keyframes},
           {"feature_ms_per_pair", s.feature_ms / pairs},
           {"propagation_ms_per_pair", s.propagation_ms / pairs},
           {"propagated_per_second_per_thread", s.propagation_ms > 0 ? s.propagated / (s.propagation_ms / 1000.0) : 0.0},
