@@ -19,11 +19,11 @@
 namespace qdslam {
 namespace {
 
-// One image prepared for scoring windows centred at its pixels.
 // Zero int16 elements after the last pixel: the SSE2 dot product of a 19-wide window reads one
 // 8-element block for its last 3 columns, up to 5 elements past the window's last pixel.
 constexpr std::size_t kPixelPadding = 8;
 
+// One image prepared for scoring windows centred at its pixels.
 struct PreparedImage {
   int width = 0, height = 0;
   std::vector<std::int16_t> pixels;  // row-major copy (+ kPixelPadding), int16 so that the dot product vectorises

@@ -256,7 +256,9 @@ TEST(Densifier, IdleBackgroundSpeculatesAndFinishHasNothingLeft) {
   Densifier d(DensifyConfig{}, s.cam, std::make_shared<NccMatcher>(NccOptions{}));
   for (int i = 0; i < kSpeculateSnapshots; ++i) d.add_snapshot(s.full);
   const std::size_t edges = d.graph_edges();
-  ASSERT_GT(edges, 0u);
+  // Two or more: the one background thread adds a pair's time after storing it, so when all are
+  // stored the earlier pairs' times are in.
+  ASSERT_GE(edges, 2u);
   const auto deadline = std::chrono::steady_clock::now() + test::bound(std::chrono::seconds(60));
   while (d.stats().pairs_done < edges && std::chrono::steady_clock::now() < deadline)
     std::this_thread::sleep_for(std::chrono::milliseconds(5));

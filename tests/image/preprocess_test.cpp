@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <initializer_list>
 #include <opencv2/imgproc.hpp>
 #include <string>
 #include <vector>
@@ -114,16 +115,15 @@ TEST(Preprocess, SpecularThresholdsAreInclusive) {
   EXPECT_EQ(cv::countNonZero(specular_highlights(img, 40, 220) ^ f.specular_mask), 0);
 }
 
-// The fused single-pass threshold must agree with OpenCV's HSV conversion on every colour.
-TEST(Preprocess, FastSpecularTestEqualsHsvReference) {
+// The pre-processor's specular mask (undilated) equals OpenCV's HSV rule on `img` for every pair
+// of thresholds given.
+void expect_specular_mask_equals_hsv_rule(const cv::Mat& img, std::initializer_list<int> s_maxes,
+                                          std::initializer_list<int> v_mins) {
   PreprocessConfig cfg;
   cfg.fov_mask = false;
   cfg.specular_dilation_px = 0;
-  cv::Mat img(512, 512, CV_8UC3);
-  cv::randu(img, 0, 256);
-  img(cv::Rect(0, 0, 512, 256)) += cv::Scalar(150, 150, 150);  // many bright, weakly saturated pixels
-  for (int s_max : {0, 17, 40, 128, 255}) {
-    for (int v_min : {0, 200, 220, 255}) {
+  for (int s_max : s_maxes) {
+    for (int v_min : v_mins) {
       cfg.specular_max_saturation = s_max;
       cfg.specular_min_value = v_min;
       const PreprocessedFrame f = Preprocessor(cfg).process(img);
@@ -131,6 +131,14 @@ TEST(Preprocess, FastSpecularTestEqualsHsvReference) {
           << "S <= " << s_max << ", V >= " << v_min;
     }
   }
+}
+
+// The fused single-pass threshold must agree with OpenCV's HSV conversion on every colour.
+TEST(Preprocess, FastSpecularTestEqualsHsvReference) {
+  cv::Mat img(512, 512, CV_8UC3);
+  cv::randu(img, 0, 256);
+  img(cv::Rect(0, 0, 512, 256)) += cv::Scalar(150, 150, 150);  // many bright, weakly saturated pixels
+  expect_specular_mask_equals_hsv_rule(img, {0, 17, 40, 128, 255}, {0, 200, 220, 255});
 }
 
 // The test depends on a pixel's largest and smallest channel only: every such pair, in all three
@@ -148,18 +156,7 @@ TEST(Preprocess, SpecularTestIsExactForEveryValueAndMinimum) {
   const int cols = 257;
   cv::Mat img(static_cast<int>((colours.size() + cols - 1) / cols), cols, CV_8UC3, cv::Scalar(0, 0, 0));
   for (std::size_t i = 0; i < colours.size(); ++i) img.at<cv::Vec3b>(static_cast<int>(i / cols), static_cast<int>(i % cols)) = colours[i];
-  PreprocessConfig cfg;
-  cfg.fov_mask = false;
-  cfg.specular_dilation_px = 0;
-  for (int s_max : {0, 1, 39, 40, 41, 128, 254, 255}) {
-    for (int v_min : {0, 1, 220, 255}) {
-      cfg.specular_max_saturation = s_max;
-      cfg.specular_min_value = v_min;
-      const PreprocessedFrame f = Preprocessor(cfg).process(img);
-      ASSERT_EQ(cv::countNonZero(specular_highlights(img, s_max, v_min) ^ f.specular_mask), 0)
-          << "S <= " << s_max << ", V >= " << v_min;
-    }
-  }
+  expect_specular_mask_equals_hsv_rule(img, {0, 1, 39, 40, 41, 128, 254, 255}, {0, 1, 220, 255});
 }
 
 TEST(Preprocess, GreenBlueMonochromeIsExact) {
