@@ -65,6 +65,7 @@ densify:
   threads: 1  # background densification threads (a TBB arena of their own) — allowed [1, 64]
   background_nice: 10  # nice increment of the background threads (0 = tracking's priority) — allowed [0, 19]
   voxel_footprints: 2  # fused voxel edge in pixel footprints at the median depth — allowed [0.25, 20]
+  image_scale: 1  # densify the keyframe images resized by this factor (1 = full size; 0.5: pairs ~4x faster, ~1/4 the points; the pixel parameters above apply to the resized images) — allowed [0.1, 1]
   speculative: true  # with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move) — allowed true/false
   subpixel_refine: true  # refine every match with a window warped to the local surface plane — allowed true/false
   refine_window: 13  # window side of that refinement (px, odd) — allowed [3, 51]

@@ -41,6 +41,10 @@ slam:
   log_level: info
   densify:
     matcher: ncc             # `qdslam-plugins` lists the matchers, outlier filters and denoisers found
+    # On a 2-core machine at 1280x720 the final cloud comes 21-30 s after the sweep; densifying the
+    # keyframes at half size brings that to 4-7 s for twice the error and a third of the points
+    # (docs/dense.md, "Image scale"):
+    # image_scale: 0.5
   postprocess:
     outlier_filter: fast_sor
     denoiser: fast_mls

@@ -38,6 +38,7 @@ struct DensifyConfig {
   int threads = 1;                  // background densification threads (own TBB arena)
   int background_nice = 10;         // nice increment of those threads: below tracking's priority
   double voxel_footprints = 2.0;    // fused voxel edge in pixel footprints: ~ the paper's point count
+  double image_scale = 1.0;         // densify the keyframe images resized by this factor (pixel parameters apply there)
   bool speculative = true;          // idle background: densify nearly settled pairs ahead of time
   // Not in the paper (subpixel_refine.hpp, window_texture.hpp):
   bool subpixel_refine = true;        // warped-window sub-pixel refinement of every match
@@ -74,6 +75,10 @@ struct DensifyConfig {
       in_range(0, 19));
     v("voxel_footprints", voxel_footprints, "fused voxel edge in pixel footprints at the median depth",
       in_range(0.25, 20.0));
+    v("image_scale", image_scale,
+      "densify the keyframe images resized by this factor (1 = full size; 0.5: pairs ~4x faster, ~1/4 the points; "
+      "the pixel parameters above apply to the resized images)",
+      in_range(0.1, 1.0));
     v("speculative", speculative,
       "with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move)");
     v("subpixel_refine", subpixel_refine, "refine every match with a window warped to the local surface plane");
@@ -109,6 +114,8 @@ struct DensifyConfig {
       throw ConfigError("config key 'window': value " + std::to_string(window) + " must be odd");
     if (refine_window % 2 == 0)
       throw ConfigError("config key 'refine_window': value " + std::to_string(refine_window) + " must be odd");
+    if (!(image_scale >= 0.1 && image_scale <= 1.0))
+      throw ConfigError("config key 'image_scale': value " + std::to_string(image_scale) + " must lie in [0.1, 1]");
     if (refine_stride > refine_window / 2)
       throw ConfigError("config key 'refine_stride' (" + std::to_string(refine_stride) +
                         ") must not exceed half of 'refine_window' (" + std::to_string(refine_window) + ")");

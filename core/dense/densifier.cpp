@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <Eigen/Geometry>
+#include <opencv2/imgproc.hpp>
 #include <algorithm>
 #include <atomic>
 #include <cerrno>
@@ -92,14 +93,52 @@ void lower_thread_priority(int increment) {
                std::strerror(errno));
 }
 
+// The camera of the images the densifier works on: the frames' own, or resized by
+// DensifyConfig::image_scale.
+PinholeCamera working_camera(const PinholeCamera& cam, double scale) {
+  if (!(scale < 1.0)) return cam;
+  return cam.resized(std::max(1, static_cast<int>(std::lround(cam.width() * scale))),
+                     std::max(1, static_cast<int>(std::lround(cam.height() * scale))));
+}
+
+// What the densifier reads of a keyframe's frame, resized to w x h: grey and colour by area
+// averaging, the valid mask so that a resized pixel is usable only when every pixel it covers
+// was, the keypoints by cv::resize's pixel-centre convention.
+FrameData resized_frame(const FrameData& f, int w, int h) {
+  FrameData r;
+  r.frame_index = f.frame_index;
+  r.timestamp = f.timestamp;
+  r.width = w;
+  r.height = h;
+  const double sx = static_cast<double>(w) / f.gray.cols, sy = static_cast<double>(h) / f.gray.rows;
+  r.keypoints = f.keypoints;
+  for (cv::KeyPoint& k : r.keypoints) {
+    k.pt.x = static_cast<float>((k.pt.x + 0.5) * sx - 0.5);
+    k.pt.y = static_cast<float>((k.pt.y + 0.5) * sy - 0.5);
+    k.size = static_cast<float>(k.size * sx);
+  }
+  r.normalized = f.normalized;
+  r.level_scales = f.level_scales;
+  cv::resize(f.gray, r.gray, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+  if (!f.color.empty()) cv::resize(f.color, r.color, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+  if (!f.valid_mask.empty()) {
+    cv::Mat m;
+    cv::resize(f.valid_mask, m, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+    r.valid_mask = m >= 255;
+  }
+  return r;
+}
+
 }  // namespace
 
 struct Densifier::Impl {
   Impl(const DensifyConfig& c, const PinholeCamera& cam, std::shared_ptr<const Matcher> m)
-      : config(c), camera(cam), rays(std::make_shared<const RayTable>(cam)), matcher(std::move(m)) {}
+      : config(c), frame_camera(cam), camera(working_camera(cam, c.image_scale)),
+        rays(std::make_shared<const RayTable>(camera)), matcher(std::move(m)) {}
 
   const DensifyConfig config;
-  const PinholeCamera camera;
+  const PinholeCamera frame_camera;  // the frames' camera
+  const PinholeCamera camera;        // the camera of the images densified (frame_camera resized by image_scale)
   const std::shared_ptr<const RayTable> rays;
 
   // Lock order: fusion_mutex before mutex.
@@ -143,6 +182,33 @@ struct Densifier::Impl {
 
   std::unique_ptr<tbb::task_arena> arena;  // slots for the background threads only
   std::vector<std::thread> threads;
+
+  // With image_scale < 1: each keyframe's frame resized once, for its pairs and its fusion alike,
+  // keyed by the frame it was made from (kept alive with it); dropped with the keyframe.
+  // Lock order: mutex before frames_mutex.
+  mutable std::mutex frames_mutex;
+  mutable std::map<const FrameData*, std::pair<FrameDataPtr, FrameDataPtr>> resized_frames;
+
+  // The frame as the densifier works on it. A frame of another size than the camera's is passed
+  // on as it is, for densify_pair to report.
+  FrameDataPtr working_frame(const FrameDataPtr& f) const {
+    if (!f || f->gray.empty() || (camera.width() == frame_camera.width() && camera.height() == frame_camera.height()) ||
+        f->gray.cols != frame_camera.width() || f->gray.rows != frame_camera.height())
+      return f;
+    std::lock_guard lock(frames_mutex);
+    auto it = resized_frames.find(f.get());
+    if (it == resized_frames.end()) {
+      auto r = std::make_shared<const FrameData>(resized_frame(*f, camera.width(), camera.height()));
+      it = resized_frames.emplace(f.get(), std::make_pair(f, std::move(r))).first;
+    }
+    return it->second.second;
+  }
+  void keep_frames_of(const MapSnapshot& s) {
+    std::set<const FrameData*> live;
+    for (const auto& [id, kf] : s.keyframes) live.insert(kf.frame.get());
+    std::lock_guard lock(frames_mutex);
+    std::erase_if(resized_frames, [&](const auto& e) { return !live.count(e.first); });
+  }
 
   void forget_locked() {
     ++generation;
@@ -334,7 +400,10 @@ struct Densifier::Impl {
     }
     rec->T_w_first = a->T_w_c;
     rec->T_w_second = b->T_w_c;
-    const PairInput in = keyframe_pair_input(s, *a, *b, camera, rays);
+    MapSnapshot::KeyframeView first = *a, second = *b;
+    first.frame = working_frame(a->frame);
+    second.frame = working_frame(b->frame);
+    const PairInput in = keyframe_pair_input(s, first, second, camera, rays);
     PairResult r = densify_pair(in, config, m);
     rec->samples = std::move(r.samples);
     rec->seeds = r.seeds;
@@ -457,7 +526,7 @@ struct Densifier::Impl {
         if (poses && f.contributed && moved(f.T_w_c, kf->T_w_c, st == keyframes.end() ? 0.0 : st->second.median_depth))
           rebin.insert(id);
       }
-      for (const auto& [id, kf] : latest->keyframes) views[id] = {kf.T_w_c, kf.frame};
+      for (const auto& [id, kf] : latest->keyframes) views[id] = {kf.T_w_c, working_frame(kf.frame)};
     }
     // Two hops in the graph: the keyframes whose depth maps a keyframe is checked against.
     auto neighbourhood = [&](KeyframeId id) {
@@ -627,6 +696,7 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
   Impl& d = *impl_;
   if (d.latest && d.latest->map_id != snapshot->map_id) d.forget_locked();
   d.latest = snapshot;
+  d.keep_frames_of(*snapshot);
   d.finished = false;
   std::map<KeyframeId, KeyframeState> next;
   for (const GraphKeyframe& k : kfs) {

@@ -160,4 +160,19 @@ bool PinholeCamera::in_image(const Eigen::Vector2d& px, double border) const {
          px.y() < k_.height - 0.5 - border;
 }
 
+PinholeCamera PinholeCamera::resized(int width, int height) const {
+  if (width <= 0 || height <= 0)
+    throw InputError("PinholeCamera::resized: size " + std::to_string(width) + "x" + std::to_string(height) +
+                     " must be positive");
+  const double sx = static_cast<double>(width) / k_.width, sy = static_cast<double>(height) / k_.height;
+  CameraIntrinsics k = k_;
+  k.width = width;
+  k.height = height;
+  k.fx *= sx;
+  k.fy *= sy;
+  k.cx = (k_.cx + 0.5) * sx - 0.5;
+  k.cy = (k_.cy + 0.5) * sy - 0.5;
+  return PinholeCamera(k);
+}
+
 }  // namespace qdslam

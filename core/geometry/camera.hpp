@@ -50,6 +50,10 @@ class PinholeCamera {
   // [i - 0.5, i + 0.5)).
   bool in_image(const Eigen::Vector2d& px, double border = 0.0) const;
 
+  // The same camera for the image resized to `width` x `height` (cv::resize's pixel-centre
+  // convention: x' = (x + 0.5) w' / w - 0.5); the distortion, in normalised coordinates, stays.
+  PinholeCamera resized(int width, int height) const;
+
  private:
   CameraIntrinsics k_;
 };

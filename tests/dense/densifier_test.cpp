@@ -6,6 +6,7 @@
 #include "core/dense/densifier.hpp"
 
 #include <gtest/gtest.h>
+#include <Eigen/Geometry>
 #include <sys/resource.h>
 #include <tbb/task_arena.h>
 #include <unistd.h>
@@ -95,6 +96,39 @@ TEST(Densifier, BatchCloudLiesOnThePlane) {
   std::size_t up = 0;
   for (const auto& n : c.normals) up += n.z() > 0.9f;
   EXPECT_GT(up, c.size() * 9 / 10);
+}
+
+// image_scale 0.5: the pairs run on the keyframes resized to half width and height (camera,
+// masks and keypoints with them): the cloud still lies on the plane, the voxels are twice as
+// large, so about a quarter of the points.
+TEST(Densifier, HalfImageScaleCloudLiesOnThePlaneWithAQuarterOfThePoints) {
+  const Scene s;
+  const NccMatcher m(NccOptions{});
+  const PointCloud full = densify_map_batch(*s.full, s.cam, DensifyConfig{}, m);
+  DensifyConfig half;
+  half.image_scale = 0.5;
+  DensifyStats st;
+  const PointCloud c = densify_map_batch(*s.full, s.cam, half, m, &st);
+  EXPECT_EQ(st.pairs_failed, 0u) << st.last_reason;
+  ASSERT_GT(full.size(), 20000u);
+  EXPECT_LT(plane_rmse(c), 0.3);
+  EXPECT_GT(c.size(), full.size() / 8);
+  EXPECT_LT(c.size(), full.size() / 2);
+  // The points span the same part of the plane as at full size, less a border: the 19 px window
+  // reaches twice as far in the resized images.
+  auto extent = [](const PointCloud& pc) {
+    Eigen::AlignedBox3f box;
+    for (const auto& p : pc.points) box.extend(p);
+    return box;
+  };
+  const Eigen::AlignedBox3f a = extent(full), b = extent(c);
+  EXPECT_TRUE(Eigen::AlignedBox3f(a.min() - Eigen::Vector3f::Constant(1.0f), a.max() + Eigen::Vector3f::Constant(1.0f))
+                  .contains(b));
+  EXPECT_GT(b.sizes().x(), 0.8f * a.sizes().x());
+  EXPECT_GT(b.sizes().y(), 0.8f * a.sizes().y());
+  DensifyConfig bad;
+  bad.image_scale = 0.0;
+  EXPECT_THROW(Densifier(bad, s.cam, std::make_shared<NccMatcher>(NccOptions{})), ConfigError);
 }
 
 // A textureless disc (radius 5 mm, ~19 px) in the textured plane: without hole filling nothing

@@ -179,6 +179,23 @@ TEST(Camera, InImageUsesPixelCentresAndBorder) {
   EXPECT_FALSE(cam.in_image({631.0, 470.0}, 9.0));
 }
 
+// A resized camera projects every point where cv::resize puts its pixel: (x + 0.5) s - 0.5.
+TEST(Camera, ResizedCameraFollowsTheResizedImage) {
+  const PinholeCamera cam(laparoscope({-0.3, 0.1, 0.001, -0.002, 0.0}));
+  const PinholeCamera half = cam.resized(cam.width() / 2, cam.height() / 3);
+  EXPECT_EQ(half.width(), cam.width() / 2);
+  EXPECT_EQ(half.height(), cam.height() / 3);
+  const double sx = 0.5, sy = static_cast<double>(cam.height() / 3) / cam.height();
+  for (const Eigen::Vector3d& p : {Eigen::Vector3d(0.0, 0.0, 2.0), Eigen::Vector3d(0.4, -0.3, 1.5),
+                                  Eigen::Vector3d(-0.5, 0.2, 1.0)}) {
+    const auto a = cam.project(p), b = half.project(p);
+    ASSERT_TRUE(a && b);
+    EXPECT_NEAR(b->x(), (a->x() + 0.5) * sx - 0.5, 1e-9);
+    EXPECT_NEAR(b->y(), (a->y() + 0.5) * sy - 0.5, 1e-9);
+  }
+  EXPECT_THROW(cam.resized(0, 10), InputError);
+}
+
 TEST(Camera, HasDistortion) {
   EXPECT_FALSE(laparoscope({0, 0, 0, 0, 0}).has_distortion());
   EXPECT_TRUE(laparoscope({0, 0, 0, 0, 1e-9}).has_distortion());
