@@ -1,0 +1,218 @@
+// The densifier's fusion update (see densifier_impl.hpp and docs/dense.md, "Fusion").
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+#include <span>
+
+#include "core/dense/densifier_impl.hpp"
+#include "core/dense/hole_fill.hpp"
+
+namespace qdslam {
+
+std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
+  std::lock_guard flock(fusion_mutex);
+  const auto t0 = std::chrono::steady_clock::now();
+  bool regridded = false;  // the voxel grid was rebuilt: every stored keyframe is re-binned now
+  struct DepthWork {
+    KeyframeId id = kNoId;
+    std::vector<PairRecordPtr> records;
+  };
+  std::vector<DepthWork> depth_work;
+  std::map<KeyframeId, std::set<KeyframeId>> adjacent;
+  std::set<KeyframeId> unfinished, gone;
+  std::map<KeyframeId, std::pair<SE3d, FrameDataPtr>> views;
+  {
+    std::lock_guard lock(mutex);
+    if (fusion_reset) {
+      voxels.reset();
+      fused.clear();
+      recheck.clear();
+      rebin.clear();
+      cache_valid = false;
+      fusion_reset = false;
+    }
+    if (!latest) return 0;
+    std::vector<double> depths;
+    for (const auto& [id, st] : keyframes)
+      if (st.median_depth > 0.0) depths.push_back(st.median_depth);
+    if (depths.empty() && !voxels) return 0;  // nothing can have been densified yet
+    if (!depths.empty()) {
+      std::nth_element(depths.begin(), depths.begin() + static_cast<std::ptrdiff_t>(depths.size() / 2), depths.end());
+      const double median = depths[depths.size() / 2];
+      if (!voxels || std::abs(median - voxel_depth) > kVoxelRegridRelative * voxel_depth) {
+        if (voxels) {
+          // Rebuilt: every contribution belongs to the old grid; binned again below.
+          for (auto& [id, f] : fused) {
+            if (!f.contributed) continue;
+            f.contribution.clear();
+            f.contributed = false;
+            (f.points ? rebin : recheck).insert(id);
+          }
+          regridded = true;
+        }
+        voxels = std::make_unique<VoxelCloud>(config.voxel_footprints * median / camera.intrinsics().fx);
+        voxel_depth = median;
+      }
+    }
+    for (KeyframeId id : dirty) {
+      DepthWork w;
+      w.id = id;
+      if (latest->keyframe(id))
+        for (auto it = done.lower_bound({id, 0}); it != done.end() && it->first.first == id; ++it)
+          if (latest->keyframe(it->first.second) && !it->second->samples.empty()) w.records.push_back(it->second);
+      depth_work.push_back(std::move(w));
+    }
+    dirty.clear();
+    for (const GraphEdge& e : graph.edges) {
+      adjacent[e.first].insert(e.second);
+      adjacent[e.second].insert(e.first);
+      if (!done.count({e.first, e.second})) unfinished.insert(e.first);
+    }
+    for (const auto& [id, f] : fused) {
+      const auto* kf = latest->keyframe(id);
+      if (!kf) {
+        gone.insert(id);
+        continue;
+      }
+      const auto st = keyframes.find(id);
+      if (poses && f.contributed && moved(f.T_w_c, kf->T_w_c, st == keyframes.end() ? 0.0 : st->second.median_depth))
+        rebin.insert(id);
+    }
+    for (const auto& [id, kf] : latest->keyframes) views[id] = {kf.T_w_c, working_frame(kf.frame)};
+  }
+  // Two hops in the graph: the keyframes whose depth maps a keyframe is checked against.
+  auto neighbourhood = [&](KeyframeId id) {
+    std::set<KeyframeId> n;
+    const auto a = adjacent.find(id);
+    if (a == adjacent.end()) return n;
+    for (KeyframeId j : a->second) {
+      n.insert(j);
+      if (const auto b = adjacent.find(j); b != adjacent.end()) n.insert(b->second.begin(), b->second.end());
+    }
+    n.erase(id);
+    return n;
+  };
+  for (KeyframeId id : gone) {
+    auto it = fused.find(id);
+    if (it->second.contributed) voxels->remove(it->second.contribution);
+    for (KeyframeId n : neighbourhood(id)) recheck.insert(n);
+    fused.erase(it);
+    recheck.erase(id);
+    rebin.erase(id);
+  }
+  // New depth maps, in parallel (pure functions of the pair records).
+  std::vector<std::shared_ptr<const DepthMap>> new_depths(depth_work.size());
+  tbb::parallel_for(std::size_t{0}, depth_work.size(), [&](std::size_t i) {
+    if (depth_work[i].records.empty()) return;
+    std::vector<std::span<const DepthSample>> spans;
+    for (const auto& r : depth_work[i].records) spans.emplace_back(r->samples);
+    new_depths[i] = std::make_shared<const DepthMap>(fuse_reference_depths(spans, camera.width(), camera.height()));
+  });
+  for (std::size_t i = 0; i < depth_work.size(); ++i) {
+    fused[depth_work[i].id].depth = new_depths[i];
+    recheck.insert(depth_work[i].id);
+    for (KeyframeId n : neighbourhood(depth_work[i].id)) recheck.insert(n);
+  }
+  // Keyframes to check now: their neighbourhood's pairs are all done (or everything is due).
+  std::vector<KeyframeId> ready;
+  for (auto it = recheck.begin(); it != recheck.end();) {
+    const std::set<KeyframeId> nb = neighbourhood(*it);
+    const bool now = all || (!unfinished.count(*it) && std::none_of(nb.begin(), nb.end(), [&](KeyframeId n) {
+                               return unfinished.count(n) > 0;
+                             }));
+    if (!views.count(*it)) {
+      it = recheck.erase(it);
+    } else if (now) {
+      ready.push_back(*it);
+      it = recheck.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  // Keyframes that only moved (and are not checked again anyway): binned again at their pose.
+  const std::size_t full = ready.size();
+  for (auto it = rebin.begin(); it != rebin.end();) {
+    const auto fit = fused.find(*it);
+    if (std::find(ready.begin(), ready.begin() + static_cast<std::ptrdiff_t>(full), *it) !=
+            ready.begin() + static_cast<std::ptrdiff_t>(full) ||
+        recheck.count(*it)) {
+      it = rebin.erase(it);  // checked in full now, or later (at its pose then)
+    } else if (!views.count(*it) || fit == fused.end() || !fit->second.points) {
+      recheck.insert(*it);  // nothing stored to re-bin: a full check when its neighbourhood is ready
+      it = rebin.erase(it);
+    } else if (poses || regridded) {
+      ready.push_back(*it);
+      it = rebin.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  // Consistency and binning in parallel (reads the depth maps only), then the voxel updates.
+  std::vector<VoxelCloud::Contribution> binned(ready.size());
+  std::vector<std::shared_ptr<const std::vector<ConsistentPoint>>> checked(ready.size());
+  // One byte per keyframe: the parallel bodies write neighbouring entries, which std::vector<bool>
+  // packs into shared words (a data race ThreadSanitizer found).
+  std::vector<char> has(ready.size(), 0);
+  tbb::parallel_for(std::size_t{0}, ready.size(), [&](std::size_t i) {
+    const KeyframeId id = ready[i];
+    const auto fit = fused.find(id);
+    if (fit == fused.end()) return;
+    const FusedKeyframe& f = fit->second;
+    const auto& [T_w_c, frame] = views.at(id);
+    if (!f.depth || !T_w_c.matrix().allFinite()) return;
+    if (i >= full) {
+      checked[i] = f.points;
+    } else {
+      const DepthView ref{f.depth.get(), rays.get(), &camera, T_w_c};
+      std::vector<DepthView> others;
+      for (KeyframeId n : neighbourhood(id)) {
+        const auto fn = fused.find(n);
+        const auto vn = views.find(n);
+        if (fn != fused.end() && fn->second.depth && vn != views.end() && vn->second.first.matrix().allFinite())
+          others.push_back({fn->second.depth.get(), rays.get(), &camera, vn->second.first});
+      }
+      std::vector<ConsistentPoint> pts =
+          consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing);
+      if (config.fill_holes) {
+        const std::vector<ConsistentPoint> filled = fill_holes(pts, *rays, hole_fill_options(config));
+        pts.insert(pts.end(), filled.begin(), filled.end());
+      }
+      checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(std::move(pts));
+    }
+    KeyframeSurface surf;
+    surf.points = *checked[i];
+    surf.rays = rays.get();
+    surf.T_w_c = T_w_c;
+    if (frame && frame->color.size() == frame->gray.size()) surf.color = frame->color;
+    if (frame) surf.gray = frame->gray;
+    binned[i] = voxels->contribution(surf);
+    has[i] = 1;
+  });
+  for (std::size_t i = 0; i < ready.size(); ++i) {
+    const auto fit = fused.find(ready[i]);
+    if (fit == fused.end()) continue;
+    FusedKeyframe& f = fit->second;
+    if (f.contributed) {
+      voxels->remove(f.contribution);
+      f.contribution.clear();
+      f.contributed = false;
+    }
+    if (!has[i]) continue;
+    voxels->add(binned[i]);
+    f.contribution = std::move(binned[i]);
+    f.points = std::move(checked[i]);
+    f.contributed = true;
+    f.T_w_c = views.at(ready[i]).first;
+  }
+  cache_valid = false;
+  points = voxels->size();
+  const double ms = ms_since(t0);
+  std::lock_guard lock(mutex);
+  stats.fusion_ms += ms;
+  ++stats.fusion_updates;
+  stats.fusion_keyframes += ready.size();
+  return ready.size();
+}
+
+}  // namespace qdslam

@@ -1,0 +1,313 @@
+// Internal to the densifier (densifier.cpp, densifier_fusion.cpp): its state and the types it
+// keeps per pair and per keyframe. Not part of the public API (densifier.hpp).
+#pragma once
+
+#include <tbb/task_arena.h>
+
+#include <Eigen/Geometry>
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <string>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include "core/dense/densifier.hpp"
+#include "core/dense/fusion.hpp"
+#include "core/dense/neighbourhood_graph.hpp"
+
+namespace qdslam {
+namespace densify_internal {
+
+using PairKey = std::pair<KeyframeId, KeyframeId>;
+
+struct PairRecord {
+  std::vector<DepthSample> samples;
+  SE3d T_w_first = SE3d::Identity(), T_w_second = SE3d::Identity();  // poses it was densified with
+  std::size_t seeds = 0, propagated = 0;
+  double feature_ms = 0, propagation_ms = 0;
+  std::string reason;
+  std::uint64_t ticket = 0;  // order in which its densification started (newer results win)
+};
+using PairRecordPtr = std::shared_ptr<const PairRecord>;
+
+// The voxel grid is sized by the keyframes' median depth when the first points are fused; in an
+// incremental run that is the depth of the first few keyframes. When the median over all
+// keyframes has since moved by more than this fraction, the grid is rebuilt at the new size and
+// every keyframe re-binned (the points per cell scale with the square of the size: without it the
+// incremental cloud of a sweep that starts far away was 36 % sparser than the batch one).
+constexpr double kVoxelRegridRelative = 0.1;
+
+struct KeyframeState {
+  SE3d last_pose = SE3d::Identity();
+  int stable = 0;  // consecutive snapshots without a significant pose change
+  double median_depth = 0.0;
+};
+
+struct FusedKeyframe {
+  std::shared_ptr<const DepthMap> depth;  // from its pairs; null when it is no pair's reference
+  SE3d T_w_c = SE3d::Identity();          // pose of the current contribution
+  VoxelCloud::Contribution contribution;
+  bool contributed = false;
+  // Its consistent points (multi-view check): kept so that a pose change alone only re-bins them.
+  std::shared_ptr<const std::vector<ConsistentPoint>> points;
+};
+
+inline double rotation_deg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
+  return Eigen::AngleAxisd(a * b.transpose()).angle() * 180.0 / M_PI;
+}
+
+inline bool moved(const SE3d& a, const SE3d& b, double median_depth) {
+  if (!a.matrix().allFinite() || !b.matrix().allFinite()) return true;
+  return (a.translation() - b.translation()).norm() > kSettleMotion * median_depth ||
+         rotation_deg(a.linear(), b.linear()) > kSettleAngleDeg;
+}
+
+inline double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// Defined in densifier.cpp.
+void lower_thread_priority(int increment);
+PinholeCamera working_camera(const PinholeCamera& cam, double scale);
+FrameData resized_frame(const FrameData& f, int w, int h);
+
+}  // namespace densify_internal
+
+using namespace densify_internal;  // NOLINT: Impl below and its two source files use these throughout
+
+struct Densifier::Impl {
+  Impl(const DensifyConfig& c, const PinholeCamera& cam, std::shared_ptr<const Matcher> m)
+      : config(c), frame_camera(cam), camera(working_camera(cam, c.image_scale)),
+        rays(std::make_shared<const RayTable>(camera)), matcher(std::move(m)) {}
+
+  const DensifyConfig config;
+  const PinholeCamera frame_camera;  // the frames' camera
+  const PinholeCamera camera;        // the camera of the images densified (frame_camera resized by image_scale)
+  const std::shared_ptr<const RayTable> rays;
+
+  // Lock order: fusion_mutex before mutex.
+  mutable std::mutex mutex;  // guards everything down to `stats`
+  std::shared_ptr<const Matcher> matcher;
+  MapSnapshotPtr latest;
+  std::uint64_t generation = 0;  // bumped by reset / a new map: results of older work are dropped
+  std::map<KeyframeId, KeyframeState> keyframes;
+  NeighbourhoodGraph graph;
+  std::map<PairKey, PairRecordPtr> done;
+  std::deque<PairKey> pending;
+  std::set<PairKey> queued, running;
+  // Pairs a background thread is still on that finish() has densified itself: done, whatever the
+  // background's late (older-ticket, dropped) result; not counted as pending.
+  std::set<PairKey> superseded;
+  std::set<KeyframeId> dirty;  // keyframes whose depth map must be rebuilt (their pairs changed)
+  bool fusion_reset = false;
+  bool fusion_needed = false;  // poses or keyframes changed: the background refreshes the cloud
+  DensifyStats stats;
+  std::uint64_t tickets = 0;
+  // Background threads (densifier.hpp): they wait on `wake`; `busy` of them are working.
+  std::condition_variable wake, idle;
+  int busy = 0, in_pair = 0;  // working, and of those inside a pair's densification
+  bool stop = false;          // destructor
+  int hold = 0;               // finish() / reset() in progress: no new background work
+  bool finished = false;      // after finish(), until the next snapshot: no background fusion or hook
+  bool hook_due = false;      // the fused cloud changed since the hook last ran
+  bool in_hook = false;       // a background thread runs the hook: the others do not wait on it
+  UpdateHook hook;
+  std::atomic<bool> interrupt{false};
+
+  mutable std::mutex fusion_mutex;  // guards the fusion state below
+  std::unique_ptr<VoxelCloud> voxels;
+  double voxel_depth = 0.0;  // median keyframe depth the grid was sized with
+  std::map<KeyframeId, FusedKeyframe> fused;
+  std::set<KeyframeId> recheck;  // keyframes whose consistency / contribution must be redone
+  std::set<KeyframeId> rebin;    // keyframes that only moved: their points are binned again
+  mutable PointCloud cached;
+  mutable bool cache_valid = false;
+  std::atomic<std::size_t> points{0};
+
+  std::unique_ptr<tbb::task_arena> arena;  // slots for the background threads only
+  std::vector<std::thread> threads;
+
+  // With image_scale < 1: each keyframe's frame resized once, for its pairs and its fusion alike,
+  // keyed by the frame it was made from (kept alive with it); dropped with the keyframe.
+  // Lock order: mutex before frames_mutex.
+  mutable std::mutex frames_mutex;
+  mutable std::map<const FrameData*, std::pair<FrameDataPtr, FrameDataPtr>> resized_frames;
+
+  // The frame as the densifier works on it. A frame of another size than the camera's is passed
+  // on as it is, for densify_pair to report.
+  FrameDataPtr working_frame(const FrameDataPtr& f) const {
+    if (!f || f->gray.empty() || (camera.width() == frame_camera.width() && camera.height() == frame_camera.height()) ||
+        f->gray.cols != frame_camera.width() || f->gray.rows != frame_camera.height())
+      return f;
+    std::lock_guard lock(frames_mutex);
+    auto it = resized_frames.find(f.get());
+    if (it == resized_frames.end()) {
+      auto r = std::make_shared<const FrameData>(resized_frame(*f, camera.width(), camera.height()));
+      it = resized_frames.emplace(f.get(), std::make_pair(f, std::move(r))).first;
+    }
+    return it->second.second;
+  }
+  void keep_frames_of(const MapSnapshot& s) {
+    std::set<const FrameData*> live;
+    for (const auto& [id, kf] : s.keyframes) live.insert(kf.frame.get());
+    std::lock_guard lock(frames_mutex);
+    std::erase_if(resized_frames, [&](const auto& e) { return !live.count(e.first); });
+  }
+
+  void forget_locked() {
+    ++generation;
+    latest.reset();
+    keyframes.clear();
+    graph = {};
+    done.clear();
+    pending.clear();
+    queued.clear();
+    dirty.clear();
+    fusion_reset = true;
+    stats = {};
+  }
+
+  void queue_locked(const PairKey& k) {
+    if (queued.count(k) || running.count(k)) return;
+    queued.insert(k);
+    pending.push_back(k);
+  }
+
+  bool needs_redensify(const PairRecord& r, const MapSnapshot& s, const PairKey& k) const {
+    const auto* a = s.keyframe(k.first);
+    const auto* b = s.keyframe(k.second);
+    if (!a || !b) return false;
+    const SE3d now = b->T_w_c.inverse() * a->T_w_c, then = r.T_w_second.inverse() * r.T_w_first;
+    const double baseline = then.translation().norm();
+    return (now.translation() - then.translation()).norm() > kRedensifyMotion * baseline ||
+           rotation_deg(now.linear(), then.linear()) > kRedensifyAngleDeg;
+  }
+
+  // Queues the graph edges that are settled (or all of them) and not done or stale.
+  void schedule_locked(bool all) {
+    if (!latest) return;
+    for (const GraphEdge& e : graph.edges) {
+      const PairKey k{e.first, e.second};
+      const auto a = keyframes.find(e.first), b = keyframes.find(e.second);
+      if (a == keyframes.end() || b == keyframes.end()) continue;
+      if (!all && (a->second.stable < kSettleSnapshots || b->second.stable < kSettleSnapshots)) continue;
+      const auto d = done.find(k);
+      if (d != done.end() && !needs_redensify(*d->second, *latest, k)) continue;
+      queue_locked(k);
+    }
+  }
+
+  void start_threads() {
+    const int n = std::max(1, config.threads);
+    // All slots reserved for these threads: TBB's own workers never join this arena.
+    arena = std::make_unique<tbb::task_arena>(n, static_cast<unsigned>(n));
+    for (int i = 0; i < n; ++i)
+      threads.emplace_back([this] {
+        lower_thread_priority(config.background_nice);
+        arena->execute([this] { background_loop(); });
+      });
+  }
+
+  void stop_threads() {
+    {
+      std::lock_guard lock(mutex);
+      stop = true;
+      interrupt = true;
+      pending.clear();
+      queued.clear();
+    }
+    wake.notify_all();
+    for (std::thread& t : threads) t.join();
+    threads.clear();
+  }
+
+  // A graph edge that is neither settled nor done with the current poses, whose keyframes have
+  // both held still for kSpeculateSnapshots snapshots; the most stable first.
+  std::optional<PairKey> speculative_locked() const {
+    if (!config.speculative || !latest || finished) return std::nullopt;
+    std::optional<PairKey> best;
+    int best_stable = 0;
+    for (const GraphEdge& e : graph.edges) {
+      const PairKey k{e.first, e.second};
+      if (queued.count(k) || running.count(k)) continue;
+      const auto a = keyframes.find(e.first), b = keyframes.find(e.second);
+      if (a == keyframes.end() || b == keyframes.end()) continue;
+      const int st = std::min(a->second.stable, b->second.stable);
+      if (st < kSpeculateSnapshots) continue;
+      const auto d = done.find(k);
+      if (d != done.end() && !needs_redensify(*d->second, *latest, k)) continue;
+      if (!best || st > best_stable) {
+        best = k;
+        best_stable = st;
+      }
+    }
+    return best;
+  }
+
+  bool background_work_locked() const {
+    if (stop) return true;
+    if (hold > 0) return false;
+    if (!pending.empty()) return true;
+    if (finished) return false;
+    if (fusion_needed || hook_ready_locked()) return true;
+    // A due hook goes before speculation (a thread may speculate once another runs the hook).
+    return !hook_waiting_locked() && speculative_locked().has_value();
+  }
+
+  // The fused cloud changed since the hook last ran and no thread is running it.
+  bool hook_waiting_locked() const { return hook_due && hook && !in_hook; }
+
+  // The hook (background post-processing) starts only when no pair waits and none runs on another
+  // thread: its cloud is superseded by the next pair anyway, and started beside a pair it took one
+  // of the two cores for a whole update, so that in a real-time sweep the pairs fell behind
+  // (docs/dense.md, "Incremental post-processing").
+  bool hook_ready_locked() const { return hook_waiting_locked() && pending.empty() && in_pair == 0; }
+
+  // One background thread: a pair, then the fusion update; the hook once nothing is waiting.
+  void background_loop();
+
+  void wake_locked() {
+    if (background_work_locked()) wake.notify_all();
+  }
+
+  PairRecordPtr run_pair(const PairKey& k, const MapSnapshot& s, const Matcher& m) const;
+
+  // Runs one pair with the newest snapshot and matcher and stores the result, unless a result that
+  // started later is stored already (finish() may redo a pair the background thread is still on).
+  bool process(const PairKey& k);
+
+  // Brings the fusion up to date with the stored pair results and the current poses: new depth
+  // maps for keyframes whose pairs changed, then the consistency check and voxel contribution of
+  // every keyframe whose depth map, neighbours' depth maps or pose changed. A keyframe is only
+  // checked once its neighbourhood's pairs are all done (or when `all`), so that in incremental
+  // mode each keyframe is fused about once.
+  // Returns the number of keyframes whose contribution was redone. `poses`: also follow keyframes
+  // that only moved (the background defers that while pairs are waiting: in a SLAM run the local
+  // BA window moves a dozen keyframes per snapshot, and re-binning them after every pair cost more
+  // than the pairs). A keyframe that only moved is re-binned with its stored consistent points; its
+  // neighbours' consistency checks are not redone for it (a move below the re-densification bounds
+  // changes them by far less than their tolerance).
+  std::size_t update_fusion(bool all = false, bool poses = true);
+
+  // Keeps the background threads from starting anything new and waits until none is working.
+  void hold_and_wait(std::unique_lock<std::mutex>& lock) {
+    ++hold;
+    interrupt = true;
+    idle.wait(lock, [this] { return busy == 0; });
+  }
+  void release_locked() {
+    if (--hold == 0) interrupt = false;
+    wake_locked();
+  }
+};
+
+}  // namespace qdslam
