@@ -33,6 +33,7 @@
 #include "core/pipeline/dense_stage.hpp"
 #include "core/pipeline/system_config.hpp"
 #include "core/tracking/frame_builder.hpp"
+#include "tools/common/densify_json.hpp"
 #include "tools/common/progress.hpp"
 #include "tools/synth/sequence.hpp"
 
@@ -143,12 +144,7 @@ nlohmann::json stats_json(const DensifyStats& s, double wall_ms) {
           {"propagation_ms_per_pair", s.propagation_ms / pairs},
           {"propagated_per_second_per_thread", s.propagation_ms > 0 ? s.propagated / (s.propagation_ms / 1000.0) : 0.0},
           {"wall_ms", wall_ms},
-          {"background",
-           {{"pairs_speculative", s.pairs_speculative},
-            {"pairs_redone", s.pairs_redone},
-            {"pair_ms", s.background_pair_ms},
-            {"fusion_ms", s.background_fusion_ms},
-            {"hook_ms", s.background_hook_ms}}},
+          {"background", tools::densify_background_json(s)},
           {"last_reason", s.last_reason}};
 }
 

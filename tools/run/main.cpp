@@ -24,6 +24,7 @@
 #include "core/pipeline/refined_trajectory.hpp"
 #include "core/pipeline/slam_system.hpp"
 #include "run_outputs.hpp"
+#include "tools/common/densify_json.hpp"
 
 namespace fs = std::filesystem;
 using namespace qdslam;
@@ -66,11 +67,7 @@ nlohmann::json dense_report_json(const DenseStageReport& r) {
                  {"postprocess_tiles", r.postprocess.tiles_processed},
                  {"postprocess_tiles_total", r.postprocess.tiles}};
   // How the background kept up during the run (pairs redone, speculated; where its time went).
-  j["background"] = {{"pairs_speculative", r.densify.pairs_speculative},
-                     {"pairs_redone", r.densify.pairs_redone},
-                     {"pair_ms", r.densify.background_pair_ms},
-                     {"fusion_ms", r.densify.background_fusion_ms},
-                     {"hook_ms", r.densify.background_hook_ms}};
+  j["background"] = tools::densify_background_json(r.densify);
   if (!r.densify.last_reason.empty()) j["last_reason"] = r.densify.last_reason;
   if (!r.postprocess_error.empty()) j["postprocess_error"] = r.postprocess_error;
   return j;

@@ -1,0 +1,21 @@
+// JSON of the densifier's statistics that qdslam-run's summary.json and qdslam-bench-dense share.
+// Header-only; the tools share it.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include "core/dense/densifier.hpp"
+
+namespace qdslam::tools {
+
+// How the background threads kept up during a run: pairs they started on speculation, pairs
+// densified again, and their wall time in pairs, fusion updates and the hook.
+inline nlohmann::json densify_background_json(const DensifyStats& s) {
+  return {{"pairs_speculative", s.pairs_speculative},
+          {"pairs_redone", s.pairs_redone},
+          {"pair_ms", s.background_pair_ms},
+          {"fusion_ms", s.background_fusion_ms},
+          {"hook_ms", s.background_hook_ms}};
+}
+
+}  // namespace qdslam::tools
