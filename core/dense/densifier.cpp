@@ -56,8 +56,6 @@ FrameData resized_frame(const FrameData& f, int w, int h) {
     k.pt.y = static_cast<float>((k.pt.y + 0.5) * sy - 0.5);
     k.size = static_cast<float>(k.size * sx);
   }
-  r.normalized = f.normalized;
-  r.level_scales = f.level_scales;
   cv::resize(f.gray, r.gray, cv::Size(w, h), 0, 0, cv::INTER_AREA);
   if (!f.color.empty()) cv::resize(f.color, r.color, cv::Size(w, h), 0, 0, cv::INTER_AREA);
   if (!f.valid_mask.empty()) {
