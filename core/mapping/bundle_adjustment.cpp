@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -26,10 +27,10 @@ Eigen::Matrix3d right_jacobian(const Eigen::Vector3d& w) {
 }
 }  // namespace
 
-bool ba_residual(const double* pose, const double* point, double xn_x, double xn_y, double fx, double fy,
-                 double sigma, double* residual, double* J_pose, double* J_point) {
+bool ba_residual_rotated(const Eigen::Matrix3d& R, const Eigen::Matrix3d* Jr, const double* pose, const double* point,
+                         double xn_x, double xn_y, double fx, double fy, double sigma, double* residual,
+                         double* J_pose, double* J_point) {
   const Eigen::Map<const Eigen::Vector3d> w(pose), t(pose + 3), p_w(point);
-  const Eigen::Matrix3d R = so3_exp(w);
   const Eigen::Vector3d pc = R * p_w + t;
   if (!(pc.z() > 0)) return false;
   const double iz = 1.0 / pc.z();
@@ -48,29 +49,69 @@ bool ba_residual(const double* pose, const double* point, double xn_x, double xn
   }
   if (J_pose) {
     Eigen::Map<Eigen::Matrix<double, 2, 6, Eigen::RowMajor>> J(J_pose);
-    J.leftCols<3>() = -Jp * skew(p_w) * right_jacobian(w);
+    J.leftCols<3>() = -Jp * skew(p_w) * (Jr ? *Jr : right_jacobian(w));
     J.rightCols<3>() = Jpi;
   }
   return true;
+}
+
+bool ba_residual(const double* pose, const double* point, double xn_x, double xn_y, double fx, double fy,
+                 double sigma, double* residual, double* J_pose, double* J_point) {
+  const Eigen::Matrix3d R = so3_exp(Eigen::Vector3d(pose[0], pose[1], pose[2]));
+  return ba_residual_rotated(R, nullptr, pose, point, xn_x, xn_y, fx, fy, sigma, residual, J_pose, J_point);
 }
 
 }  // namespace detail
 
 namespace {
 
+// R(w) and its right Jacobian for one pose block at the rotation vector they were last computed
+// for. Ceres evaluates every residual of a window at the same parameters, so each pose's rotation
+// is computed once per evaluation instead of once per residual (it was two sin/cos pairs and two
+// 3x3 products per residual, ~10 % of local mapping); the values are what the uncached path
+// computes from the same inputs, so results are bit-for-bit the same. Not thread-safe: used only
+// when the solver runs on one thread.
+struct PoseRotationCache {
+  double w[3] = {std::numeric_limits<double>::quiet_NaN(), 0.0, 0.0};
+  bool has_jacobian = false;
+  Eigen::Matrix3d R, Jr;
+  const Eigen::Matrix3d& rotation(const double* pose) {
+    if (!(pose[0] == w[0] && pose[1] == w[1] && pose[2] == w[2])) {  // NaN never matches: first use
+      std::copy(pose, pose + 3, w);
+      R = so3_exp(Eigen::Vector3d(pose[0], pose[1], pose[2]));
+      has_jacobian = false;
+    }
+    return R;
+  }
+  const Eigen::Matrix3d& jacobian() {  // after rotation(), at the same w
+    if (!has_jacobian) {
+      Jr = detail::right_jacobian(Eigen::Vector3d(w[0], w[1], w[2]));
+      has_jacobian = true;
+    }
+    return Jr;
+  }
+};
+
 class ReprojectionCost final : public ceres::SizedCostFunction<2, 6, 3> {
  public:
-  ReprojectionCost(const Eigen::Vector2d& xn, double fx, double fy, double sigma)
-      : xn_(xn), fx_(fx), fy_(fy), sigma_(sigma) {}
+  ReprojectionCost(const Eigen::Vector2d& xn, double fx, double fy, double sigma, PoseRotationCache* cache)
+      : xn_(xn), fx_(fx), fy_(fy), sigma_(sigma), cache_(cache) {}
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override {
     // Returning false for a point pushed behind the camera makes Ceres reject that step.
-    return detail::ba_residual(parameters[0], parameters[1], xn_.x(), xn_.y(), fx_, fy_, sigma_, residuals,
-                               jacobians ? jacobians[0] : nullptr, jacobians ? jacobians[1] : nullptr);
+    double* J_pose = jacobians ? jacobians[0] : nullptr;
+    double* J_point = jacobians ? jacobians[1] : nullptr;
+    if (!cache_)
+      return detail::ba_residual(parameters[0], parameters[1], xn_.x(), xn_.y(), fx_, fy_, sigma_, residuals, J_pose,
+                                 J_point);
+    const Eigen::Matrix3d& R = cache_->rotation(parameters[0]);
+    return detail::ba_residual_rotated(R, J_pose ? &cache_->jacobian() : nullptr, parameters[0], parameters[1],
+                                       xn_.x(), xn_.y(), fx_, fy_, sigma_, residuals, J_pose, J_point);
   }
 
  private:
   Eigen::Vector2d xn_;
   double fx_, fy_, sigma_;
+  PoseRotationCache* cache_;  // null: computed per residual (a multi-threaded solve)
 };
 
 class StopCallback final : public ceres::IterationCallback {
@@ -211,9 +252,11 @@ BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, cons
   ceres::Problem::Options po;
   po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   ceres::Problem problem(po);
+  const bool cached = std::max(1, options.num_threads) == 1;
+  std::vector<PoseRotationCache> rotations(cached ? poses.size() : 0);
   for (const Observation& o : obs) {
-    problem.AddResidualBlock(new ReprojectionCost(o.xn, fx, fy, o.sigma), huber.get(), poses[o.pose].data(),
-                             points[o.point].data());
+    problem.AddResidualBlock(new ReprojectionCost(o.xn, fx, fy, o.sigma, cached ? &rotations[o.pose] : nullptr),
+                             huber.get(), poses[o.pose].data(), points[o.point].data());
   }
   // The gauge: without a constant keyframe seen by the window, the oldest optimised one is held.
   auto in_problem = [&](KeyframeId id) {

@@ -56,6 +56,10 @@ namespace detail {
 // Returns false when the point is not in front of the camera (Z <= 0).
 bool ba_residual(const double* pose, const double* point, double xn_x, double xn_y, double fx, double fy,
                  double sigma, double* residual, double* J_pose, double* J_point);
+// The same with R = R(w) given and, when non-null, its right Jacobian Jr(w) (else computed).
+bool ba_residual_rotated(const Eigen::Matrix3d& R, const Eigen::Matrix3d* Jr, const double* pose, const double* point,
+                         double xn_x, double xn_y, double fx, double fy, double sigma, double* residual,
+                         double* J_pose, double* J_point);
 
 }  // namespace detail
 }  // namespace qdslam

@@ -475,5 +475,30 @@ TEST(BundleAdjustment, IsDeterministic) {
   }
 }
 
+// One solver thread evaluates each pose's rotation once per evaluation (a per-pose cache); more
+// threads compute it per residual. A stale cached rotation or Jacobian would send the two
+// optimisations apart; the same steps agree up to the threaded solver's summation order.
+TEST(BundleAdjustment, CachedRotationsGiveTheSameOptimisationAsPerResidualOnes) {
+  const Scene s = arc_scene(300, 0.8, 0.03, 81);
+  Built a, b;
+  build_map(a, s, {1, 2, 3, 4, 5}, true, 82);
+  build_map(b, s, {1, 2, 3, 4, 5}, true, 82);
+  BundleAdjustmentOptions one, two;
+  one.num_threads = 1;
+  two.num_threads = 2;
+  const BundleAdjustmentReport ra = local_bundle_adjustment(a.map, 4, PinholeCamera(intrinsics()), one);
+  const BundleAdjustmentReport rb = local_bundle_adjustment(b.map, 4, PinholeCamera(intrinsics()), two);
+  ASSERT_TRUE(ra.ok && rb.ok);
+  ASSERT_GT(ra.initial_rms_px, 2.0 * ra.final_rms_px);  // the optimisation moved the window
+  EXPECT_NEAR(ra.final_rms_px, rb.final_rms_px, 1e-9);
+  EXPECT_EQ(ra.outliers_removed, rb.outliers_removed);
+  for (const auto& [id, kf] : a.map.keyframes())
+    EXPECT_LT((kf.T_w_c.matrix() - b.map.keyframe(id)->T_w_c.matrix()).cwiseAbs().maxCoeff(), 1e-9) << id;
+  for (const auto& [id, lm] : a.map.landmarks()) {
+    ASSERT_NE(b.map.landmark(id), nullptr);
+    EXPECT_LT((lm.p_w - b.map.landmark(id)->p_w).norm(), 1e-9) << id;
+  }
+}
+
 }  // namespace
 }  // namespace qdslam
