@@ -173,7 +173,7 @@ bool Densifier::Impl::process(const PairKey& k) {
   auto rec = std::const_pointer_cast<PairRecord>(run_pair(k, *snap, *m));
   rec->ticket = ticket;
   std::lock_guard lock(mutex);
-  if (gen != generation || !latest || !latest->keyframe(k.first) || !latest->keyframe(k.second)) return false;
+  if (gen != generation || !latest || !in_graph_locked(k)) return false;  // culled, or left the graph meanwhile
   if (const auto d = done.find(k); d != done.end()) {
     if (d->second->ticket > ticket) return false;
     ++stats.pairs_redone;
@@ -229,19 +229,25 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
     }
     next[k.id] = st;
   }
-  // Pairs with a culled keyframe go; their reference keyframe is fused again without them.
+  // A culled keyframe's own fusion goes too.
+  for (const auto& [id, st] : d.keyframes)
+    if (!next.count(id)) d.dirty.insert(id);
+  d.keyframes = std::move(next);
+  d.graph = std::move(graph);
+  // A pair that is no longer an edge of the graph goes, whether a keyframe of it was culled or
+  // the poses moved its baseline ratio out of [alpha_min, alpha_max] (or another partner ranks
+  // better now); its reference keyframe is fused again without it, so the cloud is made of the
+  // pairs a batch run over this snapshot would densify. Keeping such pairs (until 2026-12-22)
+  // made threaded SLAM runs' incremental clouds 0.2 points of RMSE worse than batch densification
+  // of the same map, with 20-40 % more points (docs/dense.md, "Incremental and batch modes").
   for (auto it = d.done.begin(); it != d.done.end();) {
-    if (!next.count(it->first.first) || !next.count(it->first.second)) {
+    if (!d.in_graph_locked(it->first)) {
       d.dirty.insert(it->first.first);
       it = d.done.erase(it);
     } else {
       ++it;
     }
   }
-  for (const auto& [id, st] : d.keyframes)
-    if (!next.count(id)) d.dirty.insert(id);
-  d.keyframes = std::move(next);
-  d.graph = std::move(graph);
   if (!d.dirty.empty()) d.fusion_needed = true;
   d.schedule_locked(false);
   if (!d.pending.empty()) d.interrupt = true;  // pairs come before the hook

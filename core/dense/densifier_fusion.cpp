@@ -114,6 +114,21 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
     recheck.insert(depth_work[i].id);
     for (KeyframeId n : neighbourhood(depth_work[i].id)) recheck.insert(n);
   }
+  // The keyframes with a depth map a check of `id` reads: its neighbourhood's, sorted.
+  auto check_views = [&](KeyframeId id) {
+    std::vector<KeyframeId> v;
+    for (KeyframeId n : neighbourhood(id)) {
+      const auto fn = fused.find(n);
+      const auto vn = views.find(n);
+      if (fn != fused.end() && fn->second.depth && vn != views.end() && vn->second.first.matrix().allFinite())
+        v.push_back(n);
+    }
+    return v;  // sorted: neighbourhood() is a std::set
+  };
+  // Checked against other depth maps than the graph gives now (a culled neighbour, an edge that
+  // went): checked again.
+  for (const auto& [id, f] : fused)
+    if (f.contributed && !recheck.count(id) && check_views(id) != f.checked_with) recheck.insert(id);
   // Keyframes to check now: their neighbourhood's pairs are all done (or everything is due).
   std::vector<KeyframeId> ready;
   for (auto it = recheck.begin(); it != recheck.end();) {
@@ -154,6 +169,7 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
   // One byte per keyframe: the parallel bodies write neighbouring entries, which std::vector<bool>
   // packs into shared words (a data race ThreadSanitizer found).
   std::vector<char> has(ready.size(), 0);
+  std::vector<std::vector<KeyframeId>> used(ready.size());
   tbb::parallel_for(std::size_t{0}, ready.size(), [&](std::size_t i) {
     const KeyframeId id = ready[i];
     const auto fit = fused.find(id);
@@ -165,13 +181,9 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
       checked[i] = f.points;
     } else {
       const DepthView ref{f.depth.get(), rays.get(), &camera, T_w_c};
+      used[i] = check_views(id);
       std::vector<DepthView> others;
-      for (KeyframeId n : neighbourhood(id)) {
-        const auto fn = fused.find(n);
-        const auto vn = views.find(n);
-        if (fn != fused.end() && fn->second.depth && vn != views.end() && vn->second.first.matrix().allFinite())
-          others.push_back({fn->second.depth.get(), rays.get(), &camera, vn->second.first});
-      }
+      for (KeyframeId n : used[i]) others.push_back({fused.at(n).depth.get(), rays.get(), &camera, views.at(n).first});
       std::vector<ConsistentPoint> pts =
           consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing);
       if (config.fill_holes) {
@@ -202,6 +214,7 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
     voxels->add(binned[i]);
     f.contribution = std::move(binned[i]);
     f.points = std::move(checked[i]);
+    if (i < full) f.checked_with = std::move(used[i]);
     f.contributed = true;
     f.T_w_c = views.at(ready[i]).first;
   }

@@ -5,6 +5,7 @@
 #include <tbb/task_arena.h>
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -59,6 +60,9 @@ struct FusedKeyframe {
   bool contributed = false;
   // Its consistent points (multi-view check): kept so that a pose change alone only re-bins them.
   std::shared_ptr<const std::vector<ConsistentPoint>> points;
+  // The keyframes whose depth maps that check used (sorted): when the graph no longer gives the
+  // same ones (a culled neighbour, an edge gone), the check is redone.
+  std::vector<KeyframeId> checked_with;
 };
 
 inline double rotation_deg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
@@ -180,6 +184,14 @@ struct Densifier::Impl {
     if (queued.count(k) || running.count(k)) return;
     queued.insert(k);
     pending.push_back(k);
+  }
+
+  // Whether `k` is an edge of the current graph (its edges are sorted by (first, second)).
+  bool in_graph_locked(const PairKey& k) const {
+    return std::binary_search(graph.edges.begin(), graph.edges.end(), GraphEdge{k.first, k.second},
+                              [](const GraphEdge& a, const GraphEdge& b) {
+                                return std::pair(a.first, a.second) < std::pair(b.first, b.second);
+                              });
   }
 
   bool needs_redensify(const PairRecord& r, const MapSnapshot& s, const PairKey& k) const {

@@ -224,15 +224,12 @@ TEST(Densifier, CulledKeyframeDropsItsPairs) {
   d.add_snapshot(culled);
   const PointCloud after = d.finish();
   EXPECT_LT(after.size(), all.size());
-  // Pairs with the culled keyframe are gone; those of the new graph are done; old pairs of
-  // keyframes that remain are kept (still valid data).
-  const auto before_graph = build_neighbourhood_graph(*s.full, DensifyConfig{}, s.cam);
+  // Pairs with the culled keyframe are gone; the pairs left are those of the new graph, as in a
+  // batch run over the culled map.
   const auto after_graph = build_neighbourhood_graph(*culled, DensifyConfig{}, s.cam);
-  std::set<std::pair<KeyframeId, KeyframeId>> expected;
-  for (const auto& e : before_graph.edges)
-    if (e.first != gone && e.second != gone) expected.insert({e.first, e.second});
-  for (const auto& e : after_graph.edges) expected.insert({e.first, e.second});
-  EXPECT_EQ(d.stats().pairs_done, expected.size());
+  EXPECT_EQ(d.stats().pairs_done, after_graph.edges.size());
+  const PointCloud batch = densify_map_batch(*culled, s.cam, DensifyConfig{}, *m);
+  EXPECT_NEAR(static_cast<double>(after.size()), static_cast<double>(batch.size()), 0.01 * batch.size());
   // Culling everything but two keyframes that never paired leaves nothing.
   auto two = std::make_shared<MapSnapshot>(*culled);
   two->keyframe_order = {culled->keyframe_order.front(), culled->keyframe_order.back()};
@@ -279,6 +276,32 @@ TEST(Densifier, RigidMoveFollowsAndRelativeChangeRedensifies) {
   d.finish();
   EXPECT_GT(counting->calls, densified);
   EXPECT_GT(d.stats().pairs_redone, 0u);
+}
+
+// A keyframe that moves so far that its baseline ratio to every partner leaves [alpha_min,
+// alpha_max] takes its pairs out of the graph: their results go with them (before 2026-12-22
+// they stayed in the reference keyframes' fusion), and the cloud is that of a batch run.
+TEST(Densifier, PairThatLeavesTheGraphIsDropped) {
+  const Scene s;
+  auto m = std::make_shared<NccMatcher>(NccOptions{});
+  Densifier d(DensifyConfig{}, s.cam, m);
+  d.add_snapshot(s.full);
+  d.finish();
+  const std::size_t before = d.stats().pairs_done;
+  auto far = std::make_shared<MapSnapshot>(*s.full);
+  const KeyframeId last = far->keyframe_order.back();
+  far->keyframes.at(last).T_w_c.translation() += Eigen::Vector3d(12.0, 0.0, 0.0);
+  far->version += 1;
+  const auto graph = build_neighbourhood_graph(*far, DensifyConfig{}, s.cam);
+  for (const auto& e : graph.edges) ASSERT_TRUE(e.first != last && e.second != last) << "the move must end its pairs";
+  ASSERT_LT(graph.edges.size(), before);
+  d.add_snapshot(far);
+  const PointCloud after = d.finish();
+  EXPECT_EQ(d.stats().pairs_done, graph.edges.size());
+  const PointCloud batch = densify_map_batch(*far, s.cam, DensifyConfig{}, *m);
+  ASSERT_FALSE(batch.empty());
+  EXPECT_NEAR(static_cast<double>(after.size()), static_cast<double>(batch.size()), 0.01 * batch.size());
+  EXPECT_LT(plane_rmse(after), 0.3);
 }
 
 // Keyframes that held still for kSpeculateSnapshots snapshots but not kSettleSnapshots: nothing
