@@ -142,14 +142,16 @@ PairRecordPtr Densifier::Impl::run_pair(const PairKey& k, const MapSnapshot& s, 
     rec->reason = "keyframe " + std::to_string(!a || !a->frame ? k.first : k.second) + " is gone or has no frame";
     return rec;
   }
-  rec->T_w_first = a->T_w_c;
-  rec->T_w_second = b->T_w_c;
+  rec->T_w_first = rec->T_w_first_matched = a->T_w_c;
+  rec->T_w_second = rec->T_w_second_matched = b->T_w_c;
   MapSnapshot::KeyframeView first = *a, second = *b;
   first.frame = working_frame(a->frame);
   second.frame = working_frame(b->frame);
   const PairInput in = keyframe_pair_input(s, first, second, camera, rays);
   PairResult r = densify_pair(in, config, m);
   rec->samples = std::move(r.samples);
+  rec->second_px = std::move(r.second_px);
+  rec->median_depth = r.median_depth;
   rec->seeds = r.seeds;
   rec->propagated = r.propagated;
   rec->feature_ms = r.feature_ms;
@@ -158,9 +160,26 @@ PairRecordPtr Densifier::Impl::run_pair(const PairKey& k, const MapSnapshot& s, 
   return rec;
 }
 
+PairRecordPtr Densifier::Impl::retriangulate(const PairRecord& old, const PairKey& k, const MapSnapshot& s) const {
+  const auto t0 = std::chrono::steady_clock::now();
+  auto rec = std::make_shared<PairRecord>(old);
+  const auto* a = s.keyframe(k.first);
+  const auto* b = s.keyframe(k.second);
+  if (!a || !b) return rec;  // dropped by the caller: the pair is no longer in the graph
+  rec->T_w_first = a->T_w_c;
+  rec->T_w_second = b->T_w_c;
+  retriangulate_samples(camera, rays, b->T_w_c.inverse() * a->T_w_c, old.median_depth, config, rec->samples,
+                        rec->second_px);
+  rec->retriangulated = true;
+  rec->feature_ms = 0.0;
+  rec->propagation_ms = ms_since(t0);
+  return rec;
+}
+
 bool Densifier::Impl::process(const PairKey& k) {
   MapSnapshotPtr snap;
   std::shared_ptr<const Matcher> m;
+  PairRecordPtr old;
   std::uint64_t gen = 0, ticket = 0;
   {
     std::lock_guard lock(mutex);
@@ -168,22 +187,35 @@ bool Densifier::Impl::process(const PairKey& k) {
     m = matcher;
     gen = generation;
     ticket = ++tickets;
+    if (const auto d = done.find(k); d != done.end()) old = d->second;
   }
   if (!snap || !m) return false;
-  auto rec = std::const_pointer_cast<PairRecord>(run_pair(k, *snap, *m));
+  // A done pair whose relative pose moved by less than the re-densification bounds keeps its
+  // matches: they are triangulated again (a few ms instead of a pair's matching).
+  const bool again = old && update_needed(*old, *snap, k) != PairUpdate::kRedensify && !old->second_px.empty();
+  auto rec = std::const_pointer_cast<PairRecord>(again ? retriangulate(*old, k, *snap) : run_pair(k, *snap, *m));
   rec->ticket = ticket;
   std::lock_guard lock(mutex);
   if (gen != generation || !latest || !in_graph_locked(k)) return false;  // culled, or left the graph meanwhile
   if (const auto d = done.find(k); d != done.end()) {
     if (d->second->ticket > ticket) return false;
-    ++stats.pairs_redone;
+    ++(again ? stats.pairs_retriangulated : stats.pairs_redone);
   }
   done[k] = rec;
+  if (!again) {
+    depth_only.erase(k.first);
+  } else if (!dirty.count(k.first)) {
+    depth_only.insert(k.first);
+  }
   dirty.insert(k.first);
-  stats.seeds += rec->seeds;
-  stats.propagated += rec->propagated;
-  stats.feature_ms += rec->feature_ms;
-  stats.propagation_ms += rec->propagation_ms;
+  if (again) {
+    stats.retriangulation_ms += rec->propagation_ms;
+  } else {
+    stats.seeds += rec->seeds;
+    stats.propagated += rec->propagated;
+    stats.feature_ms += rec->feature_ms;
+    stats.propagation_ms += rec->propagation_ms;
+  }
   if (!rec->reason.empty()) stats.last_reason = rec->reason;
   return true;
 }
@@ -231,7 +263,10 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
   }
   // A culled keyframe's own fusion goes too.
   for (const auto& [id, st] : d.keyframes)
-    if (!next.count(id)) d.dirty.insert(id);
+    if (!next.count(id)) {
+      d.dirty.insert(id);
+      d.depth_only.erase(id);
+    }
   d.keyframes = std::move(next);
   d.graph = std::move(graph);
   // A pair that is no longer an edge of the graph goes, whether a keyframe of it was culled or
@@ -243,6 +278,7 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
   for (auto it = d.done.begin(); it != d.done.end();) {
     if (!d.in_graph_locked(it->first)) {
       d.dirty.insert(it->first.first);
+      d.depth_only.erase(it->first.first);
       it = d.done.erase(it);
     } else {
       ++it;

@@ -11,7 +11,11 @@
 //    stable first), so that at finish() only the newest keyframes' pairs are left. If they move
 //    afterwards by more than the re-densification bounds below, the pair is simply redone.
 //  * A settled pair whose relative pose later changes by more than kRedensifyMotion x baseline or
-//    kRedensifyAngleDeg (loop closure, global BA) is densified again; until then, and when only
+//    kRedensifyAngleDeg (loop closure, global BA) since it was matched is densified again. A
+//    smaller change beyond kRetriangulateMotion x baseline or kRetriangulateAngleDeg (local BA
+//    still nudging the keyframes: 0.01 deg is ~0.1 px of disparity at 640 px, ~0.2 % of depth for a
+//    typical pair) keeps the pair's matches and triangulates them again at the new poses
+//    (retriangulate_samples(): a few ms against a pair's 150-300 ms). Below both, and when only
 //    the pair's absolute pose changes, its points are kept in the reference keyframe's frame and
 //    simply follow the keyframe (the fusion re-adds that keyframe at its new pose).
 //  * Results are kept per pair; a culled keyframe drops every pair it belongs to, a map reset
@@ -58,6 +62,8 @@ inline constexpr double kSettleMotion = 1e-3;
 inline constexpr double kSettleAngleDeg = 0.05;
 inline constexpr double kRedensifyMotion = 0.02;
 inline constexpr double kRedensifyAngleDeg = 0.1;
+inline constexpr double kRetriangulateMotion = 0.002;
+inline constexpr double kRetriangulateAngleDeg = 0.01;
 
 struct DensifyStats {
   std::size_t pairs_done = 0, pairs_pending = 0, seeds = 0, propagated = 0, points = 0;
@@ -69,6 +75,9 @@ struct DensifyStats {
   // (a pose moved past the re-densification bounds, or a speculation went stale), and their wall
   // time in pairs, in fusion updates and in the hook (post-processing).
   std::size_t pairs_speculative = 0, pairs_redone = 0;
+  // Done pairs whose matches were triangulated again after a small pose change, and the time it took.
+  std::size_t pairs_retriangulated = 0;
+  double retriangulation_ms = 0;
   double background_pair_ms = 0, background_fusion_ms = 0, background_hook_ms = 0;
   // The last finish(), step by step (wall time).
   std::size_t finish_pairs = 0;      // pairs finish() densified itself
@@ -98,6 +107,8 @@ struct PairResult {
   std::size_t seeds = 0, propagated = 0;
   std::string reason;  // why empty, if empty
   std::vector<DepthSample> samples;  // the same points as depths of first-image pixels (same order)
+  std::vector<Eigen::Vector2f> second_px;  // each sample's sub-pixel match in the second image (same order)
+  double median_depth = 0.0;               // the depth range's median (what retriangulate() checks against)
   std::size_t feature_matches = 0;   // seeds that came from the epipolar search of features
   std::string summary;               // what the stages accepted and rejected, for diagnostics
   double feature_ms = 0, propagation_ms = 0;
@@ -106,6 +117,17 @@ struct PairResult {
 // Never throws for bad data (degenerate pose, empty or mismatched images, no depth range, a
 // matcher that throws): the result is empty with the reason.
 PairResult densify_pair(const PairInput& input, const DensifyConfig& config, const Matcher& matcher);
+
+// A densified pair's matches triangulated again with another relative pose `T_second_first` (same
+// cameras): each sample's first pixel and second-image position are kept, its depth recomputed and
+// checked as densify_pair() checks a match (depth range around `median_depth`, parallax, at most
+// kMaxReprojectionPx from the new epipolar line); samples that fail are removed from both vectors.
+// For pose changes of a fraction of a pixel, where the matches still hold: the Densifier uses it
+// when local bundle adjustment nudges densified keyframes (re-matching would cost ~50x more).
+// Returns the number of samples removed.
+std::size_t retriangulate_samples(const PinholeCamera& camera, std::shared_ptr<const RayTable> rays,
+                                  const SE3d& T_second_first, double median_depth, const DensifyConfig& config,
+                                  std::vector<DepthSample>& samples, std::vector<Eigen::Vector2f>& second_px);
 
 // The stereo input of keyframe pair (a, b) of a map snapshot, as the Densifier densifies it: a's
 // keypoints that are map points become known points (seeds), the others features to search; the

@@ -17,6 +17,7 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
   struct DepthWork {
     KeyframeId id = kNoId;
     std::vector<PairRecordPtr> records;
+    bool neighbours = true;  // its neighbours are checked again too (not after re-triangulation alone)
   };
   std::vector<DepthWork> depth_work;
   std::map<KeyframeId, std::set<KeyframeId>> adjacent;
@@ -58,12 +59,14 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
     for (KeyframeId id : dirty) {
       DepthWork w;
       w.id = id;
+      w.neighbours = !depth_only.count(id);
       if (latest->keyframe(id))
         for (auto it = done.lower_bound({id, 0}); it != done.end() && it->first.first == id; ++it)
           if (latest->keyframe(it->first.second) && !it->second->samples.empty()) w.records.push_back(it->second);
       depth_work.push_back(std::move(w));
     }
     dirty.clear();
+    depth_only.clear();
     for (const GraphEdge& e : graph.edges) {
       adjacent[e.first].insert(e.second);
       adjacent[e.second].insert(e.first);
@@ -112,7 +115,8 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
   for (std::size_t i = 0; i < depth_work.size(); ++i) {
     fused[depth_work[i].id].depth = new_depths[i];
     recheck.insert(depth_work[i].id);
-    for (KeyframeId n : neighbourhood(depth_work[i].id)) recheck.insert(n);
+    if (depth_work[i].neighbours)
+      for (KeyframeId n : neighbourhood(depth_work[i].id)) recheck.insert(n);
   }
   // The keyframes with a depth map a check of `id` reads: its neighbourhood's, sorted.
   auto check_views = [&](KeyframeId id) {

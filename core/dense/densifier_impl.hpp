@@ -32,7 +32,11 @@ using PairKey = std::pair<KeyframeId, KeyframeId>;
 
 struct PairRecord {
   std::vector<DepthSample> samples;
-  SE3d T_w_first = SE3d::Identity(), T_w_second = SE3d::Identity();  // poses it was densified with
+  std::vector<Eigen::Vector2f> second_px;  // the samples' matches in the second image (same order)
+  double median_depth = 0.0;               // of the depth range the matches were searched in
+  SE3d T_w_first = SE3d::Identity(), T_w_second = SE3d::Identity();  // poses the samples were triangulated with
+  SE3d T_w_first_matched = SE3d::Identity(), T_w_second_matched = SE3d::Identity();  // and matched with
+  bool retriangulated = false;  // made from an older record by retriangulate_samples()
   std::size_t seeds = 0, propagated = 0;
   double feature_ms = 0, propagation_ms = 0;
   std::string reason;
@@ -112,6 +116,10 @@ struct Densifier::Impl {
   // background's late (older-ticket, dropped) result; not counted as pending.
   std::set<PairKey> superseded;
   std::set<KeyframeId> dirty;  // keyframes whose depth map must be rebuilt (their pairs changed)
+  // Those of them whose pairs were only triangulated again (a depth change of a fraction of a
+  // percent): only their own check is redone, not their neighbours' (whose consistency tolerance
+  // is several times larger); otherwise local BA's nudges re-fused whole neighbourhoods.
+  std::set<KeyframeId> depth_only;
   bool fusion_reset = false;
   bool fusion_needed = false;  // poses or keyframes changed: the background refreshes the cloud
   DensifyStats stats;
@@ -176,6 +184,7 @@ struct Densifier::Impl {
     pending.clear();
     queued.clear();
     dirty.clear();
+    depth_only.clear();
     fusion_reset = true;
     stats = {};
   }
@@ -194,14 +203,23 @@ struct Densifier::Impl {
                               });
   }
 
-  bool needs_redensify(const PairRecord& r, const MapSnapshot& s, const PairKey& k) const {
+  // What a done pair needs after its keyframes' poses changed: nothing, its samples triangulated
+  // again (the relative pose moved by a fraction of a pixel: the matches hold), or densifying again.
+  enum class PairUpdate { kNone, kRetriangulate, kRedensify };
+  PairUpdate update_needed(const PairRecord& r, const MapSnapshot& s, const PairKey& k) const {
     const auto* a = s.keyframe(k.first);
     const auto* b = s.keyframe(k.second);
-    if (!a || !b) return false;
-    const SE3d now = b->T_w_c.inverse() * a->T_w_c, then = r.T_w_second.inverse() * r.T_w_first;
-    const double baseline = then.translation().norm();
-    return (now.translation() - then.translation()).norm() > kRedensifyMotion * baseline ||
-           rotation_deg(now.linear(), then.linear()) > kRedensifyAngleDeg;
+    if (!a || !b) return PairUpdate::kNone;
+    const SE3d now = b->T_w_c.inverse() * a->T_w_c;
+    const auto beyond = [&](const SE3d& then, double motion, double angle_deg) {
+      return (now.translation() - then.translation()).norm() > motion * then.translation().norm() ||
+             rotation_deg(now.linear(), then.linear()) > angle_deg;
+    };
+    if (beyond(r.T_w_second_matched.inverse() * r.T_w_first_matched, kRedensifyMotion, kRedensifyAngleDeg))
+      return PairUpdate::kRedensify;
+    if (beyond(r.T_w_second.inverse() * r.T_w_first, kRetriangulateMotion, kRetriangulateAngleDeg))
+      return r.second_px.size() == r.samples.size() ? PairUpdate::kRetriangulate : PairUpdate::kRedensify;
+    return PairUpdate::kNone;
   }
 
   // Queues the graph edges that are settled (or all of them) and not done or stale.
@@ -213,7 +231,7 @@ struct Densifier::Impl {
       if (a == keyframes.end() || b == keyframes.end()) continue;
       if (!all && (a->second.stable < kSettleSnapshots || b->second.stable < kSettleSnapshots)) continue;
       const auto d = done.find(k);
-      if (d != done.end() && !needs_redensify(*d->second, *latest, k)) continue;
+      if (d != done.end() && update_needed(*d->second, *latest, k) == PairUpdate::kNone) continue;
       queue_locked(k);
     }
   }
@@ -256,7 +274,7 @@ struct Densifier::Impl {
       const int st = std::min(a->second.stable, b->second.stable);
       if (st < kSpeculateSnapshots) continue;
       const auto d = done.find(k);
-      if (d != done.end() && !needs_redensify(*d->second, *latest, k)) continue;
+      if (d != done.end() && update_needed(*d->second, *latest, k) == PairUpdate::kNone) continue;
       if (!best || st > best_stable) {
         best = k;
         best_stable = st;
@@ -292,6 +310,8 @@ struct Densifier::Impl {
   }
 
   PairRecordPtr run_pair(const PairKey& k, const MapSnapshot& s, const Matcher& m) const;
+  // `old`'s matches triangulated at the snapshot's poses (retriangulate_samples()).
+  PairRecordPtr retriangulate(const PairRecord& old, const PairKey& k, const MapSnapshot& s) const;
 
   // Runs one pair with the newest snapshot and matcher and stores the result, unless a result that
   // started later is stored already (finish() may redo a pair the background thread is still on).

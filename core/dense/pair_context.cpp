@@ -5,13 +5,6 @@
 #include <cstdlib>
 
 namespace qdslam {
-namespace {
-
-// Triangulated points may lie this factor beyond the feature search's depth range: propagation
-// follows the surface, which may leave [depth_min_factor, depth_max_factor] x median depth.
-constexpr double kDepthSlack = 1.5;
-
-}  // namespace
 
 void RejectCounts::add(const RejectCounts& o) {
   tried += o.tried;

@@ -33,6 +33,10 @@ struct RejectCounts {
   std::string summary() const;
 };
 
+// Triangulated points may lie this factor beyond the feature search's depth range: propagation
+// follows the surface, which may leave [depth_min_factor, depth_max_factor] x median depth.
+inline constexpr double kDepthSlack = 1.5;
+
 struct PairContext {
   PairContext(const PairGeometry& geometry, const PairMatcher& matcher, const DensifyConfig& config,
               double median_depth, const cv::Mat& valid_first, const cv::Mat& valid_second,

@@ -70,8 +70,11 @@ void fill_result(PairResult& r, const std::vector<PixelMatch>& matches, const Pa
                  const cv::Mat& gray, bool build_cloud) {
   const int w = geo.first().width();
   r.samples.reserve(matches.size());
-  for (const PixelMatch& m : matches)
+  r.second_px.reserve(matches.size());
+  for (const PixelMatch& m : matches) {
     r.samples.push_back({static_cast<std::uint32_t>(m.first.y * w + m.first.x), m.depth, m.score});
+    r.second_px.push_back(m.second_px.cast<float>());
+  }
   if (!build_cloud) return;
   const bool bgr = !color.empty() && color.type() == CV_8UC3 && color.size() == gray.size();
   ScalarField confidence{"confidence", {}};
@@ -123,6 +126,39 @@ PairInput keyframe_pair_input(const MapSnapshot& snapshot, const MapSnapshot::Ke
   // The paper bounds the segment with the median depth of the second keyframe's map points.
   in.median_depth = keyframe_median_depth(snapshot, b).value_or(0.0);
   return in;
+}
+
+std::size_t retriangulate_samples(const PinholeCamera& camera, std::shared_ptr<const RayTable> rays,
+                                  const SE3d& T_second_first, double median_depth, const DensifyConfig& config,
+                                  std::vector<DepthSample>& samples, std::vector<Eigen::Vector2f>& second_px) {
+  if (second_px.size() != samples.size() || !T_second_first.matrix().allFinite() || !(median_depth > 0.0)) {
+    const std::size_t n = samples.size();
+    samples.clear();
+    second_px.clear();
+    return n;
+  }
+  rays = rays_for(rays, camera);
+  const PairGeometry geo(camera, camera, T_second_first, rays, rays);
+  // The bounds of PairContext (pair_context.cpp) for this median depth.
+  const double depth_lo = config.depth_min_factor * median_depth / kDepthSlack;
+  const double depth_hi = config.depth_max_factor * median_depth * kDepthSlack;
+  const auto w = static_cast<std::uint32_t>(camera.width());
+  std::size_t kept = 0;
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    const DepthSample s = samples[i];
+    const int x = static_cast<int>(s.pixel % w), y = static_cast<int>(s.pixel / w);
+    const auto tri = geo.triangulate(x, y, second_px[i].cast<double>());
+    if (!tri || tri->depth < depth_lo || tri->depth > depth_hi || tri->parallax_deg < config.parallax_min_deg ||
+        tri->parallax_deg > config.parallax_max_deg || tri->reprojection_px > kMaxReprojectionPx)
+      continue;
+    samples[kept] = {s.pixel, static_cast<float>(tri->depth), s.score};
+    second_px[kept] = second_px[i];
+    ++kept;
+  }
+  const std::size_t removed = samples.size() - kept;
+  samples.resize(kept);
+  second_px.resize(kept);
+  return removed;
 }
 
 PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const Matcher& matcher) {
@@ -193,6 +229,7 @@ PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const 
                  " (textureless, specular or unrelated images?)";
       return r;
     }
+    r.median_depth = *median;
     fill_result(r, prop.matches, geo, in.color_first, g1, in.build_cloud);
   } catch (const std::exception& e) {
     r = PairResult{};

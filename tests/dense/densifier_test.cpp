@@ -268,9 +268,23 @@ TEST(Densifier, RigidMoveFollowsAndRelativeChangeRedensifies) {
   EXPECT_NEAR(static_cast<double>(after.size()), static_cast<double>(fresh.size()), 0.01 * fresh.size());
   EXPECT_FALSE(before.empty());
 
+  // One keyframe turns by 0.03 deg relative to the others (local BA's nudge: between the
+  // re-triangulation and the re-densification bounds): its pairs keep their matches and are
+  // triangulated again, nothing is matched again.
+  static_assert(kRetriangulateAngleDeg < 0.03 && 0.03 < kRedensifyAngleDeg);
+  auto nudged = std::make_shared<MapSnapshot>(*moved);
+  const KeyframeId last = nudged->keyframe_order.back();
+  auto& nudged_pose = nudged->keyframes.at(last).T_w_c;
+  nudged_pose.linear() = nudged_pose.linear() * Eigen::AngleAxisd(0.03 * M_PI / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  d.add_snapshot(nudged);
+  const PointCloud after_nudge = d.finish();
+  EXPECT_EQ(counting->calls, densified);
+  EXPECT_EQ(d.stats().pairs_redone, 0u);
+  EXPECT_GT(d.stats().pairs_retriangulated, 0u);
+  EXPECT_NEAR(static_cast<double>(after_nudge.size()), static_cast<double>(after.size()), 0.02 * after.size());
+
   // One keyframe moves relative to the others: its pairs are densified again.
   auto bent = std::make_shared<MapSnapshot>(*moved);
-  const KeyframeId last = bent->keyframe_order.back();
   bent->keyframes.at(last).T_w_c.translation() += Eigen::Vector3d(0.5, 0.0, 0.0);
   d.add_snapshot(bent);
   d.finish();

@@ -3,6 +3,7 @@
 // reason instead of a crash.
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <limits>
 #include <opencv2/imgproc.hpp>
@@ -83,6 +84,58 @@ TEST(DensifyPair, FrontoParallelPlaneIsReconstructedOnThePlane) {
   // 100 mm depth, 7 mm baseline, f = 300: 4.8 mm of depth per pixel of disparity.
   EXPECT_LT(rmse, 0.2) << "max " << mx;
   EXPECT_LT(mx, 1.0);
+}
+
+// retriangulate_samples(): at the pose the pair was densified with the depths stay; with the
+// baseline 1 % longer (a pure scaling of the translation) every depth grows by 1 %; a pose change
+// that moves the epipolar lines by pixels removes the matches it invalidates.
+TEST(DensifyPair, RetriangulationFollowsTheNewPose) {
+  PlanePair p = make_pair(0.0, 7.0);
+  const PairResult r = densify_pair(p.input, DensifyConfig{}, ncc());
+  ASSERT_TRUE(r.reason.empty()) << r.reason;
+  ASSERT_EQ(r.second_px.size(), r.samples.size());
+  ASSERT_GT(r.median_depth, 0.0);
+  const PinholeCamera& cam = p.input.cam_first;
+
+  std::vector<DepthSample> same = r.samples;
+  std::vector<Eigen::Vector2f> same_px = r.second_px;
+  EXPECT_LT(retriangulate_samples(cam, nullptr, p.input.T_second_first, r.median_depth, DensifyConfig{}, same, same_px),
+            r.samples.size() / 1000 + 1);
+  ASSERT_EQ(same.size(), same_px.size());
+  std::size_t j = 0;
+  for (const DepthSample& s : same) {
+    while (r.samples[j].pixel != s.pixel) ++j;  // the order of the kept samples is the original's
+    EXPECT_NEAR(s.depth, r.samples[j].depth, 1e-4 * r.samples[j].depth);
+  }
+
+  SE3d longer = p.input.T_second_first;
+  longer.translation() *= 1.01;
+  std::vector<DepthSample> scaled = r.samples;
+  std::vector<Eigen::Vector2f> scaled_px = r.second_px;
+  retriangulate_samples(cam, nullptr, longer, r.median_depth, DensifyConfig{}, scaled, scaled_px);
+  ASSERT_GT(scaled.size(), r.samples.size() * 99 / 100);
+  j = 0;
+  for (const DepthSample& s : scaled) {
+    while (r.samples[j].pixel != s.pixel) ++j;
+    EXPECT_NEAR(s.depth, 1.01f * r.samples[j].depth, 1e-3 * r.samples[j].depth);
+  }
+
+  // Rotated by 1 deg about the optical axis: points away from the image centre leave their
+  // epipolar lines by more than a pixel and go; the scores stay those of the matches kept.
+  SE3d turned = p.input.T_second_first;
+  turned.linear() = Eigen::AngleAxisd(M_PI / 180.0, Eigen::Vector3d::UnitZ()).toRotationMatrix() * turned.linear();
+  std::vector<DepthSample> rot = r.samples;
+  std::vector<Eigen::Vector2f> rot_px = r.second_px;
+  const std::size_t removed = retriangulate_samples(cam, nullptr, turned, r.median_depth, DensifyConfig{}, rot, rot_px);
+  EXPECT_GT(removed, r.samples.size() / 2);
+  EXPECT_EQ(rot.size() + removed, r.samples.size());
+
+  // Bad input: nothing survives, nothing crashes.
+  std::vector<DepthSample> bad = r.samples;
+  std::vector<Eigen::Vector2f> bad_px;
+  EXPECT_EQ(retriangulate_samples(cam, nullptr, p.input.T_second_first, r.median_depth, DensifyConfig{}, bad, bad_px),
+            r.samples.size());
+  EXPECT_TRUE(bad.empty());
 }
 
 TEST(DensifyPair, SlantedPlaneIsReconstructedOnThePlane) {

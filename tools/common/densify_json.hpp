@@ -9,10 +9,13 @@
 namespace qdslam::tools {
 
 // How the background threads kept up during a run: pairs they started on speculation, pairs
-// densified again, and their wall time in pairs, fusion updates and the hook.
+// densified again, pairs triangulated again (and the time that took, in pairs or finish()), and
+// their wall time in pairs, fusion updates and the hook.
 inline nlohmann::json densify_background_json(const DensifyStats& s) {
   return {{"pairs_speculative", s.pairs_speculative},
           {"pairs_redone", s.pairs_redone},
+          {"pairs_retriangulated", s.pairs_retriangulated},
+          {"retriangulation_ms", s.retriangulation_ms},
           {"pair_ms", s.background_pair_ms},
           {"fusion_ms", s.background_fusion_ms},
           {"hook_ms", s.background_hook_ms}};
