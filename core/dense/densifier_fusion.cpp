@@ -167,6 +167,16 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
       ++it;
     }
   }
+  // A keyframe that no other depth map can confirm (its pairs form a component of the graph of
+  // their own) is fused unchecked only while it is the only keyframe with a depth map (the first
+  // pair of a run, a two-keyframe map). In a larger map such an isolated pair is where wrong
+  // depths survived: a threaded synthetic run kept 1000 points 20-40 mm off (cloud RMSE 2.4 %
+  // instead of 0.6 %) from the two keyframes of 61 whose check had no neighbour.
+  const auto with_depth = std::count_if(fused.begin(), fused.end(), [&](const auto& e) {
+    const auto v = views.find(e.first);
+    return e.second.depth && v != views.end() && v->second.first.matrix().allFinite();
+  });
+  const bool lone_ok = with_depth <= 1;
   // Consistency and binning in parallel (reads the depth maps only), then the voxel updates.
   std::vector<VoxelCloud::Contribution> binned(ready.size());
   std::vector<std::shared_ptr<const std::vector<ConsistentPoint>>> checked(ready.size());
@@ -188,9 +198,10 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
       used[i] = check_views(id);
       std::vector<DepthView> others;
       for (KeyframeId n : used[i]) others.push_back({fused.at(n).depth.get(), rays.get(), &camera, views.at(n).first});
-      std::vector<ConsistentPoint> pts =
-          consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing);
-      if (config.fill_holes) {
+      std::vector<ConsistentPoint> pts;
+      if (!others.empty() || lone_ok)
+        pts = consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing);
+      if (config.fill_holes && !pts.empty()) {
         const std::vector<ConsistentPoint> filled = fill_holes(pts, *rays, hole_fill_options(config));
         pts.insert(pts.end(), filled.begin(), filled.end());
       }
