@@ -318,6 +318,43 @@ TEST(Densifier, PairThatLeavesTheGraphIsDropped) {
   EXPECT_LT(plane_rmse(after), 0.3);
 }
 
+// A pair whose keyframes no other depth map can confirm (a component of the graph of its own) is
+// fused unchecked only when it is the whole map (the first pair of a run, a two-keyframe map):
+// beside other keyframes an isolated pair is where wrong depths survived.
+TEST(Densifier, IsolatedPairIsFusedOnlyWhenItIsTheWholeMap) {
+  const test::PlaneScene plane{test::test_intrinsics(), 80.0, 4.0, 1.5};
+  const PinholeCamera cam{plane.intrinsics()};
+  std::vector<SE3d> poses;
+  for (int i = 0; i < 7; ++i) poses.push_back(test::looking_down({1.5 * i, 0.3 * i, 80.0}, 5.0));
+  poses.push_back(test::looking_down({30.0, 0.0, 80.0}, 5.0));  // 5 mm apart: alpha 0.0625,
+  poses.push_back(test::looking_down({35.0, 0.0, 80.0}, 5.0));  // >= 21 mm from the others
+  const auto map = test::plane_map(plane, poses);
+  const MapSnapshotPtr full = map->snapshot();
+  const KeyframeId far_a = full->keyframe_order[7], far_b = full->keyframe_order[8];
+  const auto graph = build_neighbourhood_graph(*full, DensifyConfig{}, cam);
+  bool far_pair = false;
+  for (const auto& e : graph.edges) {
+    if (e.first == far_a && e.second == far_b) far_pair = true;
+    else ASSERT_TRUE(e.first != far_a && e.first != far_b && e.second != far_a && e.second != far_b);
+  }
+  ASSERT_TRUE(far_pair) << "the two far keyframes must pair only with each other";
+  // World x beyond 55 mm is seen by the far pair alone (the others see up to x ~ 51).
+  const auto beyond = [](const PointCloud& c) {
+    return std::count_if(c.points.begin(), c.points.end(), [](const Eigen::Vector3f& p) { return p.x() > 55.0f; });
+  };
+  const NccMatcher ncc(NccOptions{});
+  const PointCloud all = densify_map_batch(*full, cam, DensifyConfig{}, ncc);
+  EXPECT_GT(all.size(), 5000u);
+  EXPECT_EQ(beyond(all), 0);
+  auto two = std::make_shared<MapSnapshot>(*full);
+  two->keyframe_order = {far_a, far_b};
+  for (auto it = two->keyframes.begin(); it != two->keyframes.end();)
+    it = (it->first == far_a || it->first == far_b) ? std::next(it) : two->keyframes.erase(it);
+  const PointCloud alone = densify_map_batch(*two, cam, DensifyConfig{}, ncc);
+  EXPECT_GT(beyond(alone), 1000);
+  EXPECT_LT(plane_rmse(alone), 0.3);
+}
+
 // Keyframes that held still for kSpeculateSnapshots snapshots but not kSettleSnapshots: nothing
 // is settled, yet the idle background densifies their pairs on speculation, so that finish() has
 // none left to do when they do not move afterwards.
