@@ -170,7 +170,6 @@ PairRecordPtr Densifier::Impl::retriangulate(const PairRecord& old, const PairKe
   rec->T_w_second = b->T_w_c;
   retriangulate_samples(camera, rays, b->T_w_c.inverse() * a->T_w_c, old.median_depth, config, rec->samples,
                         rec->second_px);
-  rec->retriangulated = true;
   rec->feature_ms = 0.0;
   rec->propagation_ms = ms_since(t0);
   return rec;
@@ -192,7 +191,8 @@ bool Densifier::Impl::process(const PairKey& k) {
   if (!snap || !m) return false;
   // A done pair whose relative pose moved by less than the re-densification bounds keeps its
   // matches: they are triangulated again (a few ms instead of a pair's matching).
-  const bool again = old && update_needed(*old, *snap, k) != PairUpdate::kRedensify && !old->second_px.empty();
+  const bool again = old && !old->samples.empty() && old->second_px.size() == old->samples.size() &&
+                     update_needed(*old, *snap, k) != PairUpdate::kRedensify;
   auto rec = std::const_pointer_cast<PairRecord>(again ? retriangulate(*old, k, *snap) : run_pair(k, *snap, *m));
   rec->ticket = ticket;
   std::lock_guard lock(mutex);

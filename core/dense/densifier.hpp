@@ -18,7 +18,9 @@
 //    (retriangulate_samples(): a few ms against a pair's 150-300 ms). Below both, and when only
 //    the pair's absolute pose changes, its points are kept in the reference keyframe's frame and
 //    simply follow the keyframe (the fusion re-adds that keyframe at its new pose).
-//  * Results are kept per pair; a culled keyframe drops every pair it belongs to, a map reset
+//  * Results are kept per pair while the pair is an edge of the graph: a pair that leaves it (a
+//    culled keyframe, or poses that moved its baseline ratio out of range) is dropped, so the
+//    cloud is made of the pairs a batch run over the latest snapshot would densify; a map reset
 //    (new map id) drops everything.
 //  * Background work: `DensifyConfig::threads` dedicated threads (default 1), each running in a TBB
 //    arena of that many slots all reserved for them, so no TBB worker thread (and no core that

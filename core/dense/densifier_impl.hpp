@@ -36,7 +36,6 @@ struct PairRecord {
   double median_depth = 0.0;               // of the depth range the matches were searched in
   SE3d T_w_first = SE3d::Identity(), T_w_second = SE3d::Identity();  // poses the samples were triangulated with
   SE3d T_w_first_matched = SE3d::Identity(), T_w_second_matched = SE3d::Identity();  // and matched with
-  bool retriangulated = false;  // made from an older record by retriangulate_samples()
   std::size_t seeds = 0, propagated = 0;
   double feature_ms = 0, propagation_ms = 0;
   std::string reason;
@@ -217,7 +216,8 @@ struct Densifier::Impl {
     };
     if (beyond(r.T_w_second_matched.inverse() * r.T_w_first_matched, kRedensifyMotion, kRedensifyAngleDeg))
       return PairUpdate::kRedensify;
-    if (beyond(r.T_w_second.inverse() * r.T_w_first, kRetriangulateMotion, kRetriangulateAngleDeg))
+    // A pair that gave no sample has nothing to triangulate: it waits for the re-densification bounds.
+    if (!r.samples.empty() && beyond(r.T_w_second.inverse() * r.T_w_first, kRetriangulateMotion, kRetriangulateAngleDeg))
       return r.second_px.size() == r.samples.size() ? PairUpdate::kRetriangulate : PairUpdate::kRedensify;
     return PairUpdate::kNone;
   }

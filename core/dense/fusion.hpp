@@ -11,7 +11,9 @@
 //     agree (at least one; with the default 3: every observer up to three) and no more contradict
 //     it than agree;
 //     unconfirmable points (no neighbour has a depth there) are kept only when the keyframe has
-//     no neighbour depth map at all (two-keyframe maps, pair mode).
+//     no neighbour depth map at all (two-keyframe maps, pair mode; the Densifier passes such a
+//     keyframe here only while it is the only keyframe with a depth map: an isolated pair
+//     beside other keyframes is left out, densifier_fusion.cpp).
 //     Kept depths are averaged with the agreeing neighbours' (independent pairs: the noise drops);
 //  3. the keyframes' consistent points, in world coordinates, are accumulated in a voxel hash
 //     whose cell is about the pixel footprint (DensifyConfig::voxel_footprints pixels at the median depth), each
