@@ -191,8 +191,7 @@ bool Densifier::Impl::process(const PairKey& k) {
   if (!snap || !m) return false;
   // A done pair whose relative pose moved by less than the re-densification bounds keeps its
   // matches: they are triangulated again (a few ms instead of a pair's matching).
-  const bool again = old && !old->samples.empty() && old->second_px.size() == old->samples.size() &&
-                     update_needed(*old, *snap, k) != PairUpdate::kRedensify;
+  const bool again = old && old->retriangulable() && update_needed(*old, *snap, k) != PairUpdate::kRedensify;
   auto rec = std::const_pointer_cast<PairRecord>(again ? retriangulate(*old, k, *snap) : run_pair(k, *snap, *m));
   rec->ticket = ticket;
   std::lock_guard lock(mutex);

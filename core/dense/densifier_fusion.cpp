@@ -118,15 +118,17 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
     if (depth_work[i].neighbours)
       for (KeyframeId n : neighbourhood(depth_work[i].id)) recheck.insert(n);
   }
+  // Whether keyframe `id` has a depth map other keyframes can be checked against (and a finite pose).
+  auto has_depth_view = [&](KeyframeId id) {
+    const auto fn = fused.find(id);
+    const auto vn = views.find(id);
+    return fn != fused.end() && fn->second.depth && vn != views.end() && vn->second.first.matrix().allFinite();
+  };
   // The keyframes with a depth map a check of `id` reads: its neighbourhood's, sorted.
   auto check_views = [&](KeyframeId id) {
     std::vector<KeyframeId> v;
-    for (KeyframeId n : neighbourhood(id)) {
-      const auto fn = fused.find(n);
-      const auto vn = views.find(n);
-      if (fn != fused.end() && fn->second.depth && vn != views.end() && vn->second.first.matrix().allFinite())
-        v.push_back(n);
-    }
+    for (KeyframeId n : neighbourhood(id))
+      if (has_depth_view(n)) v.push_back(n);
     return v;  // sorted: neighbourhood() is a std::set
   };
   // Checked against other depth maps than the graph gives now (a culled neighbour, an edge that
@@ -172,10 +174,8 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
   // pair of a run, a two-keyframe map). In a larger map such an isolated pair is where wrong
   // depths survived: a threaded synthetic run kept 1000 points 20-40 mm off (cloud RMSE 2.4 %
   // instead of 0.6 %) from the two keyframes of 61 whose check had no neighbour.
-  const auto with_depth = std::count_if(fused.begin(), fused.end(), [&](const auto& e) {
-    const auto v = views.find(e.first);
-    return e.second.depth && v != views.end() && v->second.first.matrix().allFinite();
-  });
+  const auto with_depth =
+      std::count_if(fused.begin(), fused.end(), [&](const auto& e) { return has_depth_view(e.first); });
   const bool lone_ok = with_depth <= 1;
   // Consistency and binning in parallel (reads the depth maps only), then the voxel updates.
   std::vector<VoxelCloud::Contribution> binned(ready.size());

@@ -36,6 +36,8 @@ struct PairRecord {
   double median_depth = 0.0;               // of the depth range the matches were searched in
   SE3d T_w_first = SE3d::Identity(), T_w_second = SE3d::Identity();  // poses the samples were triangulated with
   SE3d T_w_first_matched = SE3d::Identity(), T_w_second_matched = SE3d::Identity();  // and matched with
+  // Its matches can be triangulated again (it has samples, each with its second-image position).
+  bool retriangulable() const { return !samples.empty() && second_px.size() == samples.size(); }
   std::size_t seeds = 0, propagated = 0;
   double feature_ms = 0, propagation_ms = 0;
   std::string reason;
@@ -218,7 +220,7 @@ struct Densifier::Impl {
       return PairUpdate::kRedensify;
     // A pair that gave no sample has nothing to triangulate: it waits for the re-densification bounds.
     if (!r.samples.empty() && beyond(r.T_w_second.inverse() * r.T_w_first, kRetriangulateMotion, kRetriangulateAngleDeg))
-      return r.second_px.size() == r.samples.size() ? PairUpdate::kRetriangulate : PairUpdate::kRedensify;
+      return r.retriangulable() ? PairUpdate::kRetriangulate : PairUpdate::kRedensify;
     return PairUpdate::kNone;
   }
 

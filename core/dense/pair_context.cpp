@@ -30,9 +30,17 @@ PairContext::PairContext(const PairGeometry& geometry_, const PairMatcher& match
                          double median_depth_, const cv::Mat& valid_first_, const cv::Mat& valid_second_,
                          const WindowTexture* texture_)
     : geometry(geometry_), matcher(matcher_), config(config_), median_depth(median_depth_),
-      depth_lo(config_.depth_min_factor * median_depth_ / kDepthSlack),
-      depth_hi(config_.depth_max_factor * median_depth_ * kDepthSlack), border(config_.window / 2),
+      depth_range(triangulation_depth_range(config_, median_depth_)), border(config_.window / 2),
       valid_first(valid_first_), valid_second(valid_second_), texture(texture_) {}
+
+TriangulationCheck check_triangulated(const std::optional<Triangulated>& tri, const DepthRange& range,
+                                      const DensifyConfig& config) {
+  if (!tri || tri->depth < range.lo || tri->depth > range.hi) return TriangulationCheck::kDepth;
+  if (tri->parallax_deg < config.parallax_min_deg || tri->parallax_deg > config.parallax_max_deg)
+    return TriangulationCheck::kParallax;
+  if (tri->reprojection_px > kMaxReprojectionPx) return TriangulationCheck::kReprojection;
+  return TriangulationCheck::kPass;
+}
 
 bool PairContext::usable_first(int x, int y) const {
   const int w = geometry.first().width(), h = geometry.first().height();
@@ -113,17 +121,18 @@ std::optional<PixelMatch> finish_match(const PairContext& ctx, cv::Point first, 
   }
   const Eigen::Vector2d px = centre + p0 + t * dir;
   const auto tri = ctx.geometry.triangulate(first.x, first.y, px);
-  if (!tri || tri->depth < ctx.depth_lo || tri->depth > ctx.depth_hi) {
-    ++counts.depth;
-    return std::nullopt;
-  }
-  if (tri->parallax_deg < ctx.config.parallax_min_deg || tri->parallax_deg > ctx.config.parallax_max_deg) {
-    ++counts.parallax;
-    return std::nullopt;
-  }
-  if (tri->reprojection_px > kMaxReprojectionPx) {
-    ++counts.reprojection;
-    return std::nullopt;
+  switch (check_triangulated(tri, ctx.depth_range, ctx.config)) {
+    case TriangulationCheck::kPass:
+      break;
+    case TriangulationCheck::kDepth:
+      ++counts.depth;
+      return std::nullopt;
+    case TriangulationCheck::kParallax:
+      ++counts.parallax;
+      return std::nullopt;
+    case TriangulationCheck::kReprojection:
+      ++counts.reprojection;
+      return std::nullopt;
   }
   ++counts.accepted;
   PixelMatch m;

@@ -37,6 +37,15 @@ struct RejectCounts {
 // follows the surface, which may leave [depth_min_factor, depth_max_factor] x median depth.
 inline constexpr double kDepthSlack = 1.5;
 
+// The depth range a triangulated point of a pair with this median depth must fall in: the search
+// segment widened by kDepthSlack both ways.
+struct DepthRange {
+  double lo = 0.0, hi = 0.0;
+};
+inline DepthRange triangulation_depth_range(const DensifyConfig& config, double median_depth) {
+  return {config.depth_min_factor * median_depth / kDepthSlack, config.depth_max_factor * median_depth * kDepthSlack};
+}
+
 struct PairContext {
   PairContext(const PairGeometry& geometry, const PairMatcher& matcher, const DensifyConfig& config,
               double median_depth, const cv::Mat& valid_first, const cv::Mat& valid_second,
@@ -46,9 +55,9 @@ struct PairContext {
   const PairMatcher& matcher;
   const DensifyConfig& config;
   double median_depth;
-  // Depth range a triangulated point must fall in: the search segment widened by
-  // kDepthSlack both ways, because propagation may legitimately leave the feature search range.
-  double depth_lo, depth_hi;
+  // Depth range a triangulated point must fall in (triangulation_depth_range()): propagation may
+  // legitimately leave the feature search range.
+  DepthRange depth_range;
   int border;  // window / 2: no window may leave the image
   const cv::Mat& valid_first;
   const cv::Mat& valid_second;
@@ -67,6 +76,13 @@ struct PairContext {
 // match is on it, the slack covers the rounding of integer candidates and the pose error of a
 // SLAM map.
 inline constexpr double kMaxReprojectionPx = 1.0;
+
+// The first of a pair's checks a triangulated match fails, in this order: no triangulation or a
+// depth outside `range`, a parallax outside [parallax_min_deg, parallax_max_deg], more than
+// kMaxReprojectionPx from the epipolar line; kPass when it fails none.
+enum class TriangulationCheck { kPass, kDepth, kParallax, kReprojection };
+TriangulationCheck check_triangulated(const std::optional<Triangulated>& tri, const DepthRange& range,
+                                      const DensifyConfig& config);
 // Propagation candidates must lie within this distance (px) of the epipolar line: the pixels the
 // line passes through (half a pixel diagonal).
 inline constexpr double kLineTolerancePx = 0.71;

@@ -139,18 +139,14 @@ std::size_t retriangulate_samples(const PinholeCamera& camera, std::shared_ptr<c
   }
   rays = rays_for(rays, camera);
   const PairGeometry geo(camera, camera, T_second_first, rays, rays);
-  // The bounds of PairContext (pair_context.cpp) for this median depth.
-  const double depth_lo = config.depth_min_factor * median_depth / kDepthSlack;
-  const double depth_hi = config.depth_max_factor * median_depth * kDepthSlack;
+  const DepthRange range = triangulation_depth_range(config, median_depth);
   const auto w = static_cast<std::uint32_t>(camera.width());
   std::size_t kept = 0;
   for (std::size_t i = 0; i < samples.size(); ++i) {
     const DepthSample s = samples[i];
     const int x = static_cast<int>(s.pixel % w), y = static_cast<int>(s.pixel / w);
     const auto tri = geo.triangulate(x, y, second_px[i].cast<double>());
-    if (!tri || tri->depth < depth_lo || tri->depth > depth_hi || tri->parallax_deg < config.parallax_min_deg ||
-        tri->parallax_deg > config.parallax_max_deg || tri->reprojection_px > kMaxReprojectionPx)
-      continue;
+    if (check_triangulated(tri, range, config) != TriangulationCheck::kPass) continue;
     samples[kept] = {s.pixel, static_cast<float>(tri->depth), s.score};
     second_px[kept] = second_px[i];
     ++kept;

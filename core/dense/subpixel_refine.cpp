@@ -241,9 +241,9 @@ class Refiner {
     if (std::abs(t) > kMaxRefineShiftPx) return Outcome::kDropped;
     const Eigen::Vector2d px = p0 + t * dir;
     const auto tri = ctx_.geometry.triangulate(x, y, px);
-    if (!tri || tri->depth < ctx_.depth_lo || tri->depth > ctx_.depth_hi ||
-        tri->parallax_deg < ctx_.config.parallax_min_deg || tri->parallax_deg > ctx_.config.parallax_max_deg)
-      return Outcome::kDropped;
+    // The refined position lies on the epipolar line: its distance from it is not checked.
+    const TriangulationCheck check = check_triangulated(tri, ctx_.depth_range, ctx_.config);
+    if (check != TriangulationCheck::kPass && check != TriangulationCheck::kReprojection) return Outcome::kDropped;
     m.second_px = px;
     m.depth = static_cast<float>(tri->depth);
     return fitted ? Outcome::kRefined : Outcome::kFrontoParallel;
