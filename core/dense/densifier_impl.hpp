@@ -219,8 +219,8 @@ struct Densifier::Impl {
     if (beyond(r.T_w_second_matched.inverse() * r.T_w_first_matched, kRedensifyMotion, kRedensifyAngleDeg))
       return PairUpdate::kRedensify;
     // A pair that gave no sample has nothing to triangulate: it waits for the re-densification bounds.
-    if (!r.samples.empty() && beyond(r.T_w_second.inverse() * r.T_w_first, kRetriangulateMotion, kRetriangulateAngleDeg))
-      return r.retriangulable() ? PairUpdate::kRetriangulate : PairUpdate::kRedensify;
+    if (r.retriangulable() && beyond(r.T_w_second.inverse() * r.T_w_first, kRetriangulateMotion, kRetriangulateAngleDeg))
+      return PairUpdate::kRetriangulate;
     return PairUpdate::kNone;
   }
 
