@@ -42,17 +42,18 @@ class CountingMatcher final : public Matcher {
   NccMatcher inner_{NccOptions{}};
 };
 
+// The snapshot with only the keyframes `ids`, in that order (same map id).
+MapSnapshotPtr only_keyframes(const MapSnapshot& full, const std::vector<KeyframeId>& ids) {
+  auto s = std::make_shared<MapSnapshot>(full);
+  s->keyframe_order = ids;
+  for (auto it = s->keyframes.begin(); it != s->keyframes.end();)
+    it = std::find(ids.begin(), ids.end(), it->first) != ids.end() ? std::next(it) : s->keyframes.erase(it);
+  return s;
+}
+
 // The snapshot with only the first n keyframes (same map id).
 MapSnapshotPtr first_keyframes(const MapSnapshot& full, std::size_t n) {
-  auto s = std::make_shared<MapSnapshot>(full);
-  s->keyframe_order.resize(n);
-  for (auto it = s->keyframes.begin(); it != s->keyframes.end();) {
-    if (std::find(s->keyframe_order.begin(), s->keyframe_order.end(), it->first) == s->keyframe_order.end())
-      it = s->keyframes.erase(it);
-    else
-      ++it;
-  }
-  return s;
+  return only_keyframes(full, {full.keyframe_order.begin(), full.keyframe_order.begin() + static_cast<std::ptrdiff_t>(n)});
 }
 
 struct Scene {
@@ -231,11 +232,7 @@ TEST(Densifier, CulledKeyframeDropsItsPairs) {
   const PointCloud batch = densify_map_batch(*culled, s.cam, DensifyConfig{}, *m);
   EXPECT_NEAR(static_cast<double>(after.size()), static_cast<double>(batch.size()), 0.01 * batch.size());
   // Culling everything but two keyframes that never paired leaves nothing.
-  auto two = std::make_shared<MapSnapshot>(*culled);
-  two->keyframe_order = {culled->keyframe_order.front(), culled->keyframe_order.back()};
-  for (auto it = two->keyframes.begin(); it != two->keyframes.end();)
-    it = (it->first == two->keyframe_order[0] || it->first == two->keyframe_order[1]) ? std::next(it) : two->keyframes.erase(it);
-  d.add_snapshot(two);
+  d.add_snapshot(only_keyframes(*culled, {culled->keyframe_order.front(), culled->keyframe_order.back()}));
   EXPECT_TRUE(d.finish().empty());
   EXPECT_EQ(d.stats().pairs_done, 0u);
 }
@@ -346,11 +343,7 @@ TEST(Densifier, IsolatedPairIsFusedOnlyWhenItIsTheWholeMap) {
   const PointCloud all = densify_map_batch(*full, cam, DensifyConfig{}, ncc);
   EXPECT_GT(all.size(), 5000u);
   EXPECT_EQ(beyond(all), 0);
-  auto two = std::make_shared<MapSnapshot>(*full);
-  two->keyframe_order = {far_a, far_b};
-  for (auto it = two->keyframes.begin(); it != two->keyframes.end();)
-    it = (it->first == far_a || it->first == far_b) ? std::next(it) : two->keyframes.erase(it);
-  const PointCloud alone = densify_map_batch(*two, cam, DensifyConfig{}, ncc);
+  const PointCloud alone = densify_map_batch(*only_keyframes(*full, {far_a, far_b}), cam, DensifyConfig{}, ncc);
   EXPECT_GT(beyond(alone), 1000);
   EXPECT_LT(plane_rmse(alone), 0.3);
 }

@@ -129,6 +129,11 @@ TEST(DensifyPair, RetriangulationFollowsTheNewPose) {
   const std::size_t removed = retriangulate_samples(cam, nullptr, turned, r.median_depth, DensifyConfig{}, rot, rot_px);
   EXPECT_GT(removed, r.samples.size() / 2);
   EXPECT_EQ(rot.size() + removed, r.samples.size());
+  j = 0;
+  for (const DepthSample& s : rot) {
+    while (r.samples[j].pixel != s.pixel) ++j;
+    EXPECT_EQ(s.score, r.samples[j].score);
+  }
 
   // Bad input: nothing survives, nothing crashes.
   std::vector<DepthSample> bad = r.samples;
