@@ -2,8 +2,13 @@
 # used by the synth tests and can be by integration tests that need scenes with ground truth.
 add_library(qdslam_synth STATIC
   camera_model.cpp
+  clinical.cpp
+  compression.cpp
+  glints.cpp
+  instruments.cpp
   rasterizer.cpp
   renderer.cpp
+  renderer_effects.cpp
   scene.cpp
   sequence.cpp
   shading.cpp
@@ -12,7 +17,7 @@ add_library(qdslam_synth STATIC
   writer.cpp)
 target_include_directories(qdslam_synth PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(qdslam_synth
-  PUBLIC qdslam::io qdslam::geometry qdslam::base opencv_core opencv_imgproc opencv_imgcodecs TBB::tbb Eigen3::Eigen
+  PUBLIC qdslam::io qdslam::geometry qdslam::base opencv_core opencv_imgproc opencv_imgcodecs opencv_videoio TBB::tbb Eigen3::Eigen
   PRIVATE qdslam::options)
 # Value-safe (unlike -ffast-math, results stay IEEE and deterministic): without errno and FP-trap
 # semantics sqrt is one instruction and the batched shading loops vectorise, ~25% of frame time.

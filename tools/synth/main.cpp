@@ -64,7 +64,49 @@ int main(int argc, char** argv) {
   app.add_option("--mesh-spacing", c.mesh_spacing, "Ground-truth mesh grid spacing in mm")->capture_default_str();
   app.add_option("--texel", c.texel, "Finest texture texel in mm")->capture_default_str();
   app.add_option("--png-compression", c.png_compression, "zlib level of the PNGs [0, 9]; -1 = fast default")->capture_default_str();
+  bool clinical = false;
+  app.add_flag("--clinical", clinical,
+               "Clinical realism preset: turns on every effect below (--compression auto --miscalibrate "
+               "--sparkles 60 --instruments 2 --smoke --exposure-changes --breathing); an effect given "
+               "explicitly overrides the preset, e.g. --clinical --no-smoke");
+  auto* o_compression = app.add_option("--compression", c.compression,
+                                       "Lossy compression of the frames: none, jpeg, h264 (OpenCV's FFmpeg backend) or auto "
+                                       "(h264 if it can be encoded here, else jpeg); the PNGs hold the decoded frames")
+                            ->capture_default_str();
+  auto* o_quality = app.add_option("--jpeg-quality", c.jpeg_quality, "JPEG quality [1, 100]; 0 = seeded in [70, 85]")
+                        ->capture_default_str();
+  auto* o_miscal = app.add_flag("--miscalibrate,!--no-miscalibrate", c.miscalibrate,
+                                "Render with a barrel k1 (unless --distortion sets one) and also write "
+                                "calibration_given.yaml: focal 2-4 % off, principal point up to 5 px off, k1 left out");
+  auto* o_sparkles = app.add_option("--sparkles", c.sparkles,
+                                    "Wet-tissue glints: sites per cm^2 [0, 400] (0 = none); hundreds of tiny "
+                                    "view-dependent sparkles per frame at 60")
+                         ->capture_default_str();
+  auto* o_instruments = app.add_option("--instruments", c.instruments,
+                                       "Surgical graspers entering the view [0, 3]; masks/*.png marks their pixels")
+                            ->capture_default_str();
+  auto* o_smoke = app.add_flag("--smoke,!--no-smoke", c.smoke, "Smoke / haze episodes");
+  auto* o_exposure = app.add_flag("--exposure-changes,!--no-exposure-changes", c.exposure_changes,
+                                  "Auto-exposure-like gain steps and ramps");
+  auto* o_breathing = app.add_flag("--breathing,!--no-breathing", c.breathing,
+                                   "The abdominal wall moves ~2 mm at 0.2-0.3 Hz; organs rigid; ground truth at rest");
   CLI11_PARSE(app, argc, argv);
+  if (clinical) {
+    qdslam::synth::SynthConfig preset = c;
+    qdslam::synth::apply_clinical_preset(preset);
+    c.clinical = true;
+    if (o_compression->count() == 0) c.compression = preset.compression;
+    if (o_miscal->count() == 0) c.miscalibrate = preset.miscalibrate;
+    if (o_sparkles->count() == 0) c.sparkles = preset.sparkles;
+    if (o_instruments->count() == 0) c.instruments = preset.instruments;
+    if (o_smoke->count() == 0) c.smoke = preset.smoke;
+    if (o_exposure->count() == 0) c.exposure_changes = preset.exposure_changes;
+    if (o_breathing->count() == 0) c.breathing = preset.breathing;
+  }
+  if (o_quality->count() > 0 && c.compression != "jpeg" && c.compression != "auto") {
+    std::cerr << "qdslam-synth: error: --jpeg-quality needs --compression jpeg (or auto), not '" << c.compression << "'\n";
+    return 1;
+  }
 
   for (int i = 0; i < argc; ++i) c.command_line += (i ? " " : "") + std::string(argv[i]);
   try {

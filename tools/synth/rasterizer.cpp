@@ -34,7 +34,14 @@ Rasterizer::Rasterizer(const Scene& scene) : scene_(&scene) {
   cv_.resize(V.size());
 }
 
-void Rasterizer::render(const SE3d& T_w_c, const RasterCamera& cam, VisibilityBuffer& out) {
+void Rasterizer::set_deformation(std::vector<Eigen::Vector3f> direction) {
+  deformation_ = std::move(direction);
+  deformation_max_ = 0.0f;
+  for (const auto& d : deformation_) deformation_max_ = std::max(deformation_max_, d.norm());
+}
+
+void Rasterizer::render(const SE3d& T_w_c, const RasterCamera& cam, VisibilityBuffer& out, float amount) {
+  const bool deformed = amount != 0.0f && !deformation_.empty();
   const SE3d T_c_w = T_w_c.inverse();
   const Eigen::Matrix3d R = T_c_w.linear();
   const Eigen::Vector3d t = T_c_w.translation();
@@ -49,7 +56,12 @@ void Rasterizer::render(const SE3d& T_w_c, const RasterCamera& cam, VisibilityBu
   block_ymin_.assign(blocks.size(), 0.0f);
   block_ymax_.assign(blocks.size(), 0.0f);
   for (std::size_t b = 0; b < blocks.size(); ++b) {
-    const auto& box = blocks[b].box;
+    Eigen::AlignedBox3d box = blocks[b].box;
+    if (deformed) {
+      const double margin = std::abs(amount) * deformation_max_;
+      box.min().array() -= margin;
+      box.max().array() += margin;
+    }
     Eigen::Vector3d corners[8];
     for (int k = 0; k < 8; ++k) {
       const Eigen::Vector3d p = box.corner(static_cast<Eigen::AlignedBox3d::CornerType>(k));
@@ -93,7 +105,8 @@ void Rasterizer::render(const SE3d& T_w_c, const RasterCamera& cam, VisibilityBu
   const int nx = scene_->grid_nx();
   const auto transform = [&](int i, int j) {
     const auto v = static_cast<std::size_t>(j) * static_cast<std::size_t>(nx) + static_cast<std::size_t>(i);
-    const Eigen::Vector3f p = Rf * vertices_[v] + tf;
+    const Eigen::Vector3f p = deformed ? Eigen::Vector3f(Rf * (vertices_[v] + amount * deformation_[v]) + tf)
+                                       : Eigen::Vector3f(Rf * vertices_[v] + tf);
     CameraVertex& c = cv_[v];
     c.x = p.x();
     c.y = p.y();

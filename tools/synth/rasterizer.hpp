@@ -38,8 +38,13 @@ class Rasterizer {
 
   explicit Rasterizer(const Scene& scene);
 
-  // Transforms the visible part of the mesh into the camera frame and fills `out`.
-  void render(const SE3d& T_w_c, const RasterCamera& cam, VisibilityBuffer& out);
+  // Transforms the visible part of the mesh into the camera frame and fills `out`. With a
+  // deformation set, vertex v is first moved by amount * direction[v].
+  void render(const SE3d& T_w_c, const RasterCamera& cam, VisibilityBuffer& out, float amount = 0.0f);
+
+  // Per-vertex displacement per unit of render()'s `amount` (mm), e.g. the breathing wall.
+  // The shading keeps reading world_vertices() at rest, so the texture moves with the tissue.
+  void set_deformation(std::vector<Eigen::Vector3f> direction);
 
   // Valid after render() for the vertices of visible blocks.
   const std::vector<CameraVertex>& camera_vertices() const { return cv_; }
@@ -52,6 +57,8 @@ class Rasterizer {
 
   const Scene* scene_;
   std::vector<Eigen::Vector3f> vertices_;  // world, float copy for speed
+  std::vector<Eigen::Vector3f> deformation_;
+  float deformation_max_ = 0.0f;  // largest |direction|, widens the culling boxes
   std::vector<CameraVertex> cv_;
   std::vector<int> visible_;
   std::vector<float> block_ymin_, block_ymax_;

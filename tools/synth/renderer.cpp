@@ -32,7 +32,8 @@ constexpr int kToneEntries = 8192;
 
 Renderer::Renderer(const Scene& scene, const TissueTexture& texture, const CameraIntrinsics& k,
                    const RenderOptions& options)
-    : scene_(&scene), texture_(&texture), k_(k), options_(options), rasterizer_(scene) {
+    : scene_(&scene), texture_(&texture), k_(k), options_(options),
+      smoke_noise_(hash_combine(options.seed, 0x5300e)), rasterizer_(scene) {
   if (options.supersample < 1 || options.supersample > 4) {
     throw ConfigError("--supersample " + std::to_string(options.supersample) + " is out of the allowed range [1, 4]");
   }
@@ -159,10 +160,11 @@ double Renderer::auto_exposure(const Scene& scene, const Trajectory& poses) {
   return kMidExposure * ref * ref;
 }
 
-void Renderer::rasterize(const SE3d& T_w_c) {
-  if (vis_valid_ && vis_pose_.matrix() == T_w_c.matrix()) return;
-  rasterizer_.render(T_w_c, raster_, vis_);
+void Renderer::rasterize(const SE3d& T_w_c, float breathing_mm) {
+  if (vis_valid_ && vis_pose_.matrix() == T_w_c.matrix() && vis_breathing_ == breathing_mm) return;
+  rasterizer_.render(T_w_c, raster_, vis_, breathing_mm);
   vis_pose_ = T_w_c;
+  vis_breathing_ = breathing_mm;
   vis_valid_ = true;
 }
 
@@ -179,8 +181,8 @@ ShadingContext Renderer::shading_context(const SE3d& T_w_c) const {
   return c;
 }
 
-void Renderer::accumulate_radiance(const SE3d& T_w_c, std::vector<float>& accum) {
-  rasterize(T_w_c);
+void Renderer::accumulate_radiance(const SE3d& T_w_c, float breathing_mm, std::vector<float>& accum) {
+  rasterize(T_w_c, breathing_mm);
   const ShadingContext ctx = shading_context(T_w_c);
   const int S = options_.supersample, W = k_.width, H = k_.height;
   const float pixel_fp = static_cast<float>(1.0 / std::sqrt(k_.fx * k_.fy));
@@ -308,12 +310,43 @@ void Renderer::accumulate_radiance(const SE3d& T_w_c, std::vector<float>& accum)
 }
 
 cv::Mat Renderer::render(std::span<const SE3d> poses, std::uint64_t frame_index) {
+  return render(poses, {}, SensorState{}, frame_index, nullptr);
+}
+
+cv::Mat Renderer::render(std::span<const SE3d> poses, std::span<const SceneState> states, const SensorState& sensor,
+                         std::uint64_t frame_index, cv::Mat* instrument_mask) {
   if (poses.empty()) throw InputError("Renderer::render needs at least one pose");
+  if (!states.empty() && states.size() != poses.size()) throw InputError("Renderer::render needs one scene state per pose");
   const int W = k_.width, H = k_.height;
+  const std::size_t n_px = static_cast<std::size_t>(W) * static_cast<std::size_t>(H);
   std::vector<float>& accum = accum_;
-  accum.assign(static_cast<std::size_t>(W) * static_cast<std::size_t>(H) * 3, 0.0f);
-  for (const SE3d& T : poses) accumulate_radiance(T, accum);
+  accum.assign(n_px * 3, 0.0f);
+  if (instrument_mask) *instrument_mask = cv::Mat(H, W, CV_8U, cv::Scalar(0));
+  for (std::size_t k = 0; k < poses.size(); ++k) {
+    const SE3d& T = poses[k];
+    const SceneState* state = states.empty() ? nullptr : &states[k];
+    const float breathing = state ? state->breathing_mm : 0.0f;
+    const bool overlays = glints_ || (state && !state->instruments.empty());
+    if (!overlays) {
+      accumulate_radiance(T, breathing, accum);
+      continue;
+    }
+    // Overlays act on one exposure's radiance, so that instruments cover only their own
+    // sub-frame of a motion-blurred frame.
+    pose_accum_.assign(n_px * 3, 0.0f);
+    accumulate_radiance(T, breathing, pose_accum_);
+    if (glints_) add_glints(T, breathing, pose_accum_);
+    if (state && !state->instruments.empty()) {
+      composite_instruments(T, state->instruments, pose_accum_, k + 1 == poses.size() ? instrument_mask : nullptr);
+    }
+    for (std::size_t i = 0; i < accum.size(); ++i) accum[i] += pose_accum_[i];
+  }
   const float scale = 1.0f / static_cast<float>(poses.size());
+  const float gain = sensor.gain;
+  const bool smoky = sensor.smoke > 0.0f;
+  // The veil: smoke lit by the scope's own light, a little warmer than white, about as
+  // bright as well-exposed tissue.
+  constexpr float kVeil[3] = {0.95f, 0.93f, 0.88f};
   cv::Mat out(H, W, CV_8UC3);
   const std::uint64_t frame_key = hash_combine(options_.seed, frame_index);
   tbb::parallel_for(0, H, [&](int y) {
@@ -326,9 +359,11 @@ cv::Mat Renderer::render(std::span<const SE3d> poses, std::uint64_t frame_index)
     std::uint8_t* row = out.ptr<std::uint8_t>(y);
     for (int x = 0; x < W; ++x) {
       const std::size_t p = static_cast<std::size_t>(y) * static_cast<std::size_t>(W) + static_cast<std::size_t>(x);
-      const float g = vignette_[p] * scale;
+      const float g = vignette_[p] * scale * gain;
+      const float veil = smoky ? sensor.smoke * smoke_density(x, y, sensor.time) : 0.0f;
       for (int c = 0; c < 3; ++c) {
-        const float lin = accum[p * 3 + static_cast<std::size_t>(c)] * g;
+        float lin = accum[p * 3 + static_cast<std::size_t>(c)] * g;
+        if (smoky) lin = lin * (1.0f - veil) + veil * kVeil[c] * vignette_[p] * gain;
         float fi = std::min(lin * tone_lut_scale_, static_cast<float>(kToneEntries) - 1.0f);
         fi = std::max(fi, 0.0f);
         const int i = static_cast<int>(fi);
@@ -386,7 +421,7 @@ std::optional<float> Renderer::exact_depth(float dx, float dy, int rx, int ry) c
 }
 
 cv::Mat Renderer::depth(const SE3d& T_w_c) {
-  rasterize(T_w_c);
+  rasterize(T_w_c, 0.0f);
   const int W = k_.width, H = k_.height;
   cv::Mat out(H, W, CV_32F, cv::Scalar(0));
   tbb::parallel_for(0, H, [&](int y) {
@@ -409,8 +444,8 @@ cv::Mat Renderer::depth(const SE3d& T_w_c) {
   return out;
 }
 
-void Renderer::add_views(const SE3d& T_w_c, std::vector<std::uint32_t>& views) {
-  rasterize(T_w_c);
+void Renderer::add_views(const SE3d& T_w_c, std::vector<std::uint32_t>& views, const cv::Mat* occluded) {
+  rasterize(T_w_c, 0.0f);
   const auto& blocks = scene_->blocks();
   const auto& cv = rasterizer_.camera_vertices();
   const auto& wv = rasterizer_.world_vertices();
@@ -435,6 +470,7 @@ void Renderer::add_views(const SE3d& T_w_c, std::vector<std::uint32_t>& views) {
         const double u = k_.fx * xd.x() + k_.cx, w = k_.fy * xd.y() + k_.cy;
         if (u < -0.5 || w < -0.5 || u >= W - 0.5 || w >= H - 0.5) continue;
         if (options_.circular_fov && std::hypot(u - k_.cx, w - k_.cy) > stop_radius) continue;
+        if (occluded && occluded->at<std::uint8_t>(static_cast<int>(std::lround(w)), static_cast<int>(std::lround(u)))) continue;
         const int rx = static_cast<int>(std::floor(c.sx)), ry = static_cast<int>(std::floor(c.sy));
         float zmax = 0.0f;
         for (int yy = ry; yy <= ry + 1; ++yy) {

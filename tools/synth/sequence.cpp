@@ -3,9 +3,13 @@
 
 #include <chrono>
 #include <cmath>
+#include <optional>
 #include <sstream>
 
 #include "core/base/error.hpp"
+#include "tools/synth/clinical.hpp"
+#include "tools/synth/compression.hpp"
+#include "tools/synth/glints.hpp"
 #include "tools/synth/renderer.hpp"
 #include "tools/synth/scene.hpp"
 #include "tools/synth/texture.hpp"
@@ -44,6 +48,12 @@ void SynthConfig::validate() const {
   check_range("--mesh-spacing", mesh_spacing, 0.2, 2.0, " mm");
   check_range("--texel", texel, 0.05, 1.0, " mm");
   check_range("--png-compression", png_compression, -1, 9);
+  if (compression != "none" && compression != "jpeg" && compression != "h264" && compression != "auto") {
+    throw ConfigError("--compression '" + compression + "' is not one of none, jpeg, h264, auto");
+  }
+  if (jpeg_quality != 0) check_range("--jpeg-quality", jpeg_quality, 1, 100, " (0 = seeded in [70, 85])");
+  check_range("--sparkles", sparkles, 0.0, 400.0, " glint sites per cm^2");
+  check_range("--instruments", instruments, 0, 3);
   for (double d : distortion) {
     if (!std::isfinite(d) || std::abs(d) > 10.0) {
       throw ConfigError("--distortion coefficient " + std::to_string(d) + " is out of the allowed range [-10, 10]");
@@ -67,7 +77,9 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
   const double duration = std::max(config.frames - 1, 1) / config.fps;
   const SweepTrajectory sweep(scene, config.seed, duration);
   const Trajectory poses = sweep.sample(config.frames, config.fps);
-  const CameraIntrinsics k = make_intrinsics(config.width, config.height, config.hfov_deg, config.distortion);
+  const ClinicalSchedule clinical(config, scene, sweep);
+  const CameraIntrinsics k =
+      make_intrinsics(config.width, config.height, config.hfov_deg, clinical.rendered_distortion());
 
   RenderOptions ro;
   ro.supersample = config.supersample;
@@ -77,35 +89,80 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
   ro.seed = config.seed;
   ro.exposure = Renderer::auto_exposure(scene, poses);
   Renderer renderer(scene, texture, k, ro);
+  std::optional<GlintField> glints;
+  if (config.sparkles > 0.0) {
+    glints.emplace(scene, texture, config.seed, config.sparkles);
+    renderer.set_glints(&*glints);
+  }
+  if (config.breathing) {
+    const auto& mesh = scene.mesh();
+    std::vector<Eigen::Vector3f> dir(mesh.vertices.size());
+    for (std::size_t v = 0; v < dir.size(); ++v) {
+      dir[v] = static_cast<float>(scene.wall_weight(mesh.vertices[v].x(), mesh.vertices[v].y())) * mesh.normals[v];
+    }
+    renderer.set_breathing(std::move(dir));
+  }
+  std::string compression = config.compression;
+  if (compression == "auto") compression = h264_encoding_available(config.output) ? "h264" : "jpeg";
+  std::optional<H264RoundTrip> h264;
+  if (compression == "h264") h264.emplace(writer.path(".frames_h264.mp4"), cv::Size(k.width, k.height), config.fps);
+  const bool scene_states = config.breathing || config.instruments > 0;
   {
     std::ostringstream o;
     o.precision(3);
     o << "scene " << scene.mesh().vertices.size() << " vertices, texture " << texture.level_count()
       << " levels, set-up " << seconds_since(t0) << " s; rendering " << config.frames << " frames "
       << config.width << "x" << config.height << " to " << config.output;
+    if (config.any_clinical_effect()) {
+      o << "; clinical effects: compression " << compression << (glints ? ", " + std::to_string(glints->size()) + " glint sites" : "")
+        << ", " << config.instruments << " instruments" << (config.smoke ? ", smoke" : "")
+        << (config.exposure_changes ? ", exposure changes" : "") << (config.breathing ? ", breathing" : "")
+        << (config.miscalibrate ? ", miscalibration" : "");
+    }
     say(o.str());
   }
 
   std::vector<std::uint32_t> views(scene.mesh().vertices.size(), 0);
   std::vector<SE3d> exposure_poses;
+  std::vector<SceneState> states;
+  cv::Mat mask;
   const int report_every = std::max(1, config.frames / 20);
   for (int i = 0; i < config.frames; ++i) {
     const SE3d& T = poses[static_cast<std::size_t>(i)].T_w_c;
+    const double t = poses[static_cast<std::size_t>(i)].timestamp;
     exposure_poses.clear();
+    states.clear();
+    auto add_exposure = [&](double ts, const SE3d& pose) {
+      exposure_poses.push_back(pose);
+      if (scene_states) {
+        states.push_back({static_cast<float>(clinical.breathing_mm(ts)), clinical.instruments(ts)});
+      }
+    };
     if (config.motion_blur) {
       // Sub-frames spread over the open shutter, centred on the frame time; the centre pose
       // goes last so that depth and visibility reuse its rasterisation.
-      const double t = poses[static_cast<std::size_t>(i)].timestamp;
       const double open = config.shutter / config.fps;
       for (int s = 0; s < config.blur_samples; ++s) {
         const double ts = t + open * ((s + 0.5) / config.blur_samples - 0.5);
-        if (std::abs(ts - t) > 1e-12) exposure_poses.push_back(sweep.pose_at(ts));
+        if (std::abs(ts - t) > 1e-12) add_exposure(ts, sweep.pose_at(ts));
       }
     }
-    exposure_poses.push_back(T);
-    writer.write_frame(i, renderer.render(exposure_poses, static_cast<std::uint64_t>(i)));
+    add_exposure(t, T);
+    SensorState sensor;
+    sensor.gain = static_cast<float>(clinical.gain(t));
+    sensor.smoke = static_cast<float>(clinical.smoke(t));
+    sensor.time = t;
+    cv::Mat frame = renderer.render(exposure_poses, states, sensor, static_cast<std::uint64_t>(i),
+                                    config.writes_masks() ? &mask : nullptr);
+    if (compression == "jpeg") frame = jpeg_roundtrip(frame, clinical.jpeg_quality());
+    if (h264) {
+      h264->add(frame);
+    } else {
+      writer.write_frame(i, frame);
+    }
+    if (config.writes_masks()) writer.write_mask(i, mask);
     if (config.depth) writer.write_depth(i, renderer.depth(T));
-    renderer.add_views(T, views);
+    renderer.add_views(T, views, config.writes_masks() ? &mask : nullptr);
     if ((i + 1) % report_every == 0 || i + 1 == config.frames) {
       std::ostringstream o;
       o.precision(3);
@@ -114,13 +171,28 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
       say(o.str());
     }
   }
+  if (h264) {
+    h264->finish([&](int index, const cv::Mat& decoded) { writer.write_frame(index, decoded); });
+    say("H.264 round trip of the frames done, " + std::to_string(seconds_since(t0)) + " s");
+  }
 
   std::size_t seen = 0;
   for (auto v : views) seen += v > 0 ? 1 : 0;
   writer.write_groundtruth(poses);
   writer.write_calibration(k);
-  writer.write_surface(make_surface(scene, texture, views));
-  writer.write_readme(k, scene, ro.exposure, texture.smooth_fraction(), seen);
+  if (config.miscalibrate) writer.write_given_calibration(clinical.given_calibration(k));
+  TriangleMesh surface = make_surface(scene, texture, views);
+  if (config.breathing) {
+    ScalarField f{"breathing_mm", std::vector<float>(surface.vertices.size(), 0.0f)};
+    for (std::size_t v = 0; v < surface.vertices.size(); ++v) {
+      f.values[v] = static_cast<float>(clinical.breathing_amplitude() *
+                                       scene.wall_weight(surface.vertices[v].x(), surface.vertices[v].y()));
+    }
+    surface.scalars.push_back(std::move(f));
+  }
+  writer.write_surface(surface);
+  writer.write_readme(k, scene, ro.exposure, texture.smooth_fraction(), seen,
+                      clinical.readme_section(compression, k, glints ? glints->size() : 0));
 
   SynthSummary s;
   s.frames = config.frames;

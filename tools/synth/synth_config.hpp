@@ -30,8 +30,31 @@ struct SynthConfig {
   int png_compression = -1;      // zlib level 0-9 of the PNGs; -1 = OpenCV's fast default (SUB filter, level 1)
   std::string command_line;      // recorded in README.txt
 
+  // Clinical realism (issue 17). Every effect is off by default, so that the default sequence
+  // stays byte for byte what it was; --clinical turns them all on (apply_clinical_preset).
+  bool clinical = false;             // recorded in README.txt; masks/ is written with it
+  std::string compression = "none";  // none | jpeg | h264 | auto (h264 if OpenCV's FFmpeg can encode it, else jpeg)
+  int jpeg_quality = 0;              // [1, 100]; 0 = seeded in [70, 85]
+  bool miscalibrate = false;         // also write calibration_given.yaml: focal 2-4 %, pp <= 5 px, k1 unmodelled
+  double sparkles = 0.0;             // wet glint sites per cm^2 of tissue, [0, 400]; 0 = none
+  int instruments = 0;               // surgical instruments, [0, 3]
+  bool smoke = false;                // smoke / haze episodes
+  bool exposure_changes = false;     // auto-exposure-like gain steps and ramps
+  bool breathing = false;            // the abdominal wall moves ~2 mm at 0.2-0.3 Hz, organs rigid
+
+  // masks/ is written with --clinical and whenever there are instruments.
+  bool writes_masks() const { return clinical || instruments > 0; }
+  bool any_clinical_effect() const {
+    return compression != "none" || miscalibrate || sparkles > 0.0 || instruments > 0 || smoke || exposure_changes ||
+           breathing;
+  }
+
   // Throws ConfigError naming the option, the value and the allowed range.
   void validate() const;
 };
+
+// What --clinical turns on: every effect above at its clinical setting (compression auto,
+// miscalibration, 60 glint sites per cm^2, two instruments, smoke, exposure changes, breathing).
+void apply_clinical_preset(SynthConfig& config);
 
 }  // namespace qdslam::synth

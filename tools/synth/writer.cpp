@@ -51,7 +51,7 @@ TriangleMesh make_surface(const Scene& scene, const TissueTexture& texture, cons
 
 SequenceWriter::SequenceWriter(const SynthConfig& config) : config_(config) {
   std::error_code ec;
-  for (const std::string sub : {"frames", config.depth ? "depth" : ""}) {
+  for (const std::string sub : {"frames", config.depth ? "depth" : "", config.writes_masks() ? "masks" : ""}) {
     const fs::path dir = sub.empty() ? fs::path(config.output) : fs::path(config.output) / sub;
     fs::create_directories(dir, ec);
     if (ec || !fs::is_directory(dir)) {
@@ -83,6 +83,10 @@ void SequenceWriter::write_depth(int index, const cv::Mat& depth_mm) const {
   write_png(path("depth/" + frame_file_name(index)), depth_to_u16(depth_mm));
 }
 
+void SequenceWriter::write_mask(int index, const cv::Mat& mask) const {
+  write_png(path("masks/" + frame_file_name(index)), mask);
+}
+
 void SequenceWriter::write_groundtruth(const Trajectory& poses) const { write_tum(path("groundtruth.tum"), poses); }
 
 void SequenceWriter::write_calibration(const CameraIntrinsics& k) const {
@@ -90,12 +94,18 @@ void SequenceWriter::write_calibration(const CameraIntrinsics& k) const {
   write_ros_camera_info(path("camera_info.yaml"), k, "laparoscope");
 }
 
+void SequenceWriter::write_given_calibration(const CameraIntrinsics& k) const {
+  write_opencv_calibration(path("calibration_given.yaml"), k);
+  write_ros_camera_info(path("camera_info_given.yaml"), k, "laparoscope");
+}
+
 void SequenceWriter::write_surface(const TriangleMesh& surface) const {
   write_ply(path("surface.ply"), surface, PlyFormat::kBinary);
 }
 
 void SequenceWriter::write_readme(const CameraIntrinsics& k, const Scene& scene, double exposure,
-                                  double smooth_fraction, std::size_t seen_vertices) const {
+                                  double smooth_fraction, std::size_t seen_vertices,
+                                  const std::string& clinical) const {
   const SynthConfig& c = config_;
   std::ostringstream o;
   o.precision(10);
@@ -162,6 +172,7 @@ void SequenceWriter::write_readme(const CameraIntrinsics& k, const Scene& scene,
     << "median viewing distance), soft-shoulder tone curve, sRGB encoding, additive Gaussian noise.\n"
     << "The trajectory is a smooth exploration sweep 60-150 mm from the tissue, lateral translation\n"
     << "with depth changes, pan/tilt and a little roll; it never rotates in place.\n";
+  o << clinical;
 
   const std::string file = path("README.txt");
   std::ofstream f(file);

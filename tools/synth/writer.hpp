@@ -1,5 +1,6 @@
 // Writes a generated sequence to disk: frames/*.png, depth/*.png, groundtruth.tum,
-// calibration.yaml (OpenCV), camera_info.yaml (ROS), surface.ply and README.txt.
+// calibration.yaml (OpenCV), camera_info.yaml (ROS), surface.ply and README.txt; with the
+// clinical effects also masks/*.png and calibration_given.yaml / camera_info_given.yaml.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -30,17 +31,21 @@ TriangleMesh make_surface(const Scene& scene, const TissueTexture& texture, cons
 
 class SequenceWriter {
  public:
-  // Creates DIR/frames (and DIR/depth); throws IoError naming the directory on failure.
+  // Creates DIR/frames (and DIR/depth, DIR/masks); throws IoError naming the directory on failure.
   SequenceWriter(const SynthConfig& config);
 
   void write_frame(int index, const cv::Mat& bgr) const;
   void write_depth(int index, const cv::Mat& depth_mm) const;
+  void write_mask(int index, const cv::Mat& mask) const;
   void write_groundtruth(const Trajectory& poses) const;
   void write_calibration(const CameraIntrinsics& k) const;
+  // The perturbed calibration a run should be handed (calibration_given.yaml, camera_info_given.yaml).
+  void write_given_calibration(const CameraIntrinsics& k) const;
   void write_surface(const TriangleMesh& surface) const;
-  // Everything a user of the sequence needs to know, including how it was made.
+  // Everything a user of the sequence needs to know, including how it was made;
+  // `clinical` (the clinical effects' section, empty without them) is appended.
   void write_readme(const CameraIntrinsics& k, const Scene& scene, double exposure, double smooth_fraction,
-                    std::size_t seen_vertices) const;
+                    std::size_t seen_vertices, const std::string& clinical = "") const;
 
   std::string path(const std::string& name) const;
 
