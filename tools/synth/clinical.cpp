@@ -24,9 +24,12 @@ double smoothstep(double x) {
 
 void apply_clinical_preset(SynthConfig& c) {
   c.clinical = true;
-  c.compression = "auto";
+  // JPEG, not H.264: x264 behind OpenCV's FFmpeg writer encodes identical frames to
+  // different bitstreams from one run to the next in the same process (its threading cannot
+  // be set through OpenCV 4.6), and the preset must stay byte-identical per seed.
+  c.compression = "jpeg";
   c.miscalibrate = true;
-  c.sparkles = 60.0;
+  c.sparkles = 120.0;
   c.instruments = 2;
   c.smoke = true;
   c.exposure_changes = true;
@@ -83,7 +86,7 @@ ClinicalSchedule::ClinicalSchedule(const SynthConfig& config, const Scene& scene
       p.enter = duration_ * start;
       p.leave = duration_ * std::min(1.0, start + rng.uniform(0.45, 0.7));
       p.ramp = std::min(1.0, 0.12 * duration_);
-      p.lag = rng.uniform(0.2, 0.8);
+      p.lag = std::min(rng.uniform(0.2, 0.8), 0.1 * duration_);
       p.offset = {(k == 0 ? -1.0 : 1.0) * rng.uniform(10.0, 24.0), rng.uniform(-16.0, 16.0)};
       for (double& ph : p.phase) ph = rng.uniform(0.0, kTwoPi);
       p.grasp_hz = rng.uniform(0.3, 0.8);
@@ -179,7 +182,8 @@ std::string ClinicalSchedule::readme_section(const std::string& compression, con
   if (compression == "h264") {
     o << "H.264 (OpenCV's FFmpeg backend, libx264, 4:2:0 chroma, OpenCV's constant-quality\n"
       << "  setting). The sequence was encoded as one video and decoded again: each frames/*.png\n"
-      << "  holds a decoded, compression-degraded frame (blocking, smeared chroma, lost fine texture).\n";
+      << "  holds a decoded, compression-degraded frame (blocking, smeared chroma, lost fine texture).\n"
+      << "  Unlike every other file, the H.264 frames are not guaranteed byte-identical between runs.\n";
   } else if (compression == "jpeg") {
     o << "JPEG at quality " << jpeg_quality_ << ": each frames/*.png holds the decoded, compression-\n"
       << "  degraded frame (8x8 blocking, 4:2:0 chroma, lost fine texture).\n";

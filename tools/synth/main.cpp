@@ -66,12 +66,12 @@ int main(int argc, char** argv) {
   app.add_option("--png-compression", c.png_compression, "zlib level of the PNGs [0, 9]; -1 = fast default")->capture_default_str();
   bool clinical = false;
   app.add_flag("--clinical", clinical,
-               "Clinical realism preset: turns on every effect below (--compression auto --miscalibrate "
-               "--sparkles 60 --instruments 2 --smoke --exposure-changes --breathing); an effect given "
+               "Clinical realism preset: turns on every effect below (--compression jpeg --miscalibrate "
+               "--sparkles 120 --instruments 2 --smoke --exposure-changes --breathing); an effect given "
                "explicitly overrides the preset, e.g. --clinical --no-smoke");
   auto* o_compression = app.add_option("--compression", c.compression,
-                                       "Lossy compression of the frames: none, jpeg, h264 (OpenCV's FFmpeg backend) or auto "
-                                       "(h264 if it can be encoded here, else jpeg); the PNGs hold the decoded frames")
+                                       "Lossy compression of the frames: none, jpeg, h264 (OpenCV's FFmpeg backend; not byte-reproducible) "
+                                       "or auto (h264 if it can be encoded here, else jpeg); the PNGs hold the decoded frames")
                             ->capture_default_str();
   auto* o_quality = app.add_option("--jpeg-quality", c.jpeg_quality, "JPEG quality [1, 100]; 0 = seeded in [70, 85]")
                         ->capture_default_str();
@@ -80,7 +80,7 @@ int main(int argc, char** argv) {
                                 "calibration_given.yaml: focal 2-4 % off, principal point up to 5 px off, k1 left out");
   auto* o_sparkles = app.add_option("--sparkles", c.sparkles,
                                     "Wet-tissue glints: sites per cm^2 [0, 400] (0 = none); hundreds of tiny "
-                                    "view-dependent sparkles per frame at 60")
+                                    "view-dependent sparkles per frame at 120")
                          ->capture_default_str();
   auto* o_instruments = app.add_option("--instruments", c.instruments,
                                        "Surgical graspers entering the view [0, 3]; masks/*.png marks their pixels")

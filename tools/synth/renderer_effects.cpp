@@ -13,7 +13,7 @@ namespace {
 
 // Peak radiance of a fully lit glint per unit of exposure / r^2: several times the sensor's
 // range, so a flash saturates and blooms.
-constexpr float kGlintRadiance = 6.0f;
+constexpr float kGlintRadiance = 14.0f;
 constexpr int kGlintRadiusPx = 3;
 
 }  // namespace

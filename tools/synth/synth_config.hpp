@@ -33,7 +33,8 @@ struct SynthConfig {
   // Clinical realism (issue 17). Every effect is off by default, so that the default sequence
   // stays byte for byte what it was; --clinical turns them all on (apply_clinical_preset).
   bool clinical = false;             // recorded in README.txt; masks/ is written with it
-  std::string compression = "none";  // none | jpeg | h264 | auto (h264 if OpenCV's FFmpeg can encode it, else jpeg)
+  std::string compression = "none";  // none | jpeg | h264 | auto (h264 if OpenCV's FFmpeg can encode it, else jpeg);
+                                     // h264 output is not byte-reproducible (see apply_clinical_preset)
   int jpeg_quality = 0;              // [1, 100]; 0 = seeded in [70, 85]
   bool miscalibrate = false;         // also write calibration_given.yaml: focal 2-4 %, pp <= 5 px, k1 unmodelled
   double sparkles = 0.0;             // wet glint sites per cm^2 of tissue, [0, 400]; 0 = none
@@ -53,8 +54,8 @@ struct SynthConfig {
   void validate() const;
 };
 
-// What --clinical turns on: every effect above at its clinical setting (compression auto,
-// miscalibration, 60 glint sites per cm^2, two instruments, smoke, exposure changes, breathing).
+// What --clinical turns on: every effect above at its clinical setting (JPEG compression,
+// miscalibration, 120 glint sites per cm^2, two instruments, smoke, exposure changes, breathing).
 void apply_clinical_preset(SynthConfig& config);
 
 }  // namespace qdslam::synth
