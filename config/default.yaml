@@ -3,7 +3,8 @@ log_level: info  # stderr log level — allowed one of {trace, debug, info, warn
 preprocess:
   specular_max_saturation: 40  # HSV saturation at or below which a bright pixel is specular — allowed [0, 255]
   specular_min_value: 220  # HSV value at or above which a low-saturation pixel is specular — allowed [0, 255]
-  specular_dilation_px: 5  # dilation radius of the specular mask (px) — allowed [0, 50]
+  specular_dilation_px: 5  # dilation radius of the specular mask for features (px) — allowed [0, 50]
+  dense_specular_dilation_px: 2  # dilation radius of the specular mask for densification: a highlight's halo (px) — allowed [0, 50]
   monochrome: green_blue  # grey conversion: mean of green and blue (paper) or OpenCV luma — allowed one of {green_blue, bgr_gray}
   fov_mask: true  # mask the endoscope's dark border / circular field of view — allowed true/false
   fov_dark_threshold: 12  # max(B,G,R) below which a pixel is outside the field of view — allowed [0, 254]

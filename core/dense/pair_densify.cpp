@@ -217,7 +217,8 @@ PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const 
       r.propagated = prop.matches.size() - seeds_kept;
       r.summary += "; refinement: " + std::to_string(rc.refined) + " on the local plane, " +
                    std::to_string(rc.fronto_parallel) + " fronto-parallel, " + std::to_string(rc.kept) +
-                   " kept unrefined, " + std::to_string(rc.dropped) + " dropped";
+                   " kept unrefined (" + std::to_string(rc.masked) + " beside a masked pixel), " +
+                   std::to_string(rc.dropped) + " dropped";
     }
     r.propagation_ms = ms_since(t1);
     if (prop.matches.empty()) {

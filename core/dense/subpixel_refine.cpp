@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <opencv2/imgproc.hpp>
 
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
@@ -18,7 +19,30 @@
 namespace qdslam {
 namespace {
 
-enum class Outcome : std::uint8_t { kRefined, kFrontoParallel, kDropped, kKept };
+enum class Outcome : std::uint8_t { kRefined, kFrontoParallel, kDropped, kKept, kMasked };
+
+// Counts of masked (0) pixels of a valid mask over any rectangle (an integral image); empty = none.
+class MaskedCount {
+ public:
+  explicit MaskedCount(const cv::Mat& valid) {
+    if (valid.empty() || cv::countNonZero(valid) == valid.rows * valid.cols) return;
+    cv::Mat masked = valid == 0;
+    cv::integral(masked / 255, sums_, CV_32S);
+  }
+  // Masked pixels in [x0, x1] x [y0, y1] (clipped to the image).
+  int in(int x0, int y0, int x1, int y1) const {
+    if (sums_.empty()) return 0;
+    x0 = std::max(x0, 0);
+    y0 = std::max(y0, 0);
+    x1 = std::min(x1 + 1, sums_.cols - 1);
+    y1 = std::min(y1 + 1, sums_.rows - 1);
+    if (x0 >= x1 || y0 >= y1) return 0;
+    return sums_.at<int>(y1, x1) - sums_.at<int>(y0, x1) - sums_.at<int>(y1, x0) + sums_.at<int>(y0, x0);
+  }
+
+ private:
+  cv::Mat sums_;
+};
 
 // Half-distance (px) of the finite differences that give the warp's Jacobian: about half the
 // window radius, so the affine map fits the projection over the window rather than at its centre.
@@ -153,7 +177,8 @@ class Refiner {
   // `grids`: the unrefined depth of every first pixel (0 = no match), by parity.
   Refiner(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second_f, const PlaneGrids& grids,
           RefineKernel kernel)
-      : ctx_(ctx), first_(first), second_f_(second_f), grids_(grids), w_(first.cols), h_(first.rows),
+      : ctx_(ctx), first_(first), second_f_(second_f), grids_(grids), masked_first_(ctx.valid_first),
+        masked_second_(ctx.valid_second), w_(first.cols), h_(first.rows),
         r_(ctx.config.refine_window / 2), s_(ctx.config.refine_stride),
         along_x_(Grid{1, s_, r_}), along_y_(Grid{s_, 1, r_}) {
 #ifdef QDSLAM_REFINE_AVX2
@@ -167,6 +192,7 @@ class Refiner {
   Outcome refine(PixelMatch& m, std::vector<float>& ref_) const {
     const int x = m.first.x, y = m.first.y;
     if (x - r_ < 0 || y - r_ < 0 || x + r_ >= w_ || y + r_ >= h_) return Outcome::kKept;
+    if (masked_first_.in(x - r_, y - r_, x + r_, y + r_) > 0) return Outcome::kMasked;
     bool fitted = true;
     const Plane plane = fit_plane(x, y, m.depth, fitted);
     Eigen::Matrix2d J;
@@ -177,6 +203,15 @@ class Refiner {
     }
     const auto line = ctx_.geometry.local_line(x, y, m.depth);
     if (!line) return Outcome::kKept;
+    {
+      // The warped window's bounding box around the match, with room for the parabola's steps.
+      const double ex = r_ * (std::abs(J(0, 0)) + std::abs(J(0, 1))) + kMaxRefineShiftPx + 2.0 * kRefineStepPx;
+      const double ey = r_ * (std::abs(J(1, 0)) + std::abs(J(1, 1))) + kMaxRefineShiftPx + 2.0 * kRefineStepPx;
+      const Eigen::Vector2d& c = m.second_px;
+      if (masked_second_.in(static_cast<int>(std::floor(c.x() - ex)), static_cast<int>(std::floor(c.y() - ey)),
+                            static_cast<int>(std::ceil(c.x() + ex)), static_cast<int>(std::ceil(c.y() + ey))) > 0)
+        return Outcome::kMasked;
+    }
     const Eigen::Vector2d dir = line->direction;
 
     // Reference window, zero mean. Every pixel along the line's dominant axis (where the shift is
@@ -449,6 +484,7 @@ class Refiner {
   const cv::Mat& first_;
   const cv::Mat& second_f_;
   const PlaneGrids& grids_;
+  const MaskedCount masked_first_, masked_second_;
   int w_, h_, r_;
   int s_;  // sampling step of the window across the epipolar line (px)
   // The window's sample offsets in the reference window's order, for the vector kernel: lines
@@ -496,6 +532,10 @@ void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat&
       case Outcome::kFrontoParallel: ++counts.fronto_parallel; break;
       case Outcome::kDropped: ++counts.dropped; continue;
       case Outcome::kKept: ++counts.kept; break;
+      case Outcome::kMasked:
+        ++counts.kept;
+        ++counts.masked;
+        break;
     }
     if (i < lead_in) ++lead;
     matches[out++] = matches[i];

@@ -16,6 +16,10 @@
 // t along the epipolar line, and the ZNCC at t = -h, 0, +h (moved towards the higher side while
 // the centre is not the best) gives the sub-pixel peak by a parabola. The refined position is
 // triangulated again with the pair's depth and parallax checks.
+//
+// A match whose reference window or warped second window holds a masked pixel (a specular sparkle,
+// the rim of the view) keeps its integer-search position: sampled through a highlight, the warped
+// ZNCC would lock onto it (the integer search already left those pixels out).
 #pragma once
 
 #include <cstddef>
@@ -38,6 +42,7 @@ struct RefineCounts {
   std::size_t fronto_parallel = 0;  // refined with the fronto-parallel warp (too few neighbours)
   std::size_t dropped = 0;          // no peak, moved too far, or failed the depth / parallax checks
   std::size_t kept = 0;             // could not be refined (window leaves the image): kept unrefined
+  std::size_t masked = 0;           // of those, a window that holds masked pixels (a highlight)
 };
 
 // Which implementation samples the warped windows: kAuto picks AVX2 gathers where the CPU has

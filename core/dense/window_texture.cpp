@@ -53,6 +53,14 @@ WindowTexture::WindowTexture(const cv::Mat& gray, int window, const cv::Mat& val
       oy[x] = 0.5f * (static_cast<float>(down[x]) - static_cast<float>(up[x]));
     }
   }
+  // The matcher leaves masked pixels out of its windows (a highlight's rim is the strongest edge
+  // in a window, and it moves with the view): a derivative that reads one is no texture either.
+  if (!valid.empty()) {
+    cv::Mat usable;
+    cv::erode(valid, usable, cv::Mat(), cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
+    gx.setTo(0.0f, usable == 0);
+    gy.setTo(0.0f, usable == 0);
+  }
   const cv::Size k(window, window);
   auto box = [&](const cv::Mat& m) {
     cv::Mat out;

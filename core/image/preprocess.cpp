@@ -139,6 +139,7 @@ Preprocessor::Preprocessor(PreprocessConfig config) : config_(std::move(config))
   validate_config(config_);
   green_blue_ = config_.monochrome == "green_blue";
   specular_kernel_ = disc(config_.specular_dilation_px);
+  dense_kernel_ = disc(config_.dense_specular_dilation_px);
   fov_kernel_ = disc(config_.fov_erosion_px);
 }
 
@@ -201,16 +202,23 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
   }
   // Morphology is skipped where it cannot change anything (no highlight; nothing outside the view):
   // on an HD frame each costs milliseconds of the tracking budget.
-  if (!specular_kernel_.empty() && !highlights.empty()) {
-    // Only around the highlights: outside their bounding box grown by the kernel's radius the
-    // dilated mask stays zero (highlights are small and few: a fraction of the frame's cost).
-    const int r = specular_kernel_.cols / 2;
+  // Only around the highlights: outside their bounding box grown by the kernel's radius a dilated
+  // mask stays zero (highlights are small and few: a fraction of the frame's cost). In place.
+  auto dilate_highlights = [&](cv::Mat& mask, const cv::Mat& kernel) {
+    if (kernel.empty()) return;
+    const int r = kernel.cols / 2;
     const cv::Rect& box = highlights;
-    const cv::Rect grown = cv::Rect(box.x - r, box.y - r, box.width + 2 * r, box.height + 2 * r) &
-                           cv::Rect(0, 0, out.specular_mask.cols, out.specular_mask.rows);
-    cv::Mat region = out.specular_mask(grown), dilated;
-    cv::dilate(region, dilated, specular_kernel_);
+    const cv::Rect grown =
+        cv::Rect(box.x - r, box.y - r, box.width + 2 * r, box.height + 2 * r) & cv::Rect(0, 0, mask.cols, mask.rows);
+    cv::Mat region = mask(grown), dilated;
+    cv::dilate(region, dilated, kernel);
     dilated.copyTo(region);
+  };
+  cv::Mat dense_specular;  // the highlights grown by their halo only (the densifier's)
+  if (!highlights.empty()) {
+    dense_specular = out.specular_mask.clone();
+    dilate_highlights(dense_specular, dense_kernel_);
+    dilate_highlights(out.specular_mask, specular_kernel_);
   }
 
   if (config_.fov_mask && any_dark) {
@@ -223,16 +231,23 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     out.fov_mask = full_view(image.size());
   }
   if (!highlights.empty()) {
-    out.valid_mask.create(out.fov_mask.size(), CV_8UC1);  // fov & ~specular in one pass, no temporary
-    const int rows = out.valid_mask.rows, cols = out.valid_mask.cols;  // not reloaded per byte stored
-    for (int y = 0; y < rows; ++y) {
-      const uchar* __restrict f = out.fov_mask.ptr<uchar>(y);
-      const uchar* __restrict m = out.specular_mask.ptr<uchar>(y);
-      uchar* __restrict v = out.valid_mask.ptr<uchar>(y);
-      for (int x = 0; x < cols; ++x) v[x] = static_cast<uchar>(f[x] & ~m[x]);
-    }
+    // fov & ~specular in one pass, no temporary
+    auto fov_without = [&](const cv::Mat& specular) {
+      cv::Mat valid(out.fov_mask.size(), CV_8UC1);
+      const int rows = valid.rows, cols = valid.cols;  // not reloaded per byte stored
+      for (int y = 0; y < rows; ++y) {
+        const uchar* __restrict f = out.fov_mask.ptr<uchar>(y);
+        const uchar* __restrict m = specular.ptr<uchar>(y);
+        uchar* __restrict v = valid.ptr<uchar>(y);
+        for (int x = 0; x < cols; ++x) v[x] = static_cast<uchar>(f[x] & ~m[x]);
+      }
+      return valid;
+    };
+    out.valid_mask = fov_without(out.specular_mask);
+    out.dense_valid_mask = fov_without(dense_specular);
   } else {
     out.valid_mask = out.fov_mask;  // shares the buffer (see PreprocessedFrame)
+    out.dense_valid_mask = out.fov_mask;
   }
   return out;
 }

@@ -16,7 +16,8 @@ struct PreprocessedFrame {
   cv::Mat specular_mask;  // 255 = specular highlight (dilated)
   cv::Mat fov_mask;       // 255 = inside the endoscope's field of view
   cv::Mat valid_mask;     // fov_mask & ~specular_mask: where features may be used
-  // fov_mask and valid_mask are read-only: valid_mask is fov_mask's buffer when there is no
+  cv::Mat dense_valid_mask;  // fov_mask & ~(highlights grown by their halo only): where densification may match
+  // fov_mask, valid_mask and dense_valid_mask are read-only: the last two are fov_mask's buffer when there is no
   // highlight, and a frame entirely in view gets the Preprocessor's one shared all-255 mask (a
   // keyframe keeps its masks for densification: a fresh full-size buffer per frame cost page
   // faults, ~1-4 ms per HD frame on the development VM). Clone before changing them.
@@ -38,6 +39,7 @@ class Preprocessor {
   PreprocessConfig config_;
   bool green_blue_ = true;
   cv::Mat specular_kernel_;  // empty when no dilation
+  cv::Mat dense_kernel_;     // the densifier's (halo) dilation; empty when none
   cv::Mat fov_kernel_;       // empty when no erosion
   // The all-255 mask of the last frame size, shared by every frame entirely in view (copies of
   // the Preprocessor share it too).

@@ -28,7 +28,10 @@ struct FrameData {
   std::vector<double> level_scales;          // scale_factor^level
   FeatureGrid grid;                          // over `keypoints`
   cv::Mat gray;                              // pre-processed monochrome image (kept for densification)
-  cv::Mat valid_mask;                        // 255 = usable pixel (inside view, not specular)
+  // 255 = usable pixel for densification: inside the view, not a highlight or its halo. (Features
+  // were detected with a wider specular margin, PreprocessConfig::specular_dilation_px; that mask
+  // is not kept.)
+  cv::Mat valid_mask;
   cv::Mat color;                             // BGR image if the source had colour (for coloured clouds)
   cv::Mat thumbnail;                         // small blurred zero-mean image for relocalisation, CV_32F
 

@@ -34,19 +34,30 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
   f->height = image.rows;
   PreprocessedFrame pre = preprocess_.process(image);
   f->gray = pre.gray;
-  f->valid_mask = pre.valid_mask;
+  cv::Mat feature_mask = pre.valid_mask;
+  f->valid_mask = pre.dense_valid_mask;
   if (!extra_mask.empty()) {
     if (extra_mask.size() != image.size() || extra_mask.type() != CV_8UC1)
       throw InputError("the data set's mask is not an 8-bit " + std::to_string(image.cols) + "x" +
                        std::to_string(image.rows) + " image");
-    cv::Mat combined;  // not in place: the pre-processing masks are read-only (may be shared)
-    cv::bitwise_and(f->valid_mask, extra_mask, combined);
-    f->valid_mask = combined;
+    // Not in place: the pre-processing masks are read-only (may be shared). Without highlights
+    // both masks are one buffer, combined once.
+    const bool same = feature_mask.data == f->valid_mask.data;
+    cv::Mat combined;
+    cv::bitwise_and(feature_mask, extra_mask, combined);
+    feature_mask = combined;
+    if (same) {
+      f->valid_mask = combined;
+    } else {
+      cv::Mat dense;
+      cv::bitwise_and(f->valid_mask, extra_mask, dense);
+      f->valid_mask = dense;
+    }
   }
   if (image.channels() == 3) f->color = image;
   lap(&FrameBuildTimes::preprocess_ms);
 
-  FrameFeatures feats = orb_.extract(f->gray, f->valid_mask);
+  FrameFeatures feats = orb_.extract(f->gray, feature_mask);
   lap(&FrameBuildTimes::orb_ms);
   f->keypoints = std::move(feats.keypoints);
   f->descriptors = feats.descriptors;

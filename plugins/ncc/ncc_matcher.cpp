@@ -1,6 +1,9 @@
 // ZNCC matcher (see ncc_matcher.hpp). Per image, running box sums of I, I^2 and of the invalid
-// mask give every window's sum, norm and invalid count; a score is then one integer dot
-// product of two int16 windows (which the compiler vectorises) plus a few multiplications.
+// mask give every window's sum, norm and invalid count; a score of two fully valid windows is then
+// one integer dot product of two int16 windows plus a few multiplications. Windows that hold a few
+// invalid pixels (specular sparkles, the rim of the field of view) are scored over the pixels
+// valid in both windows, with the sums computed for that pair (partial_score): highlights are
+// small and sparse, so few windows take that path.
 #include "plugins/ncc/ncc_matcher.hpp"
 
 #include <algorithm>
@@ -28,8 +31,14 @@ struct PreparedImage {
   int width = 0, height = 0;
   std::vector<std::int16_t> pixels;  // row-major copy (+ kPixelPadding), int16 so that the dot product vectorises
   std::vector<std::int32_t> sum;     // window sum per centre pixel
-  std::vector<float> inv_norm;       // 1 / sqrt(n * sum(I^2) - sum(I)^2); 0 = window not scorable
+  std::vector<float> inv_norm;       // 1 / sqrt(n * sum(I^2) - sum(I)^2); 0 = no fully valid window here
+  // Per centre pixel: 0 = every pixel of the window valid (the fast path), kUnscorable = centre
+  // invalid or more invalid pixels than allowed, else partial (some invalid pixels).
+  std::vector<std::uint8_t> state;
+  std::vector<std::uint8_t> valid;   // per pixel, 1 = usable (empty: all usable)
 };
+
+constexpr std::uint8_t kFullWindow = 0, kPartialWindow = 1, kUnscorable = 2;
 
 void check_image(const cv::Mat& image, const cv::Mat& valid, const char* which) {
   if (image.empty() || image.type() != CV_8UC1)
@@ -47,6 +56,14 @@ PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const Nc
   p.pixels.assign(w * h + kPixelPadding, 0);
   p.sum.assign(w * h, 0);
   p.inv_norm.assign(w * h, 0.0f);
+  p.state.assign(w * h, kUnscorable);
+  if (!valid.empty()) {
+    p.valid.assign(w * h, 0);
+    for (std::size_t y = 0; y < h; ++y) {
+      const std::uint8_t* m = valid.ptr<std::uint8_t>(static_cast<int>(y));
+      for (std::size_t x = 0; x < w; ++x) p.valid[y * w + x] = m[x] != 0 ? 1 : 0;
+    }
+  }
   for (std::size_t y = 0; y < h; ++y) {
     const std::uint8_t* row = image.ptr<std::uint8_t>(static_cast<int>(y));
     for (std::size_t x = 0; x < w; ++x) p.pixels[y * w + x] = row[x];
@@ -87,9 +104,14 @@ PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const Nc
       sb += cb[in];
       const std::size_t idx = static_cast<std::size_t>(y) * w + static_cast<std::size_t>(x);
       const std::int64_t var_n2 = n * s2 - static_cast<std::int64_t>(s1) * s1;
-      if ((!mrow || mrow[x] != 0) && sb <= max_bad && var_n2 > 0 && static_cast<double>(var_n2) >= min_var_n2) {
-        p.sum[idx] = s1;
-        p.inv_norm[idx] = static_cast<float>(1.0 / std::sqrt(static_cast<double>(var_n2)));
+      if ((!mrow || mrow[x] != 0) && sb <= max_bad) {
+        if (sb > 0) {
+          p.state[idx] = kPartialWindow;  // its statistics depend on the other window's mask
+        } else if (var_n2 > 0 && static_cast<double>(var_n2) >= min_var_n2) {
+          p.state[idx] = kFullWindow;
+          p.sum[idx] = s1;
+          p.inv_norm[idx] = static_cast<float>(1.0 / std::sqrt(static_cast<double>(var_n2)));
+        }
       }
       const std::size_t out = static_cast<std::size_t>(x - r);
       s1 -= c1[out];
@@ -139,12 +161,17 @@ std::int32_t window_dot(const std::int16_t* pa, const std::int16_t* pb, int stri
 
 class NccPairMatcher final : public PairMatcher {
  public:
-  NccPairMatcher(PreparedImage first, PreparedImage second, int window)
-      : a_(std::move(first)), b_(std::move(second)), n_(window), r_(window / 2) {}
+  NccPairMatcher(PreparedImage first, PreparedImage second, const NccOptions& o)
+      : a_(std::move(first)), b_(std::move(second)), n_(o.window), r_(o.window / 2),
+        min_joint_(static_cast<int>(std::ceil((1.0 - o.max_invalid_fraction) * o.window * o.window))),
+        min_var_n2_(o.min_std * o.min_std) {}
 
   float score(cv::Point a, cv::Point b) const override {
     if (!scorable(a_, a) || !scorable(b_, b)) return -1.0f;
     const std::size_t ia = index(a_, a), ib = index(b_, b);
+    const std::uint8_t sa = a_.state[ia], sb = b_.state[ib];
+    if (sa == kUnscorable || sb == kUnscorable) return -1.0f;
+    if (sa == kPartialWindow || sb == kPartialWindow) return partial_score(a, b);
     const float ka = a_.inv_norm[ia], kb = b_.inv_norm[ib];
     if (ka == 0.0f || kb == 0.0f) return -1.0f;
     const std::int16_t* pa = &a_.pixels[index(a_, {a.x - r_, a.y - r_})];
@@ -159,9 +186,9 @@ class NccPairMatcher final : public PairMatcher {
   Best best_of(cv::Point a, std::span<const cv::Point> candidates) const override {
     Best best;
     scratch_.resize(candidates.size());
-    if (!scorable(a_, a) || a_.inv_norm[index(a_, a)] == 0.0f) {
-      return best;
-    }
+    if (!scorable(a_, a)) return best;
+    const std::size_t ia = index(a_, a);
+    if (a_.state[ia] == kUnscorable || (a_.state[ia] == kFullWindow && a_.inv_norm[ia] == 0.0f)) return best;
     for (std::size_t i = 0; i < candidates.size(); ++i) {
       scratch_[i] = score(a, candidates[i]);
       if (scratch_[i] > best.score) {
@@ -181,6 +208,38 @@ class NccPairMatcher final : public PairMatcher {
   }
 
  private:
+  // ZNCC over the pixels valid in both windows, each window's mean and norm taken over those
+  // pixels only; -1 when fewer than min_joint_ remain or either part is flat (below min_std).
+  float partial_score(cv::Point a, cv::Point b) const {
+    const std::size_t wa = static_cast<std::size_t>(a_.width), wb = static_cast<std::size_t>(b_.width);
+    std::int64_t cnt = 0, s1 = 0, s2 = 0, q1 = 0, q2 = 0, x12 = 0;
+    for (int dy = -r_; dy <= r_; ++dy) {
+      const std::size_t ra = static_cast<std::size_t>(a.y + dy) * wa + static_cast<std::size_t>(a.x - r_);
+      const std::size_t rb = static_cast<std::size_t>(b.y + dy) * wb + static_cast<std::size_t>(b.x - r_);
+      const std::int16_t* pa = &a_.pixels[ra];
+      const std::int16_t* pb = &b_.pixels[rb];
+      const std::uint8_t* ma = a_.valid.empty() ? nullptr : &a_.valid[ra];
+      const std::uint8_t* mb = b_.valid.empty() ? nullptr : &b_.valid[rb];
+      for (int dx = 0; dx < n_; ++dx) {
+        const std::int32_t m = (ma ? ma[dx] : 1) & (mb ? mb[dx] : 1);
+        const std::int32_t va = m * pa[dx], vb = m * pb[dx];
+        cnt += m;
+        s1 += va;
+        s2 += vb;
+        q1 += va * va;
+        q2 += vb * vb;
+        x12 += va * vb;
+      }
+    }
+    if (cnt < min_joint_) return -1.0f;
+    const std::int64_t va = cnt * q1 - s1 * s1, vb = cnt * q2 - s2 * s2;
+    if (va <= 0 || vb <= 0) return -1.0f;
+    const double c2 = static_cast<double>(cnt) * static_cast<double>(cnt);
+    if (static_cast<double>(va) < min_var_n2_ * c2 || static_cast<double>(vb) < min_var_n2_ * c2) return -1.0f;
+    const double s = static_cast<double>(cnt * x12 - s1 * s2) / std::sqrt(static_cast<double>(va) * static_cast<double>(vb));
+    return static_cast<float>(std::clamp(s, -1.0, 1.0));
+  }
+
   bool scorable(const PreparedImage& p, cv::Point c) const {
     return c.x >= r_ && c.y >= r_ && c.x + r_ < p.width && c.y + r_ < p.height;
   }
@@ -190,6 +249,8 @@ class NccPairMatcher final : public PairMatcher {
 
   PreparedImage a_, b_;
   int n_, r_;
+  int min_joint_;      // pixels valid in both windows a partial score needs
+  double min_var_n2_;  // min_std^2: a partial window's variance must reach it
   mutable std::vector<float> scratch_;  // best_of's scores; a PairMatcher serves one thread at a time
 };
 
@@ -211,7 +272,7 @@ std::unique_ptr<PairMatcher> NccMatcher::prepare(const cv::Mat& first, const cv:
   check_image(first, first_valid, "first");
   check_image(second, second_valid, "second");
   return std::make_unique<NccPairMatcher>(prepare_image(first, first_valid, options_),
-                                          prepare_image(second, second_valid, options_), options_.window);
+                                          prepare_image(second, second_valid, options_), options_);
 }
 
 float ncc_reference(const cv::Mat& first, const cv::Mat& second, cv::Point a, cv::Point b, int window) {

@@ -11,12 +11,17 @@
 
 namespace qdslam {
 
+// Default share of a window that may be masked: a quarter still leaves 270 of a 19 x 19 window's
+// pixels, so a surface sprinkled with small sparkles is matched between them (docs/dense.md).
+inline constexpr double kDefaultMaxInvalidFraction = 0.25;
+
 struct NccOptions {
   int window = 19;  // N (odd, >= 3)
-  // Share of invalid pixels (mask 0) a window may cover and still be scored. 0 follows the
-  // plugin contract strictly (a window touching an invalid pixel scores -1); the centre pixel
-  // must be valid whatever this says.
-  double max_invalid_fraction = 0.0;
+  // Share of invalid pixels (mask 0: specular highlights, outside the field of view) a window may
+  // cover and still be scored; such a window is scored over the pixels valid in both windows, its
+  // statistics renormalised to them. 0: a window touching an invalid pixel scores -1. The centre
+  // pixel must be valid whatever this says.
+  double max_invalid_fraction = kDefaultMaxInvalidFraction;
   // Windows whose intensity standard deviation (grey levels) is below this score -1: ZNCC of a
   // flat patch is undefined, and of an almost flat one is only noise.
   double min_std = 0.0;

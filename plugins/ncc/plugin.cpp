@@ -11,8 +11,9 @@ constexpr const char* kPluginName = "ncc";
 
 std::vector<qdslam::PluginParameter> ncc_parameters() {
   return {
-      {"max_invalid_fraction", "0",
-       "share of invalid (masked) pixels a window may cover and still be scored, [0, 1]; the centre must be valid"},
+      {"max_invalid_fraction", "0.25",
+       "share of invalid (masked: specular, outside the view) pixels a window may cover and still be scored over the "
+       "pixels valid in both windows, [0, 1]; the centre must be valid"},
       {"min_std", "0", "windows with an intensity standard deviation below this (grey levels) score -1, [0, 255]"},
   };
 }

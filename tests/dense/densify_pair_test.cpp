@@ -6,6 +6,7 @@
 #include <Eigen/Geometry>
 #include <cmath>
 #include <limits>
+#include <random>
 #include <opencv2/imgproc.hpp>
 
 #include "core/dense/densifier.hpp"
@@ -13,6 +14,7 @@
 #include "core/dense/propagation.hpp"
 #include "core/dense/subpixel_refine.hpp"
 #include "core/dense/window_texture.hpp"
+#include "core/image/preprocess_config.hpp"
 #include "dense/dense_test_scene.hpp"
 #include "plugins/ncc/ncc_matcher.hpp"
 
@@ -355,6 +357,54 @@ TEST(DensifyPair, SpecularPatchIsNotMatched) {
   const int w = p.input.gray_first.cols;
   for (const DepthSample& s : r.samples)
     EXPECT_FALSE(hole.contains(cv::Point(static_cast<int>(s.pixel) % w, static_cast<int>(s.pixel) / w)));
+}
+
+// Wet tissue glistens: many tiny highlights, at other places in each view. Each sparkle is
+// masked with its halo (PreprocessConfig::dense_specular_dilation_px) and the matcher scores a
+// window over its unmasked pixels, so the surface between the sparkles is still reconstructed:
+// at least 90 % of the surface the same pair covers without sparkles keeps a point within 2 px
+// (the sparkles themselves cover 7 % of each image), on the plane. Dropping every window that
+// touches a mask grown by the features' margin (the behaviour before) loses most of it.
+TEST(DensifyPair, SurfaceBetweenSparklesIsReconstructed) {
+  const PlanePair clean = make_pair(0.0, 7.0);
+  const PairResult reference = densify_pair(clean.input, DensifyConfig{}, ncc());
+  ASSERT_TRUE(reference.reason.empty()) << reference.reason;
+  const cv::Size size = clean.input.gray_first.size();
+  auto pixels_of = [&](const PairResult& r) {
+    cv::Mat m(size, CV_8UC1, cv::Scalar(0));
+    for (const DepthSample& smp : r.samples)
+      m.at<std::uint8_t>(static_cast<int>(smp.pixel) / size.width, static_cast<int>(smp.pixel) % size.width) = 255;
+    return m;
+  };
+  const cv::Mat reference_pixels = pixels_of(reference);
+  const double reference_count = cv::countNonZero(reference_pixels);
+  auto sparkle = [](const cv::Mat& image, unsigned seed, int halo, cv::Mat& valid) {
+    cv::Mat out = image.clone(), spots(image.size(), CV_8UC1, cv::Scalar(0));
+    std::mt19937 rng(seed);
+    std::uniform_int_distribution<int> x(0, image.cols - 3), y(0, image.rows - 3);
+    for (int i = 0; i < 160; ++i) spots(cv::Rect(x(rng), y(rng), 2, 2)).setTo(255);
+    out.setTo(255, spots);
+    cv::dilate(spots, spots, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * halo + 1, 2 * halo + 1)));
+    valid = 255 - spots;
+    return out;
+  };
+  // Share of the reference's pixels with a point of the sparkled pair within 2 px.
+  auto covered = [&](int halo, double max_invalid) {
+    PlanePair p = make_pair(0.0, 7.0);
+    p.input.gray_first = sparkle(p.input.gray_first, 11, halo, p.input.valid_first);
+    p.input.gray_second = sparkle(p.input.gray_second, 12, halo, p.input.valid_second);
+    const PairResult r = densify_pair(p.input, DensifyConfig{}, NccMatcher(NccOptions{19, max_invalid, 0.0}));
+    if (r.samples.empty()) return 0.0;
+    const auto [rmse, mx] = plane_error(r.cloud_first, p.T_w_1);
+    EXPECT_LT(rmse, 0.2) << "max " << mx;
+    cv::Mat near;
+    cv::dilate(pixels_of(r), near, cv::Mat(5, 5, CV_8UC1, cv::Scalar(1)));
+    return cv::countNonZero(near & reference_pixels) / reference_count;
+  };
+  const double per_pixel = covered(PreprocessConfig{}.dense_specular_dilation_px, kDefaultMaxInvalidFraction);
+  const double whole_windows = covered(PreprocessConfig{}.specular_dilation_px, 0.0);
+  EXPECT_GE(per_pixel, 0.9);
+  EXPECT_LT(whole_windows, 0.5);
 }
 
 TEST(DensifyPair, MismatchedOrEmptyImagesGiveAReason) {

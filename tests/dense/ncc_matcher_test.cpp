@@ -69,7 +69,8 @@ TEST(NccMatcher, BordersFlatPatchesAndMasksScoreMinusOne) {
   cv::Mat valid(80, 80, CV_8UC1, cv::Scalar(255));
   valid.at<std::uint8_t>(40, 40) = 0;  // centre invalid
   valid.at<std::uint8_t>(25, 22) = 0;  // (x 22, y 25): inside the window of (30, 30) only
-  const auto strict = m.prepare(a, valid, a, {});
+  const NccMatcher strict_matcher(NccOptions{19, 0.0, 0.0});
+  const auto strict = strict_matcher.prepare(a, valid, a, {});
   EXPECT_EQ(strict->score({40, 40}, {40, 40}), -1.0f);
   EXPECT_EQ(strict->score({30, 30}, {30, 30}), -1.0f);  // window touches an invalid pixel
   EXPECT_GT(strict->score({60, 60}, {60, 60}), 0.99f);
@@ -79,6 +80,53 @@ TEST(NccMatcher, BordersFlatPatchesAndMasksScoreMinusOne) {
   EXPECT_GT(pl->score({30, 30}, {30, 30}), 0.99f);
   // The second image's mask counts too.
   EXPECT_EQ(m.prepare(a, {}, a, valid)->score({40, 40}, {40, 40}), -1.0f);
+  EXPECT_EQ(strict_matcher.prepare(a, {}, a, valid)->score({30, 30}, {30, 30}), -1.0f);
+}
+
+// A window holding masked pixels (sparkles) is scored over the pixels valid in both windows: the
+// score equals the ZNCC of those pixels alone, so a highlight that would dominate the window does
+// not change it; beyond max_invalid_fraction, or with too few pixels left, it scores -1.
+TEST(NccMatcher, PartialWindowsScoreOverThePixelsValidInBoth) {
+  const cv::Mat a = noise_image(100, 100, 8), b = noise_image(100, 100, 9);
+  cv::Mat va(100, 100, CV_8UC1, cv::Scalar(255)), vb = va.clone();
+  cv::rectangle(va, cv::Rect(45, 45, 3, 3), cv::Scalar(0), cv::FILLED);  // a sparkle left of (50, 50)'s centre
+  cv::rectangle(vb, cv::Rect(52, 40, 2, 4), cv::Scalar(0), cv::FILLED);  // another one in the second image
+  auto joint_reference = [&](const cv::Mat& x, const cv::Mat& y, cv::Point p, cv::Point q) {
+    double n = 0, sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
+    for (int dy = -9; dy <= 9; ++dy)
+      for (int dx = -9; dx <= 9; ++dx) {
+        if (!va.at<std::uint8_t>(p.y + dy, p.x + dx) || !vb.at<std::uint8_t>(q.y + dy, q.x + dx)) continue;
+        const double u = x.at<std::uint8_t>(p.y + dy, p.x + dx), v = y.at<std::uint8_t>(q.y + dy, q.x + dx);
+        n += 1;
+        sx += u;
+        sy += v;
+        sxx += u * u;
+        syy += v * v;
+        sxy += u * v;
+      }
+    return (n * sxy - sx * sy) / std::sqrt((n * sxx - sx * sx) * (n * syy - sy * sy));
+  };
+  const NccMatcher m(NccOptions{});
+  ASSERT_EQ(m.options().max_invalid_fraction, kDefaultMaxInvalidFraction);
+  const auto pm = m.prepare(a, va, b, vb);
+  for (const cv::Point p : {cv::Point(50, 50), cv::Point(55, 48), cv::Point(40, 52)})
+    for (const cv::Point q : {cv::Point(50, 50), cv::Point(47, 45), cv::Point(60, 40)})
+      EXPECT_NEAR(pm->score(p, q), joint_reference(a, b, p, q), 1e-5) << p << " " << q;
+  // Same images, a bright sparkle painted into the first: masked, the score stays 1.
+  cv::Mat sparkled = a.clone();
+  sparkled(cv::Rect(45, 45, 3, 3)).setTo(255);
+  EXPECT_NEAR(m.prepare(sparkled, va, a, {})->score({50, 50}, {50, 50}), 1.0f, 1e-5);
+  EXPECT_LT(NccMatcher(NccOptions{19, 0.0, 0.0}).prepare(sparkled, {}, a, {})->score({50, 50}, {50, 50}), 0.99f);
+  // A third of the window masked: beyond the default quarter.
+  cv::Mat big(100, 100, CV_8UC1, cv::Scalar(255));
+  big(cv::Rect(41, 41, 19, 7)).setTo(0);
+  EXPECT_EQ(m.prepare(a, big, a, {})->score({50, 50}, {50, 50}), -1.0f);
+  // Each window a sixth masked, on opposite sides: together a third, too few joint pixels.
+  cv::Mat top(100, 100, CV_8UC1, cv::Scalar(255)), bottom = top.clone();
+  top(cv::Rect(41, 41, 19, 3)).setTo(0);
+  bottom(cv::Rect(41, 57, 19, 3)).setTo(0);
+  EXPECT_GT(m.prepare(a, top, a, {})->score({50, 50}, {50, 50}), 0.99f);
+  EXPECT_EQ(m.prepare(a, top, a, bottom)->score({50, 50}, {50, 50}), -1.0f);
 }
 
 TEST(NccMatcher, MinStdRejectsAlmostFlatWindows) {

@@ -114,11 +114,15 @@ int run_pair(const PairOptions& opt) {
   const Preprocessor pre(config.preprocess);
   const PreprocessedFrame left = pre.process(pair.left);
   const PreprocessedFrame right = pre.process(pair.right);
-  cv::Mat valid_left = left.valid_mask.clone();
-  if (opt.use_mask && !pair.mask.empty()) cv::bitwise_and(valid_left, pair.mask, valid_left);
+  // Features avoid highlights by the wider margin, the matcher by their halo (as in a SLAM run).
+  cv::Mat features_left = left.valid_mask.clone(), valid_left = left.dense_valid_mask.clone();
+  if (opt.use_mask && !pair.mask.empty()) {
+    cv::bitwise_and(features_left, pair.mask, features_left);
+    cv::bitwise_and(valid_left, pair.mask, valid_left);
+  }
 
   const OrbExtractor orb(config.features);
-  const FrameFeatures fl = orb.extract(left.gray, valid_left);
+  const FrameFeatures fl = orb.extract(left.gray, features_left);
   const FrameFeatures fr = orb.extract(right.gray, right.valid_mask);
   const SparseMatches sparse = triangulate_orb_matches(fl, fr, cam_l, cam_r, pair.T_r_l);
   log().info("{} / {} ORB features, {} triangulated matches", fl.keypoints.size(), fr.keypoints.size(),
@@ -131,7 +135,7 @@ int run_pair(const PairOptions& opt) {
                      .valid_first = valid_left,
                      .color_first = pair.left.channels() == 3 ? pair.left : cv::Mat(),
                      .gray_second = right.gray,
-                     .valid_second = right.valid_mask,
+                     .valid_second = right.dense_valid_mask,
                      .cam_first = cam_l,
                      .cam_second = cam_r,
                      .T_second_first = pair.T_r_l,
