@@ -16,6 +16,12 @@ namespace qdslam {
 // coverage and a fifth fewer points.
 inline constexpr double kConsistencyRelative = 0.0035;
 inline constexpr int kMinAgreeingViews = 3;
+// The same check in units of the depths' own standard deviations (fusion.hpp): a neighbour agrees
+// within this many predicted, noise-scaled sigmas of the difference. Half the measured spread:
+// the differences are Gaussian near zero with a heavier tail, and on the clean synthetic sweep
+// this keeps its accuracy while a real recording's bound widens with its noise (docs/dense.md,
+// "Fusion"). 0 = the fixed relative bound above.
+inline constexpr double kConsistencySigmas = 0.5;
 
 // Keyframe neighbourhood graph (§II-C) and the pair matching (§II-D, §II-E).
 struct DensifyConfig {
@@ -45,7 +51,8 @@ struct DensifyConfig {
   int refine_window = 13;             // its window side (px, odd)
   int refine_stride = 2;              // it samples every refine_stride-th row (column) across the epipolar line
   double max_disparity_std_px = 0.2;  // texture test bound (px)
-  double consistency_relative = kConsistencyRelative;  // fusion: a neighbour's depth agrees within this x depth
+  double consistency_sigmas = kConsistencySigmas;      // fusion: a neighbour's depth agrees within this many sigmas
+  double consistency_relative = kConsistencyRelative;  // fusion: ... or, with consistency_sigmas 0, within this x depth
   int consistency_min_agreeing = kMinAgreeingViews;    // fusion: agreeing neighbours a point needs where that many observe it
   // Hole filling (hole_fill.hpp): enclosed holes of a keyframe's consistent depth are interpolated.
   bool fill_holes = true;
@@ -87,8 +94,13 @@ struct DensifyConfig {
     v("max_disparity_std_px", max_disparity_std_px,
       "texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have",
       in_range(0.0, 100.0));
+    v("consistency_sigmas", consistency_sigmas,
+      "fusion: a neighbouring keyframe's depth agrees with a point within this many standard deviations of their "
+      "difference (predicted from each pair's geometry, scaled by the noise each keyframe shows); 0 = use consistency_relative",
+      in_range(0.0, 20.0));
     v("consistency_relative", consistency_relative,
-      "fusion: a neighbouring keyframe's depth agrees with a point within this fraction of its depth",
+      "fusion with consistency_sigmas 0: a neighbouring keyframe's depth agrees with a point within this fraction of "
+      "its depth",
       in_range(0.001, 0.5));
     v("consistency_min_agreeing", consistency_min_agreeing,
       "fusion: neighbouring keyframes that must agree with a point where at least that many observe it",

@@ -200,7 +200,8 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
       for (KeyframeId n : used[i]) others.push_back({fused.at(n).depth.get(), rays.get(), &camera, views.at(n).first});
       std::vector<ConsistentPoint> pts;
       if (!others.empty() || lone_ok)
-        pts = consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing);
+        pts = consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing,
+                                config.consistency_sigmas);
       if (config.fill_holes && !pts.empty()) {
         const std::vector<ConsistentPoint> filled = fill_holes(pts, *rays, hole_fill_options(config));
         pts.insert(pts.end(), filled.begin(), filled.end());

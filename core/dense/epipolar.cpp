@@ -4,6 +4,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <limits>
 #include <cmath>
 
 #include "core/base/error.hpp"
@@ -167,6 +168,12 @@ std::optional<Triangulated> PairGeometry::triangulate(int x, int y, const Eigen:
   const auto proj = second_.project(p2);
   if (!proj) return std::nullopt;
   out.reprojection_px = (*proj - second_px).norm();
+  // d(p2)/dz = a; the image velocity of the projection through the pinhole part of the model.
+  const double iz = 1.0 / p2.z();
+  const double du = second_.intrinsics().fx * (a.x() - p2.x() * iz * a.z()) * iz;
+  const double dv = second_.intrinsics().fy * (a.y() - p2.y() * iz * a.z()) * iz;
+  const double speed = std::hypot(du, dv);
+  out.depth_per_px = speed > 0.0 ? 1.0 / speed : std::numeric_limits<double>::infinity();
   return out;
 }
 

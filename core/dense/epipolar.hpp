@@ -58,6 +58,10 @@ struct Triangulated {
   double depth = 0.0;          // z in the first camera
   double parallax_deg = 0.0;   // angle between the two viewing rays at the point
   double reprojection_px = 0.0;  // distance of the second observation from the point's projection
+  // How far the depth moves per pixel of the second observation along its epipolar line (depth
+  // units per px, pinhole approximation at the point): what turns a match's image uncertainty
+  // into a depth uncertainty. Large for short baselines and points far away.
+  double depth_per_px = 0.0;
 };
 
 class PairGeometry {

@@ -31,6 +31,7 @@ DepthMap fuse_reference_depths(std::span<const std::span<const DepthSample>> pai
   out.depth.assign(npix, 0.0f);
   out.score_sum.assign(npix, 0.0f);
   out.support.assign(npix, 0);
+  out.sigma.assign(npix, 0.0f);
   // Compressed rows: the samples of each pixel side by side.
   std::vector<std::uint32_t> offset(npix + 1, 0);
   for (const auto& p : pairs)
@@ -52,6 +53,7 @@ DepthMap fuse_reference_depths(std::span<const std::span<const DepthSample>> pai
       out.depth[px] = slots[b].depth;
       out.score_sum[px] = slots[b].score;
       out.support[px] = 1;
+      out.sigma[px] = slots[b].sigma;
       ++out.valid;
       continue;
     }
@@ -60,19 +62,25 @@ DepthMap fuse_reference_depths(std::span<const std::span<const DepthSample>> pai
     std::nth_element(depths.begin(), depths.begin() + n / 2, depths.end());
     const double median = depths[n / 2];
     const double tol = max_relative_difference * median;
-    double wsum = 0.0, wdepth = 0.0;
+    double wsum = 0.0, wdepth = 0.0, wvar = 0.0;
     float score_sum = 0.0f;
     std::uint32_t inliers = 0;
+    bool sigma_known = true;
     for (std::uint32_t k = b; k < e; ++k) {
       if (std::abs(slots[k].depth - median) > tol) continue;
       const double w = std::max(slots[k].score, kMinWeightScore);
       wsum += w;
       wdepth += w * slots[k].depth;
+      wvar += w * w * static_cast<double>(slots[k].sigma) * slots[k].sigma;
+      sigma_known = sigma_known && slots[k].sigma > 0.0f;
       score_sum += slots[k].score;
       ++inliers;
     }
     if (inliers < 2 || 2 * inliers < n) continue;
     out.depth[px] = static_cast<float>(wdepth / wsum);
+    // The weighted mean's sigma as if the pairs' errors were independent (they share the
+    // reference window, so it is optimistic; consistent_points() measures the true scale).
+    out.sigma[px] = sigma_known ? static_cast<float>(std::sqrt(wvar) / wsum) : 0.0f;
     out.score_sum[px] = score_sum;
     out.support[px] = static_cast<std::uint16_t>(std::min<std::uint32_t>(inliers, 65535));
     ++out.valid;
@@ -80,9 +88,25 @@ DepthMap fuse_reference_depths(std::span<const std::span<const DepthSample>> pai
   return out;
 }
 
+namespace {
+
+// One neighbour's view of a reference pixel's point: its depth there and the point's depth in it.
+struct Observation {
+  std::uint32_t pixel = 0;      // in the neighbour's map
+  std::uint16_t neighbour = 0;
+  float depth_seen = 0.0f;      // the neighbour's depth at the projection
+  double depth_expected = 0.0;  // the reference point's depth in the neighbour's camera
+};
+
+float sigma_at(const DepthMap& m, std::size_t i) { return m.sigma.size() == m.depth.size() ? m.sigma[i] : 0.0f; }
+
+}  // namespace
+
 std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<const DepthView> neighbours,
-                                               double max_relative_difference, int min_agreeing) {
+                                               double max_relative_difference, int min_agreeing, double sigmas,
+                                               double* noise_scale) {
   std::vector<ConsistentPoint> out;
+  if (noise_scale) *noise_scale = 1.0;
   if (!ref.map || !ref.rays || ref.map->valid == 0) return out;
   const DepthMap& d = *ref.map;
   struct Nb {
@@ -97,19 +121,24 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
     const SE3d T_k_r = v.T_w_c.inverse() * ref.T_w_c;
     nbs.push_back({&v, T_k_r, T_k_r.inverse()});
   }
-  out.reserve(d.valid);
+  // Every (pixel, neighbour) observation, grouped by reference pixel in pixel order.
+  std::vector<Observation> obs;
+  std::vector<std::uint32_t> begin;  // per valid reference pixel, its first observation
+  std::vector<std::uint32_t> pixels;
+  obs.reserve(d.valid * std::min<std::size_t>(nbs.size(), 4));
+  begin.reserve(d.valid + 1);
+  pixels.reserve(d.valid);
   for (std::size_t i = 0; i < d.depth.size(); ++i) {
     const float z = d.depth[i];
     if (z <= 0.0f) continue;
+    pixels.push_back(static_cast<std::uint32_t>(i));
+    begin.push_back(static_cast<std::uint32_t>(obs.size()));
     const int x = static_cast<int>(i % static_cast<std::size_t>(d.width));
     const int y = static_cast<int>(i / static_cast<std::size_t>(d.width));
     const Eigen::Vector2d xn = ref.rays->normalized(x, y);
     const Eigen::Vector3d p(xn.x() * z, xn.y() * z, z);
-    double wsum = d.support[i], zsum = static_cast<double>(z) * d.support[i];
-    float score_sum = d.score_sum[i];
-    std::uint32_t samples = d.support[i];
-    int agree = 0, contradict = 0, observed = 0;
-    for (const Nb& nb : nbs) {
+    for (std::size_t n = 0; n < nbs.size(); ++n) {
+      const Nb& nb = nbs[n];
       const Eigen::Vector3d pk = nb.T_k_r * p;
       if (!(pk.z() > 0.0)) continue;
       const auto px = nb.view->camera->project(pk);
@@ -119,17 +148,78 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
                              static_cast<std::size_t>(kx);
       const float dk = nb.view->map->depth[ki];
       if (dk <= 0.0f) continue;
-      ++observed;
-      if (std::abs(dk - pk.z()) <= max_relative_difference * pk.z()) {
+      obs.push_back({static_cast<std::uint32_t>(ki), static_cast<std::uint16_t>(n), dk, pk.z()});
+    }
+  }
+  begin.push_back(static_cast<std::uint32_t>(obs.size()));
+
+  // The predicted sigma of a difference: the reference depth's, carried to the neighbour's depth
+  // (first order: proportionally), and the neighbour's, in quadrature. 0 when either is unknown.
+  auto combined_sigma = [&](std::size_t ref_pixel, const Observation& o) {
+    const float sr = sigma_at(d, ref_pixel), sk = sigma_at(*nbs[o.neighbour].view->map, o.pixel);
+    if (!(sr > 0.0f) || !(sk > 0.0f)) return 0.0;
+    const double srk = static_cast<double>(sr) * o.depth_expected / d.depth[ref_pixel];
+    return std::sqrt(srk * srk + static_cast<double>(sk) * sk);
+  };
+  double scale = 1.0;
+  if (sigmas > 0.0) {
+    // Differences within the gross gate, in predicted sigmas; their MAD is the noise scale.
+    std::vector<float> normalised;
+    normalised.reserve(obs.size());
+    for (std::size_t j = 0; j < pixels.size(); ++j)
+      for (std::uint32_t k = begin[j]; k < begin[j + 1]; ++k) {
+        const Observation& o = obs[k];
+        const double diff = std::abs(static_cast<double>(o.depth_seen) - o.depth_expected);
+        if (diff > kConsistencyGate * o.depth_expected) continue;
+        const double sc = combined_sigma(pixels[j], o);
+        if (sc > 0.0) normalised.push_back(static_cast<float>(diff / sc));
+      }
+    if (normalised.size() >= kMinScaleSamples) {
+      auto mid = normalised.begin() + static_cast<std::ptrdiff_t>(normalised.size() / 2);
+      std::nth_element(normalised.begin(), mid, normalised.end());
+      if (*mid > 0.0f) scale = *mid / 0.6745;
+    }
+  }
+  if (noise_scale) *noise_scale = scale;
+  out.reserve(d.valid);
+  for (std::size_t j = 0; j < pixels.size(); ++j) {
+    const std::size_t i = pixels[j];
+    const float z = d.depth[i];
+    const double s0 = sigma_at(d, i);
+    const double w0 = d.support[i];
+    double wsum = w0, zsum = static_cast<double>(z) * w0;
+    double wvar = w0 * w0 * s0 * s0;
+    bool sigma_known = s0 > 0.0;
+    float score_sum = d.score_sum[i];
+    std::uint32_t samples = d.support[i];
+    int agree = 0, contradict = 0;
+    const int observed = static_cast<int>(begin[j + 1] - begin[j]);
+    const int x = static_cast<int>(i % static_cast<std::size_t>(d.width));
+    const int y = static_cast<int>(i / static_cast<std::size_t>(d.width));
+    for (std::uint32_t k = begin[j]; k < begin[j + 1]; ++k) {
+      const Observation& o = obs[k];
+      const Nb& nb = nbs[o.neighbour];
+      const double diff = std::abs(static_cast<double>(o.depth_seen) - o.depth_expected);
+      const double sc = sigmas > 0.0 ? combined_sigma(i, o) : 0.0;
+      const double floor = kConsistencyFloor * o.depth_expected;
+      const double bound = sc > 0.0 ? std::clamp(sigmas * scale * sc, floor, kConsistencyGate * o.depth_expected)
+                                    : max_relative_difference * o.depth_expected;
+      if (diff <= bound) {
         ++agree;
         // The neighbour's estimate: the point moved along its own ray to its depth, seen from ref.
-        const double zk = (nb.T_r_k * (pk * (dk / pk.z()))).z();
-        const double wk = nb.view->map->support[ki];
+        const Eigen::Vector2d xn = ref.rays->normalized(x, y);
+        const Eigen::Vector3d pk = nb.T_k_r * Eigen::Vector3d(xn.x() * z, xn.y() * z, z);
+        const double zk = (nb.T_r_k * (pk * (o.depth_seen / pk.z()))).z();
+        const DepthMap& m = *nb.view->map;
+        const double sk = sigma_at(m, o.pixel);
+        const double wk = m.support[o.pixel];
         wsum += wk;
         zsum += wk * zk;
-        score_sum += nb.view->map->score_sum[ki];
-        samples += nb.view->map->support[ki];
-      } else if (dk > pk.z()) {
+        wvar += wk * wk * sk * sk;
+        sigma_known = sigma_known && sk > 0.0;
+        score_sum += m.score_sum[o.pixel];
+        samples += m.support[o.pixel];
+      } else if (o.depth_seen > o.depth_expected) {
         ++contradict;  // the neighbour sees through the point: free-space violation
       }
     }
@@ -146,6 +236,7 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
     c.score_sum = score_sum;
     c.samples = static_cast<std::uint16_t>(std::min<std::uint32_t>(samples, 65535));
     c.views = static_cast<std::uint16_t>(1 + agree);
+    c.sigma = sigma_known ? static_cast<float>(scale * std::sqrt(wvar) / wsum) : 0.0f;
     out.push_back(c);
   }
   return out;
@@ -156,6 +247,7 @@ VoxelSum& VoxelSum::operator+=(const VoxelSum& o) {
   weighted_point += o.weighted_point;
   weighted_normal += o.weighted_normal;
   weighted_color += o.weighted_color;
+  weighted_sigma += o.weighted_sigma;
   interpolated_point += o.interpolated_point;
   interpolated_normal += o.interpolated_normal;
   interpolated_color += o.interpolated_color;
@@ -171,6 +263,7 @@ VoxelSum& VoxelSum::operator-=(const VoxelSum& o) {
   weighted_point -= o.weighted_point;
   weighted_normal -= o.weighted_normal;
   weighted_color -= o.weighted_color;
+  weighted_sigma -= o.weighted_sigma;
   interpolated_point -= o.interpolated_point;
   interpolated_normal -= o.interpolated_normal;
   interpolated_color -= o.interpolated_color;
@@ -317,6 +410,7 @@ VoxelCloud::Contribution VoxelCloud::contribution(const KeyframeSurface& s) cons
       v.weighted_point = wgt * pw;
       v.weighted_normal = static_cast<float>(wgt) * (R * normal_c).cast<float>();
       v.weighted_color = static_cast<float>(wgt) * rgb;
+      v.weighted_sigma = wgt * c.sigma;
     }
     v.score_sum = c.score_sum;
     v.samples = c.samples;
@@ -370,11 +464,12 @@ PointCloud VoxelCloud::cloud() const {
   c.normals.reserve(slots.size());
   c.colors.reserve(slots.size());
   ScalarField confidence{"confidence", {}}, support{"support", {}}, views{"views", {}},
-      interpolated{"interpolated", {}};
+      interpolated{"interpolated", {}}, sigma{"sigma", {}};
   confidence.values.reserve(slots.size());
   support.values.reserve(slots.size());
   views.values.reserve(slots.size());
   interpolated.values.reserve(slots.size());
+  sigma.values.reserve(slots.size());
   for (std::size_t i : slots) {
     const VoxelSum& v = sums_[i];
     // A cell a measurement reached is placed by its measurements alone; interpolated samples only
@@ -394,8 +489,10 @@ PointCloud VoxelCloud::cloud() const {
     support.values.push_back(static_cast<float>(v.samples - std::min(v.samples, v.interpolated)));
     views.values.push_back(static_cast<float>(v.views));
     interpolated.values.push_back(measured ? 0.0f : 1.0f);
+    sigma.values.push_back(measured ? static_cast<float>(std::max(0.0, v.weighted_sigma / v.weight)) : 0.0f);
   }
-  c.scalars = {std::move(confidence), std::move(support), std::move(views), std::move(interpolated)};
+  c.scalars = {std::move(confidence), std::move(support), std::move(views), std::move(interpolated),
+               std::move(sigma)};
   return c;
 }
 

@@ -6,15 +6,26 @@
 //     the keyframe's DepthMap;
 //  2. across keyframes (multi-view consistency): each pixel's point is projected into the depth
 //     maps of the neighbouring keyframes. It agrees with one whose depth there is within
-//     kConsistencyRelative; a neighbour seeing a nearer surface there is neutral (occlusion); a
-//     farther one contradicts it. A point is kept when min(kMinAgreeingViews, observers) neighbours
-//     agree (at least one; with the default 3: every observer up to three) and no more contradict
-//     it than agree;
+//     `sigmas` standard deviations of the difference of the two depths: each depth's sigma is
+//     predicted by its pairs' geometry (pair_context.hpp, kMatchSigmaPx) and the keyframe's noise
+//     scale is measured (below). With `sigmas` 0, or where a depth has no sigma, the bound is a
+//     fixed fraction of the depth (kConsistencyRelative). A neighbour seeing a nearer surface
+//     there is neutral (occlusion); a farther one contradicts it. A point is kept when
+//     min(kMinAgreeingViews, observers) neighbours agree (at least one; with the default 3: every
+//     observer up to three) and no more contradict it than agree;
 //     unconfirmable points (no neighbour has a depth there) are kept only when the keyframe has
 //     no neighbour depth map at all (two-keyframe maps, pair mode; the Densifier passes such a
 //     keyframe here only while it is the only keyframe with a depth map: an isolated pair
 //     beside other keyframes is left out, densifier_fusion.cpp).
-//     Kept depths are averaged with the agreeing neighbours' (independent pairs: the noise drops);
+//     Kept depths are averaged with the agreeing neighbours' (independent pairs: the noise drops).
+//     The noise scale: a prediction from geometry is right only up to a factor that depends on
+//     what it does not see (image noise and compression, a focal length known to a few per cent,
+//     breathing, the texture). Per reference keyframe it is measured: the median absolute
+//     difference to the neighbours' depths, in units of the predicted sigma of the difference,
+//     over every observation within kConsistencyGate of the depth (a gross gate that keeps
+//     occlusions and other surfaces out), divided by 0.6745 (a Gaussian's MAD). The bound, and
+//     the sigma written for a point, are the scaled ones: clean images give a small scale,
+//     compressed, miscalibrated video a larger one, and the bound follows the noise present;
 //  3. the keyframes' consistent points, in world coordinates, are accumulated in a voxel hash
 //     whose cell is about the pixel footprint (DensifyConfig::voxel_footprints pixels at the median depth), each
 //     cell giving one weighted-mean point. Cell sums are additive, so a keyframe's contribution can
@@ -42,6 +53,16 @@ namespace qdslam {
 
 // Samples of one pixel further than this (relative to their median) from the median disagree.
 inline constexpr double kMaxRelativeDepthDifference = 0.01;
+// Consistency check in sigma units: only differences below this fraction of the depth enter the
+// noise-scale estimate, and no bound is wider (beyond it a neighbour sees another surface).
+inline constexpr double kConsistencyGate = 0.05;
+// Differences below this fraction of the depth agree whatever the measured spread. A bound scaled
+// by the spread keeps the same share of the differences however small they are; where the depths
+// are right to a fraction of a pixel footprint (exact renderings, the clean synthetic sweep's
+// well-textured surface) that share would drop good points and leave holes.
+inline constexpr double kConsistencyFloor = 0.0025;
+// Fewer differences than this leave the noise scale at 1 (the prediction as it is).
+inline constexpr std::size_t kMinScaleSamples = 200;
 
 // A keyframe's fused depth, one entry per pixel (row-major); depth 0 = no estimate.
 struct DepthMap {
@@ -49,6 +70,7 @@ struct DepthMap {
   std::vector<float> depth;
   std::vector<float> score_sum;         // of the agreeing samples
   std::vector<std::uint16_t> support;   // agreeing samples (pairs)
+  std::vector<float> sigma;             // predicted standard deviation of the depth (0 = unknown)
   std::size_t valid = 0;                // pixels with a depth
 
   float at(int x, int y) const {
@@ -74,15 +96,20 @@ struct ConsistentPoint {
   float score_sum = 0.0f;      // of every merged sample
   std::uint16_t samples = 0;   // merged samples (own pairs + agreeing neighbours' pairs)
   std::uint16_t views = 0;     // depth maps that agreed, the reference included; 0 = interpolated
+  float sigma = 0.0f;          // standard deviation of `depth`, noise-scaled (0 = unknown)
 
   // Not measured but interpolated across a hole (hole_fill.hpp).
   bool interpolated() const { return views == 0; }
 };
 
 // Step 2: the pixels of `ref` that survive the check against `neighbours` (see the file comment).
+// `sigmas` > 0: agreement within that many combined standard deviations (noise-scaled); 0: within
+// `max_relative_difference` x depth. `noise_scale` (optional) receives the scale used (1 when
+// not measured).
 std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<const DepthView> neighbours,
                                                double max_relative_difference = kConsistencyRelative,
-                                               int min_agreeing = kMinAgreeingViews);
+                                               int min_agreeing = kMinAgreeingViews, double sigmas = 0.0,
+                                               double* noise_scale = nullptr);
 
 // One keyframe's points with what is needed to place and colour them.
 struct KeyframeSurface {
@@ -102,6 +129,7 @@ struct VoxelSum {
   Eigen::Vector3d interpolated_point = Eigen::Vector3d::Zero();
   Eigen::Vector3f interpolated_normal = Eigen::Vector3f::Zero();
   Eigen::Vector3f interpolated_color = Eigen::Vector3f::Zero();
+  double weighted_sigma = 0.0;  // of the measured samples, with their weights
   float score_sum = 0.0f;
   std::uint32_t samples = 0;
   std::uint32_t views = 0;
@@ -137,7 +165,8 @@ class VoxelCloud {
   std::size_t size() const { return occupied_; }  // cells holding samples
 
   // One point per occupied cell, in key order: weighted mean position, colour, normal; scalars
-  // confidence, support, views and interpolated.
+  // confidence, support, views, interpolated and sigma (the weighted mean of its measured
+  // samples' sigmas; 0 for interpolated cells and unknown sigmas).
   PointCloud cloud() const;
 
  private:

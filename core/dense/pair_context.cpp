@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cstdlib>
+#include <cstdlib>
 
 namespace qdslam {
 
@@ -141,6 +142,7 @@ std::optional<PixelMatch> finish_match(const PairContext& ctx, cv::Point first, 
   m.second_px = px;
   m.score = score;
   m.depth = static_cast<float>(tri->depth);
+  m.sigma = static_cast<float>(kMatchSigmaPx * tri->depth_per_px);
   return m;
 }
 

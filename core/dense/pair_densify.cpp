@@ -72,12 +72,12 @@ void fill_result(PairResult& r, const std::vector<PixelMatch>& matches, const Pa
   r.samples.reserve(matches.size());
   r.second_px.reserve(matches.size());
   for (const PixelMatch& m : matches) {
-    r.samples.push_back({static_cast<std::uint32_t>(m.first.y * w + m.first.x), m.depth, m.score});
+    r.samples.push_back({static_cast<std::uint32_t>(m.first.y * w + m.first.x), m.depth, m.score, m.sigma});
     r.second_px.push_back(m.second_px.cast<float>());
   }
   if (!build_cloud) return;
   const bool bgr = !color.empty() && color.type() == CV_8UC3 && color.size() == gray.size();
-  ScalarField confidence{"confidence", {}};
+  ScalarField confidence{"confidence", {}}, sigma{"sigma", {}};
   r.cloud_first.points.reserve(matches.size());
   r.cloud_first.colors.reserve(matches.size());
   for (const PixelMatch& m : matches) {
@@ -90,8 +90,10 @@ void fill_result(PairResult& r, const std::vector<PixelMatch>& matches, const Pa
       r.cloud_first.colors.push_back({g, g, g});
     }
     confidence.values.push_back(m.score);
+    sigma.values.push_back(m.sigma);
   }
   r.cloud_first.scalars.push_back(std::move(confidence));
+  r.cloud_first.scalars.push_back(std::move(sigma));
 }
 
 }  // namespace
@@ -147,7 +149,10 @@ std::size_t retriangulate_samples(const PinholeCamera& camera, std::shared_ptr<c
     const int x = static_cast<int>(s.pixel % w), y = static_cast<int>(s.pixel / w);
     const auto tri = geo.triangulate(x, y, second_px[i].cast<double>());
     if (check_triangulated(tri, range, config) != TriangulationCheck::kPass) continue;
-    samples[kept] = {s.pixel, static_cast<float>(tri->depth), s.score};
+    // The depth's sigma scales with depth^2 / baseline; the poses moved by a fraction of a pixel,
+    // so the depth's change carries it.
+    const double ratio = tri->depth / std::max(1e-12, static_cast<double>(s.depth));
+    samples[kept] = {s.pixel, static_cast<float>(tri->depth), s.score, static_cast<float>(s.sigma * ratio * ratio)};
     second_px[kept] = second_px[i];
     ++kept;
   }

@@ -281,6 +281,7 @@ class Refiner {
     if (check != TriangulationCheck::kPass && check != TriangulationCheck::kReprojection) return Outcome::kDropped;
     m.second_px = px;
     m.depth = static_cast<float>(tri->depth);
+    m.sigma = static_cast<float>(kMatchSigmaPx * tri->depth_per_px);
     return fitted ? Outcome::kRefined : Outcome::kFrontoParallel;
   }
 

@@ -3,6 +3,8 @@
 // removed contribution leaves exactly the previous cloud, normals face the camera).
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include <algorithm>
 #include <map>
 
@@ -145,6 +147,103 @@ TEST_F(ConsistentPoints, ThreeObserversMustAllAgreeByDefault) {
   EXPECT_FALSE(has_centre(consistent_points(r, three)));
   EXPECT_TRUE(has_centre(consistent_points(r, three, kConsistencyRelative, 2)));
   EXPECT_TRUE(has_centre(consistent_points(r, two_agree)));  // two observers: both agreeing is enough
+}
+
+// Depth maps with Gaussian noise of a known standard deviation and the same predicted sigma
+// everywhere: the measured noise scale is the ratio of the two, and the bound follows it, so a
+// noisier set of maps keeps about the same share of its points as a clean one (a fixed relative
+// bound keeps fewer); the sigma written for a point is the scaled one.
+DepthMap noisy_plane(const test::PlaneScene& s, const SE3d& T, double noise_sigma, float predicted_sigma,
+                     unsigned seed) {
+  DepthMap d = plane_depths(s, T);
+  d.sigma.assign(d.depth.size(), predicted_sigma);
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> n(0.0, noise_sigma);
+  for (float& z : d.depth)
+    if (z > 0.0f) z = static_cast<float>(z + n(rng));
+  return d;
+}
+
+TEST_F(ConsistentPoints, SigmaBoundFollowsTheMeasuredNoise) {
+  struct Outcome {
+    double scale = 0.0;
+    std::size_t kept_sigma = 0, kept_relative = 0;
+    double sigma_three = 0.0;  // mean sigma of the kept points all three maps measured
+  };
+  auto run = [&](double noise) {
+    const DepthMap ref = noisy_plane(scene, T1, noise, 0.2f, 1), n2 = noisy_plane(scene, T2, noise, 0.2f, 2),
+                   n3 = noisy_plane(scene, T3, noise, 0.2f, 3);
+    const std::vector<DepthView> nbs = {{&n2, &rays, &cam, T2}, {&n3, &rays, &cam, T3}};
+    const DepthView r{&ref, &rays, &cam, T1};
+    Outcome o;
+    const auto pts = consistent_points(r, nbs, 0.004, 2, 1.0, &o.scale);
+    o.kept_sigma = pts.size();
+    double sum = 0.0;
+    int n = 0;
+    for (const auto& p : pts)
+      if (p.views == 3) {
+        sum += p.sigma;
+        ++n;
+      }
+    o.sigma_three = n > 0 ? sum / n : 0.0;
+    o.kept_relative = consistent_points(r, nbs, 0.004, 2).size();
+    return o;
+  };
+  // Predicted 0.2 mm, true 0.2 mm and 0.8 mm: scales ~1 and ~4 (the prediction is per depth; a
+  // difference has sqrt(2) of it on both sides, so the ratio carries over). Both bounds lie above
+  // kConsistencyFloor (0.15 mm at this depth).
+  const Outcome clean = run(0.2), noisy = run(0.8);
+  EXPECT_NEAR(clean.scale, 1.0, 0.1);
+  EXPECT_NEAR(noisy.scale, 4.0, 0.4);
+  // Within one scaled sigma of each difference (about two thirds of them, the two differences of
+  // a pixel correlated through its own noise): the same share whatever the noise.
+  const double valid = static_cast<double>(plane_depths(scene, T1).valid);
+  const double clean_share = static_cast<double>(clean.kept_sigma) / valid;
+  const double noisy_share = static_cast<double>(noisy.kept_sigma) / valid;
+  EXPECT_GT(clean_share, 0.35);
+  EXPECT_LT(clean_share, 0.8);
+  EXPECT_NEAR(noisy_share, clean_share, 0.05);
+  // The fixed bound (0.4 % of ~60 mm = 0.24 mm) keeps much of the clean map and little of the noisy.
+  EXPECT_GT(clean.kept_relative, noisy.kept_relative * 2);
+  // A point's sigma: three depths of 0.2 mm predicted, averaged, times the scale.
+  EXPECT_NEAR(clean.sigma_three, clean.scale * 0.2 / std::sqrt(3.0), 0.01);
+  EXPECT_NEAR(noisy.sigma_three, noisy.scale * 0.2 / std::sqrt(3.0), 0.04);
+}
+
+// Maps without sigmas (older callers, interpolated depths) fall back to the relative bound.
+TEST_F(ConsistentPoints, DepthsWithoutSigmaUseTheRelativeBound) {
+  const DepthMap ref = plane_depths(scene, T1);
+  const DepthMap n2 = plane_depths(scene, T2, 1, 0.3f), n3 = plane_depths(scene, T3, 1, -0.3f);
+  const std::vector<DepthView> nbs = {{&n2, &rays, &cam, T2}, {&n3, &rays, &cam, T3}};
+  const DepthView r{&ref, &rays, &cam, T1};
+  double scale = 0.0;
+  const auto with = consistent_points(r, nbs, kConsistencyRelative, 2, 3.0, &scale);
+  const auto without = consistent_points(r, nbs, kConsistencyRelative, 2);
+  EXPECT_EQ(with.size(), without.size());
+  EXPECT_EQ(scale, 1.0);
+  for (const auto& p : with) EXPECT_EQ(p.sigma, 0.0f);
+}
+
+// The voxel cloud writes each cell's sigma (the weighted mean of its samples').
+TEST(VoxelCloud, WritesTheSigmaOfItsSamples) {
+  const test::PlaneScene scene{test::test_intrinsics(), 60.0, 2.0};
+  const PinholeCamera cam(scene.intrinsics());
+  const RayTable rays(cam);
+  const SE3d T = test::looking_down({0, 0, 100});
+  DepthMap d = plane_depths(scene, T, 4);
+  std::vector<ConsistentPoint> pts = all_points(d);
+  for (auto& p : pts) p.sigma = 0.25f;
+  VoxelCloud v(0.5);
+  KeyframeSurface surf;
+  surf.points = pts;
+  surf.rays = &rays;
+  surf.T_w_c = T;
+  v.add(surf);
+  const PointCloud c = v.cloud();
+  const auto it = std::find_if(c.scalars.begin(), c.scalars.end(), [](const ScalarField& f) { return f.name == "sigma"; });
+  ASSERT_NE(it, c.scalars.end());
+  ASSERT_EQ(it->values.size(), c.size());
+  for (float s : it->values) EXPECT_NEAR(s, 0.25f, 1e-5f);
 }
 
 TEST(VoxelCloud, MergesDuplicatesOfTwoKeyframesAndRemovesExactly) {
