@@ -4,7 +4,7 @@ preprocess:
   specular_max_saturation: 40  # HSV saturation at or below which a bright pixel is specular — allowed [0, 255]
   specular_min_value: 220  # HSV value at or above which a low-saturation pixel is specular — allowed [0, 255]
   specular_dilation_px: 5  # dilation radius of the specular mask for features (px) — allowed [0, 50]
-  dense_specular_dilation_px: 2  # dilation radius of the specular mask for densification: a highlight's halo (px) — allowed [0, 50]
+  dense_specular_dilation_px: 2  # dilation radius of the specular mask for densification, at least (a highlight is grown by its own radius where that is larger): its halo (px) — allowed [0, 50]
   monochrome: green_blue  # grey conversion: mean of green and blue (paper) or OpenCV luma — allowed one of {green_blue, bgr_gray}
   fov_mask: true  # mask the endoscope's dark border / circular field of view — allowed true/false
   fov_dark_threshold: 12  # max(B,G,R) below which a pixel is outside the field of view — allowed [0, 254]
@@ -72,7 +72,7 @@ densify:
   refine_window: 13  # window side of that refinement (px, odd) — allowed [3, 51]
   refine_stride: 2  # the refinement samples every n-th window row (column) across the epipolar line (1 = all) — allowed [1, 8]
   max_disparity_std_px: 0.2  # texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have — allowed [0, 100]
-  consistency_sigmas: 0.5  # fusion: a neighbouring keyframe's depth agrees with a point within this many standard deviations of their difference (predicted from each pair's geometry, scaled by the noise each keyframe shows); 0 = use consistency_relative — allowed [0, 20]
+  consistency_sigmas: 0.35  # fusion: a neighbouring keyframe's depth agrees with a point within this many standard deviations of their difference (predicted from each pair's geometry, scaled by the noise each keyframe shows); 0 = use consistency_relative — allowed [0, 20]
   consistency_relative: 0.0035  # fusion with consistency_sigmas 0: a neighbouring keyframe's depth agrees with a point within this fraction of its depth — allowed [0.001, 0.5]
   consistency_min_agreeing: 3  # fusion: neighbouring keyframes that must agree with a point where at least that many observe it — allowed [1, 10]
   fill_holes: true  # interpolate holes (no texture, highlights) that measured surface encloses; their points are marked 'interpolated' — allowed true/false

@@ -17,11 +17,12 @@ namespace qdslam {
 inline constexpr double kConsistencyRelative = 0.0035;
 inline constexpr int kMinAgreeingViews = 3;
 // The same check in units of the depths' own standard deviations (fusion.hpp): a neighbour agrees
-// within this many predicted, noise-scaled sigmas of the difference. Half the measured spread:
-// the differences are Gaussian near zero with a heavier tail, and on the clean synthetic sweep
-// this keeps its accuracy while a real recording's bound widens with its noise (docs/dense.md,
-// "Fusion"). 0 = the fixed relative bound above.
-inline constexpr double kConsistencySigmas = 0.5;
+// within this many predicted, noise-scaled sigmas of the difference, i.e. about a third of the
+// spread the keyframe's differences show. Chosen on the clean synthetic sweep with SLAM poses (the
+// accuracy of the fixed bound) and the real sinus sequence (six times its points); a noisier
+// recording's bound widens with its noise (docs/dense.md, "Fusion"). 0 = the fixed relative
+// bound above.
+inline constexpr double kConsistencySigmas = 0.35;
 
 // Keyframe neighbourhood graph (§II-C) and the pair matching (§II-D, §II-E).
 struct DensifyConfig {

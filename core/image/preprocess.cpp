@@ -135,11 +135,38 @@ cv::Mat field_of_view_mask(const cv::Mat& brightness, int dark_threshold, int er
   return fov;
 }
 
+cv::Mat dense_highlight_mask(const cv::Mat& highlights, const cv::Rect& box, int halo_px) {
+  cv::Mat out = highlights.clone();
+  if (box.empty()) return out;
+  // A highlight's halo (the lobe's fall-off below the saturation threshold, blooming) grows with
+  // it: a sparkle of a few pixels has a rim of a pixel or two, a broad highlight one of about its
+  // own radius. Unmasked, that rim moves with the light at the camera tip and is matched as if it
+  // were texture on the surface.
+  cv::Mat labels, stats, centroids;
+  const int n = cv::connectedComponentsWithStats(highlights(box), labels, stats, centroids, 8, CV_32S);
+  for (int i = 1; i < n; ++i) {
+    const int area = stats.at<int>(i, cv::CC_STAT_AREA);
+    const int r = std::max(halo_px, static_cast<int>(std::ceil(std::sqrt(area / M_PI))));
+    if (r <= 0) continue;
+    const cv::Rect own(box.x + stats.at<int>(i, cv::CC_STAT_LEFT), box.y + stats.at<int>(i, cv::CC_STAT_TOP),
+                       stats.at<int>(i, cv::CC_STAT_WIDTH), stats.at<int>(i, cv::CC_STAT_HEIGHT));
+    const cv::Rect grown =
+        cv::Rect(own.x - r, own.y - r, own.width + 2 * r, own.height + 2 * r) & cv::Rect(0, 0, out.cols, out.rows);
+    // This component alone (its label) inside the grown box, dilated and added.
+    cv::Mat component(grown.size(), CV_8UC1, cv::Scalar(0));
+    const cv::Rect in_labels = (grown - box.tl()) & cv::Rect(0, 0, labels.cols, labels.rows);
+    component(in_labels - (grown.tl() - box.tl())).setTo(255, labels(in_labels) == i);
+    cv::dilate(component, component, disc(r));
+    cv::Mat region = out(grown);
+    cv::bitwise_or(region, component, region);
+  }
+  return out;
+}
+
 Preprocessor::Preprocessor(PreprocessConfig config) : config_(std::move(config)) {
   validate_config(config_);
   green_blue_ = config_.monochrome == "green_blue";
   specular_kernel_ = disc(config_.specular_dilation_px);
-  dense_kernel_ = disc(config_.dense_specular_dilation_px);
   fov_kernel_ = disc(config_.fov_erosion_px);
 }
 
@@ -216,8 +243,7 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
   };
   cv::Mat dense_specular;  // the highlights grown by their halo only (the densifier's)
   if (!highlights.empty()) {
-    dense_specular = out.specular_mask.clone();
-    dilate_highlights(dense_specular, dense_kernel_);
+    dense_specular = dense_highlight_mask(out.specular_mask, highlights, config_.dense_specular_dilation_px);
     dilate_highlights(out.specular_mask, specular_kernel_);
   }
 

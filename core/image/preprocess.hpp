@@ -39,7 +39,6 @@ class Preprocessor {
   PreprocessConfig config_;
   bool green_blue_ = true;
   cv::Mat specular_kernel_;  // empty when no dilation
-  cv::Mat dense_kernel_;     // the densifier's (halo) dilation; empty when none
   cv::Mat fov_kernel_;       // empty when no erosion
   // The all-255 mask of the last frame size, shared by every frame entirely in view (copies of
   // the Preprocessor share it too).
@@ -59,6 +58,10 @@ cv::Mat green_blue_gray(const cv::Mat& bgr);
 // 255 where HSV saturation <= max_saturation and value >= min_value (OpenCV 8-bit HSV), before
 // any dilation.
 cv::Mat specular_highlights(const cv::Mat& bgr, int max_saturation, int min_value);
+
+// The densifier's specular mask: each highlight of `highlights` (255 = specular, before any
+// dilation; `box` bounds them) grown by max(halo_px, its equivalent radius).
+cv::Mat dense_highlight_mask(const cv::Mat& highlights, const cv::Rect& box, int halo_px);
 
 // Field of view from a brightness image (max(B,G,R), or the grey image of a monochrome camera):
 // of the 8-connected regions brighter than dark_threshold, the one whose outer border encloses

@@ -13,8 +13,9 @@ struct PreprocessConfig {
   int specular_max_saturation = 40;   // pixels with S <= this ...
   int specular_min_value = 220;       // ... and V >= this are specular
   int specular_dilation_px = 5;       // grow the mask: features near a highlight are unreliable too
-  // The densifier's mask grows highlights by their halo only: its matcher leaves masked pixels
-  // out of a window rather than dropping the window, so the surface between sparkles is kept.
+  // The densifier's mask grows highlights by their halo only (at least this, else the highlight's
+  // own radius): its matcher leaves masked pixels out of a window rather than dropping the window,
+  // so the surface between sparkles is kept.
   int dense_specular_dilation_px = 2;
   // Monochrome = (G + B) / 2: highest tissue contrast (paper §II-B); "bgr_gray" = OpenCV's luma.
   std::string monochrome = "green_blue";
@@ -33,7 +34,7 @@ struct PreprocessConfig {
     v("specular_dilation_px", specular_dilation_px, "dilation radius of the specular mask for features (px)",
       in_range(0, 50));
     v("dense_specular_dilation_px", dense_specular_dilation_px,
-      "dilation radius of the specular mask for densification: a highlight's halo (px)", in_range(0, 50));
+      "dilation radius of the specular mask for densification, at least (a highlight is grown by its own radius where that is larger): its halo (px)", in_range(0, 50));
     v("monochrome", monochrome, "grey conversion: mean of green and blue (paper) or OpenCV luma",
       OneOf{"green_blue", "bgr_gray"});
     v("fov_mask", fov_mask, "mask the endoscope's dark border / circular field of view");

@@ -98,6 +98,29 @@ TEST(Preprocess, SpecularMaskCoversHighlightsAndTheirDilationOnly) {
   EXPECT_EQ(cv::countNonZero(f.valid_mask ^ ~f.specular_mask), 0);
 }
 
+// The densifier's mask grows a sparkle by the halo (2 px by default) and a broad highlight by
+// about its own radius, while the features' mask keeps its fixed margin; without highlights both
+// masks are the field of view's buffer.
+TEST(Preprocess, DenseMaskGrowsEachHighlightByItsHalo) {
+  cv::Mat image(200, 300, CV_8UC3, cv::Scalar(60, 90, 160));
+  image(cv::Rect(50, 50, 2, 2)).setTo(cv::Scalar(250, 250, 250));  // a sparkle
+  cv::circle(image, {200, 100}, 10, cv::Scalar(250, 250, 250), cv::FILLED);  // a broad highlight, r 10
+  const Preprocessor pre(PreprocessConfig{});
+  const PreprocessedFrame f = pre.process(image);
+  auto masked = [](const cv::Mat& valid, int x, int y) { return valid.at<std::uint8_t>(y, x) == 0; };
+  // Sparkle: 2 px halo in the dense mask, 5 px in the features' mask.
+  EXPECT_TRUE(masked(f.dense_valid_mask, 53, 51));
+  EXPECT_FALSE(masked(f.dense_valid_mask, 55, 51));
+  EXPECT_TRUE(masked(f.valid_mask, 55, 51));
+  // Broad highlight (area ~314 px, equivalent radius 10): grown by ~10 px, beyond the fixed 5.
+  EXPECT_TRUE(masked(f.dense_valid_mask, 218, 100));
+  EXPECT_FALSE(masked(f.dense_valid_mask, 223, 100));
+  EXPECT_FALSE(masked(f.valid_mask, 218, 100));
+  EXPECT_FALSE(masked(f.dense_valid_mask, 150, 150));
+  const PreprocessedFrame plain = pre.process(cv::Mat(200, 300, CV_8UC3, cv::Scalar(60, 90, 160)));
+  EXPECT_EQ(plain.dense_valid_mask.data, plain.valid_mask.data);
+}
+
 TEST(Preprocess, SpecularThresholdsAreInclusive) {
   PreprocessConfig cfg;
   cfg.fov_mask = false;
