@@ -1,4 +1,4 @@
-// The two qdslam-eval subcommands, separated from the command-line parsing in main.cpp.
+// The qdslam-eval subcommands, separated from the command-line parsing in main.cpp.
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -39,10 +39,20 @@ struct CloudCommand {
   std::string aligned_output;
 };
 
-// Both print a summary on stdout and write the optional outputs. Errors are thrown (IoError naming
+struct PointsCommand {
+  std::string cloud;
+  std::string points;
+  std::string transform;  // 4x4 Sim3, cloud -> reference (empty: identity)
+  std::string poses;      // TUM poses in the reference frame, for the median depth
+  std::optional<double> overlap_distance;
+  std::string json;
+};
+
+// All print a summary on stdout and write the optional outputs. Errors are thrown (IoError naming
 // the file; InputError/ConfigError with the inputs named by the caller's context).
 void run_traj(const TrajCommand& c);
 void run_cloud(const CloudCommand& c);
+void run_points(const PointsCommand& c);
 
 // Pretty-printed JSON; IoError naming the file on failure.
 void write_json_file(const std::string& path, const nlohmann::json& j);

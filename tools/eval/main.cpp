@@ -76,6 +76,22 @@ int main(int argc, char** argv) {
   cloud->add_option("--aligned-output", c.aligned_output,
                     "write the aligned cloud as PLY, coloured blue (0) to red (>= 85th percentile), field 'error'");
 
+  PointsCommand pc;
+  CLI::App* points = app.add_subcommand(
+      "points", "distance of sparse reference points (e.g. SfM structure) to a reconstructed cloud, where they overlap");
+  points->add_option("--cloud", pc.cloud, "reconstructed point cloud (.ply or .pcd)")->required();
+  points->add_option("--points", pc.points, "reference points (.ply or .pcd), e.g. a data set's structure.ply")->required();
+  points->add_option("--transform", pc.transform,
+                     "Sim3 cloud -> reference as a 4x4 matrix text file (e.g. from qdslam-run's summary.json "
+                     "keyframe_ate.alignment.matrix)");
+  points->add_option("--poses", pc.poses,
+                     "reference camera poses (TUM, T_w_c): distances are also given in % of the points' median depth");
+  points
+      ->add_option("--overlap-distance", pc.overlap_distance,
+                   "a reference point overlaps the cloud within this distance (default: 5 % of the median depth)")
+      ->check(CLI::PositiveNumber);
+  points->add_option("--json", pc.json, "write the summary as JSON here");
+
   CLI11_PARSE(app, argc, argv);
   try {
     set_log_level(log_level);
@@ -86,6 +102,14 @@ int main(int argc, char** argv) {
         throw;
       } catch (const Error& e) {
         throw Error("estimate '" + t.est + "' vs ground truth '" + t.gt + "': " + e.what());
+      }
+    } else if (points->parsed()) {
+      try {
+        run_points(pc);
+      } catch (const IoError&) {
+        throw;
+      } catch (const Error& e) {
+        throw Error("cloud '" + pc.cloud + "' vs points '" + pc.points + "': " + e.what());
       }
     } else {
       try {
