@@ -20,6 +20,7 @@
 #include "core/io/ply.hpp"
 #include "tools/synth/clinical.hpp"
 #include "tools/synth/compression.hpp"
+#include "synth/synth_test_files.hpp"
 #include "tools/synth/sequence.hpp"
 #include "tools/synth/writer.hpp"
 
@@ -41,16 +42,7 @@ SynthConfig clinical_config(const fs::path& dir, std::uint64_t seed, int frames 
   return c;
 }
 
-fs::path temp_dir(const std::string& name) {
-  const fs::path p = fs::temp_directory_path() / ("qdslam_synth_clinical_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  return p;
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
-}
+fs::path temp_dir(const std::string& name) { return test::temp_dir("clinical_" + name); }
 
 std::set<std::string> names_in(const fs::path& dir) {
   std::set<std::string> out;
@@ -91,7 +83,7 @@ TEST_F(ClinicalSequence, WritesTheContractFiles) {
   EXPECT_EQ(frames.size(), 12u);
   EXPECT_EQ(names_in(d / "masks"), frames);
   EXPECT_FALSE(fs::exists(d / ".frames_h264.mp4"));  // the temporary video is gone
-  const std::string readme = slurp(d / "README.txt");
+  const std::string readme = test::slurp(d / "README.txt");
   EXPECT_NE(readme.find("Clinical realism"), std::string::npos);
   EXPECT_NE(readme.find("masks/NNNNNN.png"), std::string::npos);
   EXPECT_NE(readme.find("JPEG at quality"), std::string::npos);
@@ -103,9 +95,9 @@ TEST_F(ClinicalSequence, SameSeedIsByteIdenticalOtherSeedDiffers) {
   generate_sequence(clinical_config(other, 4), nullptr);
   const auto files = files_under(*dir_);
   ASSERT_EQ(files, files_under(again));
-  for (const auto& f : files) EXPECT_TRUE(slurp(*dir_ / f) == slurp(again / f)) << f;
-  EXPECT_NE(slurp(*dir_ / "frames/000005.png"), slurp(other / "frames/000005.png"));
-  EXPECT_NE(slurp(*dir_ / "calibration_given.yaml"), slurp(other / "calibration_given.yaml"));
+  for (const auto& f : files) EXPECT_TRUE(test::slurp(*dir_ / f) == test::slurp(again / f)) << f;
+  EXPECT_NE(test::slurp(*dir_ / "frames/000005.png"), test::slurp(other / "frames/000005.png"));
+  EXPECT_NE(test::slurp(*dir_ / "calibration_given.yaml"), test::slurp(other / "calibration_given.yaml"));
   fs::remove_all(again);
   fs::remove_all(other);
 }
@@ -289,7 +281,7 @@ TEST(ClinicalBreathing, GroundTruthStaysAtRest) {
   c.breathing = false;
   generate_sequence(c, nullptr);
   for (int i = 0; i < 3; ++i) {
-    EXPECT_EQ(slurp(on / "depth" / frame_file_name(i)), slurp(off / "depth" / frame_file_name(i))) << i;
+    EXPECT_EQ(test::slurp(on / "depth" / frame_file_name(i)), test::slurp(off / "depth" / frame_file_name(i))) << i;
   }
   const TriangleMesh m = read_ply_mesh((on / "surface.ply").string());
   const ScalarField* b = m.scalar("breathing_mm");
@@ -359,7 +351,7 @@ TEST(ClinicalDefaults, PlainRunWritesNoneOfTheClinicalFiles) {
   generate_sequence(c, nullptr);
   EXPECT_EQ(names_in(d), (std::set<std::string>{"README.txt", "calibration.yaml", "camera_info.yaml", "frames",
                                                 "groundtruth.tum", "surface.ply"}));
-  EXPECT_EQ(slurp(d / "README.txt").find("Clinical"), std::string::npos);
+  EXPECT_EQ(test::slurp(d / "README.txt").find("Clinical"), std::string::npos);
   fs::remove_all(d);
 }
 

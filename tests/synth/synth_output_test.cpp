@@ -16,6 +16,7 @@
 #include "core/io/calibration.hpp"
 #include "core/io/ply.hpp"
 #include "core/io/tum.hpp"
+#include "synth/synth_test_files.hpp"
 #include "tools/synth/sequence.hpp"
 #include "tools/synth/writer.hpp"
 
@@ -36,16 +37,7 @@ SynthConfig small_config(const std::string& dir, std::uint64_t seed) {
   return c;
 }
 
-fs::path temp_dir(const std::string& name) {
-  const fs::path p = fs::temp_directory_path() / ("qdslam_synth_test_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  return p;
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
-}
+fs::path temp_dir(const std::string& name) { return test::temp_dir("test_" + name); }
 
 class SynthOutput : public ::testing::Test {
  protected:
@@ -103,7 +95,7 @@ TEST_F(SynthOutput, FilesParseBack) {
   EXPECT_GT(seen, 1000u);
   EXPECT_LT(seen, mesh.vertices.size() * 9 / 10);  // not the hidden flanks and the far walls
 
-  const std::string readme = slurp(d / "README.txt");
+  const std::string readme = test::slurp(d / "README.txt");
   EXPECT_NE(readme.find("0.01 mm"), std::string::npos);
   EXPECT_NE(readme.find("T_w_c"), std::string::npos);
   EXPECT_NE(readme.find("Seed: 1"), std::string::npos);
@@ -152,11 +144,11 @@ TEST_F(SynthOutput, SameSeedIsByteIdenticalAndOtherSeedsDiffer) {
   generate_sequence(c2, nullptr);
   for (const std::string f : {"frames/000000.png", "frames/000003.png", "depth/000002.png", "groundtruth.tum",
                               "surface.ply", "calibration.yaml", "camera_info.yaml", "README.txt"}) {
-    EXPECT_EQ(slurp(*dir_ / f), slurp(again / f)) << f;
+    EXPECT_EQ(test::slurp(*dir_ / f), test::slurp(again / f)) << f;
   }
-  EXPECT_NE(slurp(*dir_ / "frames/000000.png"), slurp(other / "frames/000000.png"));
-  EXPECT_NE(slurp(*dir_ / "groundtruth.tum"), slurp(other / "groundtruth.tum"));
-  EXPECT_NE(slurp(*dir_ / "surface.ply"), slurp(other / "surface.ply"));
+  EXPECT_NE(test::slurp(*dir_ / "frames/000000.png"), test::slurp(other / "frames/000000.png"));
+  EXPECT_NE(test::slurp(*dir_ / "groundtruth.tum"), test::slurp(other / "groundtruth.tum"));
+  EXPECT_NE(test::slurp(*dir_ / "surface.ply"), test::slurp(other / "surface.ply"));
   fs::remove_all(again);
   fs::remove_all(other);
 }
