@@ -83,6 +83,37 @@ TEST_F(Cli, GroundTruthDepthFusesOntoTheSurfaceMesh) {
   EXPECT_GT(fs::file_size(dir_->str("cloud.png")), 1000u);
 }
 
+// qdslam-eval points: a reference grid and a cloud that is the same grid moved by a known Sim3
+// and offset 0.01 along z; given the inverse Sim3 every overlapping reference point lies 0.01 from
+// the cloud; a point far from the cloud does not overlap.
+TEST_F(Cli, PointsEvaluationMeasuresTheOffsetAfterTheSim3) {
+  PointCloud reference, cloud;
+  const Sim3 S{2.0, Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()).toRotationMatrix(), Eigen::Vector3d(1, 2, 3)};
+  for (int i = 0; i < 20; ++i)
+    for (int j = 0; j < 20; ++j) {
+      const Eigen::Vector3d p(0.1 * i, 0.1 * j, 5.0);
+      reference.points.push_back(p.cast<float>());
+      cloud.points.push_back((S * (p + Eigen::Vector3d(0, 0, 0.01))).cast<float>());
+    }
+  reference.points.push_back(Eigen::Vector3f(100.0f, 100.0f, 5.0f));
+  write_ply(dir_->str("reference.ply"), reference);
+  write_ply(dir_->str("cloud.ply"), cloud);
+  std::ofstream(dir_->str("T.txt")) << S.inverse().matrix() << "\n";
+  const auto r = run_program(QDSLAM_EVAL_EXE, "points --cloud " + dir_->str("cloud.ply") + " --points " +
+                                                  dir_->str("reference.ply") + " --transform " + dir_->str("T.txt") +
+                                                  " --overlap-distance 0.05 --json " + dir_->str("points.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto j = read_json(dir_->str("points.json"));
+  EXPECT_EQ(j["overlapping"].get<int>(), 400);
+  EXPECT_EQ(j["reference_points"].get<int>(), 401);
+  EXPECT_NEAR(j["median"].get<double>(), 0.01, 1e-4);
+  EXPECT_NEAR(j["rmse"].get<double>(), 0.01, 1e-4);
+  const auto bad = run_program(QDSLAM_EVAL_EXE, "points --cloud " + dir_->str("cloud.ply") + " --points " +
+                                                    dir_->str("reference.ply"));
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.output.find("--overlap-distance"), std::string::npos) << bad.output;
+}
+
 TEST_F(Cli, MissingFilesAreNamed) {
   auto r = run_program(QDSLAM_EVAL_EXE, "traj --gt /nonexistent/gt.tum --est " + seq("groundtruth.tum"));
   EXPECT_EQ(r.exit_code, 1);
