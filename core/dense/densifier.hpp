@@ -81,6 +81,10 @@ struct DensifyStats {
   std::size_t pairs_retriangulated = 0;
   double retriangulation_ms = 0;
   double background_pair_ms = 0, background_fusion_ms = 0, background_hook_ms = 0;
+  // The noise scale of the fused keyframes' consistency checks (fusion.hpp): median and largest.
+  // Near 1-2 on clean images; larger on noisy, compressed or miscalibrated video, where the
+  // agreement bound widened by that factor.
+  double noise_scale_median = 1.0, noise_scale_max = 1.0;
   // The last finish(), step by step (wall time).
   std::size_t finish_pairs = 0;      // pairs finish() densified itself
   std::size_t finish_keyframes = 0;  // keyframes whose fusion finish() redid

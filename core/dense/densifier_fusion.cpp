@@ -184,6 +184,7 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
   // packs into shared words (a data race ThreadSanitizer found).
   std::vector<char> has(ready.size(), 0);
   std::vector<std::vector<KeyframeId>> used(ready.size());
+  std::vector<double> scales(ready.size(), 1.0);
   tbb::parallel_for(std::size_t{0}, ready.size(), [&](std::size_t i) {
     const KeyframeId id = ready[i];
     const auto fit = fused.find(id);
@@ -201,7 +202,7 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
       std::vector<ConsistentPoint> pts;
       if (!others.empty() || lone_ok)
         pts = consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing,
-                                config.consistency_sigmas);
+                                config.consistency_sigmas, &scales[i]);
       if (config.fill_holes && !pts.empty()) {
         const std::vector<ConsistentPoint> filled = fill_holes(pts, *rays, hole_fill_options(config));
         pts.insert(pts.end(), filled.begin(), filled.end());
@@ -230,14 +231,26 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
     voxels->add(binned[i]);
     f.contribution = std::move(binned[i]);
     f.points = std::move(checked[i]);
-    if (i < full) f.checked_with = std::move(used[i]);
+    if (i < full) {
+      f.checked_with = std::move(used[i]);
+      f.noise_scale = scales[i];
+    }
     f.contributed = true;
     f.T_w_c = views.at(ready[i]).first;
   }
   cache_valid = false;
   points = voxels->size();
+  std::vector<double> fused_scales;
+  for (const auto& [id, f] : fused)
+    if (f.contributed && f.points && !f.points->empty()) fused_scales.push_back(f.noise_scale);
   const double ms = ms_since(t0);
   std::lock_guard lock(mutex);
+  if (!fused_scales.empty()) {
+    auto mid = fused_scales.begin() + static_cast<std::ptrdiff_t>(fused_scales.size() / 2);
+    std::nth_element(fused_scales.begin(), mid, fused_scales.end());
+    stats.noise_scale_median = *mid;
+    stats.noise_scale_max = *std::max_element(fused_scales.begin(), fused_scales.end());
+  }
   stats.fusion_ms += ms;
   ++stats.fusion_updates;
   stats.fusion_keyframes += ready.size();

@@ -68,6 +68,9 @@ struct FusedKeyframe {
   // The keyframes whose depth maps that check used (sorted): when the graph no longer gives the
   // same ones (a culled neighbour, an edge gone), the check is redone.
   std::vector<KeyframeId> checked_with;
+  // The noise scale that check measured (fusion.hpp): how far the depths disagree with their
+  // neighbours' in predicted sigmas; 1 = as predicted, or not measured.
+  double noise_scale = 1.0;
 };
 
 inline double rotation_deg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {

@@ -145,6 +145,7 @@ nlohmann::json stats_json(const DensifyStats& s, double wall_ms) {
           {"propagated_per_second_per_thread", s.propagation_ms > 0 ? s.propagated / (s.propagation_ms / 1000.0) : 0.0},
           {"wall_ms", wall_ms},
           {"background", tools::densify_background_json(s)},
+          {"quality", tools::densify_quality_json(s)},
           {"last_reason", s.last_reason}};
 }
 

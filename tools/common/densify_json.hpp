@@ -21,4 +21,10 @@ inline nlohmann::json densify_background_json(const DensifyStats& s) {
           {"hook_ms", s.background_hook_ms}};
 }
 
+// What the fusion saw of the recording's noise: the median and largest noise scale of the fused
+// keyframes' consistency checks (1 = the depths agree as their geometry predicts).
+inline nlohmann::json densify_quality_json(const DensifyStats& s) {
+  return {{"noise_scale_median", s.noise_scale_median}, {"noise_scale_max", s.noise_scale_max}};
+}
+
 }  // namespace qdslam::tools

@@ -68,6 +68,7 @@ nlohmann::json dense_report_json(const DenseStageReport& r) {
                  {"postprocess_tiles_total", r.postprocess.tiles}};
   // How the background kept up during the run (pairs redone, speculated; where its time went).
   j["background"] = tools::densify_background_json(r.densify);
+  j["quality"] = tools::densify_quality_json(r.densify);
   if (!r.densify.last_reason.empty()) j["last_reason"] = r.densify.last_reason;
   if (!r.postprocess_error.empty()) j["postprocess_error"] = r.postprocess_error;
   return j;
