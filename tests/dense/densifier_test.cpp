@@ -176,6 +176,11 @@ TEST(Densifier, IncrementalEqualsBatch) {
   EXPECT_EQ(st.pairs_pending, 0u);
   EXPECT_EQ(st.pairs_done, d.graph_edges());
   EXPECT_EQ(d.cloud().size(), inc.size());
+  // The fused keyframes' noise scales were measured (the rendered plane's depths disagree by
+  // more than the bare geometric prediction, never by nothing) and reported.
+  EXPECT_GT(st.noise_scale_median, 0.0);
+  EXPECT_NE(st.noise_scale_median, 1.0);
+  EXPECT_GE(st.noise_scale_max, st.noise_scale_median);
 }
 
 // A sweep that starts far from the surface and comes closer: the grid sized with the first
