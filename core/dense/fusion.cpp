@@ -196,6 +196,8 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
     const int observed = static_cast<int>(begin[j + 1] - begin[j]);
     const int x = static_cast<int>(i % static_cast<std::size_t>(d.width));
     const int y = static_cast<int>(i / static_cast<std::size_t>(d.width));
+    const Eigen::Vector2d xn = ref.rays->normalized(x, y);
+    const Eigen::Vector3d p(xn.x() * z, xn.y() * z, z);
     for (std::uint32_t k = begin[j]; k < begin[j + 1]; ++k) {
       const Observation& o = obs[k];
       const Nb& nb = nbs[o.neighbour];
@@ -207,8 +209,7 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
       if (diff <= bound) {
         ++agree;
         // The neighbour's estimate: the point moved along its own ray to its depth, seen from ref.
-        const Eigen::Vector2d xn = ref.rays->normalized(x, y);
-        const Eigen::Vector3d pk = nb.T_k_r * Eigen::Vector3d(xn.x() * z, xn.y() * z, z);
+        const Eigen::Vector3d pk = nb.T_k_r * p;
         const double zk = (nb.T_r_k * (pk * (o.depth_seen / pk.z()))).z();
         const DepthMap& m = *nb.view->map;
         const double sk = sigma_at(m, o.pixel);

@@ -35,7 +35,9 @@ struct PreparedImage {
   // Per centre pixel: 0 = every pixel of the window valid (the fast path), kUnscorable = centre
   // invalid or more invalid pixels than allowed, else partial (some invalid pixels).
   std::vector<std::uint8_t> state;
-  std::vector<std::uint8_t> valid;   // per pixel, 1 = usable (empty: all usable)
+  // With a mask: per pixel 1 = usable (int16, + kPixelPadding) and the pixels times it, so that a
+  // partial window's sums are dot products too. Empty without a mask (every pixel usable).
+  std::vector<std::int16_t> valid, masked;
 };
 
 constexpr std::uint8_t kFullWindow = 0, kPartialWindow = 1, kUnscorable = 2;
@@ -58,10 +60,15 @@ PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const Nc
   p.inv_norm.assign(w * h, 0.0f);
   p.state.assign(w * h, kUnscorable);
   if (!valid.empty()) {
-    p.valid.assign(w * h, 0);
+    p.valid.assign(w * h + kPixelPadding, 0);
+    p.masked.assign(w * h + kPixelPadding, 0);
     for (std::size_t y = 0; y < h; ++y) {
       const std::uint8_t* m = valid.ptr<std::uint8_t>(static_cast<int>(y));
-      for (std::size_t x = 0; x < w; ++x) p.valid[y * w + x] = m[x] != 0 ? 1 : 0;
+      const std::uint8_t* row = image.ptr<std::uint8_t>(static_cast<int>(y));
+      for (std::size_t x = 0; x < w; ++x) {
+        p.valid[y * w + x] = m[x] != 0 ? 1 : 0;
+        p.masked[y * w + x] = m[x] != 0 ? row[x] : 0;
+      }
     }
   }
   for (std::size_t y = 0; y < h; ++y) {
@@ -159,12 +166,73 @@ std::int32_t window_dot(const std::int16_t* pa, const std::int16_t* pb, int stri
   return dot;
 }
 
+// The sums of a partial window pair over the pixels valid in both: count, sum of a, sum of b,
+// sums of squares and the cross sum. `ka`, `kb`: 0/1 masks; `ma`, `mb`: pixels times their mask
+// (a mask may be one row of ones read with stride 0 when that image has none). Strides per buffer.
+struct JointSums {
+  std::int64_t cnt = 0, s1 = 0, s2 = 0, q1 = 0, q2 = 0, x12 = 0;
+};
+
+JointSums joint_sums(const std::int16_t* ma, const std::int16_t* ka, const std::int16_t* mb, const std::int16_t* kb,
+                     int stride_ma, int stride_ka, int stride_mb, int stride_kb, int n) {
+  JointSums j;
+#ifdef QDSLAM_NCC_SSE2
+  if (n == 19) {
+    // Each product is at most 255 * 255, a lane pair's sum fits int32 many times over 19 rows.
+    const __m128i tail = _mm_setr_epi16(-1, -1, -1, 0, 0, 0, 0, 0);
+    __m128i cnt = _mm_setzero_si128(), s1 = cnt, s2 = cnt, q1 = cnt, q2 = cnt, x12 = cnt;
+    for (int y = 0; y < 19; ++y, ma += stride_ma, ka += stride_ka, mb += stride_mb, kb += stride_kb) {
+      for (int blk = 0; blk < 3; ++blk) {
+        const __m128i va = _mm_loadu_si128(reinterpret_cast<const __m128i*>(ma) + blk);
+        const __m128i wa = _mm_loadu_si128(reinterpret_cast<const __m128i*>(ka) + blk);
+        __m128i vb = _mm_loadu_si128(reinterpret_cast<const __m128i*>(mb) + blk);
+        __m128i wb = _mm_loadu_si128(reinterpret_cast<const __m128i*>(kb) + blk);
+        if (blk == 2) {  // columns 16..18: the other lanes belong to the next columns
+          vb = _mm_and_si128(vb, tail);
+          wb = _mm_and_si128(wb, tail);
+        }
+        cnt = _mm_add_epi32(cnt, _mm_madd_epi16(wa, wb));
+        s1 = _mm_add_epi32(s1, _mm_madd_epi16(va, wb));
+        s2 = _mm_add_epi32(s2, _mm_madd_epi16(wa, vb));
+        x12 = _mm_add_epi32(x12, _mm_madd_epi16(va, vb));
+        q1 = _mm_add_epi32(q1, _mm_madd_epi16(va, _mm_mullo_epi16(va, wb)));
+        q2 = _mm_add_epi32(q2, _mm_madd_epi16(vb, _mm_mullo_epi16(vb, wa)));
+      }
+    }
+    auto total = [](__m128i v) {
+      v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(1, 0, 3, 2)));
+      v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(2, 3, 0, 1)));
+      return static_cast<std::int64_t>(_mm_cvtsi128_si32(v));
+    };
+    j.cnt = total(cnt);
+    j.s1 = total(s1);
+    j.s2 = total(s2);
+    j.q1 = total(q1);
+    j.q2 = total(q2);
+    j.x12 = total(x12);
+    return j;
+  }
+#endif
+  for (int y = 0; y < n; ++y, ma += stride_ma, ka += stride_ka, mb += stride_mb, kb += stride_kb)
+    for (int x = 0; x < n; ++x) {
+      const std::int64_t m = static_cast<std::int64_t>(ka[x]) * kb[x];
+      const std::int64_t va = m * ma[x], vb = m * mb[x];
+      j.cnt += m;
+      j.s1 += va;
+      j.s2 += vb;
+      j.q1 += va * va;
+      j.q2 += vb * vb;
+      j.x12 += va * vb;
+    }
+  return j;
+}
+
 class NccPairMatcher final : public PairMatcher {
  public:
   NccPairMatcher(PreparedImage first, PreparedImage second, const NccOptions& o)
       : a_(std::move(first)), b_(std::move(second)), n_(o.window), r_(o.window / 2),
         min_joint_(static_cast<int>(std::ceil((1.0 - o.max_invalid_fraction) * o.window * o.window))),
-        min_var_n2_(o.min_std * o.min_std) {}
+        min_var_n2_(o.min_std * o.min_std), ones_(static_cast<std::size_t>(std::max(24, o.window)), 1) {}
 
   float score(cv::Point a, cv::Point b) const override {
     if (!scorable(a_, a) || !scorable(b_, b)) return -1.0f;
@@ -211,32 +279,21 @@ class NccPairMatcher final : public PairMatcher {
   // ZNCC over the pixels valid in both windows, each window's mean and norm taken over those
   // pixels only; -1 when fewer than min_joint_ remain or either part is flat (below min_std).
   float partial_score(cv::Point a, cv::Point b) const {
-    const std::size_t wa = static_cast<std::size_t>(a_.width), wb = static_cast<std::size_t>(b_.width);
-    std::int64_t cnt = 0, s1 = 0, s2 = 0, q1 = 0, q2 = 0, x12 = 0;
-    for (int dy = -r_; dy <= r_; ++dy) {
-      const std::size_t ra = static_cast<std::size_t>(a.y + dy) * wa + static_cast<std::size_t>(a.x - r_);
-      const std::size_t rb = static_cast<std::size_t>(b.y + dy) * wb + static_cast<std::size_t>(b.x - r_);
-      const std::int16_t* pa = &a_.pixels[ra];
-      const std::int16_t* pb = &b_.pixels[rb];
-      const std::uint8_t* ma = a_.valid.empty() ? nullptr : &a_.valid[ra];
-      const std::uint8_t* mb = b_.valid.empty() ? nullptr : &b_.valid[rb];
-      for (int dx = 0; dx < n_; ++dx) {
-        const std::int32_t m = (ma ? ma[dx] : 1) & (mb ? mb[dx] : 1);
-        const std::int32_t va = m * pa[dx], vb = m * pb[dx];
-        cnt += m;
-        s1 += va;
-        s2 += vb;
-        q1 += va * va;
-        q2 += vb * vb;
-        x12 += va * vb;
-      }
-    }
-    if (cnt < min_joint_) return -1.0f;
-    const std::int64_t va = cnt * q1 - s1 * s1, vb = cnt * q2 - s2 * s2;
+    const std::size_t ia = index(a_, {a.x - r_, a.y - r_}), ib = index(b_, {b.x - r_, b.y - r_});
+    // An image without a mask reads its plain pixels and a window of ones.
+    const std::int16_t* ma = a_.valid.empty() ? &a_.pixels[ia] : &a_.masked[ia];
+    const std::int16_t* mb = b_.valid.empty() ? &b_.pixels[ib] : &b_.masked[ib];
+    const std::int16_t* ka = a_.valid.empty() ? ones_.data() : &a_.valid[ia];
+    const std::int16_t* kb = b_.valid.empty() ? ones_.data() : &b_.valid[ib];
+    const int ska = a_.valid.empty() ? 0 : a_.width, skb = b_.valid.empty() ? 0 : b_.width;
+    const JointSums j = joint_sums(ma, ka, mb, kb, a_.width, ska, b_.width, skb, n_);
+    if (j.cnt < min_joint_) return -1.0f;
+    const std::int64_t va = j.cnt * j.q1 - j.s1 * j.s1, vb = j.cnt * j.q2 - j.s2 * j.s2;
     if (va <= 0 || vb <= 0) return -1.0f;
-    const double c2 = static_cast<double>(cnt) * static_cast<double>(cnt);
+    const double c2 = static_cast<double>(j.cnt) * static_cast<double>(j.cnt);
     if (static_cast<double>(va) < min_var_n2_ * c2 || static_cast<double>(vb) < min_var_n2_ * c2) return -1.0f;
-    const double s = static_cast<double>(cnt * x12 - s1 * s2) / std::sqrt(static_cast<double>(va) * static_cast<double>(vb));
+    const double s = static_cast<double>(j.cnt * j.x12 - j.s1 * j.s2) /
+                     std::sqrt(static_cast<double>(va) * static_cast<double>(vb));
     return static_cast<float>(std::clamp(s, -1.0, 1.0));
   }
 
@@ -251,6 +308,7 @@ class NccPairMatcher final : public PairMatcher {
   int n_, r_;
   int min_joint_;      // pixels valid in both windows a partial score needs
   double min_var_n2_;  // min_std^2: a partial window's variance must reach it
+  std::vector<std::int16_t> ones_;  // the mask row of an image without a mask (read with stride 0)
   mutable std::vector<float> scratch_;  // best_of's scores; a PairMatcher serves one thread at a time
 };
 

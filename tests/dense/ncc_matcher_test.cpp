@@ -91,10 +91,10 @@ TEST(NccMatcher, PartialWindowsScoreOverThePixelsValidInBoth) {
   cv::Mat va(100, 100, CV_8UC1, cv::Scalar(255)), vb = va.clone();
   cv::rectangle(va, cv::Rect(45, 45, 3, 3), cv::Scalar(0), cv::FILLED);  // a sparkle left of (50, 50)'s centre
   cv::rectangle(vb, cv::Rect(52, 40, 2, 4), cv::Scalar(0), cv::FILLED);  // another one in the second image
-  auto joint_reference = [&](const cv::Mat& x, const cv::Mat& y, cv::Point p, cv::Point q) {
+  auto joint_reference = [&](const cv::Mat& x, const cv::Mat& y, cv::Point p, cv::Point q, int r = 9) {
     double n = 0, sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
-    for (int dy = -9; dy <= 9; ++dy)
-      for (int dx = -9; dx <= 9; ++dx) {
+    for (int dy = -r; dy <= r; ++dy)
+      for (int dx = -r; dx <= r; ++dx) {
         if (!va.at<std::uint8_t>(p.y + dy, p.x + dx) || !vb.at<std::uint8_t>(q.y + dy, q.x + dx)) continue;
         const double u = x.at<std::uint8_t>(p.y + dy, p.x + dx), v = y.at<std::uint8_t>(q.y + dy, q.x + dx);
         n += 1;
@@ -112,6 +112,17 @@ TEST(NccMatcher, PartialWindowsScoreOverThePixelsValidInBoth) {
   for (const cv::Point p : {cv::Point(50, 50), cv::Point(55, 48), cv::Point(40, 52)})
     for (const cv::Point q : {cv::Point(50, 50), cv::Point(47, 45), cv::Point(60, 40)})
       EXPECT_NEAR(pm->score(p, q), joint_reference(a, b, p, q), 1e-5) << p << " " << q;
+  // Another window size (the portable sums), and windows ending at the last row and column (the
+  // vector sums read past them into the padding).
+  const auto p7 = NccMatcher(NccOptions{7, 0.25, 0.0}).prepare(a, va, b, vb);
+  for (const cv::Point p : {cv::Point(49, 47), cv::Point(50, 43)})
+    EXPECT_NEAR(p7->score(p, p), joint_reference(a, b, p, p, 3), 1e-5) << p;
+  cv::Mat ve = va.clone();
+  ve.at<std::uint8_t>(99, 99) = 0;
+  ve.at<std::uint8_t>(95, 92) = 0;
+  va = ve;
+  const auto pe = m.prepare(a, va, b, vb);
+  EXPECT_NEAR(pe->score({90, 90}, {90, 90}), joint_reference(a, b, {90, 90}, {90, 90}), 1e-5);
   // Same images, a bright sparkle painted into the first: masked, the score stays 1.
   cv::Mat sparkled = a.clone();
   sparkled(cv::Rect(45, 45, 3, 3)).setTo(255);
