@@ -4,8 +4,12 @@ preprocess:
   specular_max_saturation: 40  # HSV saturation at or below which a bright pixel is specular — allowed [0, 255]
   specular_min_value: 220  # HSV value at or above which a low-saturation pixel is specular — allowed [0, 255]
   specular_dilation_px: 5  # dilation radius of the specular mask for features (px) — allowed [0, 50]
-  dense_specular_dilation_px: 2  # dilation radius of the specular mask for densification, at least (a highlight is grown by its own radius where that is larger): its halo (px) — allowed [0, 50]
+  dense_specular_dilation_px: 2  # dilation radius of the specular mask for densification: a sparkle's halo (px; broad highlights get 4x) — allowed [0, 50]
   monochrome: green_blue  # grey conversion: mean of green and blue (paper) or OpenCV luma — allowed one of {green_blue, bgr_gray}
+  instrument_mask: true  # mask surgical instruments (large metallic grey regions) out of features and densification — allowed true/false
+  instrument_max_saturation: 15  # HSV saturation at or below which a pixel that is neither dark nor specular may be an instrument — allowed [0, 255]
+  instrument_min_area: 0.01  # smallest grey region, as a fraction of the frame, taken for an instrument — allowed [0, 1]
+  instrument_dilation_px: 3  # growth of the instrument mask (px): its blended rim — allowed [0, 50]
   fov_mask: true  # mask the endoscope's dark border / circular field of view — allowed true/false
   fov_dark_threshold: 12  # max(B,G,R) below which a pixel is outside the field of view — allowed [0, 254]
   fov_erosion_px: 8  # erosion of the field-of-view mask (px) — allowed [0, 100]

@@ -3,6 +3,7 @@
 #include "core/image/preprocess.hpp"
 
 #include <algorithm>
+#include <array>
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 #include <string>
@@ -138,29 +139,78 @@ cv::Mat field_of_view_mask(const cv::Mat& brightness, int dark_threshold, int er
 cv::Mat dense_highlight_mask(const cv::Mat& highlights, const cv::Rect& box, int halo_px) {
   cv::Mat out = highlights.clone();
   if (box.empty()) return out;
-  // A highlight's halo (the lobe's fall-off below the saturation threshold, blooming) grows with
-  // it: a sparkle of a few pixels has a rim of a pixel or two, a broad highlight one of about its
-  // own radius. Unmasked, that rim moves with the light at the camera tip and is matched as if it
-  // were texture on the surface.
-  cv::Mat labels, stats, centroids;
-  const int n = cv::connectedComponentsWithStats(highlights(box), labels, stats, centroids, 8, CV_32S);
-  for (int i = 1; i < n; ++i) {
-    const int area = stats.at<int>(i, cv::CC_STAT_AREA);
-    const int r = std::max(halo_px, static_cast<int>(std::ceil(std::sqrt(area / M_PI))));
-    if (r <= 0) continue;
-    const cv::Rect own(box.x + stats.at<int>(i, cv::CC_STAT_LEFT), box.y + stats.at<int>(i, cv::CC_STAT_TOP),
-                       stats.at<int>(i, cv::CC_STAT_WIDTH), stats.at<int>(i, cv::CC_STAT_HEIGHT));
-    const cv::Rect grown =
-        cv::Rect(own.x - r, own.y - r, own.width + 2 * r, own.height + 2 * r) & cv::Rect(0, 0, out.cols, out.rows);
-    // This component alone (its label) inside the grown box, dilated and added.
-    cv::Mat component(grown.size(), CV_8UC1, cv::Scalar(0));
-    const cv::Rect in_labels = (grown - box.tl()) & cv::Rect(0, 0, labels.cols, labels.rows);
-    component(in_labels - (grown.tl() - box.tl())).setTo(255, labels(in_labels) == i);
-    cv::dilate(component, component, disc(r));
-    cv::Mat region = out(grown);
-    cv::bitwise_or(region, component, region);
+  const cv::Rect frame(0, 0, out.cols, out.rows);
+  auto grow = [&](const cv::Rect& r, int by) { return cv::Rect(r.x - by, r.y - by, r.width + 2 * by, r.height + 2 * by) & frame; };
+  // Every highlight grown by the halo (a sparkle's rim of a pixel or two).
+  if (halo_px > 0) {
+    const cv::Rect region = grow(box, halo_px);
+    cv::Mat grown;
+    cv::dilate(highlights(region), grown, disc(halo_px));
+    grown.copyTo(out(region));
+  }
+  // A broad highlight's halo is wider (its lobe falls off below the saturation threshold over more
+  // pixels, and blooms); unmasked, that rim moves with the light at the camera tip and is matched as
+  // if it were texture. The broad ones are what survives an erosion by the halo (sparkles do not);
+  // their cores are grown back by the halo plus the wider rim. Two dilations and an erosion over
+  // the highlights' bounds, whatever their number: this runs on every frame.
+  const int h = std::max(1, halo_px), rim = kBroadHighlightHalo * h;
+  cv::Mat cores;
+  cv::erode(highlights(box), cores, disc(h));
+  const cv::Rect core_box = cv::boundingRect(cores);
+  if (!core_box.empty()) {
+    const cv::Rect in_box = grow(core_box + box.tl(), rim + h);
+    cv::Mat local = cv::Mat::zeros(in_box.size(), CV_8UC1);
+    const cv::Rect src = core_box + box.tl();
+    cores(core_box).copyTo(local(src - in_box.tl()));
+    // A square rim: separable, so its cost does not grow with the radius.
+    cv::dilate(local, local, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * (rim + h) + 1, 2 * (rim + h) + 1)));
+    cv::Mat region = out(in_box);
+    cv::bitwise_or(region, local, region);
   }
   return out;
+}
+
+cv::Mat instrument_mask(const cv::Mat& bgr, int max_saturation, double min_area, int dilation_px) {
+  const int step = kInstrumentStep;
+  const int w = bgr.cols / step, h = bgr.rows / step;
+  if (w < 3 || h < 3) return {};
+  cv::Mat grey(h, w, CV_8UC1, cv::Scalar(0));
+  bool any = false;
+  for (int y = 0; y < h; ++y) {
+    const cv::Vec3b* row = bgr.ptr<cv::Vec3b>(y * step + step / 2);
+    uchar* g = grey.ptr<uchar>(y);
+    for (int x = 0; x < w; ++x) {
+      const cv::Vec3b& p = row[x * step + step / 2];
+      const int mx = std::max({p[0], p[1], p[2]}), mn = std::min({p[0], p[1], p[2]});
+      // HSV saturation 255 (max - min) / max <= max_saturation, in integers.
+      if (mx >= kInstrumentMinValue && mx <= kInstrumentMaxValue && 255 * (mx - mn) <= max_saturation * mx) {
+        g[x] = 255;
+        any = true;
+      }
+    }
+  }
+  if (!any) return {};
+  // Lone grey samples (a desaturated fleck of tissue, smoke thinning the colour) are opened away
+  // before the regions are measured.
+  cv::morphologyEx(grey, grey, cv::MORPH_OPEN, cv::Mat());
+  cv::Mat labels, stats, centroids;
+  const int n = cv::connectedComponentsWithStats(grey, labels, stats, centroids, 8, CV_32S);
+  const double smallest = min_area * static_cast<double>(w) * static_cast<double>(h);
+  cv::Mat keep(h, w, CV_8UC1, cv::Scalar(0));
+  bool kept = false;
+  for (int i = 1; i < n; ++i)
+    if (stats.at<int>(i, cv::CC_STAT_AREA) >= smallest) {
+      keep.setTo(255, labels == i);
+      kept = true;
+    }
+  if (!kept) return {};
+  cv::Mat full;
+  cv::resize(keep, full, cv::Size(w * step, h * step), 0, 0, cv::INTER_NEAREST);
+  if (full.size() != bgr.size()) cv::copyMakeBorder(full, full, 0, bgr.rows - full.rows, 0, bgr.cols - full.cols, cv::BORDER_REPLICATE);
+  // Grown by the rim the blocky outline may miss (half a step) and the instrument's blended edge.
+  const int r = dilation_px + step / 2;
+  if (r > 0) cv::dilate(full, full, disc(r));
+  return full;
 }
 
 Preprocessor::Preprocessor(PreprocessConfig config) : config_(std::move(config)) {
@@ -194,6 +244,7 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
   // allocates, page faults: ~1 ms per HD plane on the development VM).
   cv::Rect highlights;
   bool any_dark = false;
+  cv::Mat colour;  // the BGR image (empty for a grey one)
   if (channels == 1) {
     out.gray = image.clone();
     brightness = out.gray;
@@ -204,7 +255,7 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     cv::minMaxLoc(image, &darkest);
     any_dark = darkest <= config_.fov_dark_threshold;
   } else {
-    cv::Mat bgr;
+    cv::Mat& bgr = colour;
     if (channels == 4) {
       cv::cvtColor(image, bgr, cv::COLOR_BGRA2BGR);
     } else {
@@ -256,8 +307,27 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     // the field-of-view mask is off: the whole frame is in view.
     out.fov_mask = full_view(image.size());
   }
+  // Instruments are left out like highlights, from both masks (a grey image has no saturation:
+  // its value alone cannot tell metal from tissue).
+  cv::Mat feature_excluded, dense_excluded;
   if (!highlights.empty()) {
-    // fov & ~specular in one pass, no temporary
+    feature_excluded = out.specular_mask;
+    dense_excluded = dense_specular;
+  }
+  if (config_.instrument_mask && !colour.empty()) {
+    out.instrument_mask = instrument_mask(colour, config_.instrument_max_saturation, config_.instrument_min_area,
+                                          config_.instrument_dilation_px);
+    if (!out.instrument_mask.empty()) {
+      if (feature_excluded.empty()) {
+        feature_excluded = dense_excluded = out.instrument_mask;
+      } else {
+        cv::bitwise_or(out.specular_mask, out.instrument_mask, feature_excluded);
+        cv::bitwise_or(dense_specular, out.instrument_mask, dense_excluded);
+      }
+    }
+  }
+  if (!feature_excluded.empty()) {
+    // fov & ~excluded in one pass, no temporary
     auto fov_without = [&](const cv::Mat& specular) {
       cv::Mat valid(out.fov_mask.size(), CV_8UC1);
       const int rows = valid.rows, cols = valid.cols;  // not reloaded per byte stored
@@ -269,8 +339,8 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
       }
       return valid;
     };
-    out.valid_mask = fov_without(out.specular_mask);
-    out.dense_valid_mask = fov_without(dense_specular);
+    out.valid_mask = fov_without(feature_excluded);
+    out.dense_valid_mask = fov_without(dense_excluded);
   } else {
     out.valid_mask = out.fov_mask;  // shares the buffer (see PreprocessedFrame)
     out.dense_valid_mask = out.fov_mask;

@@ -17,6 +17,8 @@ struct PreprocessedFrame {
   cv::Mat fov_mask;       // 255 = inside the endoscope's field of view
   cv::Mat valid_mask;     // fov_mask & ~specular_mask: where features may be used
   cv::Mat dense_valid_mask;  // fov_mask & ~(highlights grown by their halo only): where densification may match
+  cv::Mat instrument_mask;   // 255 = instrument (instrument_mask()); empty when none was found.
+                             // Both valid masks leave it out.
   // fov_mask, valid_mask and dense_valid_mask are read-only: the last two are fov_mask's buffer when there is no
   // highlight, and a frame entirely in view gets the Preprocessor's one shared all-255 mask (a
   // keyframe keeps its masks for densification: a fresh full-size buffer per frame cost page
@@ -59,9 +61,21 @@ cv::Mat green_blue_gray(const cv::Mat& bgr);
 // any dilation.
 cv::Mat specular_highlights(const cv::Mat& bgr, int max_saturation, int min_value);
 
-// The densifier's specular mask: each highlight of `highlights` (255 = specular, before any
-// dilation; `box` bounds them) grown by max(halo_px, its equivalent radius).
+// The densifier's specular mask: the highlights of `highlights` (255 = specular, before any
+// dilation; `box` bounds them) grown by halo_px, and the broad ones (wider than 2 halo_px + 1)
+// by kBroadHighlightHalo x halo_px.
+inline constexpr int kBroadHighlightHalo = 4;
 cv::Mat dense_highlight_mask(const cv::Mat& highlights, const cv::Rect& box, int halo_px);
+
+// Surgical instruments in a BGR frame: 255 over the connected regions of metallic grey pixels
+// (HSV saturation <= max_saturation, value in [kInstrumentMinValue, kInstrumentMaxValue]) of at
+// least min_area x the frame, grown by dilation_px; empty when there is none. Found on a grid of
+// every kInstrumentStep-th pixel (instruments are large; the full image would cost the tracking
+// budget milliseconds), so its outline is blocky within that step.
+inline constexpr int kInstrumentStep = 4;
+inline constexpr int kInstrumentMinValue = 30;
+inline constexpr int kInstrumentMaxValue = 230;
+cv::Mat instrument_mask(const cv::Mat& bgr, int max_saturation, double min_area, int dilation_px);
 
 // Field of view from a brightness image (max(B,G,R), or the grey image of a monochrome camera):
 // of the 8-connected regions brighter than dark_threshold, the one whose outer border encloses

@@ -99,7 +99,7 @@ TEST(Preprocess, SpecularMaskCoversHighlightsAndTheirDilationOnly) {
 }
 
 // The densifier's mask grows a sparkle by the halo (2 px by default) and a broad highlight by
-// about its own radius, while the features' mask keeps its fixed margin; without highlights both
+// about four times it, while the features' mask keeps its fixed margin; without highlights both
 // masks are the field of view's buffer.
 TEST(Preprocess, DenseMaskGrowsEachHighlightByItsHalo) {
   cv::Mat image(200, 300, CV_8UC3, cv::Scalar(60, 90, 160));
@@ -112,13 +112,39 @@ TEST(Preprocess, DenseMaskGrowsEachHighlightByItsHalo) {
   EXPECT_TRUE(masked(f.dense_valid_mask, 53, 51));
   EXPECT_FALSE(masked(f.dense_valid_mask, 55, 51));
   EXPECT_TRUE(masked(f.valid_mask, 55, 51));
-  // Broad highlight (area ~314 px, equivalent radius 10): grown by ~10 px, beyond the fixed 5.
-  EXPECT_TRUE(masked(f.dense_valid_mask, 218, 100));
+  // Broad highlight (radius 10): grown by about 4 x the halo, beyond the features' fixed 5.
+  EXPECT_TRUE(masked(f.dense_valid_mask, 216, 100));
   EXPECT_FALSE(masked(f.dense_valid_mask, 223, 100));
-  EXPECT_FALSE(masked(f.valid_mask, 218, 100));
+  EXPECT_FALSE(masked(f.valid_mask, 216, 100));
   EXPECT_FALSE(masked(f.dense_valid_mask, 150, 150));
   const PreprocessedFrame plain = pre.process(cv::Mat(200, 300, CV_8UC3, cv::Scalar(60, 90, 160)));
   EXPECT_EQ(plain.dense_valid_mask.data, plain.valid_mask.data);
+}
+
+// A grey metallic shaft across pink tissue is masked out of both masks, grown by its rim; a grey
+// fleck below instrument_min_area, a grey image (no saturation to tell metal from tissue) and the
+// switch off give no instrument mask.
+TEST(Preprocess, InstrumentsAreMaskedOutOfFeaturesAndDensification) {
+  cv::Mat image(240, 320, CV_8UC3, cv::Scalar(90, 110, 190));  // BGR: pink tissue, saturation ~135
+  cv::line(image, {0, 200}, {200, 120}, cv::Scalar(128, 130, 132), 24);  // grey shaft
+  image(cv::Rect(280, 20, 6, 6)).setTo(cv::Scalar(120, 120, 120));      // a grey fleck, 36 px
+  const Preprocessor pre(PreprocessConfig{});
+  const PreprocessedFrame f = pre.process(image);
+  ASSERT_FALSE(f.instrument_mask.empty());
+  auto masked = [](const cv::Mat& m, int x, int y) { return m.at<std::uint8_t>(y, x) == 0; };
+  EXPECT_TRUE(masked(f.valid_mask, 100, 160));        // on the shaft
+  EXPECT_TRUE(masked(f.dense_valid_mask, 100, 160));
+  EXPECT_TRUE(masked(f.dense_valid_mask, 100, 174));  // its rim (half-width 12 + rim)
+  EXPECT_FALSE(masked(f.dense_valid_mask, 100, 190));
+  EXPECT_FALSE(masked(f.dense_valid_mask, 282, 22));  // the fleck is too small
+  EXPECT_FALSE(masked(f.dense_valid_mask, 250, 40));  // tissue
+  PreprocessConfig off;
+  off.instrument_mask = false;
+  EXPECT_TRUE(Preprocessor(off).process(image).instrument_mask.empty());
+  cv::Mat grey;
+  cv::cvtColor(image, grey, cv::COLOR_BGR2GRAY);
+  EXPECT_TRUE(pre.process(grey).instrument_mask.empty());
+  EXPECT_TRUE(instrument_mask(cv::Mat(240, 320, CV_8UC3, cv::Scalar(90, 110, 190)), 15, 0.01, 3).empty());
 }
 
 TEST(Preprocess, SpecularThresholdsAreInclusive) {
