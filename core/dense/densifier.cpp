@@ -271,9 +271,9 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
   // A pair that is no longer an edge of the graph goes, whether a keyframe of it was culled or
   // the poses moved its baseline ratio out of [alpha_min, alpha_max] (or another partner ranks
   // better now); its reference keyframe is fused again without it, so the cloud is made of the
-  // pairs a batch run over this snapshot would densify. Keeping such pairs (until 2026-12-22)
-  // made threaded SLAM runs' incremental clouds 0.2 points of RMSE worse than batch densification
-  // of the same map, with 20-40 % more points (docs/dense.md, "Incremental and batch modes").
+  // pairs a batch run over this snapshot would densify. Kept, such pairs made threaded SLAM runs'
+  // incremental clouds worse than batch densification of the same map, with more points
+  // (docs/dense.md, "Incremental and batch modes").
   for (auto it = d.done.begin(); it != d.done.end();) {
     if (!d.in_graph_locked(it->first)) {
       d.dirty.insert(it->first.first);
