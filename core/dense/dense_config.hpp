@@ -20,8 +20,8 @@ inline constexpr int kMinAgreeingViews = 3;
 // within this many predicted, noise-scaled sigmas of the difference, i.e. about a third of the
 // spread the keyframe's differences show. Chosen on the clean synthetic sweep with SLAM poses (the
 // accuracy of the fixed bound) and the real sinus sequence (six times its points); a noisier
-// recording's bound widens with its noise (docs/dense.md, "Fusion"). 0 = the fixed relative
-// bound above.
+// recording's bound widens with its noise (docs/dense.md, "Uncertainty-driven fusion").
+// 0 = the fixed relative bound above.
 inline constexpr double kConsistencySigmas = 0.35;
 
 // Keyframe neighbourhood graph (§II-C) and the pair matching (§II-D, §II-E).

@@ -77,7 +77,7 @@ struct PairContext {
 // geometry (baseline, parallax, depth), and fusion scales it by the noise each keyframe shows.
 // Per-match precisions were tried and not kept: the texture's noise-predicted disparity error
 // (WindowTexture::disparity_std) in quadrature with this floor widened the bound in low texture,
-// where the errors are largest and least Gaussian (docs/dense.md, "Fusion").
+// where the errors are largest and least Gaussian (docs/dense.md, "Uncertainty-driven fusion").
 inline constexpr double kMatchSigmaPx = 0.05;
 
 // Matches further from the epipolar line than this (px) are rejected: with exact poses the true
