@@ -147,6 +147,16 @@ TEST(Preprocess, InstrumentsAreMaskedOutOfFeaturesAndDensification) {
   EXPECT_TRUE(instrument_mask(cv::Mat(240, 320, CV_8UC3, cv::Scalar(90, 110, 190)), 15, 0.01, 3).empty());
 }
 
+// A frame that is all highlight (the scope against a wet surface, a flash) leaves nothing usable
+// to features or densification, and nothing is taken for an instrument: no crash, empty masks.
+TEST(Preprocess, AllHighlightFrameLeavesNothingUsable) {
+  const cv::Mat white(120, 160, CV_8UC3, cv::Scalar(255, 255, 255));
+  const PreprocessedFrame f = Preprocessor(PreprocessConfig{}).process(white);
+  EXPECT_EQ(cv::countNonZero(f.valid_mask), 0);
+  EXPECT_EQ(cv::countNonZero(f.dense_valid_mask), 0);
+  EXPECT_TRUE(f.instrument_mask.empty());
+}
+
 TEST(Preprocess, SpecularThresholdsAreInclusive) {
   PreprocessConfig cfg;
   cfg.fov_mask = false;
