@@ -105,12 +105,14 @@ std::string ServerPipeline::finish_exploration_impl() {
     dense_points_ = r.cloud->size();
     exploration_finished_ = true;
   }
-  char buf[256];
+  // The noise scale tells the OR engineer how far the recording's depths disagreed beyond what
+  // their geometry predicts (compression, calibration, motion): the fusion widened its bound so much.
+  char buf[320];
   std::snprintf(buf, sizeof buf,
                 "exploration finished: dense cloud of %zu points published (%zu pairs; final densification %.0f ms, "
-                "post-processing %.0f ms: %zu outliers removed, denoiser %s)",
+                "post-processing %.0f ms: %zu outliers removed, denoiser %s; depth noise scale %.1f, max %.1f)",
                 r.cloud->size(), r.densify.pairs_done, r.finish_ms, r.postprocess_ms, r.postprocess.outliers_removed,
-                r.postprocess.denoiser.c_str());
+                r.postprocess.denoiser.c_str(), r.densify.noise_scale_median, r.densify.noise_scale_max);
   if (!r.postprocess_error.empty())
     return std::string(buf) + "; post-processing failed, the cloud is the fused one, unprocessed: " + r.postprocess_error;
   return buf;
