@@ -29,15 +29,9 @@ namespace {
 namespace fs = std::filesystem;
 
 SynthConfig clinical_config(const fs::path& dir, std::uint64_t seed, int frames = 12) {
-  SynthConfig c;
-  c.output = dir.string();
-  c.width = 160;
-  c.height = 120;
-  c.frames = frames;
+  SynthConfig c = test::small_config(dir, 160, 120, frames);
   c.seed = seed;
   c.depth = true;
-  c.mesh_spacing = 1.0;
-  c.texel = 0.25;
   apply_clinical_preset(c);
   return c;
 }
@@ -240,14 +234,8 @@ int small_highlights(const cv::Mat& bgr) {
 
 TEST(ClinicalSparkles, HundredsOfTinyHighlights) {
   const fs::path on = temp_dir("sparkle"), off = temp_dir("plain");
-  SynthConfig c;
-  c.output = on.string();
-  c.width = 640;
-  c.height = 480;
-  c.frames = 1;
+  SynthConfig c = test::small_config(on, 640, 480, 1);
   c.noise = 0.0;
-  c.mesh_spacing = 1.0;
-  c.texel = 0.25;
   SynthConfig preset;
   apply_clinical_preset(preset);
   c.sparkles = preset.sparkles;
@@ -267,14 +255,8 @@ TEST(ClinicalSparkles, HundredsOfTinyHighlights) {
 // geometry, and surface.ply says how far each vertex moves.
 TEST(ClinicalBreathing, GroundTruthStaysAtRest) {
   const fs::path on = temp_dir("breath"), off = temp_dir("still");
-  SynthConfig c;
-  c.output = on.string();
-  c.width = 128;
-  c.height = 96;
-  c.frames = 3;
+  SynthConfig c = test::small_config(on, 128, 96, 3);
   c.depth = true;
-  c.mesh_spacing = 1.0;
-  c.texel = 0.25;
   c.breathing = true;
   generate_sequence(c, nullptr);
   c.output = off.string();
@@ -338,16 +320,10 @@ TEST(ClinicalCompression, H264RoundTripWhenAvailable) {
 }
 
 TEST(ClinicalDefaults, PlainRunWritesNoneOfTheClinicalFiles) {
-  SynthConfig c;
+  const fs::path d = temp_dir("plain_files");
+  SynthConfig c = test::small_config(d, 96, 72, 2);
   EXPECT_FALSE(c.any_clinical_effect());
   EXPECT_FALSE(c.writes_masks());
-  const fs::path d = temp_dir("plain_files");
-  c.output = d.string();
-  c.width = 96;
-  c.height = 72;
-  c.frames = 2;
-  c.mesh_spacing = 1.0;
-  c.texel = 0.25;
   generate_sequence(c, nullptr);
   EXPECT_EQ(names_in(d), (std::set<std::string>{"README.txt", "calibration.yaml", "camera_info.yaml", "frames",
                                                 "groundtruth.tum", "surface.ply"}));

@@ -25,15 +25,9 @@ namespace {
 namespace fs = std::filesystem;
 
 SynthConfig small_config(const std::string& dir, std::uint64_t seed) {
-  SynthConfig c;
-  c.output = dir;
-  c.width = 128;
-  c.height = 96;
-  c.frames = 4;
+  SynthConfig c = test::small_config(dir, 128, 96, 4);
   c.seed = seed;
   c.depth = true;
-  c.mesh_spacing = 1.0;
-  c.texel = 0.25;
   return c;
 }
 
