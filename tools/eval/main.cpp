@@ -11,6 +11,19 @@
 
 using namespace qdslam;
 
+// Runs a subcommand; an error that does not name its file already (IoError does) is prefixed with
+// the inputs it concerns.
+template <class Run>
+void with_inputs_named(const std::string& inputs, Run&& run) {
+  try {
+    run();
+  } catch (const IoError&) {
+    throw;
+  } catch (const Error& e) {
+    throw Error(inputs + ": " + e.what());
+  }
+}
+
 int main(int argc, char** argv) {
   CLI::App app{"qdslam-eval: trajectory and cloud accuracy against ground truth"};
   app.require_subcommand(1);
@@ -96,29 +109,11 @@ int main(int argc, char** argv) {
   try {
     set_log_level(log_level);
     if (traj->parsed()) {
-      try {
-        run_traj(t);
-      } catch (const IoError&) {
-        throw;
-      } catch (const Error& e) {
-        throw Error("estimate '" + t.est + "' vs ground truth '" + t.gt + "': " + e.what());
-      }
+      with_inputs_named("estimate '" + t.est + "' vs ground truth '" + t.gt + "'", [&] { run_traj(t); });
     } else if (points->parsed()) {
-      try {
-        run_points(pc);
-      } catch (const IoError&) {
-        throw;
-      } catch (const Error& e) {
-        throw Error("cloud '" + pc.cloud + "' vs points '" + pc.points + "': " + e.what());
-      }
+      with_inputs_named("cloud '" + pc.cloud + "' vs points '" + pc.points + "'", [&] { run_points(pc); });
     } else {
-      try {
-        run_cloud(c);
-      } catch (const IoError&) {
-        throw;
-      } catch (const Error& e) {
-        throw Error("cloud '" + c.cloud + "' vs mesh '" + c.mesh + "': " + e.what());
-      }
+      with_inputs_named("cloud '" + c.cloud + "' vs mesh '" + c.mesh + "'", [&] { run_cloud(c); });
     }
   } catch (const Error& e) {
     std::cerr << "qdslam-eval: " << e.what() << "\n";
