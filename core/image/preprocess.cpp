@@ -321,8 +321,12 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
       if (feature_excluded.empty()) {
         feature_excluded = dense_excluded = out.instrument_mask;
       } else {
-        cv::bitwise_or(out.specular_mask, out.instrument_mask, feature_excluded);
-        cv::bitwise_or(dense_specular, out.instrument_mask, dense_excluded);
+        // Into new buffers: feature_excluded is the specular mask's, which keeps highlights only.
+        cv::Mat features, dense;
+        cv::bitwise_or(out.specular_mask, out.instrument_mask, features);
+        cv::bitwise_or(dense_specular, out.instrument_mask, dense);
+        feature_excluded = features;
+        dense_excluded = dense;
       }
     }
   }

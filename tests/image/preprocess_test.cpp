@@ -138,6 +138,15 @@ TEST(Preprocess, InstrumentsAreMaskedOutOfFeaturesAndDensification) {
   EXPECT_FALSE(masked(f.dense_valid_mask, 100, 190));
   EXPECT_FALSE(masked(f.dense_valid_mask, 282, 22));  // the fleck is too small
   EXPECT_FALSE(masked(f.dense_valid_mask, 250, 40));  // tissue
+  // The specular mask holds highlights only, also when the frame has some beside an instrument.
+  cv::Mat lit = image.clone();
+  lit(cv::Rect(250, 180, 4, 4)).setTo(cv::Scalar(250, 250, 250));
+  const PreprocessedFrame g = pre.process(lit);
+  EXPECT_EQ(g.specular_mask.at<std::uint8_t>(160, 100), 0);
+  EXPECT_NE(g.specular_mask.at<std::uint8_t>(181, 251), 0);
+  EXPECT_TRUE(masked(g.valid_mask, 100, 160));
+  EXPECT_TRUE(masked(g.dense_valid_mask, 100, 160));
+  EXPECT_TRUE(masked(g.dense_valid_mask, 251, 181));
   PreprocessConfig off;
   off.instrument_mask = false;
   EXPECT_TRUE(Preprocessor(off).process(image).instrument_mask.empty());
