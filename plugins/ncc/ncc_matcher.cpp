@@ -59,7 +59,9 @@ PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const Nc
   p.sum.assign(w * h, 0);
   p.inv_norm.assign(w * h, 0.0f);
   p.state.assign(w * h, kUnscorable);
-  if (!valid.empty()) {
+  // A mask without a masked pixel (a frame fully in view, no highlight) makes no window partial:
+  // its copies would only cost a pass and 4 bytes per pixel.
+  if (!valid.empty() && cv::countNonZero(valid) < valid.rows * valid.cols) {
     p.valid.assign(w * h + kPixelPadding, 0);
     p.masked.assign(w * h + kPixelPadding, 0);
     for (std::size_t y = 0; y < h; ++y) {

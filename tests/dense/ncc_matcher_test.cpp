@@ -123,6 +123,11 @@ TEST(NccMatcher, PartialWindowsScoreOverThePixelsValidInBoth) {
   va = ve;
   const auto pe = m.prepare(a, va, b, vb);
   EXPECT_NEAR(pe->score({90, 90}, {90, 90}), joint_reference(a, b, {90, 90}, {90, 90}), 1e-5);
+  // A mask with nothing masked scores as no mask.
+  const cv::Mat all_valid(100, 100, CV_8UC1, cv::Scalar(255));
+  const auto pa = m.prepare(a, va, b, all_valid), pn = m.prepare(a, va, b, {});
+  for (const cv::Point p : {cv::Point(50, 50), cv::Point(49, 47), cv::Point(70, 70)})
+    EXPECT_EQ(pa->score(p, p), pn->score(p, p)) << p;
   // Same images, a bright sparkle painted into the first: masked, the score stays 1.
   cv::Mat sparkled = a.clone();
   sparkled(cv::Rect(45, 45, 3, 3)).setTo(255);
