@@ -31,13 +31,6 @@ std::string lower_extension(const std::string& path) {
   return ext;
 }
 
-PointCloud load_cloud(const std::string& path) {
-  const std::string ext = lower_extension(path);
-  if (ext == ".ply") return read_ply_cloud(path);
-  if (ext == ".pcd") return read_pcd(path);
-  throw IoError(path + ": unknown point cloud format '" + ext + "' (expected .ply or .pcd)");
-}
-
 struct Initial {
   Sim3 transform;
   std::string source = "identity";
@@ -103,6 +96,14 @@ void print_sim3(const char* label, const Sim3& T) {
 }
 
 }  // namespace
+
+PointCloud load_cloud(const std::string& path) {
+  const std::string ext = lower_extension(path);
+  if (ext == ".ply") return read_ply_cloud(path);
+  if (ext == ".pcd") return read_pcd(path);
+  throw IoError(path + ": unknown point cloud format '" + ext + "' (expected .ply or .pcd)");
+}
+
 
 void run_cloud(const CloudCommand& c) {
   const Initial init = initial_alignment(c);

@@ -54,6 +54,9 @@ void run_traj(const TrajCommand& c);
 void run_cloud(const CloudCommand& c);
 void run_points(const PointsCommand& c);
 
+// A point cloud from a .ply or .pcd file (by extension, any case); IoError naming the file.
+PointCloud load_cloud(const std::string& path);
+
 // Pretty-printed JSON; IoError naming the file on failure.
 void write_json_file(const std::string& path, const nlohmann::json& j);
 

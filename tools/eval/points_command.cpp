@@ -9,9 +9,8 @@
 
 #include "commands.hpp"
 #include "core/base/error.hpp"
+#include "core/eval/error_stats.hpp"
 #include "core/eval/eval_input.hpp"
-#include "core/io/pcd.hpp"
-#include "core/io/ply.hpp"
 #include "core/io/tum.hpp"
 
 namespace qdslam {
@@ -60,26 +59,11 @@ class RadiusGrid {
   std::unordered_map<std::uint64_t, std::vector<std::uint32_t>> cells_;
 };
 
-PointCloud load(const std::string& path) {
-  const auto dot = path.rfind('.');
-  const std::string ext = dot == std::string::npos ? "" : path.substr(dot);
-  if (ext == ".ply" || ext == ".PLY") return read_ply_cloud(path);
-  if (ext == ".pcd" || ext == ".PCD") return read_pcd(path);
-  throw IoError(path + ": unknown point cloud format '" + ext + "' (expected .ply or .pcd)");
-}
-
-double quantile(std::vector<double> v, double q) {
-  if (v.empty()) return 0.0;
-  const auto k = static_cast<std::size_t>(q * static_cast<double>(v.size() - 1));
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(k), v.end());
-  return v[k];
-}
-
 }  // namespace
 
 void run_points(const PointsCommand& c) {
-  const PointCloud cloud = load(c.cloud);
-  const PointCloud reference = load(c.points);
+  const PointCloud cloud = load_cloud(c.cloud);
+  const PointCloud reference = load_cloud(c.points);
   if (cloud.empty()) throw InputError("the cloud '" + c.cloud + "' has no points");
   if (reference.empty()) throw InputError("the reference '" + c.points + "' has no points");
   const Sim3 T = c.transform.empty() ? Sim3{} : read_sim3_matrix(c.transform);
@@ -109,7 +93,10 @@ void run_points(const PointsCommand& c) {
       const double z = (best->T_w_c.inverse() * q).z();
       if (z > 0.0) depths.push_back(z);
     }
-    if (!depths.empty()) median_depth = quantile(depths, 0.5);
+    if (!depths.empty()) {
+      std::sort(depths.begin(), depths.end());
+      median_depth = percentile_sorted(depths, 50.0);
+    }
   }
   const double radius = c.overlap_distance ? *c.overlap_distance
                         : median_depth     ? 0.05 * *median_depth
@@ -121,10 +108,12 @@ void run_points(const PointsCommand& c) {
     const double n = grid.nearest(p.cast<double>());
     if (n >= 0.0) d.push_back(n);
   }
-  double sq = 0.0;
-  for (double v : d) sq += v * v;
-  const double rmse = d.empty() ? 0.0 : std::sqrt(sq / static_cast<double>(d.size()));
-  const double median = quantile(d, 0.5), p85 = quantile(d, 0.85);
+  if (d.empty())
+    throw InputError("no reference point lies within " + std::to_string(radius) +
+                     " of the cloud (a wrong --transform, or --overlap-distance too small?)");
+  std::sort(d.begin(), d.end());
+  const ErrorStats stats = compute_error_stats(d);
+  const double rmse = stats.rmse, median = stats.median, p85 = percentile_sorted(d, 85.0);
   auto pct = [&](double v) { return median_depth ? 100.0 * v / *median_depth : 0.0; };
   std::printf("qdslam-eval points\n  cloud       %s: %zu points\n  reference   %s: %zu points, %zu within %.6g of the cloud (%.1f %%)\n",
               c.cloud.c_str(), moved.size(), c.points.c_str(), reference.size(), d.size(), radius,
