@@ -12,6 +12,16 @@ struct FeatureConfig {
   int fast_threshold = 20;       // initial FAST threshold
   int fast_min_threshold = 7;    // fallback FAST threshold in low-contrast cells
   int grid_cell_px = 32;         // cell size of the spreading grid
+  // Frames wider than this are detected on a pyramid whose finest level is the frame downscaled to
+  // this width (0 = always full resolution). HD endoscopy holds little texture at the pixel scale:
+  // corners found there are sensor and compression noise that does not repeat between frames, and
+  // the averaging also keeps the equalisation below from amplifying that noise.
+  int max_detection_width = 960;
+  // Contrast-limited adaptive histogram equalisation of the finest level before detection (the
+  // clip limit; 0 = off): dark, smooth mucosa holds texture of a few grey levels, below FAST's
+  // thresholds until it is stretched. Descriptors are computed on the equalised levels too; the
+  // densifier still sees the unequalised image. docs/slam.md has the measurements behind both.
+  double clahe_clip = 2.0;
 
   template <class V>
   void visit(V& v) {
@@ -21,8 +31,18 @@ struct FeatureConfig {
     v("fast_threshold", fast_threshold, "initial FAST threshold", in_range(1, 255));
     v("fast_min_threshold", fast_min_threshold, "FAST threshold for low-contrast cells", in_range(1, 255));
     v("grid_cell_px", grid_cell_px, "cell size used to spread keypoints (px)", in_range(8, 256));
+    v("max_detection_width", max_detection_width,
+      "wider frames are detected on a pyramid whose finest level is downscaled to this width (px; 0 = full "
+      "resolution)",
+      in_range(0, 100000));
+    v("clahe_clip", clahe_clip,
+      "contrast-limited histogram equalisation of the image features are detected on: its clip limit (0 = off)",
+      in_range(0.0, 40.0));
   }
   void check() const {
+    if (max_detection_width != 0 && max_detection_width < 64)
+      throw ConfigError("config key 'max_detection_width' (" + std::to_string(max_detection_width) +
+                        ") must be 0 (full resolution) or at least 64 px");
     if (fast_min_threshold > fast_threshold)
       throw ConfigError("config key 'fast_min_threshold' (" + std::to_string(fast_min_threshold) +
                         ") must not exceed 'fast_threshold' (" + std::to_string(fast_threshold) + ")");

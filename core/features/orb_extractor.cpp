@@ -17,6 +17,10 @@ constexpr int kPatchSize = 31;
 constexpr int kHalfPatch = kPatchSize / 2;
 constexpr int kEdge = 19;  // >= half patch plus the rotation margin (15 * sqrt(2) ~ 21 is covered by OpenCV's reflect border)
 
+// The equalisation's tile grid (OpenCV's default): fewer, larger tiles follow the smooth mucosa's
+// brightness less; smaller ones change their mapping within one descriptor patch as the view moves.
+constexpr int kClaheTiles = 8;
+
 // Orientation by the intensity centroid of a circular patch (Rublee et al. 2011). `half_widths[dy]`
 // is the half width of the disc's row dy; rows outside the image are skipped.
 float centroid_angle_deg(const cv::Mat& img, cv::Point2f pt, const std::array<int, kHalfPatch + 1>& half_widths) {
@@ -177,8 +181,14 @@ OrbExtractor::OrbExtractor(const FeatureConfig& config) : config_(config) {
                                 config_.fast_threshold);
 }
 
-std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const cv::Mat& full_mask, int level) const {
-  const float s = static_cast<float>(scales_[static_cast<size_t>(level)]);
+double OrbExtractor::detection_scale(int image_width) const {
+  const int w = config_.max_detection_width;
+  return w > 0 && image_width > w ? static_cast<double>(image_width) / w : 1.0;
+}
+
+std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const cv::Mat& full_mask, int level,
+                                                     double scale) const {
+  const auto s = static_cast<float>(scale);
   const int cell = config_.grid_cell_px;
   const int x0 = kEdge, y0 = kEdge, x1 = img.cols - kEdge, y1 = img.rows - kEdge;
   std::vector<cv::KeyPoint> all;
@@ -233,7 +243,7 @@ std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const c
     kp.angle = centroid_angle_deg(img, kp.pt, half_widths_);
     kp.octave = level;
     kp.size = kPatchSize * s;
-    kp.pt *= s;  // to level-0 coordinates
+    kp.pt *= s;  // to image coordinates
   }
   return kept;
 }
@@ -246,20 +256,29 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
     throw InputError("ORB extraction: mask must be 8-bit and " + std::to_string(gray.cols) + "x" +
                      std::to_string(gray.rows));
   FrameFeatures out;
+  const double base = detection_scale(gray.cols);
+  out.level_scales = scales_;
+  for (double& s : out.level_scales) s *= base;
   std::vector<cv::Mat> descriptors;
   cv::Mat level_img = gray;
   for (int l = 0; l < config_.pyramid_levels; ++l) {
-    const double s = scales_[static_cast<size_t>(l)];
-    if (l > 0) {
+    const double s = out.level_scales[static_cast<size_t>(l)];
+    if (l > 0 || base > 1.0) {
       const cv::Size sz(cvRound(gray.cols / s), cvRound(gray.rows / s));
       if (sz.width < 2 * kEdge + 8 || sz.height < 2 * kEdge + 8) break;
       // Each level from the previous one. Bilinear in OpenCV's fixed point (SIMD): ~1.7x faster than
-      // INTER_LINEAR_EXACT, and the descriptors are computed on these same levels.
+      // INTER_LINEAR_EXACT, and the descriptors are computed on these same levels. The finest level
+      // of a downscaled pyramid averages (INTER_AREA): bilinear would alias the noise it drops.
       cv::Mat next_img;
-      cv::resize(level_img, next_img, sz, 0, 0, cv::INTER_LINEAR);
+      cv::resize(level_img, next_img, sz, 0, 0, l == 0 ? cv::INTER_AREA : cv::INTER_LINEAR);
       level_img = next_img;
     }
-    std::vector<cv::KeyPoint> kps = detect_level(level_img, valid_mask, l);
+    if (l == 0 && config_.clahe_clip > 0) {
+      cv::Mat equalised;
+      cv::createCLAHE(config_.clahe_clip, cv::Size(kClaheTiles, kClaheTiles))->apply(level_img, equalised);
+      level_img = equalised;
+    }
+    std::vector<cv::KeyPoint> kps = detect_level(level_img, valid_mask, l, s);
     if (kps.empty()) continue;
     // rBRIEF on this level (OpenCV blurs it and samples the rotated pattern): level coordinates in,
     // level-0 coordinates kept. compute() may drop keypoints it finds too close to the border and

@@ -1,4 +1,5 @@
-// ORB features spread evenly over the image: an 8-level x1.2 scale pyramid, FAST with an
+// ORB features spread evenly over the image: an 8-level x1.2 scale pyramid (its finest level
+// downscaled for frames wider than FeatureConfig::max_detection_width), FAST with an
 // adaptive threshold per grid cell, a quadtree that keeps the strongest corner per region, and
 // intensity-centroid orientation. OpenCV computes the rBRIEF descriptors for our keypoints.
 // Keypoints never lie in masked pixels (specular highlights, outside the endoscope's view).
@@ -14,8 +15,9 @@
 namespace qdslam {
 
 struct FrameFeatures {
-  std::vector<cv::KeyPoint> keypoints;  // level-0 pixel coordinates; octave = pyramid level; angle in degrees
+  std::vector<cv::KeyPoint> keypoints;  // image pixel coordinates; octave = pyramid level; angle in degrees
   cv::Mat descriptors;                  // keypoints.size() x 32, CV_8U
+  std::vector<double> level_scales;     // image pixels per pixel of each level: detection_scale x scale_factor^level
 };
 
 class OrbExtractor {
@@ -27,14 +29,18 @@ class OrbExtractor {
   FrameFeatures extract(const cv::Mat& gray, const cv::Mat& valid_mask = {}) const;
 
   int levels() const { return config_.pyramid_levels; }
-  // Scale of level l relative to level 0 (scale_factor^l).
+  // Scale of level l relative to the finest level (scale_factor^l).
   double level_scale(int level) const { return scales_.at(static_cast<size_t>(level)); }
   const std::vector<double>& level_scales() const { return scales_; }
+  // Image pixels per pixel of the finest level for an image this wide: 1, or more for an image
+  // wider than FeatureConfig::max_detection_width.
+  double detection_scale(int image_width) const;
   // Features wanted at each level (geometric in the level's area, summing to num_features).
   const std::vector<int>& level_targets() const { return targets_; }
 
  private:
-  std::vector<cv::KeyPoint> detect_level(const cv::Mat& img, const cv::Mat& full_mask, int level) const;
+  // `scale`: image pixels per pixel of `img`.
+  std::vector<cv::KeyPoint> detect_level(const cv::Mat& img, const cv::Mat& full_mask, int level, double scale) const;
 
   FeatureConfig config_;
   std::vector<double> scales_;

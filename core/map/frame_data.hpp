@@ -22,10 +22,12 @@ struct FrameData {
   double timestamp = 0.0;
   int width = 0;
   int height = 0;
-  std::vector<cv::KeyPoint> keypoints;       // level-0 distorted pixel positions
+  std::vector<cv::KeyPoint> keypoints;       // distorted pixel positions in the image
   cv::Mat descriptors;                       // N x 32 CV_8U
   std::vector<Eigen::Vector2d> normalized;   // undistorted normalised coordinates (x/z, y/z) per keypoint
-  std::vector<double> level_scales;          // scale_factor^level
+  // Image pixels per pixel of each pyramid level: detection scale x scale_factor^level (the
+  // detection scale is 1 unless the frame is wider than FeatureConfig::max_detection_width).
+  std::vector<double> level_scales;
   FeatureGrid grid;                          // over `keypoints`
   cv::Mat gray;                              // pre-processed monochrome image (kept for densification)
   // 255 = usable pixel for densification: inside the view, not a highlight or its halo. (Features
@@ -36,6 +38,12 @@ struct FrameData {
   cv::Mat thumbnail;                         // small blurred zero-mean image for relocalisation, CV_32F
 
   std::size_t size() const { return keypoints.size(); }
+  // The scale between consecutive levels, and a level's scale relative to the finest one (what
+  // scale invariance reasons with: a landmark's distance range, the level predicted for it).
+  double level_ratio() const { return level_scales.size() > 1 ? level_scales[1] / level_scales[0] : 1.2; }
+  double relative_scale(int level) const {
+    return level_scales[static_cast<std::size_t>(level)] / level_scales.front();
+  }
   double sigma2(std::size_t i) const {
     const double s = level_scales[static_cast<std::size_t>(keypoints[i].octave)];
     return s * s;

@@ -171,10 +171,8 @@ void Map::update_landmark_appearance(LandmarkId lm_id) {
   if (kp < 0) return;
   const int level = fr.keypoints[static_cast<size_t>(kp)].octave;
   const double dist = (lm->p_w - ref->center()).norm();
-  const double level_scale = fr.level_scales[static_cast<size_t>(level)];
-  const double top_scale = fr.level_scales.back();
-  lm->max_distance = dist * level_scale;
-  lm->min_distance = lm->max_distance / top_scale;
+  lm->max_distance = dist * fr.relative_scale(level);
+  lm->min_distance = lm->max_distance / fr.relative_scale(static_cast<int>(fr.level_scales.size()) - 1);
 }
 
 void Map::update_covisibility(KeyframeId kf_id) {

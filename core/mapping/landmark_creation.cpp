@@ -68,7 +68,7 @@ std::vector<LandmarkId> triangulate_pair(Map& map, KeyframeId a_id, KeyframeId b
   filter_by_orientation(matches, fa.keypoints, fb.keypoints);
 
   const auto& K = camera.intrinsics();
-  const double scale_factor = fa.level_scales.size() > 1 ? fa.level_scales[1] : 1.2;
+  const double scale_factor = fa.level_ratio();
   for (const auto& m : matches) {
     const auto ia = static_cast<size_t>(m.query), ib = static_cast<size_t>(m.train);
     const Eigen::Vector2d& xa = fa.normalized[ia];
@@ -107,7 +107,7 @@ int fuse_into_keyframe(Map& map, KeyframeId kf_id, const std::vector<LandmarkId>
   const SE3d T_c_w = kf->T_c_w();
   const Eigen::Vector3d center = kf->center();
   const int levels = static_cast<int>(f.level_scales.size());
-  const double log_scale = std::log(levels > 1 ? f.level_scales[1] : 1.2);
+  const double log_scale = std::log(f.level_ratio());
   const auto& K = camera.intrinsics();
   int fused = 0;
   std::vector<int> near;

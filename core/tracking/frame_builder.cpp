@@ -61,7 +61,7 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
   lap(&FrameBuildTimes::orb_ms);
   f->keypoints = std::move(feats.keypoints);
   f->descriptors = feats.descriptors;
-  f->level_scales = orb_.level_scales();
+  f->level_scales = std::move(feats.level_scales);
   f->normalized.reserve(f->keypoints.size());
   // Keypoints whose undistortion fails (far outside a strongly distorted image) are kept with a
   // NaN coordinate and are never matched: dropping them would shift indices shared with descriptors.

@@ -12,7 +12,7 @@ int search_by_projection(const FrameData& frame, const PinholeCamera& camera, co
                          const std::vector<SearchCandidate>& candidates, const ProjectionSearchOptions& options,
                          std::vector<LandmarkId>& matches) {
   const int levels = static_cast<int>(frame.level_scales.size());
-  const double log_scale = std::log(frame.level_scales.size() > 1 ? frame.level_scales[1] : 1.2);
+  const double log_scale = std::log(frame.level_ratio());
   const Eigen::Vector3d center = T_c_w.inverse().translation();
   std::vector<int> best_dist(frame.size(), std::numeric_limits<int>::max());
   for (size_t k = 0; k < frame.size(); ++k)

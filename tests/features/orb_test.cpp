@@ -56,6 +56,59 @@ TEST(Orb, LevelTargetsSumToTheTotal) {
   EXPECT_NEAR(orb.level_scale(7), std::pow(1.2, 7), 1e-12);
 }
 
+TEST(Orb, WideFramesAreDetectedDownscaled) {
+  FeatureConfig c = small_config();
+  c.max_detection_width = 640;
+  const OrbExtractor orb(c);
+  EXPECT_DOUBLE_EQ(orb.detection_scale(640), 1.0);
+  EXPECT_DOUBLE_EQ(orb.detection_scale(1280), 2.0);
+  const cv::Mat small = textured_image(640, 480, 4);
+  cv::Mat wide;
+  cv::resize(small, wide, {1280, 960}, 0, 0, cv::INTER_LINEAR);
+  const FrameFeatures f = orb.extract(wide);
+  ASSERT_EQ(f.level_scales.size(), 8u);
+  EXPECT_DOUBLE_EQ(f.level_scales[0], 2.0);
+  EXPECT_NEAR(f.level_scales[1], 2.4, 1e-12);
+  // The same corners as on the small image, in the wide image's coordinates: the detection saw a
+  // 640-wide image either way.
+  const FrameFeatures g = orb.extract(small);
+  EXPECT_DOUBLE_EQ(g.level_scales[0], 1.0);
+  ASSERT_GT(g.keypoints.size(), 500u);
+  EXPECT_NEAR(static_cast<double>(f.keypoints.size()), static_cast<double>(g.keypoints.size()),
+              0.1 * static_cast<double>(g.keypoints.size()));
+  int near = 0;
+  for (const auto& kp : f.keypoints) {
+    ASSERT_GE(kp.pt.x, 0.0f);
+    ASSERT_LT(kp.pt.x, 1280.0f);
+    ASSERT_LT(kp.pt.y, 960.0f);
+    for (const auto& q : g.keypoints) {
+      if (q.octave == kp.octave && cv::norm(q.pt * 2.0f - kp.pt) < 3.0f) {
+        ++near;
+        break;
+      }
+    }
+  }
+  EXPECT_GT(near, static_cast<int>(0.7 * static_cast<double>(f.keypoints.size())));
+  // Full resolution when asked.
+  c.max_detection_width = 0;
+  EXPECT_DOUBLE_EQ(OrbExtractor(c).extract(wide).level_scales[0], 1.0);
+  c.max_detection_width = 10;
+  EXPECT_THROW(OrbExtractor{c}, ConfigError);
+}
+
+TEST(Orb, EqualisationFindsCornersInLowContrast) {
+  // Texture of a few grey levels on a dark background, as smooth mucosa in shadow.
+  cv::Mat faint;
+  textured_image(640, 480, 5).convertTo(faint, CV_8U, 0.04, 40.0);
+  FeatureConfig c = small_config();
+  c.clahe_clip = 0.0;
+  const auto plain = OrbExtractor(c).extract(faint).keypoints.size();
+  c.clahe_clip = 2.0;
+  const auto equalised = OrbExtractor(c).extract(faint).keypoints.size();
+  EXPECT_LT(plain, 300u);
+  EXPECT_GT(equalised, 700u);
+}
+
 TEST(Orb, KeypointsAreSpreadOverTheImage) {
   const OrbExtractor orb(small_config());
   const FrameFeatures f = orb.extract(textured_image(640, 480, 2));

@@ -84,6 +84,9 @@ class SynthSlam : public ::testing::Test {
   static SystemConfig small_config() {
     SystemConfig c;
     c.features.num_features = 1000;
+    // The contrast equalisation is for HD endoscopy; on 320x240 frames its 40x30 px tiles remap
+    // within one descriptor patch and cost accuracy (docs/slam.md, "Low texture").
+    c.features.clahe_clip = 0.0;
     return c;
   }
   static testing::TempDir* dir_;
@@ -216,10 +219,10 @@ TEST_F(SynthSlam, SavedMapReloadsAndRelocalises) {
   EXPECT_GT(read_tum(dir_->str("run2") + "/trajectory.tum").size(), 40u) << r.output;
 }
 
-RunResult run_real(const std::string& name) {
+RunResult run_real(const std::string& name, std::size_t max_frames = 0, SystemConfig config = {}) {
   const std::string path = std::string(QDSLAM_DATA_DIR) + "/" + name;
   if (!fs::exists(path)) ADD_FAILURE() << "real data missing: " << path << " (../shared/data beside the repository)";
-  return run_slam(path, ExecutionMode::kSequential);
+  return run_slam(path, ExecutionMode::kSequential, std::move(config), max_frames);
 }
 
 TEST(RealSlam, Kitti06) {
@@ -239,6 +242,19 @@ TEST(RealSlam, SinusEndoscopy) {
   EXPECT_LE(*r.first_tracked, 10u) << join(r.reasons);
   const double tracked = static_cast<double>(r.estimate.size()) / static_cast<double>(r.frames);
   EXPECT_GE(tracked, 0.6) << join(r.reasons);
+}
+
+// Low texture: the sinus frames 100-140 approach smooth, dark mucosa beside an overexposed septum.
+// Detected at full 1920x1080 resolution without equalisation, tracking is lost at frame ~116 and
+// never recovers; the default HD detection (downscaled to 960 px, equalised) holds through it.
+TEST(RealSlam, LowTextureSinusStaysTracked) {
+  const std::size_t frames = 140;
+  const RunResult r = run_real("sinus_endoscopy_liu_seq2603", frames);
+  ASSERT_EQ(r.frames, frames);
+  ASSERT_TRUE(r.first_tracked.has_value()) << join(r.reasons);
+  EXPECT_GE(static_cast<double>(r.estimate.size()), 0.95 * static_cast<double>(frames)) << join(r.reasons);
+  const auto ate = evaluate_trajectory(r.estimate, r.groundtruth);
+  EXPECT_LT(ate.ate_rmse_percent, 3.0) << "ATE " << ate.ate.rmse << " over " << ate.gt_path_length;
 }
 
 }  // namespace
