@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
 #include <opencv2/imgproc.hpp>
 #include <chrono>
 #include <random>
@@ -12,6 +13,7 @@
 #include "core/io/frame_source.hpp"
 #include "core/io/tum.hpp"
 #include "core/map/map_file.hpp"
+#include "core/pipeline/backfill.hpp"
 #include "core/pipeline/slam_system.hpp"
 #include "integration/run_program.hpp"
 #include "tools/synth/sequence.hpp"
@@ -217,6 +219,53 @@ TEST_F(SynthSlam, SavedMapReloadsAndRelocalises) {
                                                " --load-map " + out_dir + "/map.qdmap --localization-only --quiet");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_GT(read_tum(dir_->str("run2") + "/trajectory.tum").size(), 40u) << r.output;
+}
+
+TEST(Backfill, GapsRunOutwardsFromTheLivePoses) {
+  const std::vector<bool> posed = {false, false, false, true, true, false, true, false, false};
+  const auto gaps = backfill_gaps(posed);
+  ASSERT_EQ(gaps.size(), 3u);
+  EXPECT_EQ(gaps[0].frames, (std::vector<std::size_t>{2, 1, 0}));  // before initialisation: backwards
+  EXPECT_EQ(gaps[1].frames, (std::vector<std::size_t>{5}));
+  EXPECT_EQ(gaps[2].frames, (std::vector<std::size_t>{7, 8}));      // after a loss: forwards
+  EXPECT_TRUE(backfill_gaps({true, true}).empty());
+  EXPECT_EQ(backfill_gaps({false, false}).front().frames, (std::vector<std::size_t>{0, 1}));
+}
+
+TEST_F(SynthSlam, FramesWithoutALivePoseAreBackfilled) {
+  // Frames tracking cannot pose live (here those before initialisation) are localised afterwards
+  // against the final map, and where they are is right.
+  const std::string out_dir = dir_->str("backfill");
+  const auto r = testing::run_program(QDSLAM_RUN_EXE, "--dataset " + dir_->str("seq") + " --output " + out_dir +
+                                                          " --no-dense --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const Trajectory live = read_tum(out_dir + "/trajectory.tum");
+  const Trajectory full = read_tum(out_dir + "/trajectory_full.tum");
+  const Trajectory gt = read_tum(out_dir + "/groundtruth.tum");
+  ASSERT_LT(live.size(), gt.size()) << "the first frames should have no live pose";
+  EXPECT_EQ(full.size(), gt.size()) << r.output;
+  std::ifstream sources(out_dir + "/trajectory_full_sources.txt");
+  std::string line;
+  std::size_t backfilled = 0, lines = 0;
+  while (std::getline(sources, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    ++lines;
+    if (line.find(" backfilled") != std::string::npos) ++backfilled;
+  }
+  EXPECT_EQ(lines, full.size());
+  EXPECT_EQ(backfilled, full.size() - live.size());
+  const auto ate_live = evaluate_trajectory(live, gt), ate_full = evaluate_trajectory(full, gt);
+  EXPECT_LT(ate_full.ate_rmse_percent, 1.5 * ate_live.ate_rmse_percent + 0.1);
+  // A frame that shows nothing of the map gets no pose.
+  auto source = open_dataset(dir_->str("seq"));
+  const PinholeCamera camera(*source->calibration());
+  const LoadedMap loaded = load_map(out_dir + "/map.qdmap");
+  Backfiller filler(SystemConfig{}, camera, loaded.map->snapshot());
+  filler.start_gap();
+  EXPECT_FALSE(filler.localize(cv::Mat(camera.height(), camera.width(), CV_8UC3, cv::Scalar(40, 40, 40)), 0));
+  const auto first = source->next();
+  ASSERT_TRUE(first);
+  EXPECT_TRUE(filler.localize(first->image, first->index)) << "frame 0 is in the map";
 }
 
 RunResult run_real(const std::string& name, std::size_t max_frames = 0, SystemConfig config = {}) {

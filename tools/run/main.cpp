@@ -1,6 +1,7 @@
 // qdslam-run: runs the SLAM stages over a recorded data set (synthetic, TUM-style folder, KITTI,
 // video) in deterministic sequential mode or threaded real-time mode, and writes the trajectory of
-// every tracked frame, the keyframes, the sparse map, the map file and a JSON summary.
+// every tracked frame (and, back-filled against the final map, of the frames tracking missed), the
+// keyframes, the sparse map, the map file and a JSON summary.
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
@@ -10,6 +11,7 @@
 #include <iostream>
 #include <map>
 #include <thread>
+#include <tuple>
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
@@ -20,6 +22,7 @@
 #include "core/io/tum.hpp"
 #include "core/map/map_file.hpp"
 #include "core/io/ply.hpp"
+#include "core/pipeline/backfill.hpp"
 #include "core/pipeline/dense_stage.hpp"
 #include "core/pipeline/refined_trajectory.hpp"
 #include "core/pipeline/slam_system.hpp"
@@ -34,8 +37,73 @@ namespace {
 struct Options {
   std::string dataset, format = "auto", config, calibration, output, mode = "sequential", load_map;
   std::size_t max_frames = 0;
-  bool realtime = false, quiet = false, localization_only = false, no_dense = false;
+  bool realtime = false, quiet = false, localization_only = false, no_dense = false, no_backfill = false;
 };
+
+// Poses for the frames without a live one, localised against the final map: the data set is read
+// a second time, and only the frames of the gaps are processed. A leading gap (before
+// initialisation) runs backwards, so its frames are held until its end is reached.
+struct Backfilled {
+  Trajectory poses;                   // sorted by timestamp
+  std::vector<std::size_t> frames;    // their frame indices
+  std::size_t attempted = 0;
+};
+
+Backfilled backfill(const Options& opt, const SystemConfig& config, const PinholeCamera& camera,
+                    const MapSnapshotPtr& map, const std::vector<bool>& posed) {
+  Backfilled r;
+  const auto gaps = backfill_gaps(posed);
+  if (gaps.empty()) return r;
+  std::vector<int> gap_of(posed.size(), -1);
+  for (std::size_t g = 0; g < gaps.size(); ++g)
+    for (std::size_t i : gaps[g].frames) gap_of[i] = static_cast<int>(g);
+  for (const auto& g : gaps) r.attempted += g.frames.size();
+  if (!opt.quiet) log().info("back-filling {} frames without a live pose in {} gaps against the final map", r.attempted, gaps.size());
+  Backfiller filler(config, camera, map);
+  auto source = open_dataset(opt.dataset, parse_dataset_format(opt.format));
+  const cv::Mat mask = source->fov_mask();
+  std::vector<Frame> held;  // the leading gap, localised once its last frame is read
+  int current = -1;
+  auto add = [&](const Frame& f) {
+    const int g = gap_of[f.index];
+    if (g != current) {
+      filler.start_gap();
+      current = g;
+    }
+    if (auto T = filler.localize(f.image, f.index, mask)) {
+      r.poses.push_back({f.timestamp, *T});
+      r.frames.push_back(f.index);
+    }
+  };
+  // Held frames are decoded images: a leading gap longer than this is localised forwards instead.
+  constexpr std::size_t kMaxHeldFrames = 300;
+  const auto& lead = gaps.front().frames;
+  const bool leading_reversed = lead.size() > 1 && lead.front() > lead.back() && lead.size() <= kMaxHeldFrames;
+  std::size_t n = 0;
+  while (auto frame = source->next()) {
+    if (n++ >= posed.size()) break;
+    if (frame->index >= posed.size() || gap_of[frame->index] < 0) continue;
+    if (leading_reversed && gap_of[frame->index] == 0) {
+      held.push_back(std::move(*frame));
+      if (held.size() == gaps.front().frames.size()) {
+        for (auto it = held.rbegin(); it != held.rend(); ++it) add(*it);
+        held.clear();
+      }
+      continue;
+    }
+    add(*frame);
+  }
+  std::vector<std::size_t> order(r.poses.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return r.poses[a].timestamp < r.poses[b].timestamp; });
+  Backfilled sorted;
+  sorted.attempted = r.attempted;
+  for (std::size_t i : order) {
+    sorted.poses.push_back(r.poses[i]);
+    sorted.frames.push_back(r.frames[i]);
+  }
+  return sorted;
+}
 
 nlohmann::json dense_report_json(const DenseStageReport& r) {
   nlohmann::json j;
@@ -116,6 +184,8 @@ int run(const Options& opt) {
   nlohmann::json transitions = nlohmann::json::array();
   std::size_t frames = 0, tracked = 0, skipped = 0;
   std::optional<std::size_t> first_tracked;
+  std::vector<bool> posed;                // by frame index: has a live pose
+  std::vector<std::size_t> live_frames;   // frame index of each live pose, in order
   const bool tty = isatty(STDERR_FILENO) && !opt.quiet;
   const auto start = std::chrono::steady_clock::now();
   while (auto frame = source->next()) {
@@ -138,7 +208,10 @@ int run(const Options& opt) {
       log().info("frame {}: {} — {}", out.frame_index, to_string(out.state), out.reason);
     }
     poses.add(out);
+    if (posed.size() <= frame->index) posed.resize(frame->index + 1, false);
     if (out.T_w_c) {
+      posed[frame->index] = true;
+      live_frames.push_back(frame->index);
       ++tracked;
       if (!first_tracked) first_tracked = out.frame_index;
     }
@@ -210,11 +283,47 @@ int run(const Options& opt) {
       }
     }
   }
+  // trajectory_full.tum: the live poses and the back-filled ones; trajectory_full_sources.txt says
+  // which is which.
+  Backfilled filled;
+  if (const MapSnapshotPtr map = slam.map(); map && !opt.no_backfill && !map->keyframes.empty())
+    filled = backfill(opt, config, camera, map, posed);
+  {
+    std::vector<std::tuple<double, std::size_t, bool, SE3d>> all;
+    for (std::size_t i = 0; i < trajectory.size(); ++i)
+      all.emplace_back(trajectory[i].timestamp, live_frames[i], true, trajectory[i].T_w_c);
+    for (std::size_t i = 0; i < filled.poses.size(); ++i)
+      all.emplace_back(filled.poses[i].timestamp, filled.frames[i], false, filled.poses[i].T_w_c);
+    std::sort(all.begin(), all.end(), [](const auto& a, const auto& b) { return std::get<0>(a) < std::get<0>(b); });
+    Trajectory full;
+    std::ofstream sources((out_dir / "trajectory_full_sources.txt").string());
+    sources << "# the poses of trajectory_full.tum, line by line: timestamp frame_index live|backfilled\n";
+    for (const auto& [ts, index, live_pose, T] : all) {
+      full.push_back({ts, T});
+      sources << fmt::format("{:.6f} {} {}\n", ts, index, live_pose ? "live" : "backfilled");
+    }
+    write_tum((out_dir / "trajectory_full.tum").string(), full);
+    summary["frames_backfilled"] = filled.poses.size();
+    summary["frames_backfill_attempted"] = filled.attempted;
+    summary["frames_posed"] = full.size();
+    if (!groundtruth.empty() && full.size() >= 3) {
+      try {
+        summary["ate_full"] = evaluate_trajectory(full, groundtruth);
+      } catch (const Error& e) {
+        summary["ate_full_error"] = e.what();
+      }
+    }
+  }
   std::ofstream((out_dir / "summary.json").string()) << summary.dump(2) << "\n";
 
   std::cout << "frames " << frames << ", tracked " << tracked << " ("
             << (frames ? 100.0 * static_cast<double>(tracked) / static_cast<double>(frames) : 0.0) << "%), keyframes "
             << summary["keyframes"] << ", landmarks " << summary["landmarks"] << "\n";
+  if (!opt.no_backfill) {
+    std::cout << "back-filled " << filled.poses.size() << " of the " << filled.attempted
+              << " frames without a live pose (trajectory_full.tum: " << summary["frames_posed"] << " of " << frames
+              << " frames posed)\n";
+  }
   if (summary.contains("ate")) {
     std::cout << "ATE RMSE (Sim3) " << summary["ate"]["ate"]["rmse"] << " = " << summary["ate"]["ate_rmse_percent_of_path"]
               << "% of the path (as tracked live: " << summary["ate_live"]["ate_rmse_percent_of_path"] << "%)\n";
@@ -227,7 +336,8 @@ int run(const Options& opt) {
               << " keyframe pairs, ready " << summary["dense"]["last_keyframe_to_final_cloud_ms"]
               << " ms after the last keyframe\n";
   }
-  std::cout << "results in " << out_dir.string() << " (trajectory.tum, trajectory_live.tum, keyframes.tum, sparse.ply, "
+  std::cout << "results in " << out_dir.string()
+            << " (trajectory.tum, trajectory_live.tum, trajectory_full.tum, keyframes.tum, sparse.ply, "
             << "map.qdmap, "
             << (summary.contains("dense") ? "dense.ply, " : "") << "summary.json)\n";
   return 0;
@@ -252,6 +362,9 @@ int main(int argc, char** argv) {
   app.add_option("--load-map", opt.load_map, "start from a saved map (relocalises in it)");
   app.add_flag("--localization-only", opt.localization_only, "track without adding keyframes (with --load-map)");
   app.add_flag("--no-dense", opt.no_dense, "skip densification (same as densify.enabled: false)");
+  app.add_flag("--no-backfill", opt.no_backfill,
+               "do not localise the frames without a live pose against the final map afterwards (trajectory_full.tum "
+               "then holds the live poses only)");
   app.add_flag("--quiet", opt.quiet, "no progress output");
   CLI11_PARSE(app, argc, argv);
   try {
