@@ -15,9 +15,10 @@ double rad(double deg) { return deg * std::numbers::pi / 180.0; }
 
 }  // namespace
 
-SweepTrajectory::SweepTrajectory(const Scene& scene, std::uint64_t seed, double duration_s)
-    : scene_(&scene), duration_(duration_s) {
+SweepTrajectory::SweepTrajectory(const Scene& scene, std::uint64_t seed, double duration_s, double pass_s)
+    : scene_(&scene), duration_(duration_s), pass_(pass_s) {
   if (!(duration_s > 0.0)) throw InputError("sweep duration must be positive, got " + std::to_string(duration_s));
+  if (!(pass_s >= 0.0)) throw InputError("sweep pass duration must not be negative, got " + std::to_string(pass_s));
   SplitMix rng(hash_combine(seed, 0x7a11));
   for (double& p : phase_) p = rng.uniform(-0.35, 0.35);
   // Hand tremor and small corrections: a few cycles per sweep, millimetres and a degree or so.
@@ -41,11 +42,20 @@ double SweepTrajectory::wiggle(const std::vector<Wiggle>& w, double s) const {
 }
 
 Eigen::Vector3d SweepTrajectory::target_at(double t) const {
-  const double s = t / duration_;
-  // Left to right over the cavity while weaving up and down across the organs; the lateral
-  // speed never vanishes, so every stretch of the sweep has parallax.
-  const double x = -50.0 + 100.0 * s + 5.0 * std::sin(kTwoPi * 0.8 * s + phase_[0]) + wiggle(wx_, s);
-  const double y = 4.0 + 30.0 * std::sin(kTwoPi * 1.25 * s + 0.6 + phase_[1]) + wiggle(wy_, s);
+  const double s = phase(t);
+  double x = 0.0, y = 0.0;
+  if (pass_ > 0.0) {
+    // A Lissajous figure of eight: across the cavity and back every two passes, one up-and-down
+    // per pass, so that y is fastest where x turns and the paths of successive passes cross
+    // over the middle of the cavity.
+    x = -50.0 * std::cos(std::numbers::pi * s) + 5.0 * std::sin(kTwoPi * 0.8 * s + phase_[0]) + wiggle(wx_, s);
+    y = 4.0 + 30.0 * std::sin(kTwoPi * s + 0.6 + phase_[1]) + wiggle(wy_, s);
+  } else {
+    // Left to right over the cavity while weaving up and down across the organs; the lateral
+    // speed never vanishes, so every stretch of the sweep has parallax.
+    x = -50.0 + 100.0 * s + 5.0 * std::sin(kTwoPi * 0.8 * s + phase_[0]) + wiggle(wx_, s);
+    y = 4.0 + 30.0 * std::sin(kTwoPi * 1.25 * s + 0.6 + phase_[1]) + wiggle(wy_, s);
+  }
   // Aim at the locally averaged surface so creases between organs do not jerk the camera.
   double z = scene_->height(x, y);
   constexpr int kRing = 8;
@@ -57,7 +67,7 @@ Eigen::Vector3d SweepTrajectory::target_at(double t) const {
 }
 
 SE3d SweepTrajectory::pose_at(double t) const {
-  const double s = t / duration_;
+  const double s = phase(t);
   const Eigen::Vector3d target = target_at(t);
   const double distance = 92.0 + 24.0 * std::sin(kTwoPi * 0.9 * s + 1.1 + phase_[2]) + wiggle(wd_, s);
   // Lean slightly against the direction of travel (looking ahead), pan and tilt around it.

@@ -1,7 +1,9 @@
 // The surgeon-like exploration sweep over the synthetic cavity: a smooth, mostly lateral
 // pass over the organs with depth changes, pan/tilt and a little roll, always looking at
 // tissue from 60-150 mm and never rotating in place. Continuous in time so that motion
-// blur can sample sub-frame poses.
+// blur can sample sub-frame poses. The long sweep instead runs a figure of eight over the
+// cavity, back and forth one pass after the other, so that a long sequence revisits the same
+// tissue from other directions rather than crawling over it once.
 #pragma once
 
 #include <cstdint>
@@ -15,7 +17,9 @@ namespace qdslam::synth {
 class SweepTrajectory {
  public:
   // The whole sweep spans [0, duration_s]; the seed varies the small wiggles and phases.
-  SweepTrajectory(const Scene& scene, std::uint64_t seed, double duration_s);
+  // pass_s > 0 makes it the long sweep: one crossing of the cavity every pass_s seconds,
+  // alternately left to right and back, for as long as duration_s lasts.
+  SweepTrajectory(const Scene& scene, std::uint64_t seed, double duration_s, double pass_s = 0.0);
 
   // T_w_c at time t (seconds); defined (smoothly extrapolated) slightly outside [0, duration].
   SE3d pose_at(double t) const;
@@ -24,15 +28,19 @@ class SweepTrajectory {
   // Poses at t = i / fps, i = 0 .. frames-1.
   Trajectory sample(int frames, double fps) const;
   double duration() const { return duration_; }
+  bool long_sweep() const { return pass_ > 0.0; }
 
  private:
   struct Wiggle {
     double amplitude, cycles, phase;  // cycles per sweep
   };
   double wiggle(const std::vector<Wiggle>& w, double s) const;
+  // The sweep's phase at t: the fraction of the sweep done, or of one pass for the long sweep.
+  double phase(double t) const { return pass_ > 0.0 ? t / pass_ : t / duration_; }
 
   const Scene* scene_;
   double duration_;
+  double pass_ = 0.0;
   double phase_[6] = {0, 0, 0, 0, 0, 0};
   std::vector<Wiggle> wx_, wy_, wd_, wpan_, wtilt_, wroll_;
 };
