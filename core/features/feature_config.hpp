@@ -17,10 +17,11 @@ struct FeatureConfig {
   // corners found there are sensor and compression noise that does not repeat between frames, and
   // the averaging also keeps the equalisation below from amplifying that noise.
   int max_detection_width = 960;
-  // Contrast-limited adaptive histogram equalisation of the finest level before detection (the
-  // clip limit; 0 = off): dark, smooth mucosa holds texture of a few grey levels, below FAST's
-  // thresholds until it is stretched. Descriptors are computed on the equalised levels too; the
-  // densifier still sees the unequalised image. docs/slam.md has the measurements behind both.
+  // Contrast-limited adaptive histogram equalisation of a downscaled finest level before detection
+  // (the clip limit; 0 = off): dark, smooth mucosa holds texture of a few grey levels, below FAST's
+  // thresholds until it is stretched. Frames detected at full resolution are not equalised.
+  // Descriptors are computed on the equalised levels too; the densifier still sees the
+  // unequalised image. docs/slam.md has the measurements behind both.
   double clahe_clip = 2.0;
 
   template <class V>
@@ -36,7 +37,8 @@ struct FeatureConfig {
       "resolution)",
       in_range(0, 100000));
     v("clahe_clip", clahe_clip,
-      "contrast-limited histogram equalisation of the image features are detected on: its clip limit (0 = off)",
+      "contrast-limited histogram equalisation of a downscaled detection image (frames wider than "
+      "max_detection_width): its clip limit (0 = off)",
       in_range(0.0, 40.0));
   }
   void check() const {

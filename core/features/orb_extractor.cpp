@@ -273,7 +273,9 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
       cv::resize(level_img, next_img, sz, 0, 0, l == 0 ? cv::INTER_AREA : cv::INTER_LINEAR);
       level_img = next_img;
     }
-    if (l == 0 && config_.clahe_clip > 0) {
+    // Only an averaged image is equalised: at full resolution the equalisation would amplify the
+    // pixel noise the averaging removes (and on small frames its tiles shrink to a descriptor patch).
+    if (l == 0 && base > 1.0 && config_.clahe_clip > 0) {
       cv::Mat equalised;
       cv::createCLAHE(config_.clahe_clip, cv::Size(kClaheTiles, kClaheTiles))->apply(level_img, equalised);
       level_img = equalised;

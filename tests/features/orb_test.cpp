@@ -59,6 +59,7 @@ TEST(Orb, LevelTargetsSumToTheTotal) {
 TEST(Orb, WideFramesAreDetectedDownscaled) {
   FeatureConfig c = small_config();
   c.max_detection_width = 640;
+  c.clahe_clip = 0.0;  // the wide frame would be equalised, the small one not
   const OrbExtractor orb(c);
   EXPECT_DOUBLE_EQ(orb.detection_scale(640), 1.0);
   EXPECT_DOUBLE_EQ(orb.detection_scale(1280), 2.0);
@@ -97,16 +98,26 @@ TEST(Orb, WideFramesAreDetectedDownscaled) {
 }
 
 TEST(Orb, EqualisationFindsCornersInLowContrast) {
-  // Texture of a few grey levels on a dark background, as smooth mucosa in shadow.
+  // Texture of a few grey levels on a dark background, as smooth mucosa in shadow, in a frame
+  // twice the detection width.
   cv::Mat faint;
   textured_image(640, 480, 5).convertTo(faint, CV_8U, 0.04, 40.0);
+  cv::resize(faint, faint, {1280, 960}, 0, 0, cv::INTER_LINEAR);
   FeatureConfig c = small_config();
+  c.max_detection_width = 640;
   c.clahe_clip = 0.0;
   const auto plain = OrbExtractor(c).extract(faint).keypoints.size();
   c.clahe_clip = 2.0;
   const auto equalised = OrbExtractor(c).extract(faint).keypoints.size();
   EXPECT_LT(plain, 300u);
   EXPECT_GT(equalised, 700u);
+  // A frame detected at full resolution is not equalised.
+  c.max_detection_width = 0;
+  EXPECT_EQ(OrbExtractor(c).extract(faint).keypoints.size(), [&] {
+    FeatureConfig off = c;
+    off.clahe_clip = 0.0;
+    return OrbExtractor(off).extract(faint).keypoints.size();
+  }());
 }
 
 TEST(Orb, KeypointsAreSpreadOverTheImage) {

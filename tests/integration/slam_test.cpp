@@ -86,9 +86,6 @@ class SynthSlam : public ::testing::Test {
   static SystemConfig small_config() {
     SystemConfig c;
     c.features.num_features = 1000;
-    // The contrast equalisation is for HD endoscopy; on 320x240 frames its 40x30 px tiles remap
-    // within one descriptor patch and cost accuracy (docs/slam.md, "Low texture").
-    c.features.clahe_clip = 0.0;
     return c;
   }
   static testing::TempDir* dir_;
