@@ -1,0 +1,163 @@
+// The .qdvoc file: a fixed little-endian header, the nodes, their centres and the word weights
+// as raw arrays (loading is a few memcpy, no parsing), and an FNV-1a checksum of all before it.
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <string>
+
+#include "core/base/error.hpp"
+#include "core/place/vocabulary.hpp"
+
+namespace qdslam {
+
+static_assert(std::endian::native == std::endian::little, "the .qdvoc layout is written as in memory (little-endian)");
+
+namespace {
+
+constexpr char kMagic[8] = {'Q', 'D', 'V', 'O', 'C', 0, 0, 0};
+constexpr std::uint32_t kVersion = 1;
+
+struct Header {
+  char magic[8];
+  std::uint32_t version;
+  std::uint32_t branching;
+  std::uint32_t levels;
+  std::uint32_t num_nodes;
+  std::uint32_t num_words;
+  std::uint32_t weighting;  // 0 = tf-idf with L1-normalised vectors (the only one so far)
+};
+static_assert(sizeof(Header) == 32);
+static_assert(sizeof(Vocabulary::Node) == 12);
+
+std::uint64_t fnv1a(const std::uint8_t* p, std::size_t n) {
+  std::uint64_t h = 0xcbf29ce484222325ull;
+  for (std::size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 0x100000001b3ull;
+  return h;
+}
+
+std::size_t payload_size(std::uint64_t nodes, std::uint64_t words) {
+  return static_cast<std::size_t>(nodes * (sizeof(Vocabulary::Node) + kDescriptorBytes) + words * sizeof(float));
+}
+
+}  // namespace
+
+std::vector<std::uint8_t> Vocabulary::serialize() const {
+  Header h{};
+  std::memcpy(h.magic, kMagic, sizeof kMagic);
+  h.version = kVersion;
+  h.branching = static_cast<std::uint32_t>(branching_);
+  h.levels = static_cast<std::uint32_t>(levels_);
+  h.num_nodes = static_cast<std::uint32_t>(nodes_.size());
+  h.num_words = static_cast<std::uint32_t>(weights_.size());
+  std::vector<std::uint8_t> out(sizeof h + payload_size(nodes_.size(), weights_.size()) + sizeof(std::uint64_t));
+  std::uint8_t* p = out.data();
+  auto put = [&p](const void* src, std::size_t n) {
+    if (n) std::memcpy(p, src, n);
+    p += n;
+  };
+  put(&h, sizeof h);
+  put(nodes_.data(), nodes_.size() * sizeof(Node));
+  put(centres_.data(), centres_.size());
+  put(weights_.data(), weights_.size() * sizeof(float));
+  const std::uint64_t sum = fnv1a(out.data(), static_cast<std::size_t>(p - out.data()));
+  put(&sum, sizeof sum);
+  return out;
+}
+
+Vocabulary Vocabulary::deserialize(std::span<const std::uint8_t> bytes, const std::string& name) {
+  auto fail = [&name](const std::string& why) -> IoError { return IoError(name + ": " + why); };
+  if (bytes.size() < sizeof(Header)) {
+    if (bytes.size() >= 5 && std::memcmp(bytes.data(), kMagic, 5) != 0) throw fail("not a qdslam vocabulary (no QDVOC magic)");
+    throw fail("truncated vocabulary file (" + std::to_string(bytes.size()) + " bytes, the header alone has 32)");
+  }
+  Header h;
+  std::memcpy(&h, bytes.data(), sizeof h);
+  if (std::memcmp(h.magic, kMagic, sizeof kMagic) != 0) throw fail("not a qdslam vocabulary (no QDVOC magic)");
+  if (h.version != kVersion)
+    throw fail("unsupported vocabulary version " + std::to_string(h.version) + " (this build reads version " +
+               std::to_string(kVersion) + ")");
+  if (h.weighting != 0) throw fail("unknown word weighting " + std::to_string(h.weighting));
+  if (h.num_nodes == 0 || h.num_words == 0 || h.num_words > h.num_nodes)
+    throw fail("inconsistent header: " + std::to_string(h.num_nodes) + " nodes, " + std::to_string(h.num_words) + " words");
+  const std::size_t expected = sizeof h + payload_size(h.num_nodes, h.num_words) + sizeof(std::uint64_t);
+  if (bytes.size() < expected)
+    throw fail("truncated vocabulary file (" + std::to_string(bytes.size()) + " bytes, expected " + std::to_string(expected) + ")");
+  if (bytes.size() > expected)
+    throw fail("vocabulary file has " + std::to_string(bytes.size() - expected) + " bytes of trailing data");
+  std::uint64_t sum;
+  std::memcpy(&sum, bytes.data() + expected - sizeof sum, sizeof sum);
+  if (fnv1a(bytes.data(), expected - sizeof sum) != sum) throw fail("checksum mismatch (corrupted vocabulary file)");
+
+  Vocabulary v;
+  v.branching_ = static_cast<int>(h.branching);
+  v.levels_ = static_cast<int>(h.levels);
+  const std::uint8_t* p = bytes.data() + sizeof h;
+  v.nodes_.resize(h.num_nodes);
+  std::memcpy(v.nodes_.data(), p, h.num_nodes * sizeof(Node));
+  p += h.num_nodes * sizeof(Node);
+  v.centres_.assign(p, p + static_cast<std::size_t>(h.num_nodes) * kDescriptorBytes);
+  p += static_cast<std::size_t>(h.num_nodes) * kDescriptorBytes;
+  v.weights_.resize(h.num_words);
+  std::memcpy(v.weights_.data(), p, h.num_words * sizeof(float));
+  v.validate(name);
+  return v;
+}
+
+// A checksum only proves the bytes are as written; this proves the tree cannot send a descent
+// out of bounds or into a loop.
+void Vocabulary::validate(const std::string& name) const {
+  auto fail = [&name](const std::string& why) { throw IoError(name + ": inconsistent vocabulary tree: " + why); };
+  if (branching_ < 2 || branching_ > 64 || levels_ < 1 || levels_ > 12)
+    fail("branching " + std::to_string(branching_) + " / levels " + std::to_string(levels_) + " out of range");
+  const std::size_t n = nodes_.size();
+  std::vector<int> depth(n, -1);
+  std::vector<char> word_seen(weights_.size(), 0);
+  depth[0] = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const Node& node = nodes_[i];
+    if (depth[i] < 0) fail("node " + std::to_string(i) + " has no parent");
+    if (node.num_children == 0) {
+      if (node.word >= weights_.size() || word_seen[node.word]) fail("leaf " + std::to_string(i) + " has a bad word id");
+      word_seen[node.word] = 1;
+      continue;
+    }
+    if (node.word != kNoWord) fail("inner node " + std::to_string(i) + " has a word id");
+    if (node.num_children > static_cast<std::uint32_t>(branching_) || node.first_child <= i ||
+        static_cast<std::size_t>(node.first_child) + node.num_children > n)
+      fail("node " + std::to_string(i) + " has bad children");
+    if (depth[i] + 1 > levels_) fail("node " + std::to_string(i) + " lies deeper than the levels");
+    for (std::uint32_t c = node.first_child; c < node.first_child + node.num_children; ++c) {
+      if (depth[c] >= 0) fail("node " + std::to_string(c) + " has two parents");
+      depth[c] = depth[i] + 1;
+    }
+  }
+  for (const char s : word_seen)
+    if (!s) fail("a word has no leaf");
+  for (const float w : weights_)
+    if (!(w >= 0.0f) || !std::isfinite(w)) fail("a word weight is negative or not finite");
+}
+
+void Vocabulary::save(const std::filesystem::path& file) const {
+  if (empty()) throw InputError("Vocabulary::save: the vocabulary is empty (" + file.string() + ")");
+  const std::vector<std::uint8_t> bytes = serialize();
+  std::ofstream out(file, std::ios::binary | std::ios::trunc);
+  if (!out) throw IoError(file.string() + ": cannot open for writing");
+  out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  out.close();
+  if (!out) throw IoError(file.string() + ": write failed");
+}
+
+Vocabulary Vocabulary::load(const std::filesystem::path& file) {
+  std::ifstream in(file, std::ios::binary | std::ios::ate);
+  if (!in) throw IoError(file.string() + ": cannot open vocabulary file");
+  const std::streamoff size = in.tellg();
+  if (size < 0) throw IoError(file.string() + ": cannot read vocabulary file");
+  std::vector<std::uint8_t> bytes(static_cast<std::size_t>(size));
+  in.seekg(0);
+  if (size > 0 && !in.read(reinterpret_cast<char*>(bytes.data()), size))
+    throw IoError(file.string() + ": cannot read vocabulary file");
+  return deserialize(bytes, file.string());
+}
+
+}  // namespace qdslam
