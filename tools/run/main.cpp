@@ -36,7 +36,7 @@ namespace {
 
 struct Options {
   std::string dataset, format = "auto", config, calibration, output, mode = "sequential", load_map;
-  std::size_t max_frames = 0;
+  std::size_t max_frames = 0, start_frame = 0;
   bool realtime = false, quiet = false, localization_only = false, no_dense = false, no_backfill = false;
 };
 
@@ -70,9 +70,9 @@ Backfilled backfill(const Options& opt, const SystemConfig& config, const Pinhol
       filler.start_gap();
       current = g;
     }
-    if (auto T = filler.localize(f.image, f.index, mask)) {
+    if (auto T = filler.localize(f.image, f.index + opt.start_frame, mask)) {
       r.poses.push_back({f.timestamp, *T});
-      r.frames.push_back(f.index);
+      r.frames.push_back(f.index + opt.start_frame);
     }
   };
   // Held frames are decoded images: a leading gap longer than this is localised forwards instead.
@@ -81,7 +81,9 @@ Backfilled backfill(const Options& opt, const SystemConfig& config, const Pinhol
   const bool leading_reversed = lead.size() > 1 && lead.front() > lead.back() && lead.size() <= kMaxHeldFrames;
   std::size_t n = 0;
   while (auto frame = source->next()) {
+    if (frame->index < opt.start_frame) continue;
     if (n++ >= posed.size()) break;
+    frame->index -= opt.start_frame;  // posed[] and the gaps count from the first frame of the run
     if (frame->index >= posed.size() || gap_of[frame->index] < 0) continue;
     if (leading_reversed && gap_of[frame->index] == 0) {
       held.push_back(std::move(*frame));
@@ -184,16 +186,17 @@ int run(const Options& opt) {
   nlohmann::json transitions = nlohmann::json::array();
   std::size_t frames = 0, tracked = 0, skipped = 0;
   std::optional<std::size_t> first_tracked;
-  std::vector<bool> posed;                // by frame index: has a live pose
+  std::vector<bool> posed;                // by frame index from --start-frame: has a live pose
   std::vector<std::size_t> live_frames;   // frame index of each live pose, in order
   const bool tty = isatty(STDERR_FILENO) && !opt.quiet;
   const auto start = std::chrono::steady_clock::now();
   while (auto frame = source->next()) {
+    if (frame->index < opt.start_frame) continue;
     if (opt.max_frames && frames >= opt.max_frames) break;
     if (opt.realtime && source->fps() > 0) {
       std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / source->fps()));
     }
-    if (frame->index == 0 && (frame->image.cols != camera.width() || frame->image.rows != camera.height())) {
+    if (frames == 0 && (frame->image.cols != camera.width() || frame->image.rows != camera.height())) {
       throw InputError("the frames of '" + opt.dataset + "' are " + std::to_string(frame->image.cols) + "x" +
                        std::to_string(frame->image.rows) + " but the calibration is for " +
                        std::to_string(camera.width()) + "x" + std::to_string(camera.height()));
@@ -208,9 +211,10 @@ int run(const Options& opt) {
       log().info("frame {}: {} — {}", out.frame_index, to_string(out.state), out.reason);
     }
     poses.add(out);
-    if (posed.size() <= frame->index) posed.resize(frame->index + 1, false);
+    const std::size_t run_index = frame->index - opt.start_frame;
+    if (posed.size() <= run_index) posed.resize(run_index + 1, false);
     if (out.T_w_c) {
-      posed[frame->index] = true;
+      posed[run_index] = true;
       live_frames.push_back(frame->index);
       ++tracked;
       if (!first_tracked) first_tracked = out.frame_index;
@@ -236,6 +240,7 @@ int run(const Options& opt) {
   summary["dataset"] = opt.dataset;
   summary["source"] = source->description();
   summary["mode"] = opt.mode;
+  summary["start_frame"] = opt.start_frame;
   summary["frames"] = frames;
   summary["frames_skipped"] = skipped;
   summary["frames_tracked"] = tracked;
@@ -358,6 +363,7 @@ int main(int argc, char** argv) {
   app.add_option("--mode", opt.mode, "sequential: deterministic, one thread; threaded: mapping on its own thread")
       ->check(CLI::IsMember({"sequential", "threaded"}));
   app.add_flag("--realtime", opt.realtime, "pace frames at the recorded frame rate");
+  app.add_option("--start-frame", opt.start_frame, "skip the data set's first N frames");
   app.add_option("--max-frames", opt.max_frames, "stop after N frames (0 = all)");
   app.add_option("--load-map", opt.load_map, "start from a saved map (relocalises in it)");
   app.add_flag("--localization-only", opt.localization_only, "track without adding keyframes (with --load-map)");
