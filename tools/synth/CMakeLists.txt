@@ -4,6 +4,7 @@ add_library(qdslam_synth STATIC
   camera_model.cpp
   clinical.cpp
   compression.cpp
+  events.cpp
   glints.cpp
   instruments.cpp
   rasterizer.cpp

@@ -2,12 +2,15 @@
 // calibration, surface mesh with visibility counts, optional depth).
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <iostream>
 #include <sstream>
 #include <string>
 
 #include "core/base/error.hpp"
+#include "tools/synth/events.hpp"
 #include "tools/synth/sequence.hpp"
 
 namespace {
@@ -47,7 +50,12 @@ int main(int argc, char** argv) {
   app.add_option("--output,-o", c.output, "Output directory (created if missing)")->required();
   app.add_option("--width", c.width, "Image width in pixels [64, 1920]")->capture_default_str();
   app.add_option("--height", c.height, "Image height in pixels [64, 1080]")->capture_default_str();
-  app.add_option("--frames", c.frames, "Number of frames; the sweep spans all of them")->capture_default_str();
+  auto* o_frames =
+      app.add_option("--frames", c.frames, "Number of frames; the sweep spans all of them (see --long-sweep)")
+          ->capture_default_str();
+  double duration_s = 0.0;
+  app.add_option("--duration", duration_s, "Length in seconds instead of --frames: frames = round(SECONDS x fps)")
+      ->excludes(o_frames);
   app.add_option("--seed", c.seed, "Seed of the scene, texture, trajectory wiggles and noise")->capture_default_str();
   app.add_option("--fps", c.fps, "Frame rate; frame i is at t = i / fps")->capture_default_str();
   app.add_flag("--depth", c.depth, "Also write depth/*.png: 16-bit z in units of 0.01 mm, 0 = no surface");
@@ -90,6 +98,23 @@ int main(int argc, char** argv) {
                                   "Auto-exposure-like gain steps and ramps");
   auto* o_breathing = app.add_flag("--breathing,!--no-breathing", c.breathing,
                                    "The abdominal wall moves ~2 mm at 0.2-0.3 Hz; organs rigid; ground truth at rest");
+  std::string events;
+  app.add_option("--events", events,
+                 "Procedure events, comma-separated, or 'all'; each placed from the seed inside the sweep and listed "
+                 "in events.txt (kind, first frame, last frame, parameter) and README.txt:\n"
+                 "  blackout:  1 s of nearly black frames, the scope pulled out (poses go on)\n"
+                 "  occlusion: 2 s of a thick grey instrument right in front of the lens covering 40 % of the view, "
+                 "moving slightly; marked in masks/ (which it turns on)\n"
+                 "  smoke:     a 3 s dense smoke episode\n"
+                 "  swing:     a 0.5 s swing of the scope about its trocar by 10-14 deg and back, motion blurred\n"
+                 "  loop:      the last 15 % of the frames (at most 5 s) return smoothly to the first frame's pose\n"
+                 "Events in [5 %, 85 %] of the sweep shrink in proportion when the sequence is shorter than 10 s; "
+                 "at least 30 frames");
+  app.add_flag("--long-sweep", c.long_sweep,
+               "Figure of eight over the cavity, one crossing per --pass-seconds, back and forth for all the frames "
+               "(revisits the tissue; e.g. --duration 300 for 5 minutes); default: one crossing over all frames");
+  app.add_option("--pass-seconds", c.pass_seconds, "Seconds per crossing of the cavity with --long-sweep [2, 600]")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   if (clinical) {
     qdslam::synth::SynthConfig preset = c;
@@ -103,6 +128,10 @@ int main(int argc, char** argv) {
     if (o_exposure->count() == 0) c.exposure_changes = preset.exposure_changes;
     if (o_breathing->count() == 0) c.breathing = preset.breathing;
   }
+  if (app.count("--pass-seconds") > 0 && !c.long_sweep) {
+    std::cerr << "qdslam-synth: error: --pass-seconds needs --long-sweep\n";
+    return 1;
+  }
   if (o_quality->count() > 0 && c.compression != "jpeg" && c.compression != "auto") {
     std::cerr << "qdslam-synth: error: --jpeg-quality needs --compression jpeg (or auto), not '" << c.compression << "'\n";
     return 1;
@@ -111,6 +140,14 @@ int main(int argc, char** argv) {
   for (int i = 0; i < argc; ++i) c.command_line += (i ? " " : "") + std::string(argv[i]);
   try {
     if (!distortion.empty()) c.distortion = parse_distortion(distortion);
+    if (app.count("--events") > 0) c.events = qdslam::synth::parse_event_list(events);
+    if (app.count("--duration") > 0) {
+      if (!(duration_s > 0.0 && duration_s * c.fps <= 100000.0)) {
+        throw qdslam::ConfigError("--duration " + std::to_string(duration_s) + " s is out of the allowed range (0, " +
+                                  std::to_string(100000.0 / c.fps) + "] at " + std::to_string(c.fps) + " fps");
+      }
+      c.frames = std::max(1, static_cast<int>(std::lround(duration_s * c.fps)));
+    }
     qdslam::synth::generate_sequence(c, &std::cerr);
   } catch (const qdslam::Error& e) {
     std::cerr << "qdslam-synth: error: " << e.what() << "\n";

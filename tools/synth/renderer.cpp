@@ -360,7 +360,12 @@ cv::Mat Renderer::render(std::span<const SE3d> poses, std::span<const SceneState
     for (int x = 0; x < W; ++x) {
       const std::size_t p = static_cast<std::size_t>(y) * static_cast<std::size_t>(W) + static_cast<std::size_t>(x);
       const float g = vignette_[p] * scale * gain;
-      const float veil = smoky ? sensor.smoke * smoke_density(x, y, sensor.time) : 0.0f;
+      float veil = 0.0f;
+      if (smoky) {
+        float density = smoke_density(x, y, sensor.time);
+        if (sensor.smoke_fill > 0.0f) density += (1.0f - density) * sensor.smoke_fill;
+        veil = sensor.smoke * density;
+      }
       for (int c = 0; c < 3; ++c) {
         float lin = accum[p * 3 + static_cast<std::size_t>(c)] * g;
         if (smoky) lin = lin * (1.0f - veil) + veil * kVeil[c] * vignette_[p] * gain;

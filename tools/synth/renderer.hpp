@@ -47,6 +47,7 @@ struct SceneState {
 struct SensorState {
   float gain = 1.0f;   // auto-exposure gain on the radiance
   float smoke = 0.0f;  // strength of the smoke veil, [0, 1)
+  float smoke_fill = 0.0f;  // how much of the gaps between billows dense smoke fills, [0, 1]
   double time = 0.0;   // seconds, animates the smoke's pattern
 };
 

@@ -1,6 +1,7 @@
 // Generation of a complete sequence, and validation of its settings.
 #include "tools/synth/sequence.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <optional>
@@ -9,6 +10,7 @@
 #include "core/base/error.hpp"
 #include "tools/synth/clinical.hpp"
 #include "tools/synth/compression.hpp"
+#include "tools/synth/events.hpp"
 #include "tools/synth/glints.hpp"
 #include "tools/synth/renderer.hpp"
 #include "tools/synth/scene.hpp"
@@ -54,6 +56,22 @@ void SynthConfig::validate() const {
   if (jpeg_quality != 0) check_range("--jpeg-quality", jpeg_quality, 1, 100, " (0 = seeded in [70, 85])");
   check_range("--sparkles", sparkles, 0.0, 400.0, " glint sites per cm^2");
   check_range("--instruments", instruments, 0, 3);
+  check_range("--pass-seconds", pass_seconds, 2.0, 600.0, " s");
+  for (std::size_t i = 0; i < events.size(); ++i) {
+    const auto& names = event_names();
+    std::string allowed;
+    for (const auto& n : names) allowed += (allowed.empty() ? "" : ", ") + n;
+    if (std::find(names.begin(), names.end(), events[i]) == names.end()) {
+      throw ConfigError("--events: '" + events[i] + "' is not one of " + allowed + ", all");
+    }
+    if (std::find(events.begin(), events.begin() + static_cast<std::ptrdiff_t>(i), events[i]) !=
+        events.begin() + static_cast<std::ptrdiff_t>(i)) {
+      throw ConfigError("--events: '" + events[i] + "' is listed twice");
+    }
+  }
+  if (!events.empty() && frames < 30) {
+    throw ConfigError("--frames " + std::to_string(frames) + " is too few for --events: give at least 30");
+  }
   for (double d : distortion) {
     if (!std::isfinite(d) || std::abs(d) > 10.0) {
       throw ConfigError("--distortion coefficient " + std::to_string(d) + " is out of the allowed range [-10, 10]");
@@ -75,11 +93,13 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
   const Scene scene(so);
   const TissueTexture texture(scene, config.seed, config.texel);
   const double duration = std::max(config.frames - 1, 1) / config.fps;
-  const SweepTrajectory sweep(scene, config.seed, duration);
-  const Trajectory poses = sweep.sample(config.frames, config.fps);
+  const SweepTrajectory sweep(scene, config.seed, duration, config.long_sweep ? config.pass_seconds : 0.0);
   const ClinicalSchedule clinical(config, scene, sweep);
   const CameraIntrinsics k =
       make_intrinsics(config.width, config.height, config.hfov_deg, clinical.rendered_distortion());
+  // Without events its poses are the sweep's.
+  const EventSchedule events(config, sweep, k);
+  const Trajectory poses = events.sample(config.frames, config.fps);
 
   RenderOptions ro;
   ro.supersample = config.supersample;
@@ -106,7 +126,7 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
   if (compression == "auto") compression = h264_encoding_available(config.output) ? "h264" : "jpeg";
   std::optional<H264RoundTrip> h264;
   if (compression == "h264") h264.emplace(writer.path(".frames_h264.mp4"), cv::Size(k.width, k.height), config.fps);
-  const bool scene_states = config.breathing || config.instruments > 0;
+  const bool scene_states = config.breathing || config.instruments > 0 || config.has_event("occlusion");
   {
     std::ostringstream o;
     o.precision(3);
@@ -119,6 +139,8 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
         << (config.exposure_changes ? ", exposure changes" : "") << (config.breathing ? ", breathing" : "")
         << (config.miscalibrate ? ", miscalibration" : "");
     }
+    if (config.long_sweep) o << "; long sweep, a crossing every " << config.pass_seconds << " s";
+    for (const auto& e : events.events()) o << "; " << e.kind << " frames " << e.first << "-" << e.last;
     say(o.str());
   }
 
@@ -135,25 +157,36 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
     auto add_exposure = [&](double ts, const SE3d& pose) {
       exposure_poses.push_back(pose);
       if (scene_states) {
-        states.push_back({static_cast<float>(clinical.breathing_mm(ts)), clinical.instruments(ts)});
+        std::vector<Instrument> instruments = clinical.instruments(ts);
+        if (auto occluder = events.occluder(i, ts, pose)) instruments.push_back(std::move(*occluder));
+        states.push_back({static_cast<float>(clinical.breathing_mm(ts)), std::move(instruments)});
       }
     };
-    if (config.motion_blur) {
+    const bool blackout = events.blackout(i);
+    if (!blackout && (config.motion_blur || events.blurred(i))) {
       // Sub-frames spread over the open shutter, centred on the frame time; the centre pose
       // goes last so that depth and visibility reuse its rasterisation.
       const double open = config.shutter / config.fps;
       for (int s = 0; s < config.blur_samples; ++s) {
         const double ts = t + open * ((s + 0.5) / config.blur_samples - 0.5);
-        if (std::abs(ts - t) > 1e-12) add_exposure(ts, sweep.pose_at(ts));
+        if (std::abs(ts - t) > 1e-12) add_exposure(ts, events.pose_at(ts));
       }
     }
     add_exposure(t, T);
     SensorState sensor;
     sensor.gain = static_cast<float>(clinical.gain(t));
-    sensor.smoke = static_cast<float>(clinical.smoke(t));
+    sensor.smoke = static_cast<float>(std::max(clinical.smoke(t), events.smoke(t)));
+    sensor.smoke_fill = static_cast<float>(events.smoke_fill(t));
     sensor.time = t;
-    cv::Mat frame = renderer.render(exposure_poses, states, sensor, static_cast<std::uint64_t>(i),
-                                    config.writes_masks() ? &mask : nullptr);
+    cv::Mat frame;
+    if (blackout) {
+      // The scope is out of the body: nothing of the scene, no instrument to mask.
+      frame = events.blackout_frame(i);
+      if (config.writes_masks()) mask = cv::Mat(k.height, k.width, CV_8U, cv::Scalar(0));
+    } else {
+      frame = renderer.render(exposure_poses, states, sensor, static_cast<std::uint64_t>(i),
+                              config.writes_masks() ? &mask : nullptr);
+    }
     if (compression == "jpeg") frame = jpeg_roundtrip(frame, clinical.jpeg_quality());
     if (h264) {
       h264->add(frame);
@@ -162,7 +195,7 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
     }
     if (config.writes_masks()) writer.write_mask(i, mask);
     if (config.depth) writer.write_depth(i, renderer.depth(T));
-    renderer.add_views(T, views, config.writes_masks() ? &mask : nullptr);
+    if (!blackout) renderer.add_views(T, views, config.writes_masks() ? &mask : nullptr);
     if ((i + 1) % report_every == 0 || i + 1 == config.frames) {
       std::ostringstream o;
       o.precision(3);
@@ -191,8 +224,9 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
     surface.scalars.push_back(std::move(f));
   }
   writer.write_surface(surface);
+  if (!events.empty()) writer.write_text("events.txt", events.events_file());
   writer.write_readme(k, scene, ro.exposure, texture.smooth_fraction(), seen,
-                      clinical.readme_section(compression, k, glints ? glints->size() : 0));
+                      clinical.readme_section(compression, k, glints ? glints->size() : 0) + events.readme_section());
 
   SynthSummary s;
   s.frames = config.frames;

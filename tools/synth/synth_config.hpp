@@ -1,8 +1,10 @@
 // Settings of one qdslam-synth run (the command line maps onto these one to one).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "tools/synth/camera_model.hpp"
 
@@ -43,8 +45,19 @@ struct SynthConfig {
   bool exposure_changes = false;     // auto-exposure-like gain steps and ramps
   bool breathing = false;            // the abdominal wall moves ~2 mm at 0.2-0.3 Hz, organs rigid
 
-  // masks/ is written with --clinical and whenever there are instruments.
-  bool writes_masks() const { return clinical || instruments > 0; }
+  // Procedure events (events.hpp): the names, each at most once, in event_names() order; empty =
+  // none, and then nothing in the output changes.
+  std::vector<std::string> events;
+  // The long sweep: a figure of eight over the cavity, one crossing per pass_seconds, for as many
+  // frames as asked, instead of one crossing spread over all of them.
+  bool long_sweep = false;
+  double pass_seconds = 10.0;  // [2, 600] s
+
+  bool has_event(const std::string& name) const {
+    return std::find(events.begin(), events.end(), name) != events.end();
+  }
+  // masks/ is written with --clinical, whenever there are instruments and with the occlusion event.
+  bool writes_masks() const { return clinical || instruments > 0 || has_event("occlusion"); }
   bool any_clinical_effect() const {
     return compression != "none" || miscalibrate || sparkles > 0.0 || instruments > 0 || smoke || exposure_changes ||
            breathing;

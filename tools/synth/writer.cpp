@@ -103,6 +103,14 @@ void SequenceWriter::write_surface(const TriangleMesh& surface) const {
   write_ply(path("surface.ply"), surface, PlyFormat::kBinary);
 }
 
+void SequenceWriter::write_text(const std::string& name, const std::string& text) const {
+  const std::string file = path(name);
+  std::ofstream f(file);
+  if (!f) throw IoError("cannot write '" + file + "'");
+  f << text;
+  if (!f) throw IoError("error while writing '" + file + "'");
+}
+
 void SequenceWriter::write_readme(const CameraIntrinsics& k, const Scene& scene, double exposure,
                                   double smooth_fraction, std::size_t seen_vertices,
                                   const std::string& clinical) const {

@@ -1,6 +1,7 @@
 // Writes a generated sequence to disk: frames/*.png, depth/*.png, groundtruth.tum,
 // calibration.yaml (OpenCV), camera_info.yaml (ROS), surface.ply and README.txt; with the
-// clinical effects also masks/*.png and calibration_given.yaml / camera_info_given.yaml.
+// clinical effects also masks/*.png and calibration_given.yaml / camera_info_given.yaml; with
+// procedure events events.txt.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -42,6 +43,8 @@ class SequenceWriter {
   // The perturbed calibration a run should be handed (calibration_given.yaml, camera_info_given.yaml).
   void write_given_calibration(const CameraIntrinsics& k) const;
   void write_surface(const TriangleMesh& surface) const;
+  // A text file in the sequence folder (events.txt).
+  void write_text(const std::string& name, const std::string& text) const;
   // Everything a user of the sequence needs to know, including how it was made;
   // `clinical` (the clinical effects' section, empty without them) is appended.
   void write_readme(const CameraIntrinsics& k, const Scene& scene, double exposure, double smooth_fraction,
