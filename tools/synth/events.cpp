@@ -348,7 +348,8 @@ std::string EventSchedule::readme_section() const {
         << (config_.depth ? ", depth/ is the tissue's along it" : "") << "; 'views' does not count these frames.\n";
     } else if (e.kind == "occlusion") {
       o << "a thick grey instrument " << occ_depth_ << " mm in front of the lens covers " << 100.0 * e.parameter
-        << " % of the image,\n  moving slightly; masks/ marks its pixels.\n";
+        << " % of the image,\n  moving slightly; masks/NNNNNN.png (8-bit) is 255 where it covers any part of the "
+           "pixel.\n";
     } else if (e.kind == "smoke") {
       o << "a dense smoke episode (peak veil " << e.parameter << ", the gaps between billows " << 100.0 * kSmokeFill
         << " % filled).\n";
