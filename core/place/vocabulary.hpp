@@ -18,8 +18,10 @@ namespace qdslam {
 inline constexpr int kDescriptorBytes = 32;  // ORB rBRIEF: 256 bits
 
 struct VocabularyParams {
-  int branching = 10;         // k: children per node
-  int levels = 4;             // L: depth of the leaves below the root (k^L words at most)
+  // 8^5 = 32768 words at most: the shipped vocabulary's shape (docs/place_recognition.md; k=10,
+  // L=4 recognised fewer frames of a real sequence, and k^L beyond ~2^15 outgrows a 2 MB file).
+  int branching = 8;          // k: children per node
+  int levels = 5;             // L: depth of the leaves below the root (k^L words at most)
   std::uint64_t seed = 1;     // k-means++ seeding
   int max_iterations = 10;    // k-medians iterations per node (stops earlier once assignments settle)
 

@@ -1,5 +1,6 @@
 // The .qdvoc file: a fixed little-endian header, the nodes, their centres and the word weights
-// as raw arrays (loading is a few memcpy, no parsing), and an FNV-1a checksum of all before it.
+// as raw arrays (loading is a few memcpy, no parsing), and a checksum of all before it.
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstring>
@@ -30,14 +31,72 @@ struct Header {
 static_assert(sizeof(Header) == 32);
 static_assert(sizeof(Vocabulary::Node) == 12);
 
-std::uint64_t fnv1a(const std::uint8_t* p, std::size_t n) {
-  std::uint64_t h = 0xcbf29ce484222325ull;
-  for (std::size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 0x100000001b3ull;
-  return h;
-}
+// FNV-1a over the file's bytes taken as little-endian 64-bit words, then the tail bytes one by
+// one (a byte-wise FNV cost 2 ms for a 1.8 MB file). Fed section by section, so that load() can
+// read each array straight into its vector.
+class Checksum {
+ public:
+  void update(const void* data, std::size_t n) {
+    const auto* p = static_cast<const std::uint8_t*>(data);
+    while (n > 0 && pending_ > 0) {
+      word_[pending_++] = *p++;
+      --n;
+      if (pending_ == 8) {
+        mix(word_);
+        pending_ = 0;
+      }
+    }
+    for (; n >= 8; n -= 8, p += 8) mix(p);
+    if (n > 0) {  // fewer than 8 bytes left, and none pending: the loop above stops on a full word
+      std::memcpy(word_, p, n);
+      pending_ = n;
+    }
+  }
+  std::uint64_t finish() const {
+    std::uint64_t h = h_;
+    for (std::size_t i = 0; i < pending_; ++i) h = (h ^ word_[i]) * kPrime;
+    return h;
+  }
+
+ private:
+  static constexpr std::uint64_t kPrime = 0x100000001b3ull;
+  void mix(const std::uint8_t* p) {
+    std::uint64_t w;
+    std::memcpy(&w, p, 8);
+    h_ = (h_ ^ w) * kPrime;
+  }
+  std::uint64_t h_ = 0xcbf29ce484222325ull;
+  std::uint8_t word_[8] = {};
+  std::size_t pending_ = 0;
+};
 
 std::size_t payload_size(std::uint64_t nodes, std::uint64_t words) {
   return static_cast<std::size_t>(nodes * (sizeof(Vocabulary::Node) + kDescriptorBytes) + words * sizeof(float));
+}
+
+IoError fail(const std::string& name, const std::string& why) { return IoError(name + ": " + why); }
+
+// Checks the header of a file of `size` bytes (those available, `size` >= 32 or not).
+void check_header(const std::uint8_t* first, std::size_t size, const std::string& name, Header& h) {
+  if (size < sizeof(Header)) {
+    if (size >= 5 && std::memcmp(first, kMagic, 5) != 0) throw fail(name, "not a qdslam vocabulary (no QDVOC magic)");
+    throw fail(name, "truncated vocabulary file (" + std::to_string(size) + " bytes, the header alone has 32)");
+  }
+  std::memcpy(&h, first, sizeof h);
+  if (std::memcmp(h.magic, kMagic, sizeof kMagic) != 0) throw fail(name, "not a qdslam vocabulary (no QDVOC magic)");
+  if (h.version != kVersion)
+    throw fail(name, "unsupported vocabulary version " + std::to_string(h.version) + " (this build reads version " +
+                         std::to_string(kVersion) + ")");
+  if (h.weighting != 0) throw fail(name, "unknown word weighting " + std::to_string(h.weighting));
+  if (h.num_nodes == 0 || h.num_words == 0 || h.num_words > h.num_nodes)
+    throw fail(name, "inconsistent header: " + std::to_string(h.num_nodes) + " nodes, " + std::to_string(h.num_words) +
+                         " words");
+  const std::size_t expected = sizeof h + payload_size(h.num_nodes, h.num_words) + sizeof(std::uint64_t);
+  if (size < expected)
+    throw fail(name, "truncated vocabulary file (" + std::to_string(size) + " bytes, expected " +
+                         std::to_string(expected) + ")");
+  if (size > expected)
+    throw fail(name, "vocabulary file has " + std::to_string(size - expected) + " bytes of trailing data");
 }
 
 }  // namespace
@@ -60,35 +119,16 @@ std::vector<std::uint8_t> Vocabulary::serialize() const {
   put(nodes_.data(), nodes_.size() * sizeof(Node));
   put(centres_.data(), centres_.size());
   put(weights_.data(), weights_.size() * sizeof(float));
-  const std::uint64_t sum = fnv1a(out.data(), static_cast<std::size_t>(p - out.data()));
-  put(&sum, sizeof sum);
+  Checksum sum;
+  sum.update(out.data(), static_cast<std::size_t>(p - out.data()));
+  const std::uint64_t value = sum.finish();
+  put(&value, sizeof value);
   return out;
 }
 
 Vocabulary Vocabulary::deserialize(std::span<const std::uint8_t> bytes, const std::string& name) {
-  auto fail = [&name](const std::string& why) -> IoError { return IoError(name + ": " + why); };
-  if (bytes.size() < sizeof(Header)) {
-    if (bytes.size() >= 5 && std::memcmp(bytes.data(), kMagic, 5) != 0) throw fail("not a qdslam vocabulary (no QDVOC magic)");
-    throw fail("truncated vocabulary file (" + std::to_string(bytes.size()) + " bytes, the header alone has 32)");
-  }
   Header h;
-  std::memcpy(&h, bytes.data(), sizeof h);
-  if (std::memcmp(h.magic, kMagic, sizeof kMagic) != 0) throw fail("not a qdslam vocabulary (no QDVOC magic)");
-  if (h.version != kVersion)
-    throw fail("unsupported vocabulary version " + std::to_string(h.version) + " (this build reads version " +
-               std::to_string(kVersion) + ")");
-  if (h.weighting != 0) throw fail("unknown word weighting " + std::to_string(h.weighting));
-  if (h.num_nodes == 0 || h.num_words == 0 || h.num_words > h.num_nodes)
-    throw fail("inconsistent header: " + std::to_string(h.num_nodes) + " nodes, " + std::to_string(h.num_words) + " words");
-  const std::size_t expected = sizeof h + payload_size(h.num_nodes, h.num_words) + sizeof(std::uint64_t);
-  if (bytes.size() < expected)
-    throw fail("truncated vocabulary file (" + std::to_string(bytes.size()) + " bytes, expected " + std::to_string(expected) + ")");
-  if (bytes.size() > expected)
-    throw fail("vocabulary file has " + std::to_string(bytes.size() - expected) + " bytes of trailing data");
-  std::uint64_t sum;
-  std::memcpy(&sum, bytes.data() + expected - sizeof sum, sizeof sum);
-  if (fnv1a(bytes.data(), expected - sizeof sum) != sum) throw fail("checksum mismatch (corrupted vocabulary file)");
-
+  check_header(bytes.data(), bytes.size(), name, h);
   Vocabulary v;
   v.branching_ = static_cast<int>(h.branching);
   v.levels_ = static_cast<int>(h.levels);
@@ -100,6 +140,12 @@ Vocabulary Vocabulary::deserialize(std::span<const std::uint8_t> bytes, const st
   p += static_cast<std::size_t>(h.num_nodes) * kDescriptorBytes;
   v.weights_.resize(h.num_words);
   std::memcpy(v.weights_.data(), p, h.num_words * sizeof(float));
+  p += h.num_words * sizeof(float);
+  Checksum sum;
+  sum.update(bytes.data(), static_cast<std::size_t>(p - bytes.data()));
+  std::uint64_t stored;
+  std::memcpy(&stored, p, sizeof stored);
+  if (sum.finish() != stored) throw fail(name, "checksum mismatch (corrupted vocabulary file)");
   v.validate(name);
   return v;
 }
@@ -148,16 +194,42 @@ void Vocabulary::save(const std::filesystem::path& file) const {
   if (!out) throw IoError(file.string() + ": write failed");
 }
 
+// Reads each array straight into its vector: on the development VM first-touch page faults, not
+// the copying, are most of a load, so the file is not staged in a buffer first.
 Vocabulary Vocabulary::load(const std::filesystem::path& file) {
+  const std::string name = file.string();
   std::ifstream in(file, std::ios::binary | std::ios::ate);
-  if (!in) throw IoError(file.string() + ": cannot open vocabulary file");
+  if (!in) throw IoError(name + ": cannot open vocabulary file");
   const std::streamoff size = in.tellg();
-  if (size < 0) throw IoError(file.string() + ": cannot read vocabulary file");
-  std::vector<std::uint8_t> bytes(static_cast<std::size_t>(size));
+  if (size < 0) throw IoError(name + ": cannot read vocabulary file");
   in.seekg(0);
-  if (size > 0 && !in.read(reinterpret_cast<char*>(bytes.data()), size))
-    throw IoError(file.string() + ": cannot read vocabulary file");
-  return deserialize(bytes, file.string());
+  std::uint8_t head[sizeof(Header)] = {};
+  const std::size_t head_bytes = std::min<std::size_t>(sizeof head, static_cast<std::size_t>(size));
+  if (!in.read(reinterpret_cast<char*>(head), static_cast<std::streamsize>(head_bytes)))
+    throw IoError(name + ": cannot read vocabulary file");
+  Header h;
+  check_header(head, static_cast<std::size_t>(size), name, h);
+
+  Vocabulary v;
+  v.branching_ = static_cast<int>(h.branching);
+  v.levels_ = static_cast<int>(h.levels);
+  v.nodes_.resize(h.num_nodes);
+  v.centres_.resize(static_cast<std::size_t>(h.num_nodes) * kDescriptorBytes);
+  v.weights_.resize(h.num_words);
+  std::uint64_t stored = 0;
+  Checksum sum;
+  sum.update(head, sizeof head);
+  auto read = [&](void* dst, std::size_t n, bool hashed) {
+    if (!in.read(static_cast<char*>(dst), static_cast<std::streamsize>(n))) throw IoError(name + ": cannot read vocabulary file");
+    if (hashed) sum.update(dst, n);
+  };
+  read(v.nodes_.data(), v.nodes_.size() * sizeof(Node), true);
+  read(v.centres_.data(), v.centres_.size(), true);
+  read(v.weights_.data(), v.weights_.size() * sizeof(float), true);
+  read(&stored, sizeof stored, false);
+  if (sum.finish() != stored) throw fail(name, "checksum mismatch (corrupted vocabulary file)");
+  v.validate(name);
+  return v;
 }
 
 }  // namespace qdslam

@@ -101,8 +101,15 @@ TEST_F(VocabularyFile, InconsistentTreeIsAnIoErrorEvenWithAValidChecksum) {
   auto bytes = test::small_vocabulary().serialize();
   const std::uint32_t bad = 0;
   std::memcpy(bytes.data() + 32, &bad, 4);  // node 0 .first_child
-  std::uint64_t h = 0xcbf29ce484222325ull;
-  for (std::size_t i = 0; i + 8 < bytes.size(); ++i) h = (h ^ bytes[i]) * 0x100000001b3ull;
+  std::uint64_t h = 0xcbf29ce484222325ull;  // the file's checksum: FNV-1a over 64-bit words, then the tail bytes
+  const std::size_t n = bytes.size() - 8;
+  std::size_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    std::uint64_t w;
+    std::memcpy(&w, bytes.data() + i, 8);
+    h = (h ^ w) * 0x100000001b3ull;
+  }
+  for (; i < n; ++i) h = (h ^ bytes[i]) * 0x100000001b3ull;
   std::memcpy(bytes.data() + bytes.size() - 8, &h, 8);
   expect_io_error(write("tree.qdvoc", bytes), "inconsistent vocabulary tree");
 }
