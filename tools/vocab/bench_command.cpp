@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <numeric>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <random>
 
 #include "commands.hpp"
@@ -85,8 +86,18 @@ int run_bench(const BenchCommand& c) {
               mask_file.empty() ? "none" : mask_file.c_str());
   std::fflush(stdout);
 
-  std::vector<FrameDataPtr> frames;
-  std::vector<BowVector> bows;
+  // Frames rotated about the image centre: the mask turns with the image (the field stop is round).
+  const cv::Mat roll = cv::getRotationMatrix2D(cv::Point2f((k.width - 1) / 2.0f, (k.height - 1) / 2.0f), c.rotate_queries, 1.0);
+  auto rotated = [&](const cv::Mat& m, int interpolation) {
+    cv::Mat out;
+    cv::warpAffine(m, out, roll, m.size(), interpolation, cv::BORDER_CONSTANT, cv::Scalar::all(0));
+    return out;
+  };
+  const cv::Mat query_mask = c.rotate_queries != 0.0 && !mask.empty() ? rotated(mask, cv::INTER_NEAREST) : mask;
+  const bool rotate = c.rotate_queries != 0.0;
+
+  std::vector<FrameDataPtr> frames, query_frames;
+  std::vector<BowVector> bows, query_bows;
   std::vector<double> transform_ms;
   double features = 0;
   for (std::size_t i = 0; i < images.size(); ++i) {
@@ -96,6 +107,13 @@ int run_bench(const BenchCommand& c) {
     const auto t = Clock::now();
     bows.push_back(voc.transform(frames.back()->descriptors));
     transform_ms.push_back(ms_since(t));
+    if (rotate && i % static_cast<std::size_t>(c.keyframe_step) != 0) {
+      query_frames.push_back(builder.build(rotated(img, cv::INTER_LINEAR), i, static_cast<double>(i), query_mask));
+      query_bows.push_back(voc.transform(query_frames.back()->descriptors));
+    } else {
+      query_frames.push_back(frames.back());
+      query_bows.push_back(bows.back());
+    }
     features += static_cast<double>(frames.back()->size()) / static_cast<double>(images.size());
   }
   std::printf("transform: median %.3f ms per frame (mean %.0f features, %.0f words per vector)\n",
@@ -141,7 +159,7 @@ int run_bench(const BenchCommand& c) {
     if (q % static_cast<std::size_t>(c.keyframe_step) == 0) continue;
     ++queries;
     const auto near = nearest_two(keyframes, q);
-    const auto r = db.query(bows[q], 2);
+    const auto r = db.query(query_bows[q], 2);
     if (r.empty()) {
       ++bow_none;
     } else {
@@ -152,7 +170,7 @@ int run_bench(const BenchCommand& c) {
     std::size_t best = keyframes.front();
     double best_s = -2.0;
     for (const std::size_t kf : keyframes) {
-      const double s = thumbnail_similarity(frames[q]->thumbnail, frames[kf]->thumbnail);
+      const double s = thumbnail_similarity(query_frames[q]->thumbnail, frames[kf]->thumbnail);
       if (s > best_s) {
         best_s = s;
         best = kf;
@@ -160,7 +178,8 @@ int run_bench(const BenchCommand& c) {
     }
     if (best == near[0] || best == near[1]) ++thumb_hits;
   }
-  std::printf("recognition: %zu keyframes (every %d-th frame), %d queries\n", keyframes.size(), c.keyframe_step, queries);
+  std::printf("recognition: %zu keyframes (every %d-th frame), %d queries, rotated by %g deg\n", keyframes.size(),
+              c.keyframe_step, queries, c.rotate_queries);
   std::printf("  bag of words: top result among the 2 nearest keyframes in time %d/%d (%.1f %%), no candidate %d; "
               "mean top score %.3f, second %.3f\n",
               bow_hits, queries, 100.0 * bow_hits / std::max(queries, 1), bow_none, top_score / std::max(queries, 1),

@@ -16,8 +16,8 @@ std::vector<std::filesystem::path> list_images(const std::vector<std::string>& i
 struct TrainCommand {
   std::vector<std::string> inputs;
   std::string output;
-  int branching = 10;
-  int levels = 4;
+  int branching = 8;
+  int levels = 5;
   std::uint64_t seed = 1;
   int max_iterations = 10;
   int max_images = 0;                  // 0 = all; else evenly spaced over the list
@@ -34,6 +34,7 @@ struct BenchCommand {
   std::string mask;     // field-of-view mask; empty = a *mask* image in the frames folder if there is one
   int keyframe_step = 10;
   int synthetic_keyframes = 1000;  // database size for the query timing
+  double rotate_queries = 0.0;     // degrees: the query frames are rotated about the image centre (camera roll)
 };
 int run_bench(const BenchCommand& c);
 

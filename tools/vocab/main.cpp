@@ -42,6 +42,10 @@ int main(int argc, char** argv) {
   bench->add_option("--keyframe-step", b.keyframe_step, "every n-th frame is a keyframe")
       ->check(CLI::Range(2, 1000))
       ->capture_default_str();
+  bench->add_option("--rotate-queries", b.rotate_queries,
+                    "rotate the query frames by this many degrees about the image centre (camera roll; 0 = off)")
+      ->check(CLI::Range(-180.0, 180.0))
+      ->capture_default_str();
   bench->add_option("--timing-keyframes", b.synthetic_keyframes, "database size for the query timing")
       ->check(CLI::Range(1, 1000000))
       ->capture_default_str();
