@@ -15,8 +15,8 @@ using KeyframeId = std::uint32_t;  // the map's keyframe id (core/map/frame_data
 
 struct PlaceCandidate {
   KeyframeId id = 0;
-  double score = 0.0;       // bow_score(query, keyframe), in [0, 1]
-  int common_words = 0;     // words the query and the keyframe share
+  double score = 0.0;    // bow_score(query, keyframe), in [0, 1]
+  int common_words = 0;  // words the query and the keyframe share
 };
 
 // Thread-safe: add() and erase() take an exclusive lock, query() and the accessors a shared one,

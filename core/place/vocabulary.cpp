@@ -34,7 +34,8 @@ WordId Vocabulary::descend(const std::uint8_t* descriptor, int level, NodeId* pa
     NodeId best = node.first_child;
     int best_d = 257;
     for (NodeId c = node.first_child; c < node.first_child + node.num_children; ++c) {
-      const int d = place_detail::hamming32(descriptor, centres_.data() + static_cast<std::size_t>(c) * kDescriptorBytes);
+      const int d =
+          place_detail::hamming32(descriptor, centres_.data() + static_cast<std::size_t>(c) * kDescriptorBytes);
       if (d < best_d) {
         best_d = d;
         best = c;

@@ -20,10 +20,10 @@ inline constexpr int kDescriptorBytes = 32;  // ORB rBRIEF: 256 bits
 struct VocabularyParams {
   // 8^5 = 32768 words at most: the shipped vocabulary's shape (docs/place_recognition.md; k=10,
   // L=4 recognised fewer frames of a real sequence, and k^L beyond ~2^15 outgrows a 2 MB file).
-  int branching = 8;          // k: children per node
-  int levels = 5;             // L: depth of the leaves below the root (k^L words at most)
-  std::uint64_t seed = 1;     // k-means++ seeding
-  int max_iterations = 10;    // k-medians iterations per node (stops earlier once assignments settle)
+  int branching = 8;        // k: children per node
+  int levels = 5;           // L: depth of the leaves below the root (k^L words at most)
+  std::uint64_t seed = 1;   // k-means++ seeding
+  int max_iterations = 10;  // k-medians iterations per node (stops earlier once assignments settle)
 
   // Throws ConfigError (key, value, allowed range) when a value is out of range or k^L exceeds
   // 2^24 words.

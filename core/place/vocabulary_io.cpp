@@ -164,7 +164,8 @@ void Vocabulary::validate(const std::string& name) const {
     const Node& node = nodes_[i];
     if (depth[i] < 0) fail("node " + std::to_string(i) + " has no parent");
     if (node.num_children == 0) {
-      if (node.word >= weights_.size() || word_seen[node.word]) fail("leaf " + std::to_string(i) + " has a bad word id");
+      if (node.word >= weights_.size() || word_seen[node.word])
+        fail("leaf " + std::to_string(i) + " has a bad word id");
       word_seen[node.word] = 1;
       continue;
     }
@@ -220,7 +221,8 @@ Vocabulary Vocabulary::load(const std::filesystem::path& file) {
   Checksum sum;
   sum.update(head, sizeof head);
   auto read = [&](void* dst, std::size_t n, bool hashed) {
-    if (!in.read(static_cast<char*>(dst), static_cast<std::streamsize>(n))) throw IoError(name + ": cannot read vocabulary file");
+    if (!in.read(static_cast<char*>(dst), static_cast<std::streamsize>(n)))
+      throw IoError(name + ": cannot read vocabulary file");
     if (hashed) sum.update(dst, n);
   };
   read(v.nodes_.data(), v.nodes_.size() * sizeof(Node), true);

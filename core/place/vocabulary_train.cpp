@@ -63,13 +63,16 @@ class KMedians {
     }
     std::vector<Cluster> out(centres_.size());
     for (std::size_t c = 0; c < centres_.size(); ++c) out[c].centre = centres_[c];
-    for (std::size_t i = 0; i < members.size(); ++i) out[static_cast<std::size_t>(labels[i])].members.push_back(members[i]);
+    for (std::size_t i = 0; i < members.size(); ++i)
+      out[static_cast<std::size_t>(labels[i])].members.push_back(members[i]);
     std::erase_if(out, [](const Cluster& c) { return c.members.empty(); });
     return out;
   }
 
  private:
-  const std::uint8_t* at(std::uint32_t i) const { return data_.data() + static_cast<std::size_t>(i) * kDescriptorBytes; }
+  const std::uint8_t* at(std::uint32_t i) const {
+    return data_.data() + static_cast<std::size_t>(i) * kDescriptorBytes;
+  }
 
   // Few descriptors: each distinct one is its own cluster.
   std::vector<Cluster> distinct(const std::vector<std::uint32_t>& members) const {
@@ -207,9 +210,9 @@ Vocabulary Vocabulary::train(const std::vector<cv::Mat>& descriptors_per_image, 
     const cv::Mat& d = descriptors_per_image[i];
     if (d.empty()) continue;
     if (d.type() != CV_8UC1 || d.cols != kDescriptorBytes)
-      throw InputError("Vocabulary::train: descriptors of image " + std::to_string(i) +
-                       " must be N x 32 CV_8U, got " + std::to_string(d.rows) + " x " + std::to_string(d.cols) +
-                       " of type " + std::to_string(d.type()));
+      throw InputError("Vocabulary::train: descriptors of image " + std::to_string(i) + " must be N x 32 CV_8U, got " +
+                       std::to_string(d.rows) + " x " + std::to_string(d.cols) + " of type " +
+                       std::to_string(d.type()));
     total += static_cast<std::size_t>(d.rows);
   }
   if (total == 0) throw InputError("Vocabulary::train: no descriptors to train on");
@@ -218,7 +221,8 @@ Vocabulary Vocabulary::train(const std::vector<cv::Mat>& descriptors_per_image, 
   std::vector<std::uint8_t> data;
   data.reserve(total * kDescriptorBytes);
   for (const cv::Mat& d : descriptors_per_image)
-    for (int r = 0; r < d.rows; ++r) data.insert(data.end(), d.ptr<std::uint8_t>(r), d.ptr<std::uint8_t>(r) + kDescriptorBytes);
+    for (int r = 0; r < d.rows; ++r)
+      data.insert(data.end(), d.ptr<std::uint8_t>(r), d.ptr<std::uint8_t>(r) + kDescriptorBytes);
 
   Vocabulary v;
   v.branching_ = params.branching;
@@ -279,7 +283,8 @@ Vocabulary Vocabulary::train(const std::vector<cv::Mat>& descriptors_per_image, 
   }
   v.weights_.resize(words);
   for (WordId w = 0; w < words; ++w)
-    v.weights_[w] = static_cast<float>(std::log(static_cast<double>(images) / std::max<std::uint32_t>(images_with[w], 1)));
+    v.weights_[w] =
+        static_cast<float>(std::log(static_cast<double>(images) / std::max<std::uint32_t>(images_with[w], 1)));
   return v;
 }
 

@@ -1,8 +1,12 @@
 // The keyframe database: ranking among places, erase, limits and thresholds.
+#include "core/place/keyframe_database.hpp"
+
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <thread>
+
 #include "core/base/error.hpp"
-#include "core/place/keyframe_database.hpp"
 #include "place_fixtures.hpp"
 
 namespace qdslam {
@@ -78,6 +82,36 @@ TEST_F(Database, OnlyKeyframesSharingWordsAndAboveTheMinimumScore) {
   EXPECT_TRUE(one.query(BowVector{{{1, 1.0f}}}, 10).empty());
   EXPECT_EQ(one.query(BowVector{{{0, 1.0f}}}, 10).size(), 1u);
   EXPECT_THROW(one.add(2, BowVector{{{static_cast<WordId>(one.num_words()), 1.0f}}}), InputError);
+}
+
+// Local mapping adds and culls while tracking queries: every answer is consistent with some state
+// of the database (the always-present keyframe 0 is found for its own place, scores in [0, 1]).
+TEST_F(Database, ConcurrentAddEraseAndQuery) {
+  KeyframeDatabase db(test::small_vocabulary().num_words());
+  db.add(0, keyframes_[0]);
+  std::atomic<bool> stop{false};
+  std::thread writer([&] {
+    for (int round = 0; round < 200; ++round)
+      for (unsigned s = 1; s < kPlaces; ++s) {
+        if (round % 2 == 0) {
+          db.add(s, keyframes_[s]);
+        } else {
+          db.erase(s);
+        }
+      }
+    stop = true;
+  });
+  int queries = 0;
+  while (!stop) {
+    const auto r = db.query(queries_[0], 3);
+    ASSERT_FALSE(r.empty());
+    EXPECT_EQ(r[0].id, 0u);
+    for (const auto& c : r) EXPECT_LE(c.score, 1.0);
+    ++queries;
+  }
+  writer.join();
+  EXPECT_GT(queries, 0);
+  EXPECT_EQ(db.size(), 1u);  // the last round erased 1..19
 }
 
 }  // namespace

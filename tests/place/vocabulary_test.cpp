@@ -158,8 +158,8 @@ TEST(Vocabulary, SamePlaceScoresMuchHigherThanAnotherPlace) {
     mean_same += same / kN;
     mean_other += diff / kN;
   }
-  std::printf("same place: worst %.3f mean %.3f; other place: best %.3f mean %.3f\n", worst_same, mean_same,
-              best_other, mean_other);
+  std::printf("same place: worst %.3f mean %.3f; other place: best %.3f mean %.3f\n", worst_same, mean_same, best_other,
+              mean_other);
   EXPECT_GT(worst_same, 1.25 * best_other);
   EXPECT_GT(mean_same, 1.6 * mean_other);
 }

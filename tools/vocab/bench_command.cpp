@@ -87,7 +87,8 @@ int run_bench(const BenchCommand& c) {
   std::fflush(stdout);
 
   // Frames rotated about the image centre: the mask turns with the image (the field stop is round).
-  const cv::Mat roll = cv::getRotationMatrix2D(cv::Point2f((k.width - 1) / 2.0f, (k.height - 1) / 2.0f), c.rotate_queries, 1.0);
+  const cv::Mat roll =
+      cv::getRotationMatrix2D(cv::Point2f((k.width - 1) / 2.0f, (k.height - 1) / 2.0f), c.rotate_queries, 1.0);
   auto rotated = [&](const cv::Mat& m, int interpolation) {
     cv::Mat out;
     cv::warpAffine(m, out, roll, m.size(), interpolation, cv::BORDER_CONSTANT, cv::Scalar::all(0));
@@ -116,10 +117,10 @@ int run_bench(const BenchCommand& c) {
     }
     features += static_cast<double>(frames.back()->size()) / static_cast<double>(images.size());
   }
-  std::printf("transform: median %.3f ms per frame (mean %.0f features, %.0f words per vector)\n",
-              median(transform_ms), features,
-              std::accumulate(bows.begin(), bows.end(), 0.0, [](double s, const BowVector& b) { return s + b.size(); }) /
-                  static_cast<double>(bows.size()));
+  std::printf("transform: median %.3f ms per frame (mean %.0f features, %.0f words per vector)\n", median(transform_ms),
+              features, std::accumulate(bows.begin(), bows.end(), 0.0, [](double s, const BowVector& b) {
+                          return s + b.size();
+                        }) / static_cast<double>(bows.size()));
 
   // Query time against a database of `synthetic_keyframes` vectors: the frames' own vectors plus
   // vectors of random 60 % subsets of their features (as a keyframe of the same place would hold).
@@ -180,11 +181,13 @@ int run_bench(const BenchCommand& c) {
   }
   std::printf("recognition: %zu keyframes (every %d-th frame), %d queries, rotated by %g deg\n", keyframes.size(),
               c.keyframe_step, queries, c.rotate_queries);
-  std::printf("  bag of words: top result among the 2 nearest keyframes in time %d/%d (%.1f %%), no candidate %d; "
-              "mean top score %.3f, second %.3f\n",
-              bow_hits, queries, 100.0 * bow_hits / std::max(queries, 1), bow_none, top_score / std::max(queries, 1),
-              second_score / std::max(queries, 1));
-  std::printf("  thumbnail similarity: %d/%d (%.1f %%)\n", thumb_hits, queries, 100.0 * thumb_hits / std::max(queries, 1));
+  std::printf(
+      "  bag of words: top result among the 2 nearest keyframes in time %d/%d (%.1f %%), no candidate %d; "
+      "mean top score %.3f, second %.3f\n",
+      bow_hits, queries, 100.0 * bow_hits / std::max(queries, 1), bow_none, top_score / std::max(queries, 1),
+      second_score / std::max(queries, 1));
+  std::printf("  thumbnail similarity: %d/%d (%.1f %%)\n", thumb_hits, queries,
+              100.0 * thumb_hits / std::max(queries, 1));
   return 0;
 }
 

@@ -20,7 +20,7 @@ struct TrainCommand {
   int levels = 5;
   std::uint64_t seed = 1;
   int max_iterations = 10;
-  int max_images = 0;                  // 0 = all; else evenly spaced over the list
+  int max_images = 0;                     // 0 = all; else evenly spaced over the list
   std::size_t max_descriptors = 1000000;  // evenly thinned per image beyond this
 };
 int run_train(const TrainCommand& c);
@@ -29,9 +29,10 @@ int run_info(const std::string& file);
 
 struct BenchCommand {
   std::string vocabulary;
-  std::string frames;   // folder of a sequence's frames
-  std::string calibration;  // camera file for the tracker's FrameBuilder (read_calibration); empty = from the image size
-  std::string mask;     // field-of-view mask; empty = a *mask* image in the frames folder if there is one
+  std::string frames;  // folder of a sequence's frames
+  std::string
+      calibration;   // camera file for the tracker's FrameBuilder (read_calibration); empty = from the image size
+  std::string mask;  // field-of-view mask; empty = a *mask* image in the frames folder if there is one
   int keyframe_step = 10;
   int synthetic_keyframes = 1000;  // database size for the query timing
   double rotate_queries = 0.0;     // degrees: the query frames are rotated about the image centre (camera roll)

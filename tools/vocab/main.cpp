@@ -17,7 +17,9 @@ int main(int argc, char** argv) {
   app.add_option("inputs", t.inputs,
                  "training inputs: folders of images, or qdslam-synth outputs (their frames/ are used)");
   app.add_option("-o,--output", t.output, "vocabulary file to write (.qdvoc)");
-  app.add_option("--k,--branching", t.branching, "children per tree node")->check(CLI::Range(2, 64))->capture_default_str();
+  app.add_option("--k,--branching", t.branching, "children per tree node")
+      ->check(CLI::Range(2, 64))
+      ->capture_default_str();
   app.add_option("--levels,-L", t.levels, "depth of the tree (words: at most k^L)")
       ->check(CLI::Range(1, 12))
       ->capture_default_str();
@@ -37,13 +39,15 @@ int main(int argc, char** argv) {
   CLI::App* bench = app.add_subcommand("bench", "load / transform / query times and a recognition check on a sequence");
   bench->add_option("--vocabulary,-v", b.vocabulary, "vocabulary file (.qdvoc)")->required();
   bench->add_option("--frames", b.frames, "folder of the sequence's frames (sorted by name = in time)")->required();
-  bench->add_option("--calibration", b.calibration, "camera file (OpenCV / ROS camera_info YAML); default: from the image size");
+  bench->add_option("--calibration", b.calibration,
+                    "camera file (OpenCV / ROS camera_info YAML); default: from the image size");
   bench->add_option("--mask", b.mask, "field-of-view mask; default: an image named *mask* in the frames folder");
   bench->add_option("--keyframe-step", b.keyframe_step, "every n-th frame is a keyframe")
       ->check(CLI::Range(2, 1000))
       ->capture_default_str();
-  bench->add_option("--rotate-queries", b.rotate_queries,
-                    "rotate the query frames by this many degrees about the image centre (camera roll; 0 = off)")
+  bench
+      ->add_option("--rotate-queries", b.rotate_queries,
+                   "rotate the query frames by this many degrees about the image centre (camera roll; 0 = off)")
       ->check(CLI::Range(-180.0, 180.0))
       ->capture_default_str();
   bench->add_option("--timing-keyframes", b.synthetic_keyframes, "database size for the query timing")

@@ -95,10 +95,11 @@ int run_info(const std::string& file) {
     if (v.word_weight(w) == 0.0f) ++zero;
     max_w = std::max(max_w, static_cast<double>(v.word_weight(w)));
   }
-  std::printf("%s\n  branching k: %d\n  levels L: %d\n  words: %zu\n  nodes: %zu\n  file: %ju bytes, loaded in %.2f ms\n"
-              "  idf: max %.3f, %zu words with weight 0\n",
-              file.c_str(), v.branching(), v.levels(), v.num_words(), v.num_nodes(),
-              static_cast<std::uintmax_t>(fs::file_size(file)), ms, max_w, zero);
+  std::printf(
+      "%s\n  branching k: %d\n  levels L: %d\n  words: %zu\n  nodes: %zu\n  file: %ju bytes, loaded in %.2f ms\n"
+      "  idf: max %.3f, %zu words with weight 0\n",
+      file.c_str(), v.branching(), v.levels(), v.num_words(), v.num_nodes(),
+      static_cast<std::uintmax_t>(fs::file_size(file)), ms, max_w, zero);
   return 0;
 }
 
