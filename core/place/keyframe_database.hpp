@@ -42,13 +42,23 @@ class KeyframeDatabase {
   std::size_t num_words() const { return index_.size(); }
 
  private:
+  // Postings name a dense slot rather than the keyframe id, so that a query accumulates scores in
+  // a plain array (an id-keyed hash map made queries twice as slow); erased slots are reused.
   struct Posting {
-    KeyframeId id;
+    std::uint32_t slot;
     float weight;
   };
+  struct Entry {
+    std::uint32_t slot;
+    BowVector bow;  // to find the keyframe's postings on erase
+  };
+  void remove_postings(const Entry& e);
+
   mutable std::shared_mutex mutex_;
-  std::vector<std::vector<Posting>> index_;            // per word
-  std::unordered_map<KeyframeId, BowVector> vectors_;  // to find a keyframe's postings on erase
+  std::vector<std::vector<Posting>> index_;  // per word
+  std::unordered_map<KeyframeId, Entry> entries_;
+  std::vector<KeyframeId> slot_ids_;  // per slot; slots in free_slots_ hold a stale id
+  std::vector<std::uint32_t> free_slots_;
 };
 
 }  // namespace qdslam
