@@ -38,6 +38,7 @@ tracking:
   keyframe_min_tracked: 15  # tracked landmarks a new keyframe needs — allowed [6, 1000]
   reloc_candidates: 5  # keyframes tried by relocalisation per frame — allowed [1, 100]
   reloc_min_inliers: 30  # PnP inliers needed to relocalise — allowed [6, 1000]
+  vocabulary: shipped  # bag-of-words vocabulary relocalisation ranks keyframes with: shipped, a .qdvoc file, or empty (thumbnail similarity) — allowed any
   ransac_seed: 42  # seed of every RANSAC in tracking (determinism) — allowed any
   localization_only: false  # track a loaded map without adding keyframes — allowed true/false
 mapping:

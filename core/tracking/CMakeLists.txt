@@ -1,8 +1,13 @@
 # Sources are globbed so that new files join the module without editing this list.
 # mapping: the tracker runs global BA after two-view initialisation.
+# place: relocalisation ranks keyframes by bag-of-words similarity.
 # calib3d: the two-view initialiser estimates H / F and decomposes them with OpenCV.
 file(GLOB _sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 qdslam_module(tracking
   SOURCES ${_sources}
-  PUBLIC_DEPS qdslam::map qdslam::mapping qdslam::image qdslam::geometry qdslam::features qdslam::base
+  PUBLIC_DEPS qdslam::map qdslam::mapping qdslam::place qdslam::image qdslam::geometry qdslam::features qdslam::base
   PRIVATE_DEPS opencv_calib3d)
+# Where tracking.vocabulary: shipped is looked for: the installed copy, then the source tree's.
+target_compile_definitions(qdslam_tracking PRIVATE
+  QDSLAM_VOCABULARY_INSTALLED="${CMAKE_INSTALL_FULL_DATADIR}/qdslam/config/orb_vocabulary.qdvoc"
+  QDSLAM_VOCABULARY_SOURCE="${PROJECT_SOURCE_DIR}/config/orb_vocabulary.qdvoc")

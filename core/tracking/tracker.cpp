@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <map>
 #include <opencv2/calib3d.hpp>
 #include <set>
@@ -42,8 +43,22 @@ std::size_t count_matches(const std::vector<LandmarkId>& m) {
 
 }  // namespace
 
+namespace {
+std::filesystem::path vocabulary_file(const std::string& setting) {
+  if (setting != "shipped") return setting;
+  for (const char* candidate : {QDSLAM_VOCABULARY_INSTALLED, QDSLAM_VOCABULARY_SOURCE})
+    if (std::filesystem::exists(candidate)) return candidate;
+  throw IoError(std::string("tracking.vocabulary 'shipped': the vocabulary is in neither ") +
+                QDSLAM_VOCABULARY_INSTALLED + " nor " + QDSLAM_VOCABULARY_SOURCE +
+                "; name a .qdvoc file, or set it to \"\" to rank relocalisation candidates by thumbnails");
+}
+}  // namespace
+
 Tracker::Tracker(const SystemConfig& config, const PinholeCamera& camera)
-    : config_(config), cfg_(config.tracking), builder_(config.preprocess, config.features, camera) {}
+    : config_(config), cfg_(config.tracking), builder_(config.preprocess, config.features, camera) {
+  if (!cfg_.vocabulary.empty())
+    vocabulary_ = std::make_shared<const Vocabulary>(Vocabulary::load(vocabulary_file(cfg_.vocabulary)));
+}
 
 void Tracker::set_state(TrackingOutput& out, TrackingState s, const std::string& reason) {
   out.state_changed = out.state_changed || s != state_;
@@ -68,6 +83,8 @@ void Tracker::reset(const std::string& reason) {
   velocity_.reset();
   visibility_.clear();
   lost_frames_ = 0;
+  bow_.clear();
+  pending_bow_.clear();
 }
 
 TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, double timestamp,
@@ -109,6 +126,7 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
   if (latest && map_ && latest->map_id == map_->map_id && latest->version > map_->version) {
     map_ = latest;
     reanchor_last_frame();
+    adopt_pending_bow();
   }
 
   if (state_ == TrackingState::kNotInitialized || state_ == TrackingState::kInitializing) {
@@ -183,6 +201,7 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
     visibility_.clear();
     out.request = std::move(req);
     last_keyframe_frame_ = frame->frame_index;
+    if (vocabulary_) pending_bow_[frame->frame_index] = {frame->timestamp, vocabulary_->transform(frame->descriptors)};
   }
   LastFrame lf;
   lf.frame = frame;
@@ -477,7 +496,15 @@ bool Tracker::relocalize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId
     return false;
   }
   std::vector<std::pair<double, KeyframeId>> scored;
-  for (const auto& [kid, kv] : map_->keyframes) scored.push_back({thumbnail_similarity(f.thumbnail, kv.frame->thumbnail), kid});
+  if (vocabulary_) {
+    adopt_pending_bow();
+    std::erase_if(bow_, [&](const auto& e) { return !map_->keyframe(e.first); });  // culled keyframes
+    const BowVector current = vocabulary_->transform(f.descriptors);
+    for (const auto& [kid, kv] : map_->keyframes) scored.push_back({bow_score(current, keyframe_bow(kv)), kid});
+  } else {
+    for (const auto& [kid, kv] : map_->keyframes)
+      scored.push_back({thumbnail_similarity(f.thumbnail, kv.frame->thumbnail), kid});
+  }
   std::sort(scored.begin(), scored.end(), [](const auto& a, const auto& b) {
     return a.first != b.first ? a.first > b.first : a.second < b.second;
   });
@@ -525,6 +552,38 @@ bool Tracker::relocalize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId
   why = "relocalisation failed (best " + std::to_string(best_inliers) + " inliers of " +
         std::to_string(cfg_.reloc_min_inliers) + " needed)";
   return false;
+}
+
+void Tracker::adopt_pending_bow() {
+  if (!vocabulary_ || !map_) return;
+  if (bow_map_ != map_->map_id) {
+    bow_.clear();
+    bow_map_ = map_->map_id;
+  }
+  if (pending_bow_.empty() || map_->keyframe_order.empty()) return;
+  // Newest keyframes first: the pending frames are the latest keyframe requests.
+  for (auto it = map_->keyframe_order.rbegin(); it != map_->keyframe_order.rend() && !pending_bow_.empty(); ++it) {
+    const auto* kv = map_->keyframe(*it);
+    if (!kv || bow_.count(kv->id)) continue;
+    const auto p = pending_bow_.find(kv->frame->frame_index);
+    if (p == pending_bow_.end() || p->second.timestamp != kv->frame->timestamp) continue;
+    bow_.emplace(kv->id, std::move(p->second.bow));
+    pending_bow_.erase(p);
+  }
+  // Requests older than the newest keyframe that found no keyframe were not inserted.
+  const auto* newest = map_->keyframe(map_->keyframe_order.back());
+  std::erase_if(pending_bow_, [&](const auto& e) { return newest && e.first < newest->frame->frame_index; });
+}
+
+const BowVector& Tracker::keyframe_bow(const MapSnapshot::KeyframeView& kf) {
+  if (auto it = bow_.find(kf.id); it != bow_.end()) return it->second;
+  const auto pending = pending_bow_.find(kf.frame->frame_index);
+  if (pending != pending_bow_.end() && pending->second.timestamp == kf.frame->timestamp) {
+    auto& bow = bow_.emplace(kf.id, std::move(pending->second.bow)).first->second;
+    pending_bow_.erase(pending);
+    return bow;
+  }
+  return bow_.emplace(kf.id, vocabulary_->transform(kf.frame->descriptors)).first->second;  // e.g. a loaded map's
 }
 
 bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_accepts, std::size_t frame_index,

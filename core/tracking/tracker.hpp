@@ -9,6 +9,7 @@
 #include <unordered_map>
 
 #include "core/map/map_messages.hpp"
+#include "core/place/vocabulary.hpp"
 #include "core/pipeline/system_config.hpp"
 #include "core/tracking/frame_builder.hpp"
 #include "core/tracking/initializer.hpp"
@@ -107,6 +108,20 @@ class Tracker {
   // Scratch of track_local_map: landmark id -> the call that last listed it.
   std::vector<std::uint32_t> stamps_;
   std::uint32_t stamp_ = 0;
+  // Relocalisation's keyframe ranking: the vocabulary (null = thumbnails) and the bag-of-words
+  // vector of each keyframe of the map with id bow_map_, computed when first needed.
+  // Keyframes' vectors are computed when tracking asks for the keyframe (a millisecond then, not
+  // a stall of one per keyframe at the first loss), kept by frame until the keyframe is found in a map.
+  std::shared_ptr<const Vocabulary> vocabulary_;
+  std::unordered_map<KeyframeId, BowVector> bow_;
+  std::uint64_t bow_map_ = 0;
+  struct PendingBow {
+    double timestamp;
+    BowVector bow;
+  };
+  std::unordered_map<std::size_t, PendingBow> pending_bow_;  // by frame index
+  const BowVector& keyframe_bow(const MapSnapshot::KeyframeView& kf);
+  void adopt_pending_bow();  // moves pending vectors to the keyframes of map_ that now hold those frames
 };
 
 }  // namespace qdslam

@@ -1,6 +1,8 @@
 // Tracking parameters: two-view initialisation, frame-to-map tracking, keyframe decision, relocalisation.
 #pragma once
 
+#include <string>
+
 #include "core/base/config.hpp"
 
 namespace qdslam {
@@ -30,6 +32,10 @@ struct TrackingConfig {
   // Relocalisation.
   int reloc_candidates = 5;             // keyframes tried per lost frame
   int reloc_min_inliers = 30;
+  // Relocalisation ranks keyframes by bag-of-words similarity with this vocabulary: "shipped" (the
+  // project's config/orb_vocabulary.qdvoc, installed or in the source tree) or a .qdvoc file
+  // (docs/place_recognition.md); empty: by thumbnail similarity, which a rolled camera defeats.
+  std::string vocabulary = "shipped";
   unsigned ransac_seed = 42;            // deterministic RANSAC
   bool localization_only = false;       // track against the map without adding keyframes
 
@@ -56,6 +62,9 @@ struct TrackingConfig {
     v("keyframe_min_tracked", keyframe_min_tracked, "tracked landmarks a new keyframe needs", in_range(6, 1000));
     v("reloc_candidates", reloc_candidates, "keyframes tried by relocalisation per frame", in_range(1, 100));
     v("reloc_min_inliers", reloc_min_inliers, "PnP inliers needed to relocalise", in_range(6, 1000));
+    v("vocabulary", vocabulary,
+      "bag-of-words vocabulary relocalisation ranks keyframes with: shipped, a .qdvoc file, or empty (thumbnail "
+      "similarity)");
     v("ransac_seed", ransac_seed, "seed of every RANSAC in tracking (determinism)");
     v("localization_only", localization_only, "track a loaded map without adding keyframes");
   }

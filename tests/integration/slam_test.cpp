@@ -229,6 +229,36 @@ TEST(Backfill, GapsRunOutwardsFromTheLivePoses) {
   EXPECT_EQ(backfill_gaps({false, false}).front().frames, (std::vector<std::size_t>{0, 1}));
 }
 
+TEST_F(SynthSlam, RelocalisesARolledCameraByItsWords) {
+  // The frame of a keyframe, the camera rolled by 180 degrees (the principal point is the image
+  // centre, so the rotated image is what the rolled camera sees): thumbnails no longer look alike,
+  // the bag of words does not change.
+  const RunResult r = run_slam(dir_->str("seq"), ExecutionMode::kSequential, small_config());
+  ASSERT_TRUE(r.map);
+  ASSERT_GE(r.map->keyframe_order.size(), 6u);
+  auto source = open_dataset(dir_->str("seq"));
+  const auto K = *source->calibration();
+  ASSERT_NEAR(K.cx, (K.width - 1) / 2.0, 1.0);
+  const PinholeCamera camera(K);
+  const auto& kf = *r.map->keyframe(r.map->keyframe_order[r.map->keyframe_order.size() / 2]);
+  std::optional<Frame> frame;
+  while ((frame = source->next()) && frame->index != kf.frame->frame_index) {
+  }
+  ASSERT_TRUE(frame);
+  cv::Mat rolled;
+  cv::rotate(frame->image, rolled, cv::ROTATE_180);
+  SystemConfig config = small_config();
+  config.tracking.localization_only = true;
+  Tracker tracker(config, camera);
+  tracker.use_loaded_map(r.map);
+  const TrackingOutput out = tracker.process(rolled, 0, 0.0, r.map);
+  ASSERT_TRUE(out.T_w_c) << out.reason;
+  // The camera centre is where the keyframe's is; the optical axis the same.
+  EXPECT_LT((out.T_w_c->translation() - kf.T_w_c.translation()).norm(), 0.05 * 1.0) << out.reason;
+  EXPECT_GT(out.T_w_c->linear().col(2).dot(kf.T_w_c.linear().col(2)), 0.99);
+  EXPECT_LT(out.T_w_c->linear().col(0).dot(kf.T_w_c.linear().col(0)), -0.99) << "rolled by 180 degrees";
+}
+
 TEST_F(SynthSlam, FramesWithoutALivePoseAreBackfilled) {
   // Frames tracking cannot pose live (here those before initialisation) are localised afterwards
   // against the final map, and where they are is right.
