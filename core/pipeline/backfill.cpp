@@ -38,12 +38,11 @@ std::optional<SE3d> Backfiller::localize(const cv::Mat& image, std::size_t frame
   if (!tracker_) start_gap();
   clock_ += 1.0;
   const TrackingOutput out = tracker_->process(image, frame_index, clock_, map_, false, mask);
-  // A tracker lost in a young map starts a map of its own: its poses are not in ours.
-  if (!out.map || out.map->map_id != map_->map_id) {
+  if (out.T_w_c && out.map && out.map->map_id == map_->map_id) return out.T_w_c;
+  // A tracker lost in a young map resets and would start a map of its own: back to ours.
+  if (tracker_->state() == TrackingState::kNotInitialized || tracker_->state() == TrackingState::kInitializing)
     start_gap();
-    return std::nullopt;
-  }
-  return out.T_w_c;
+  return std::nullopt;
 }
 
 }  // namespace qdslam

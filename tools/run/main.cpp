@@ -44,7 +44,7 @@ struct Options {
 // a second time, and only the frames of the gaps are processed. A leading gap (before
 // initialisation) runs backwards, so its frames are held until its end is reached.
 struct Backfilled {
-  Trajectory poses;                   // sorted by timestamp
+  Trajectory poses;                   // in the order they were localised
   std::vector<std::size_t> frames;    // their frame indices
   std::size_t attempted = 0;
 };
@@ -58,7 +58,8 @@ Backfilled backfill(const Options& opt, const SystemConfig& config, const Pinhol
   for (std::size_t g = 0; g < gaps.size(); ++g)
     for (std::size_t i : gaps[g].frames) gap_of[i] = static_cast<int>(g);
   for (const auto& g : gaps) r.attempted += g.frames.size();
-  if (!opt.quiet) log().info("back-filling {} frames without a live pose in {} gaps against the final map", r.attempted, gaps.size());
+  if (!opt.quiet)
+    log().info("back-filling {} frames without a live pose in {} gaps against the final map", r.attempted, gaps.size());
   Backfiller filler(config, camera, map);
   auto source = open_dataset(opt.dataset, parse_dataset_format(opt.format));
   const cv::Mat mask = source->fov_mask();
@@ -95,16 +96,7 @@ Backfilled backfill(const Options& opt, const SystemConfig& config, const Pinhol
     }
     add(*frame);
   }
-  std::vector<std::size_t> order(r.poses.size());
-  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return r.poses[a].timestamp < r.poses[b].timestamp; });
-  Backfilled sorted;
-  sorted.attempted = r.attempted;
-  for (std::size_t i : order) {
-    sorted.poses.push_back(r.poses[i]);
-    sorted.frames.push_back(r.frames[i]);
-  }
-  return sorted;
+  return r;
 }
 
 nlohmann::json dense_report_json(const DenseStageReport& r) {
