@@ -41,9 +41,6 @@ std::size_t count_matches(const std::vector<LandmarkId>& m) {
   return static_cast<std::size_t>(std::count_if(m.begin(), m.end(), [](LandmarkId l) { return l != kNoId; }));
 }
 
-}  // namespace
-
-namespace {
 std::filesystem::path vocabulary_file(const std::string& setting) {
   if (setting != "shipped") return setting;
   for (const char* candidate : {QDSLAM_VOCABULARY_INSTALLED, QDSLAM_VOCABULARY_SOURCE})
@@ -52,6 +49,7 @@ std::filesystem::path vocabulary_file(const std::string& setting) {
                 QDSLAM_VOCABULARY_INSTALLED + " nor " + QDSLAM_VOCABULARY_SOURCE +
                 "; name a .qdvoc file, or set it to \"\" to rank relocalisation candidates by thumbnails");
 }
+
 }  // namespace
 
 Tracker::Tracker(const SystemConfig& config, const PinholeCamera& camera)
@@ -577,13 +575,8 @@ void Tracker::adopt_pending_bow() {
 
 const BowVector& Tracker::keyframe_bow(const MapSnapshot::KeyframeView& kf) {
   if (auto it = bow_.find(kf.id); it != bow_.end()) return it->second;
-  const auto pending = pending_bow_.find(kf.frame->frame_index);
-  if (pending != pending_bow_.end() && pending->second.timestamp == kf.frame->timestamp) {
-    auto& bow = bow_.emplace(kf.id, std::move(pending->second.bow)).first->second;
-    pending_bow_.erase(pending);
-    return bow;
-  }
-  return bow_.emplace(kf.id, vocabulary_->transform(kf.frame->descriptors)).first->second;  // e.g. a loaded map's
+  // Not requested by this tracker (the initial map's two, a loaded map's): computed once now.
+  return bow_.emplace(kf.id, vocabulary_->transform(kf.frame->descriptors)).first->second;
 }
 
 bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_accepts, std::size_t frame_index,

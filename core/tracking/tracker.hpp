@@ -120,8 +120,8 @@ class Tracker {
     BowVector bow;
   };
   std::unordered_map<std::size_t, PendingBow> pending_bow_;  // by frame index
-  const BowVector& keyframe_bow(const MapSnapshot::KeyframeView& kf);
   void adopt_pending_bow();  // moves pending vectors to the keyframes of map_ that now hold those frames
+  const BowVector& keyframe_bow(const MapSnapshot::KeyframeView& kf);  // after adopt_pending_bow()
 };
 
 }  // namespace qdslam
