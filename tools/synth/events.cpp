@@ -254,13 +254,7 @@ SE3d EventSchedule::pose_at(double t) const {
 }
 
 Trajectory EventSchedule::sample(int frames, double fps) const {
-  Trajectory out;
-  out.reserve(static_cast<std::size_t>(frames));
-  for (int i = 0; i < frames; ++i) {
-    const double t = i / fps;
-    out.push_back({t, pose_at(t)});
-  }
-  return out;
+  return sample_frames(frames, fps, [this](double t) { return pose_at(t); });
 }
 
 cv::Mat EventSchedule::blackout_frame(int frame) const {

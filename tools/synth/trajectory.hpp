@@ -14,6 +14,18 @@
 
 namespace qdslam::synth {
 
+// Frame i of a sequence at `fps` is at t = i / fps; `pose_at(t)` gives its T_w_c.
+template <class PoseAt>
+Trajectory sample_frames(int frames, double fps, const PoseAt& pose_at) {
+  Trajectory out;
+  out.reserve(static_cast<std::size_t>(frames));
+  for (int i = 0; i < frames; ++i) {
+    const double t = i / fps;
+    out.push_back({t, pose_at(t)});
+  }
+  return out;
+}
+
 class SweepTrajectory {
  public:
   // The whole sweep spans [0, duration_s]; the seed varies the small wiggles and phases.
