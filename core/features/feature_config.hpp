@@ -19,10 +19,16 @@ struct FeatureConfig {
   int max_detection_width = 960;
   // Contrast-limited adaptive histogram equalisation of a downscaled finest level before detection
   // (the clip limit; 0 = off): dark, smooth mucosa holds texture of a few grey levels, below FAST's
-  // thresholds until it is stretched. Frames detected at full resolution are not equalised.
+  // thresholds until it is stretched. Frames detected at full resolution are equalised only under
+  // clahe_max_contrast.
   // Descriptors are computed on the equalised levels too; the densifier still sees the
   // unequalised image. docs/slam.md has the measurements behind both.
   double clahe_clip = 2.0;
+  // Frames detected at full resolution are equalised too when their relative contrast in view
+  // (standard deviation / mean of the grey levels) is below this (0 = never): smoke or haze is a
+  // bright veil that flattens a whole frame — then the stretched texture is worth its amplified
+  // noise. A veil lowers this ratio well below a dark or low-texture scene's.
+  double clahe_max_contrast = 0.15;
 
   template <class V>
   void visit(V& v) {
@@ -40,6 +46,10 @@ struct FeatureConfig {
       "contrast-limited histogram equalisation of a downscaled detection image (frames wider than "
       "max_detection_width): its clip limit (0 = off)",
       in_range(0.0, 40.0));
+    v("clahe_max_contrast", clahe_max_contrast,
+      "frames detected at full resolution are equalised too when their relative contrast in view (standard "
+      "deviation / mean grey level: smoke, haze) is below this (0 = never)",
+      in_range(0.0, 10.0));
   }
   void check() const {
     if (max_detection_width != 0 && max_detection_width < 64)

@@ -248,6 +248,17 @@ std::vector<cv::KeyPoint> OrbExtractor::detect_level(const cv::Mat& img, const c
   return kept;
 }
 
+bool OrbExtractor::low_contrast(const cv::Mat& img, const cv::Mat& mask) const {
+  if (config_.clahe_max_contrast <= 0) return false;
+  cv::Scalar mean, stddev;
+  if (mask.empty()) {
+    cv::meanStdDev(img, mean, stddev);
+  } else {
+    cv::meanStdDev(img, mean, stddev, mask);
+  }
+  return stddev[0] < config_.clahe_max_contrast * mean[0];
+}
+
 FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_mask) const {
   if (gray.empty()) throw InputError("ORB extraction: empty image");
   if (gray.type() != CV_8UC1)
@@ -273,9 +284,10 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
       cv::resize(level_img, next_img, sz, 0, 0, l == 0 ? cv::INTER_AREA : cv::INTER_LINEAR);
       level_img = next_img;
     }
-    // Only an averaged image is equalised: at full resolution the equalisation would amplify the
-    // pixel noise the averaging removes (and on small frames its tiles shrink to a descriptor patch).
-    if (l == 0 && base > 1.0 && config_.clahe_clip > 0) {
+    // An averaged image is equalised; one at full resolution only when its contrast has collapsed
+    // (smoke, haze): otherwise the equalisation would amplify the pixel noise (and on small frames
+    // its tiles shrink to a descriptor patch).
+    if (l == 0 && config_.clahe_clip > 0 && (base > 1.0 || low_contrast(level_img, valid_mask))) {
       cv::Mat equalised;
       cv::createCLAHE(config_.clahe_clip, cv::Size(kClaheTiles, kClaheTiles))->apply(level_img, equalised);
       level_img = equalised;

@@ -39,6 +39,9 @@ class OrbExtractor {
   const std::vector<int>& level_targets() const { return targets_; }
 
  private:
+  // Whether a full-resolution image's relative contrast inside `mask` (standard deviation / mean of
+  // its grey levels) is below FeatureConfig::clahe_max_contrast.
+  bool low_contrast(const cv::Mat& img, const cv::Mat& mask) const;
   // `scale`: image pixels per pixel of `img`.
   std::vector<cv::KeyPoint> detect_level(const cv::Mat& img, const cv::Mat& full_mask, int level, double scale) const;
 

@@ -111,13 +111,25 @@ TEST(Orb, EqualisationFindsCornersInLowContrast) {
   const auto equalised = OrbExtractor(c).extract(faint).keypoints.size();
   EXPECT_LT(plain, 300u);
   EXPECT_GT(equalised, 700u);
-  // A frame detected at full resolution is not equalised.
-  c.max_detection_width = 0;
-  EXPECT_EQ(OrbExtractor(c).extract(faint).keypoints.size(), [&] {
-    FeatureConfig off = c;
-    off.clahe_clip = 0.0;
-    return OrbExtractor(off).extract(faint).keypoints.size();
-  }());
+}
+
+TEST(Orb, FullResolutionFramesAreEqualisedOnlyUnderAVeil) {
+  FeatureConfig c = small_config();
+  c.max_detection_width = 0;  // every frame at full resolution
+  auto count = [&c](const cv::Mat& img, double max_contrast) {
+    FeatureConfig k = c;
+    k.clahe_max_contrast = max_contrast;
+    return OrbExtractor(k).extract(img).keypoints.size();
+  };
+  // Smoke: a bright veil over faint texture (standard deviation / mean ~0.01).
+  cv::Mat veiled;
+  textured_image(640, 480, 6).convertTo(veiled, CV_8U, 0.05, 170.0);
+  EXPECT_LT(count(veiled, 0.0), 300u);
+  EXPECT_GT(count(veiled, c.clahe_max_contrast), 700u);
+  // A dark scene keeps its relative contrast (~0.3): not equalised, the same corners.
+  cv::Mat dark;
+  textured_image(640, 480, 7).convertTo(dark, CV_8U, 0.5, 0.0);
+  EXPECT_EQ(count(dark, c.clahe_max_contrast), count(dark, 0.0));
 }
 
 TEST(Orb, KeypointsAreSpreadOverTheImage) {
