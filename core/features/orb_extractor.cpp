@@ -295,7 +295,7 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
     std::vector<cv::KeyPoint> kps = detect_level(level_img, valid_mask, l, s);
     if (kps.empty()) continue;
     // rBRIEF on this level (OpenCV blurs it and samples the rotated pattern): level coordinates in,
-    // level-0 coordinates kept. compute() may drop keypoints it finds too close to the border and
+    // image coordinates kept. compute() may drop keypoints it finds too close to the border and
     // keeps the order of the others, so the survivors are found again by their level position.
     std::vector<cv::KeyPoint> at_level = kps;
     const auto inv = static_cast<float>(1.0 / s);
