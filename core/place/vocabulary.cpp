@@ -5,7 +5,7 @@
 #include <string>
 
 #include "core/base/error.hpp"
-#include "core/place/hamming.hpp"
+#include "core/features/matching.hpp"
 
 namespace qdslam {
 
@@ -35,7 +35,7 @@ WordId Vocabulary::descend(const std::uint8_t* descriptor, int level, NodeId* pa
     int best_d = 257;
     for (NodeId c = node.first_child; c < node.first_child + node.num_children; ++c) {
       const int d =
-          place_detail::hamming32(descriptor, centres_.data() + static_cast<std::size_t>(c) * kDescriptorBytes);
+          orb_distance(descriptor, centres_.data() + static_cast<std::size_t>(c) * kDescriptorBytes);
       if (d < best_d) {
         best_d = d;
         best = c;

@@ -11,7 +11,7 @@
 #include <string>
 
 #include "core/base/error.hpp"
-#include "core/place/hamming.hpp"
+#include "core/features/matching.hpp"
 #include "core/place/vocabulary.hpp"
 
 namespace qdslam {
@@ -30,7 +30,6 @@ void VocabularyParams::check() const {
 
 namespace {
 
-using place_detail::hamming32;
 using Clock = std::chrono::steady_clock;
 
 // Portable draws from mt19937_64 (the standard distributions differ between libraries).
@@ -102,7 +101,7 @@ class KMedians {
     add(members[rng_.below(members.size())]);
     nearest_.assign(members.size(), 0.0);
     for (std::size_t i = 0; i < members.size(); ++i) {
-      const double d = hamming32(at(members[i]), centres_[0].data());
+      const double d = orb_distance(at(members[i]), centres_[0].data());
       nearest_[i] = d * d;
     }
     while (centres_.size() < static_cast<std::size_t>(k_)) {
@@ -122,7 +121,7 @@ class KMedians {
       add(members[pick]);
       const std::uint8_t* c = centres_.back().data();
       for (std::size_t i = 0; i < members.size(); ++i) {
-        const double d = hamming32(at(members[i]), c);
+        const double d = orb_distance(at(members[i]), c);
         nearest_[i] = std::min(nearest_[i], d * d);
       }
     }
@@ -133,7 +132,7 @@ class KMedians {
       const std::uint8_t* d = at(members[i]);
       int best = 0, best_d = 257;
       for (std::size_t c = 0; c < centres_.size(); ++c) {
-        const int h = hamming32(d, centres_[c].data());
+        const int h = orb_distance(d, centres_[c].data());
         if (h < best_d) {
           best_d = h;
           best = static_cast<int>(c);
@@ -179,7 +178,7 @@ class KMedians {
     for (std::size_t i = 0; i < members.size(); ++i) {
       const std::size_t own = static_cast<std::size_t>(labels[i]);
       if (own == empty || sizes_[own] < 2) continue;
-      const int d = hamming32(at(members[i]), centres_[own].data());
+      const int d = orb_distance(at(members[i]), centres_[own].data());
       if (d > worst_d) {
         worst_d = d;
         worst = i;
