@@ -4,7 +4,7 @@
 #include <algorithm>
 #include <set>
 
-#include "core/map/stage_clock.hpp"
+#include "core/base/stage_clock.hpp"
 #include "core/mapping/landmark_creation.hpp"
 
 namespace qdslam {

@@ -25,7 +25,7 @@ std::vector<BackfillGap> backfill_gaps(const std::vector<bool>& posed) {
 }
 
 Backfiller::Backfiller(const SystemConfig& config, const PinholeCamera& camera, MapSnapshotPtr map)
-    : config_(config), camera_(camera), map_(std::move(map)) {
+    : config_(tracker_config(config)), camera_(camera), map_(std::move(map)) {
   config_.tracking.localization_only = true;
 }
 

@@ -39,7 +39,7 @@ class Backfiller {
   std::optional<SE3d> localize(const cv::Mat& image, std::size_t frame_index, const cv::Mat& mask = {});
 
  private:
-  SystemConfig config_;
+  TrackerConfig config_;  // tracking in localisation-only mode
   PinholeCamera camera_;
   MapSnapshotPtr map_;
   std::optional<Tracker> tracker_;

@@ -15,7 +15,7 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, ExecutionMode mode)
     : config_(config),
       mode_(mode),
-      tracker_(config, camera),
+      tracker_(tracker_config(config), camera),
       mapper_(config.mapping, camera),
       queue_(static_cast<std::size_t>(config.mapping.queue_capacity)) {
   if (mode_ == ExecutionMode::kThreaded) mapping_thread_ = std::thread([this] { mapping_loop(); });

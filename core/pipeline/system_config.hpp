@@ -9,6 +9,7 @@
 #include "core/features/feature_config.hpp"
 #include "core/image/preprocess_config.hpp"
 #include "core/mapping/mapping_config.hpp"
+#include "core/tracking/tracker_config.hpp"
 #include "core/tracking/tracking_config.hpp"
 
 namespace qdslam {
@@ -33,6 +34,9 @@ struct SystemConfig {
     v.section("postprocess", postprocess);
   }
 };
+
+// The sections the tracking stage reads.
+inline TrackerConfig tracker_config(const SystemConfig& c) { return {c.preprocess, c.features, c.tracking}; }
 
 // Reads a config file; absent keys keep their defaults. Throws ConfigError naming file, key, value, range.
 SystemConfig load_system_config(const std::string& path);

@@ -4,7 +4,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.hpp"
-#include "core/map/stage_clock.hpp"
+#include "core/base/stage_clock.hpp"
 
 namespace qdslam {
 namespace {

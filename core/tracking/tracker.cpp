@@ -12,7 +12,7 @@
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
-#include "core/map/stage_clock.hpp"
+#include "core/base/stage_clock.hpp"
 #include "core/mapping/bundle_adjustment.hpp"
 #include "core/tracking/pose_optimizer.hpp"
 #include "core/tracking/search.hpp"
@@ -52,8 +52,8 @@ std::filesystem::path vocabulary_file(const std::string& setting) {
 
 }  // namespace
 
-Tracker::Tracker(const SystemConfig& config, const PinholeCamera& camera)
-    : config_(config), cfg_(config.tracking), builder_(config.preprocess, config.features, camera) {
+Tracker::Tracker(const TrackerConfig& config, const PinholeCamera& camera)
+    : cfg_(config.tracking), builder_(config.preprocess, config.features, camera) {
   if (!cfg_.vocabulary.empty())
     vocabulary_ = std::make_shared<const Vocabulary>(Vocabulary::load(vocabulary_file(cfg_.vocabulary)));
 }

@@ -10,9 +10,9 @@
 
 #include "core/map/map_messages.hpp"
 #include "core/place/vocabulary.hpp"
-#include "core/pipeline/system_config.hpp"
 #include "core/tracking/frame_builder.hpp"
 #include "core/tracking/initializer.hpp"
+#include "core/tracking/tracker_config.hpp"
 #include "core/tracking/tracking_config.hpp"
 
 namespace qdslam {
@@ -51,7 +51,7 @@ struct TrackingOutput {
 
 class Tracker {
  public:
-  Tracker(const SystemConfig& config, const PinholeCamera& camera);
+  Tracker(const TrackerConfig& config, const PinholeCamera& camera);
 
   // `latest` is the newest snapshot local mapping has published (may be null or older than ours);
   // `mapping_accepts` is false while local mapping's queue is full (then no keyframe is requested).
@@ -87,7 +87,6 @@ class Tracker {
                      const SE3d& T_c_w) const;
   void reanchor_last_frame();
 
-  SystemConfig config_;
   TrackingConfig cfg_;
   FrameBuilder builder_;
   TrackingState state_ = TrackingState::kNotInitialized;

@@ -11,7 +11,7 @@
 #include <unordered_map>
 
 #include "core/base/log.hpp"
-#include "core/map/stage_clock.hpp"
+#include "core/base/stage_clock.hpp"
 #include "server/pipeline/dense_stage.hpp"
 
 namespace qdslam::server {

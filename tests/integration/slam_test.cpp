@@ -249,7 +249,7 @@ TEST_F(SynthSlam, RelocalisesARolledCameraByItsWords) {
   cv::rotate(frame->image, rolled, cv::ROTATE_180);
   SystemConfig config = small_config();
   config.tracking.localization_only = true;
-  Tracker tracker(config, camera);
+  Tracker tracker(tracker_config(config), camera);
   tracker.use_loaded_map(r.map);
   const TrackingOutput out = tracker.process(rolled, 0, 0.0, r.map);
   ASSERT_TRUE(out.T_w_c) << out.reason;
