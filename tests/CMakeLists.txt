@@ -66,3 +66,14 @@ if(QDSLAM_SANITIZE STREQUAL "thread")
   add_test(NAME tbb_handoff_check COMMAND qdslam_tbb_handoff_check)
   set_tests_properties(tbb_handoff_check PROPERTIES TIMEOUT 120 LABELS sanitizers)
 endif()
+
+# Includes point one way (scripts/check-includes; the core order is core/module_order.txt):
+# include_order checks the repository; include_order_fixture shows that the check fails on a small
+# tree holding the tracker's old upward include (and one example of each other rule).
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME include_order COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/check-includes
+         --root ${PROJECT_SOURCE_DIR})
+add_test(NAME include_order_fixture
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/include_check/fixture_test.py
+                 ${PROJECT_SOURCE_DIR}/scripts/check-includes ${PROJECT_SOURCE_DIR}/core/module_order.txt)
+set_tests_properties(include_order include_order_fixture PROPERTIES TIMEOUT 60 LABELS include_check)
