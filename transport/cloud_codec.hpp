@@ -58,8 +58,8 @@ bool pack_points(const PointCloud& cloud, const CloudLayout& layout, std::uint8_
 // Throws InputError for big-endian data, a data size that does not match height * row_step,
 // fields that overrun point_step, or missing x/y/z.
 PointCloud unpack_cloud(const CloudLayout& layout, const std::uint8_t* data, std::size_t size);
-// The same into `out`, reusing its arrays' capacity (fresh memory costs more than the decoding:
-// ~80 ms of page faults for 16 MB on this VM, against ~4 ms to fill reused memory).
+// The same into `out`, reusing its arrays' capacity: the page faults of fresh memory cost far more
+// than the decoding itself.
 void unpack_cloud(const CloudLayout& layout, const std::uint8_t* data, std::size_t size, PointCloud& out);
 
 }  // namespace qdslam::transport

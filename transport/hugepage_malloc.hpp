@@ -1,14 +1,13 @@
 // Transparent huge pages for glibc's malloc in processes that publish or receive large clouds.
 //
 // A 16-32 MB cloud sample lands in freshly mapped memory several times on its way (the writer's
-// payload, the reader's reassembly payload, the decoded arrays) until the buffers are reused. On the
-// development VM a first touch costs ~20 us per 4 KB page, so the first two 1M-point clouds took
-// 0.3-0.8 s. glibc (>= 2.35) can back its large blocks with transparent huge pages
-// (GLIBC_TUNABLES=glibc.malloc.hugetlb=1, needs THP 'madvise' or 'always'): one fault per 2 MB.
-// Measured here (qdslam-bench-dds at load ~9, docs/transport.md): the first two 1M-point clouds
-// 70-253 ms instead of 90-302 ms, CPU per cloud ~30% lower in the publisher and ~20% in the
-// subscriber. The tunable is read only when a process starts, so a program that wants it
-// re-executes itself once with it set.
+// payload, the reader's reassembly payload, the decoded arrays) until the buffers are reused, and
+// each first touch of a 4 KB page is a fault: that is why the first clouds of a run are the slow
+// ones. glibc (>= 2.35) can back its large blocks with transparent huge pages
+// (GLIBC_TUNABLES=glibc.malloc.hugetlb=1, needs THP 'madvise' or 'always'): one fault per 2 MB,
+// which shortens the first clouds and lowers the CPU per cloud on both sides (docs/transport.md).
+// The tunable is read only when a process starts, so a program that wants it re-executes itself
+// once with it set.
 #pragma once
 
 #include <unistd.h>

@@ -11,9 +11,8 @@ namespace qdslam {
 // Fusion's multi-view consistency (fusion.hpp): a neighbouring keyframe's depth agrees with a
 // point within this relative difference; where at least kMinAgreeingViews neighbouring depth maps
 // observe a point, that many must agree (where fewer observe it, all of them).
-// Chosen on the default synthetic sweep (docs/dense.md, "Fusion"): with SLAM poses 3 agreeing
-// views and 0.0035 took the final RMSE from 0.55 to 0.49 % of the median depth for -0.2 points of
-// coverage and a fifth fewer points.
+// Chosen on the default synthetic sweep (docs/dense.md, "Fusion"): the loosest rule that meets the
+// accuracy target with SLAM poses; tighter bounds cost coverage and points for little accuracy.
 inline constexpr double kConsistencyRelative = 0.0035;
 inline constexpr int kMinAgreeingViews = 3;
 // The same check in units of the depths' own standard deviations (fusion.hpp): a neighbour agrees

@@ -171,9 +171,9 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
   }
   // A keyframe that no other depth map can confirm (its pairs form a component of the graph of
   // their own) is fused unchecked only while it is the only keyframe with a depth map (the first
-  // pair of a run, a two-keyframe map). In a larger map such an isolated pair is where wrong
-  // depths survived: a threaded synthetic run kept 1000 points 20-40 mm off (cloud RMSE 2.4 %
-  // instead of 0.6 %) from the two keyframes of 61 whose check had no neighbour.
+  // pair of a run, a two-keyframe map). In a larger map an isolated pair is where wrong depths
+  // survive: with no neighbour to disagree, a pair's gross errors (tens of millimetres, from a
+  // wrong match run or a badly posed keyframe) pass the check unopposed.
   const auto with_depth =
       std::count_if(fused.begin(), fused.end(), [&](const auto& e) { return has_depth_view(e.first); });
   const bool lone_ok = with_depth <= 1;

@@ -49,7 +49,7 @@ using PairRecordPtr = std::shared_ptr<const PairRecord>;
 // incremental run that is the depth of the first few keyframes. When the median over all
 // keyframes has since moved by more than this fraction, the grid is rebuilt at the new size and
 // every keyframe re-binned (the points per cell scale with the square of the size: without it the
-// incremental cloud of a sweep that starts far away was 36 % sparser than the batch one).
+// incremental cloud of a sweep that starts far away would be much sparser than the batch one).
 constexpr double kVoxelRegridRelative = 0.1;
 
 struct KeyframeState {

@@ -15,10 +15,9 @@
 //    weighted RMS of its relative depth residuals exceeds `max_residual` and the cell stays open;
 //  * each 4x4 pixel block of the hole cell without a measured pixel gets one point at the fitted
 //    depth: a quarter of the measured density (a fused voxel is 2 pixel footprints), enough for
-//    the surface and 40 % of the points of one point per 2x2 block, whose points also lay
-//    closer to the ragged rim of the measured area and were less accurate
-//    (default synthetic sweep: 95k interpolated points at 0.47 mm RMSE, final RMSE 0.417 %,
-//    coverage 66.7 %; with 4x4 blocks 37k at 0.39 mm, 0.384 %, 65.3 %).
+//    the surface with far fewer points than one per 2x2 block, whose points also lie closer to
+//    the ragged rim of the measured area, where interpolation is least accurate (docs/dense.md,
+//    "Hole filling").
 // The filled points are marked (ConsistentPoint::views == 0): in fusion a voxel a measurement
 // reached ignores them, and the cloud's `interpolated` field says which points come from
 // interpolation alone (docs/dense.md, "Hole filling").

@@ -226,8 +226,8 @@ void VoxelGrid::search(const Eigen::Vector3f& q, std::uint32_t self, int k, std:
 }
 
 // Sizes a large array, asking for transparent huge pages before its memory is first touched:
-// faulting in 4 KiB pages was a quarter of the graph's time on a 2-core VM (advice only; the
-// kernel may ignore it).
+// faulting the arrays in 4 KiB pages is a sizeable share of building the graph, which otherwise
+// only streams through them (advice only; the kernel may ignore it).
 template <class T>
 void resize_huge(std::vector<T>& v, std::size_t n) {
   if (v.capacity() < n) {

@@ -74,8 +74,8 @@ struct Plane {  // inverse depth = c + a * dx + b * dy around the match (dx, dy 
 #if defined(__x86_64__) && defined(__GNUC__)
 #define QDSLAM_REFINE_AVX2 1
 // The warped windows' sums with AVX2 gathers, eight samples at a time over the whole window
-// (the portable path goes row by row, four at a time, with scalar corner loads: on the
-// development VM ~2/3 of the refinement's time). Only called after __builtin_cpu_supports("avx2").
+// (the portable path goes row by row, four at a time, with scalar corner loads, and those sums
+// are most of the refinement's time). Only called after __builtin_cpu_supports("avx2").
 // `offx`, `offy`: the window's sample offsets (px), `f` its zero-mean reference values, `n` of each,
 // all padded with zeros to a multiple of 8. For each of `k` centres, sums of g, g^2 and f g.
 __attribute__((target("avx2"))) void warped_sums_avx2(const float* base, int stride, const float* offx,

@@ -241,7 +241,7 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
   // The bounding box of the highlight pixels before the dilation (empty: none), and whether any
   // pixel is at or below the field-of-view threshold: the steps below are skipped on frames
   // without any (each is a few passes over a full-size plane and, for the buffers OpenCV
-  // allocates, page faults: ~1 ms per HD plane on the development VM).
+  // allocates, page faults: a real cost at frame rate on HD frames).
   cv::Rect highlights;
   bool any_dark = false;
   cv::Mat colour;  // the BGR image (empty for a grey one)
@@ -261,8 +261,9 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     } else {
       bgr = image;
     }
-    // One pass instead of a full HSV conversion (which cost 25-90 ms per HD frame), which also finds
-    // the darkest value and whether any pixel is specular (no separate passes for those).
+    // One pass instead of a full HSV conversion (which computes a hue nothing here reads and writes
+    // a three-channel image); it also finds the darkest value and whether any pixel is specular
+    // (no separate passes for those).
     out.gray.create(bgr.size(), CV_8UC1);
     out.specular_mask.create(bgr.size(), CV_8UC1);
     brightness.create(bgr.size(), CV_8UC1);

@@ -21,8 +21,8 @@ struct PreprocessedFrame {
                              // Both valid masks leave it out.
   // fov_mask, valid_mask and dense_valid_mask are read-only: the last two are fov_mask's buffer when there is no
   // highlight, and a frame entirely in view gets the Preprocessor's one shared all-255 mask (a
-  // keyframe keeps its masks for densification: a fresh full-size buffer per frame cost page
-  // faults, ~1-4 ms per HD frame on the development VM). Clone before changing them.
+  // keyframe keeps its masks for densification: a fresh full-size buffer per frame would be faulted
+  // in page by page, every frame). Clone before changing them.
 };
 
 class Preprocessor {

@@ -26,8 +26,8 @@ std::vector<LandmarkId> triangulate_pair(Map& map, KeyframeId a_id, KeyframeId b
   const double cos_min_parallax = std::cos(config.min_parallax_deg * std::numbers::pi / 180.0);
 
   // The free keypoints of b, bucketed so that each epipolar line visits only the cells its band
-  // crosses instead of every keypoint (64 -> 23 ms CPU per keyframe at 1280x720,
-  // same landmarks).
+  // crosses instead of every keypoint: the same landmarks as the exhaustive scan, whose cost grew
+  // with the product of the two keyframes' keypoint counts.
   std::vector<EpipolarBuckets::Point> free_b;
   for (size_t j = 0; j < fb.size(); ++j)
     if (b->landmarks[j] == kNoId && std::isfinite(fb.normalized[j].x()))
