@@ -77,3 +77,12 @@ add_test(NAME include_order_fixture
          COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/include_check/fixture_test.py
                  ${PROJECT_SOURCE_DIR}/scripts/check-includes ${PROJECT_SOURCE_DIR}/core/module_order.txt)
 set_tests_properties(include_order include_order_fixture PROPERTIES TIMEOUT 60 LABELS include_check)
+
+# docs/architecture.dot stays true: it names every core module and plugin, and the committed SVG
+# is its rendering (skipped where Graphviz is missing; scripts/install-deps installs it).
+add_test(NAME architecture_names
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/architecture/architecture_test.py names ${PROJECT_SOURCE_DIR})
+add_test(NAME architecture_render
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/architecture/architecture_test.py render ${PROJECT_SOURCE_DIR})
+set_tests_properties(architecture_names architecture_render PROPERTIES TIMEOUT 60 LABELS docs)
+set_tests_properties(architecture_render PROPERTIES SKIP_RETURN_CODE 77)
