@@ -1,5 +1,5 @@
 // Umeyama and Horn absolute orientation (see alignment.hpp).
-#include "core/eval/alignment.hpp"
+#include "core/geometry/alignment.hpp"
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/SVD>
@@ -113,22 +113,6 @@ Sim3 horn_alignment(const std::vector<Eigen::Vector3d>& src, const std::vector<E
   T.s = with_scale ? (T.R.transpose() * c.cross).trace() / c.var_src : 1.0;
   T.t = c.mean_dst - T.s * (T.R * c.mean_src);
   return T;
-}
-
-void to_json(nlohmann::json& j, const Sim3& T) {
-  auto rows = [](const auto& m) {
-    nlohmann::json out = nlohmann::json::array();
-    for (Eigen::Index r = 0; r < m.rows(); ++r) {
-      nlohmann::json row = nlohmann::json::array();
-      for (Eigen::Index col = 0; col < m.cols(); ++col) row.push_back(m(r, col));
-      out.push_back(row);
-    }
-    return out;
-  };
-  j = nlohmann::json{{"scale", T.s},
-                     {"rotation", rows(T.R)},
-                     {"translation", {T.t.x(), T.t.y(), T.t.z()}},
-                     {"matrix", rows(T.matrix())}};
 }
 
 }  // namespace qdslam
