@@ -2,8 +2,10 @@
 //
 // A frame's pose is kept relative to its reference keyframe (TrackingOutput::reference / T_c_ref);
 // the trajectory is composed when asked, from the newest pose of that keyframe: the final map's if
-// the keyframe survived, else the last snapshot that held it (culled keyframes). A frame that became
-// a keyframe takes that keyframe's pose. So the bundle
+// the keyframe survived. A culled keyframe follows the keyframe nearest to it in id that was still
+// in the map when it went, at the relative pose the two had then (ORB-SLAM keeps culled keyframes
+// relative to their parent the same way): so a loop closed after a keyframe was culled moves the
+// frames that referred to it too. A frame that became a keyframe takes that keyframe's pose. So the bundle
 // adjustment that happened after a frame was tracked also corrects that frame, which is how
 // ORB-SLAM and stella_vslam write their frame trajectories. The poses as they were published live
 // are the other view (qdslam-run writes both).
@@ -44,7 +46,12 @@ class RefinedTrajectory {
   };
   using Key = std::pair<std::uint64_t, KeyframeId>;  // (map id, keyframe id): a reset starts a new map
   std::vector<Frame> frames_;
+  // The pose of a keyframe: the newest known one while it is in the map, else its anchor's
+  // composed with the relative pose (depth-bounded: anchors may have been culled in turn).
+  SE3d keyframe_pose(const Key& key, int depth = 0) const;
+
   std::map<Key, SE3d> keyframe_pose_;                                           // newest known T_w_c per keyframe
+  std::map<Key, std::pair<Key, SE3d>> anchor_;  // culled keyframe -> (keyframe it follows, T_anchor_kf)
   std::map<std::pair<std::uint64_t, std::size_t>, KeyframeId> frame_keyframe_;  // (map, frame index) -> keyframe
   std::map<std::uint64_t, std::uint64_t> version_;  // newest snapshot version observed per map
 };

@@ -1,6 +1,7 @@
 // RefinedTrajectory: frames follow their reference keyframe's final pose, a frame that became a
-// keyframe takes that keyframe's pose, culled keyframes keep their last known pose, older snapshots
-// never overwrite newer poses, and the live trajectory stays as tracked.
+// keyframe takes that keyframe's pose, culled keyframes follow a surviving neighbour (or keep their
+// last known pose when none survives), older snapshots never overwrite newer poses, and the live
+// trajectory stays as tracked.
 #include "core/pipeline/refined_trajectory.hpp"
 
 #include <gtest/gtest.h>
@@ -90,6 +91,33 @@ TEST(RefinedTrajectory, CulledKeyframesKeepTheirLastPoseAndOlderSnapshotsDoNotOv
   const Trajectory refined = t.compose(snapshot(3, 9, {}));
   ASSERT_EQ(refined.size(), 1u);
   expect_near(refined[0].T_w_c, kf0_v2 * (kf0.inverse() * f1));
+}
+
+TEST(RefinedTrajectory, CulledKeyframesFollowTheirNearestSurvivingKeyframe) {
+  // Keyframe 3 is culled; later a loop correction moves its neighbourhood (keyframe 4, the nearest
+  // by id). Frames tracked against keyframe 3 move the same way instead of staying where it went.
+  const SE3d kf0 = pose(0, 0, 0), kf3 = pose(1, 0, 5), kf4 = pose(2, 0.1, 8), kf9 = pose(5, 0, 0);
+  RefinedTrajectory t;
+  const SE3d f3 = pose(1.3, 0.05, 6);
+  t.add(tracked(5, snapshot(4, 1, {{0, 0, kf0}, {3, 3, kf3}, {4, 4, kf4}, {9, 9, kf9}}), 3, f3));
+  t.observe(*snapshot(4, 2, {{0, 0, kf0}, {4, 4, kf4}, {9, 9, kf9}}));  // keyframe 3 culled
+  const SE3d correction = pose(0.4, -0.2, 7) * pose(0, 0, 0).inverse();
+  const Trajectory refined = t.compose(snapshot(4, 3, {{0, 0, kf0}, {4, 4, correction * kf4}, {9, 9, kf9}}));
+  ASSERT_EQ(refined.size(), 1u);
+  expect_near(refined[0].T_w_c, correction * f3);
+}
+
+TEST(RefinedTrajectory, AnchorsOfCulledKeyframesChain) {
+  const SE3d kf0 = pose(0, 0, 0), kf1 = pose(1, 0, 5), kf2 = pose(2, 0, 9);
+  RefinedTrajectory t;
+  const SE3d f3 = pose(0.2, 0.05, 1);
+  t.add(tracked(3, snapshot(6, 1, {{0, 0, kf0}, {1, 1, kf1}, {2, 2, kf2}}), 0, f3));
+  t.observe(*snapshot(6, 2, {{1, 1, kf1}, {2, 2, kf2}}));  // 0 goes, follows 1
+  t.observe(*snapshot(6, 3, {{2, 2, kf2}}));               // 1 goes, follows 2
+  const SE3d moved = pose(3, 1, 20);
+  const Trajectory refined = t.compose(snapshot(6, 4, {{2, 2, moved}}));
+  ASSERT_EQ(refined.size(), 1u);
+  expect_near(refined[0].T_w_c, moved * kf2.inverse() * f3);
 }
 
 TEST(RefinedTrajectory, AResetMapDoesNotLendItsKeyframesToOlderFrames) {
