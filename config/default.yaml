@@ -55,6 +55,20 @@ mapping:
   culling_min_found_ratio: 0.25  # found / visible ratio below which recent landmarks go — allowed [0, 1]
   redundant_keyframe_ratio: 0.9  # fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull) — allowed [0.5, 1]
   queue_capacity: 1  # keyframe requests queued for local mapping — allowed [1, 64]
+loop:
+  enabled: true  # detect and close loops (place recognition with tracking.vocabulary) — allowed true/false
+  min_keyframe_gap: 20  # keyframe ids between a keyframe and a loop candidate at least — allowed [1, 100000]
+  exclude_covisible_weight: 15  # keyframes sharing this many landmarks with the new one are not loop candidates — allowed [1, 10000]
+  min_map_keyframes: 12  # keyframes a map needs before loops are searched — allowed [3, 100000]
+  candidates: 3  # place-recognition candidates verified per keyframe — allowed [1, 50]
+  min_bow_matches: 20  # descriptor matches with a candidate before a Sim3 is estimated — allowed [3, 10000]
+  ransac_iterations: 200  # Sim3 RANSAC hypotheses per candidate — allowed [1, 100000]
+  min_sim3_inliers: 20  # inliers a Sim3 hypothesis needs — allowed [3, 10000]
+  min_loop_matches: 40  # landmark matches a verified loop needs after the guided search — allowed [3, 10000]
+  pose_graph_iterations: 20  # essential-graph optimisation iterations — allowed [0, 1000]
+  pose_graph_covisibility: 100  # shared landmarks for a covisibility edge to join the essential graph — allowed [1, 100000]
+  global_ba_iterations: 10  # global bundle adjustment iterations after a loop (0 = off) — allowed [0, 1000]
+  ransac_seed: 7  # seed of the Sim3 RANSAC (determinism) — allowed any
 densify:
   enabled: true  # densify keyframe pairs — allowed true/false
   alpha_min: 0.05  # alpha_0: minimum baseline / median depth of a pair — allowed [0, 10]

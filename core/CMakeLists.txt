@@ -2,7 +2,7 @@
 # no DDS, PCL, libcamera or V4L2 headers (DESIGN.md).
 # Each module is its own static library (qdslam::base, qdslam::geometry, ...) so that a
 # test or tool links only what it uses; qdslam::core bundles them all.
-foreach(_m base geometry image features place map tracking mapping io eval dense pipeline)
+foreach(_m base geometry image features place map tracking mapping loop io eval dense pipeline)
   add_subdirectory(${_m})
 endforeach()
 

@@ -403,7 +403,8 @@ BundleAdjustmentReport local_bundle_adjustment(Map& map, KeyframeId kf, const Pi
 }
 
 BundleAdjustmentReport global_bundle_adjustment(Map& map, const PinholeCamera& camera,
-                                                const BundleAdjustmentOptions& options) {
+                                                const BundleAdjustmentOptions& options,
+                                                const std::atomic<bool>* stop) {
   BundleAdjustmentReport rep;
   if (map.keyframe_count() == 0 || map.landmark_count() == 0) {
     rep.message = "global BA: the map has no keyframes or no landmarks";
@@ -413,7 +414,7 @@ BundleAdjustmentReport global_bundle_adjustment(Map& map, const PinholeCamera& c
   for (const auto& [id, k] : map.keyframes()) (win.fixed.empty() ? win.fixed : win.optimised).push_back(id);
   for (const auto& [id, lm] : map.landmarks()) win.landmarks.push_back(id);
   std::sort(win.landmarks.begin(), win.landmarks.end());
-  rep = run_bundle_adjustment(map, win, camera, options, nullptr);
+  rep = run_bundle_adjustment(map, win, camera, options, stop);
   if (!rep.ok) rep.message = "global BA: " + rep.message;
   return rep;
 }

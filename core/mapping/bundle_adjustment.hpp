@@ -44,9 +44,11 @@ BundleAdjustmentReport local_bundle_adjustment(Map& map, KeyframeId kf, const Pi
                                                const BundleAdjustmentOptions& options = {},
                                                const std::atomic<bool>* stop = nullptr);
 
-// Every keyframe and landmark, the first keyframe held constant (after two-view initialisation).
+// Every keyframe and landmark, the first keyframe held constant (after two-view initialisation,
+// and after a loop is closed). `stop` as for local BA.
 BundleAdjustmentReport global_bundle_adjustment(Map& map, const PinholeCamera& camera,
-                                                const BundleAdjustmentOptions& options = {});
+                                                const BundleAdjustmentOptions& options = {},
+                                                const std::atomic<bool>* stop = nullptr);
 
 namespace detail {
 

@@ -49,6 +49,9 @@ class LocalMapper {
   // For map files: replace the map (loading) or read it (saving) between requests.
   void set_map(std::shared_ptr<Map> map);
   std::shared_ptr<const Map> shared_map() const { return map_; }
+  // The map for the stages that run after local mapping on its thread (loop closing), between
+  // requests; never from another thread. Null when there is no map.
+  Map* mutable_map() { return map_.get(); }
 
  private:
   MappingOutput process_request(MappingRequest request, const std::atomic<bool>* abort_ba);

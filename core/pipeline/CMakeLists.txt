@@ -2,4 +2,4 @@
 file(GLOB _sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 qdslam_module(pipeline
   SOURCES ${_sources}
-  PUBLIC_DEPS qdslam::base qdslam::tracking qdslam::mapping qdslam::dense Threads::Threads)
+  PUBLIC_DEPS qdslam::base qdslam::tracking qdslam::mapping qdslam::loop qdslam::dense Threads::Threads)

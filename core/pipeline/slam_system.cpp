@@ -18,6 +18,15 @@ SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, 
       tracker_(tracker_config(config), camera),
       mapper_(config.mapping, camera),
       queue_(static_cast<std::size_t>(config.mapping.queue_capacity)) {
+  if (config_.loop.enabled) {
+    if (config_.tracking.vocabulary.empty()) {
+      log().warn("loop closing is off: it recognises places with tracking.vocabulary, which is empty");
+    } else {
+      loop_ = std::make_unique<LoopCloser>(
+          config_.loop, camera,
+          load_shared_vocabulary(resolve_vocabulary(config_.tracking.vocabulary, "tracking.vocabulary")));
+    }
+  }
   if (mode_ == ExecutionMode::kThreaded) mapping_thread_ = std::thread([this] { mapping_loop(); });
 }
 
@@ -34,6 +43,11 @@ void SlamSystem::on_mapping_output(std::function<void(const MappingOutput&)> cal
 void SlamSystem::publish(const MapSnapshotPtr& s) {
   std::lock_guard lock(mutex_);
   latest_ = s;
+}
+
+std::vector<LoopReport> SlamSystem::loops() const {
+  std::lock_guard lock(mutex_);
+  return loops_;
 }
 
 MapSnapshotPtr SlamSystem::map() const {
@@ -60,6 +74,18 @@ void SlamSystem::run_mapping(MappingRequest req) {
   abort_ba_ = false;
   const bool is_keyframe = std::holds_alternative<KeyframeRequest>(req);
   MappingOutput out = mapper_.process(std::move(req), &abort_ba_);
+  LoopReport loop;
+  if (loop_ && out.keyframe != kNoId) {
+    if (Map* map = mapper_.mutable_map()) {
+      loop = loop_->process(*map, out.keyframe, &abort_ba_);
+      if (loop.searched && !loop.closed) log().debug("loop closing, keyframe {}: {}", loop.keyframe, loop.message);
+      if (loop.closed) {
+        out.snapshot = map->snapshot();
+        log().info("mapping: {} ({:.0f} ms detection, {:.0f} ms correction, {:.0f} ms global BA)", loop.message,
+                   loop.detect_ms, loop.correct_ms, loop.ba_ms);
+      }
+    }
+  }
   const double ms = ms_since(t0);
   // A reset leaves no map: tracking then starts from nothing, so an empty snapshot is not published.
   if (out.snapshot) publish(out.snapshot);
@@ -67,7 +93,11 @@ void SlamSystem::run_mapping(MappingRequest req) {
   std::function<void(const MappingOutput&)> cb;
   {
     std::lock_guard lock(mutex_);
-    if (is_keyframe) timings_.mapping_ms.push_back(ms);
+    if (is_keyframe) {
+      timings_.mapping_ms.push_back(ms);
+      timings_.loop_ms.push_back(loop.detect_ms + loop.correct_ms + loop.ba_ms);
+    }
+    if (loop.closed) loops_.push_back(loop);
     cb = callback_;
   }
   if (cb) cb(out);

@@ -5,6 +5,8 @@
 //   Threaded mode: local mapping runs on its own thread behind a bounded queue; tracking never
 //   waits for it (a keyframe is not requested while the queue is full; initial-map and reset
 //   messages always get through) and reads the newest published snapshot.
+// Loop closing (core/loop) runs after local mapping on the same thread, on the same map: the map
+// keeps one owner, and the snapshot published after a closed loop is the corrected map.
 #pragma once
 
 #include <atomic>
@@ -15,6 +17,7 @@
 #include <vector>
 
 #include "core/base/bounded_queue.hpp"
+#include "core/loop/loop_closer.hpp"
 #include "core/mapping/local_mapper.hpp"
 #include "core/pipeline/system_config.hpp"
 #include "core/tracking/tracker.hpp"
@@ -25,7 +28,8 @@ enum class ExecutionMode { kSequential, kThreaded };
 
 struct StageTimings {
   std::vector<double> tracking_ms;  // per frame
-  std::vector<double> mapping_ms;   // per keyframe request
+  std::vector<double> mapping_ms;   // per keyframe request (local mapping and loop closing)
+  std::vector<double> loop_ms;      // per keyframe request: loop closing's share (thread CPU)
 };
 
 class SlamSystem {
@@ -46,6 +50,9 @@ class SlamSystem {
 
   StageTimings timings() const;
   std::size_t keyframes_requested() const { return keyframes_requested_; }
+  // The loops closed so far, in order (after flush(): all of them).
+  std::vector<LoopReport> loops() const;
+  bool loop_closing() const { return static_cast<bool>(loop_); }
   // The map itself, for saving: only valid after flush() and while no frame is being tracked.
   std::shared_ptr<const Map> owned_map() const { return mapper_.shared_map(); }
   // Replaces the map (loaded from a file) before tracking starts; tracking relocalises in it.
@@ -60,6 +67,7 @@ class SlamSystem {
   ExecutionMode mode_;
   Tracker tracker_;
   LocalMapper mapper_;
+  std::unique_ptr<LoopCloser> loop_;  // null when loop closing is off
   BoundedQueue<MappingRequest> queue_;
   std::atomic<bool> abort_ba_{false};
   std::thread mapping_thread_;
@@ -71,6 +79,7 @@ class SlamSystem {
   StageTimings timings_;
   std::function<void(const MappingOutput&)> callback_;
   std::size_t keyframes_requested_ = 0;
+  std::vector<LoopReport> loops_;
 };
 
 }  // namespace qdslam

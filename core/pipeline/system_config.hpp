@@ -8,6 +8,7 @@
 #include "core/dense/dense_config.hpp"
 #include "core/features/feature_config.hpp"
 #include "core/image/preprocess_config.hpp"
+#include "core/loop/loop_config.hpp"
 #include "core/mapping/mapping_config.hpp"
 #include "core/tracking/tracker_config.hpp"
 #include "core/tracking/tracking_config.hpp"
@@ -20,6 +21,7 @@ struct SystemConfig {
   FeatureConfig features;
   TrackingConfig tracking;
   MappingConfig mapping;
+  LoopConfig loop;
   DensifyConfig densify;
   PostprocessConfig postprocess;
 
@@ -30,6 +32,7 @@ struct SystemConfig {
     v.section("features", features);
     v.section("tracking", tracking);
     v.section("mapping", mapping);
+    v.section("loop", loop);
     v.section("densify", densify);
     v.section("postprocess", postprocess);
   }

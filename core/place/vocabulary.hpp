@@ -7,8 +7,10 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <memory>
 #include <opencv2/core.hpp>
 #include <span>
+#include <string>
 #include <vector>
 
 #include "core/place/bow_vector.hpp"
@@ -92,5 +94,14 @@ class Vocabulary {
   std::vector<std::uint8_t> centres_;  // num_nodes x 32 (the root's is zero and unused)
   std::vector<float> weights_;         // per word: idf = ln(training images / images containing the word)
 };
+
+// Where a vocabulary setting points: "shipped" is the project's config/orb_vocabulary.qdvoc,
+// installed (share/qdslam/config) or in the source tree, in that order; anything else is a path.
+// Throws IoError naming `key` when "shipped" finds neither copy.
+std::filesystem::path resolve_vocabulary(const std::string& setting, const std::string& key);
+
+// Vocabulary::load, once per process and file: the stages that rank places (relocalisation,
+// loop closing) share one copy while any of them holds it.
+std::shared_ptr<const Vocabulary> load_shared_vocabulary(const std::filesystem::path& file);
 
 }  // namespace qdslam

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <map>
+#include <mutex>
 #include <string>
 
 #include "core/base/error.hpp"
@@ -232,6 +234,25 @@ Vocabulary Vocabulary::load(const std::filesystem::path& file) {
   if (sum.finish() != stored) throw fail(name, "checksum mismatch (corrupted vocabulary file)");
   v.validate(name);
   return v;
+}
+
+std::filesystem::path resolve_vocabulary(const std::string& setting, const std::string& key) {
+  if (setting != "shipped") return setting;
+  for (const char* candidate : {QDSLAM_VOCABULARY_INSTALLED, QDSLAM_VOCABULARY_SOURCE})
+    if (std::filesystem::exists(candidate)) return candidate;
+  throw IoError(key + " 'shipped': the vocabulary is in neither " + QDSLAM_VOCABULARY_INSTALLED + " nor " +
+                QDSLAM_VOCABULARY_SOURCE + "; name a .qdvoc file");
+}
+
+std::shared_ptr<const Vocabulary> load_shared_vocabulary(const std::filesystem::path& file) {
+  static std::mutex mutex;
+  static std::map<std::filesystem::path, std::weak_ptr<const Vocabulary>> loaded;
+  const std::filesystem::path key = std::filesystem::weakly_canonical(file);
+  std::lock_guard lock(mutex);
+  if (auto held = loaded[key].lock()) return held;
+  auto fresh = std::make_shared<const Vocabulary>(Vocabulary::load(file));
+  loaded[key] = fresh;
+  return fresh;
 }
 
 }  // namespace qdslam

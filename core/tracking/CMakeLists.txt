@@ -7,7 +7,3 @@ qdslam_module(tracking
   SOURCES ${_sources}
   PUBLIC_DEPS qdslam::map qdslam::mapping qdslam::place qdslam::image qdslam::geometry qdslam::features qdslam::base
   PRIVATE_DEPS opencv_calib3d)
-# Where tracking.vocabulary: shipped is looked for: the installed copy, then the source tree's.
-target_compile_definitions(qdslam_tracking PRIVATE
-  QDSLAM_VOCABULARY_INSTALLED="${CMAKE_INSTALL_FULL_DATADIR}/qdslam/config/orb_vocabulary.qdvoc"
-  QDSLAM_VOCABULARY_SOURCE="${PROJECT_SOURCE_DIR}/config/orb_vocabulary.qdvoc")

@@ -41,21 +41,12 @@ std::size_t count_matches(const std::vector<LandmarkId>& m) {
   return static_cast<std::size_t>(std::count_if(m.begin(), m.end(), [](LandmarkId l) { return l != kNoId; }));
 }
 
-std::filesystem::path vocabulary_file(const std::string& setting) {
-  if (setting != "shipped") return setting;
-  for (const char* candidate : {QDSLAM_VOCABULARY_INSTALLED, QDSLAM_VOCABULARY_SOURCE})
-    if (std::filesystem::exists(candidate)) return candidate;
-  throw IoError(std::string("tracking.vocabulary 'shipped': the vocabulary is in neither ") +
-                QDSLAM_VOCABULARY_INSTALLED + " nor " + QDSLAM_VOCABULARY_SOURCE +
-                "; name a .qdvoc file, or set it to \"\" to rank relocalisation candidates by thumbnails");
-}
-
 }  // namespace
 
 Tracker::Tracker(const TrackerConfig& config, const PinholeCamera& camera)
     : cfg_(config.tracking), builder_(config.preprocess, config.features, camera) {
   if (!cfg_.vocabulary.empty())
-    vocabulary_ = std::make_shared<const Vocabulary>(Vocabulary::load(vocabulary_file(cfg_.vocabulary)));
+    vocabulary_ = load_shared_vocabulary(resolve_vocabulary(cfg_.vocabulary, "tracking.vocabulary"));
 }
 
 void Tracker::set_state(TrackingOutput& out, TrackingState s, const std::string& reason) {

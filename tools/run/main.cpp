@@ -242,8 +242,30 @@ int run(const Options& opt) {
   summary["transitions"] = transitions;
   summary["wall_time_s"] = wall_s;
   const StageTimings t = slam.timings();
-  summary["timing"] = {{"tracking", timing_summary(t.tracking_ms)}, {"local_mapping", timing_summary(t.mapping_ms)}};
+  summary["timing"] = {{"tracking", timing_summary(t.tracking_ms)},
+                       {"local_mapping", timing_summary(t.mapping_ms)},
+                       {"loop_closing", timing_summary(t.loop_ms)}};
   summary["keyframes_requested"] = slam.keyframes_requested();
+  const std::vector<LoopReport> loops = slam.loops();
+  summary["loop_closing"] = slam.loop_closing();
+  summary["loops_closed"] = loops.size();
+  summary["loops"] = nlohmann::json::array();
+  for (const LoopReport& l : loops)
+    summary["loops"].push_back({{"keyframe", l.keyframe},
+                                {"loop_keyframe", l.loop_keyframe},
+                                {"frame", l.frame_index},
+                                {"loop_frame", l.loop_frame_index},
+                                {"matches", l.loop_matches},
+                                {"sim3_inliers", l.sim3_inliers},
+                                {"scale", l.scale},
+                                {"correction", l.correction_m},
+                                {"fused", l.fused},
+                                {"corrected_keyframes", l.corrected_keyframes},
+                                {"graph_edges", l.graph.edges},
+                                {"global_ba_ok", l.ba.ok},
+                                {"detect_ms", l.detect_ms},
+                                {"correct_ms", l.correct_ms},
+                                {"global_ba_ms", l.ba_ms}});
   if (const MapSnapshotPtr map = slam.map()) {
     write_tum((out_dir / "keyframes.tum").string(), keyframe_trajectory(*map));
     write_sparse_ply((out_dir / "sparse.ply").string(), *map);
@@ -316,6 +338,11 @@ int run(const Options& opt) {
   std::cout << "frames " << frames << ", tracked " << tracked << " ("
             << (frames ? 100.0 * static_cast<double>(tracked) / static_cast<double>(frames) : 0.0) << "%), keyframes "
             << summary["keyframes"] << ", landmarks " << summary["landmarks"] << "\n";
+  if (!loops.empty()) {
+    std::cout << "loops closed " << loops.size() << ":";
+    for (const LoopReport& l : loops) std::cout << " frame " << l.frame_index << " -> " << l.loop_frame_index;
+    std::cout << "\n";
+  }
   if (!opt.no_backfill) {
     std::cout << "back-filled " << filled.poses.size() << " of the " << filled.attempted
               << " frames without a live pose (trajectory_full.tum: " << summary["frames_posed"] << " of " << frames
