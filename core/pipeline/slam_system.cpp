@@ -113,9 +113,14 @@ void SlamSystem::mapping_loop() {
 }
 
 TrackingOutput SlamSystem::track(const cv::Mat& image, std::size_t index, double timestamp, const cv::Mat& mask) {
+  // A replay has no camera that would drop frames meanwhile: when the last frame held on to few
+  // landmarks, the keyframes mapping is still working on are waited for, so tracking does not run
+  // off the edge of a map that is about to grow.
+  if (mode_ == ExecutionMode::kThreaded && replay_ && weak_) flush();
   const auto t0 = std::chrono::steady_clock::now();
-  const bool accepts = mode_ == ExecutionMode::kSequential || !queue_.full();
+  const bool accepts = mode_ == ExecutionMode::kSequential || replay_ || !queue_.full();
   TrackingOutput out = tracker_.process(image, index, timestamp, map(), accepts, mask);
+  weak_ = !out.T_w_c || out.tracked < 2 * config_.tracking.min_tracked;
   const double ms = ms_since(t0);
   {
     std::lock_guard lock(mutex_);
@@ -126,13 +131,15 @@ TrackingOutput SlamSystem::track(const cv::Mat& image, std::size_t index, double
     if (mode_ == ExecutionMode::kSequential) {
       run_mapping(std::move(*out.request));
     } else {
-      if (queue_.size() > 0) abort_ba_ = true;  // a backlog: let the running BA finish early
+      if (!replay_ && queue_.size() > 0) abort_ba_ = true;  // a backlog: let the running BA finish early
       {
         std::lock_guard lock(mutex_);
         ++sent_;
       }
-      // Keyframe requests only come while the queue had room; initial map / reset must never be lost.
-      if (!queue_.force_push(std::move(*out.request))) {
+      // Keyframe requests only come while the queue had room (or, replaying, wait for it); initial
+      // map / reset must never be lost.
+      const bool keyframe = std::holds_alternative<KeyframeRequest>(*out.request);
+      if (!(replay_ && keyframe ? queue_.push(std::move(*out.request)) : queue_.force_push(std::move(*out.request)))) {
         std::lock_guard lock(mutex_);
         --sent_;
       }

@@ -39,7 +39,15 @@ class SlamSystem {
   SlamSystem(const SlamSystem&) = delete;
   SlamSystem& operator=(const SlamSystem&) = delete;
 
-  // Tracks one frame. Never blocks on mapping in threaded mode.
+  // Frames come from a recording read as fast as the stages go (threaded mode only): a keyframe
+  // request then waits for room in mapping's queue instead of being put off, local BA is not cut
+  // short for a backlog, and after a frame that tracked fewer than 2 x tracking.min_tracked
+  // landmarks the next waits until mapping is idle: a free-running replay maps like the
+  // sequential mode. A live source
+  // must leave this off: there tracking never waits and the camera's oldest frames are dropped.
+  void set_replay(bool replay) { replay_ = replay; }
+
+  // Tracks one frame. Never blocks on mapping in threaded mode (unless set_replay(true)).
   TrackingOutput track(const cv::Mat& image, std::size_t index, double timestamp, const cv::Mat& mask = {});
   // Waits until local mapping has processed every request sent so far.
   void flush();
@@ -65,6 +73,8 @@ class SlamSystem {
 
   SystemConfig config_;
   ExecutionMode mode_;
+  bool replay_ = false;
+  bool weak_ = false;  // the last frame tracked few landmarks (replay waits for mapping then)
   Tracker tracker_;
   LocalMapper mapper_;
   std::unique_ptr<LoopCloser> loop_;  // null when loop closing is off

@@ -32,11 +32,13 @@ struct RunResult {
 };
 
 // paced: frames arrive at the recorded rate (as from a camera) instead of as fast as possible.
+// replay: SlamSystem::set_replay (a free-running threaded replay may wait for mapping).
 RunResult run_slam(const std::string& dataset, ExecutionMode mode, SystemConfig config = {},
-                   std::size_t max_frames = 0, bool paced = false) {
+                   std::size_t max_frames = 0, bool paced = false, bool replay = false) {
   auto source = open_dataset(dataset);
   const PinholeCamera camera(*source->calibration());
   SlamSystem slam(config, camera, mode);
+  slam.set_replay(replay);
   RunResult r;
   const cv::Mat mask = source->fov_mask();
   const auto start = std::chrono::steady_clock::now();
@@ -309,6 +311,19 @@ TEST(RealSlam, Kitti06) {
   EXPECT_GE(tracked, 0.8) << join(r.reasons);
   const auto ate = evaluate_trajectory(r.estimate, r.groundtruth);
   EXPECT_LT(ate.ate_rmse_percent, 1.0) << "ATE " << ate.ate.rmse << " m over " << ate.gt_path_length << " m";
+}
+
+// Forward motion outruns local mapping when frames come as fast as they can be read: as a live
+// camera (tracking never waits) only ~20 of the 51 frames stay tracked. A replay waits for mapping
+// where the map is thin and tracks as the sequential mode does.
+TEST(RealSlam, Kitti06FreeRunningReplayTracksAsSequential) {
+  const std::string path = std::string(QDSLAM_DATA_DIR) + "/kitti06_frames0-50";
+  ASSERT_TRUE(fs::exists(path)) << "real data missing: " << path << " (../shared/data beside the repository)";
+  const RunResult r = run_slam(path, ExecutionMode::kThreaded, SystemConfig{}, 0, false, true);
+  ASSERT_EQ(r.frames, 51u);
+  EXPECT_GE(r.estimate.size(), 50u) << join(r.reasons);
+  const auto ate = evaluate_trajectory(r.estimate, r.groundtruth);
+  EXPECT_LT(ate.ate_rmse_percent, 1.0);
 }
 
 TEST(RealSlam, SinusEndoscopy) {

@@ -164,6 +164,8 @@ int run(const Options& opt) {
   // Plugins are created before the first frame: an unknown or broken one stops the run here.
   DenseStage dense(config, camera);
   SlamSystem slam(config, camera, mode);
+  // Unpaced, the recording is read as fast as the stages go: tracking may wait for mapping.
+  slam.set_replay(!opt.realtime);
   if (loaded) slam.load_map(loaded);
   if (dense.enabled()) {
     slam.on_mapping_output([&dense](const MappingOutput& o) {
@@ -379,9 +381,12 @@ int main(int argc, char** argv) {
   app.add_option("--config", opt.config, "YAML config (defaults: config/default.yaml)");
   app.add_option("--calibration", opt.calibration, "camera calibration (OpenCV / ROS camera_info / ORB-SLAM YAML)");
   app.add_option("--output", opt.output, "output folder")->required();
-  app.add_option("--mode", opt.mode, "sequential: deterministic, one thread; threaded: mapping on its own thread")
+  app.add_option("--mode", opt.mode, "sequential: deterministic, one thread; threaded: mapping on its own thread (without --realtime "
+                 "tracking waits for room in mapping's queue, as a replay may)")
       ->check(CLI::IsMember({"sequential", "threaded"}));
-  app.add_flag("--realtime", opt.realtime, "pace frames at the recorded frame rate");
+  app.add_flag("--realtime", opt.realtime,
+               "pace frames at the recorded frame rate; threaded tracking then never waits for mapping, as with a "
+               "camera");
   app.add_option("--start-frame", opt.start_frame, "skip the data set's first N frames");
   app.add_option("--max-frames", opt.max_frames, "stop after N frames (0 = all)");
   app.add_option("--load-map", opt.load_map, "start from a saved map (relocalises in it)");
