@@ -67,10 +67,10 @@ namespace {
 
 // R(w) and its right Jacobian for one pose block at the rotation vector they were last computed
 // for. Ceres evaluates every residual of a window at the same parameters, so each pose's rotation
-// is computed once per evaluation instead of once per residual (it was two sin/cos pairs and two
-// 3x3 products per residual, ~10 % of local mapping); the values are what the uncached path
-// computes from the same inputs, so results are bit-for-bit the same. Not thread-safe: used only
-// when the solver runs on one thread.
+// is computed once per evaluation instead of once per residual (two sin/cos pairs and two 3x3
+// products per residual otherwise, a noticeable share of local mapping); the values are what the
+// uncached path computes from the same inputs, so results are bit-for-bit the same. Not
+// thread-safe: used only when the solver runs on one thread.
 struct PoseRotationCache {
   double w[3] = {std::numeric_limits<double>::quiet_NaN(), 0.0, 0.0};
   bool has_jacobian = false;

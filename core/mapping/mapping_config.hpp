@@ -19,8 +19,8 @@ struct MappingConfig {
   double redundant_keyframe_ratio = 0.9; // a keyframe whose landmarks are this often seen elsewhere is culled
   // Keyframe requests waiting for local mapping (threaded mode). 1: tracking asks for a keyframe
   // only while none is waiting, so every local BA runs to the end (ORB-SLAM's "accepts keyframes");
-  // with 4 the queue filled on the synthetic sweep and the backlog cut BA short: keyframe ATE
-  // 0.31-0.40 % against 0.07-0.10 % (docs/slam.md, "Threaded mode").
+  // a longer queue fills at 30 fps, queued keyframes are inserted against a map without the
+  // previous one's landmarks and the backlog cuts BA short (docs/slam.md, "Threaded mode").
   int queue_capacity = 1;
 
   template <class V>

@@ -34,8 +34,8 @@ static_assert(sizeof(Header) == 32);
 static_assert(sizeof(Vocabulary::Node) == 12);
 
 // FNV-1a over the file's bytes taken as little-endian 64-bit words, then the tail bytes one by
-// one (a byte-wise FNV cost 2 ms for a 1.8 MB file). Fed section by section, so that load() can
-// read each array straight into its vector.
+// one: word-wise it costs an eighth of the byte-wise multiplications, which matter at the size of
+// a vocabulary. Fed section by section, so that load() can read each array straight into its vector.
 class Checksum {
  public:
   void update(const void* data, std::size_t n) {
@@ -197,8 +197,8 @@ void Vocabulary::save(const std::filesystem::path& file) const {
   if (!out) throw IoError(file.string() + ": write failed");
 }
 
-// Reads each array straight into its vector: on the development VM first-touch page faults, not
-// the copying, are most of a load, so the file is not staged in a buffer first.
+// Reads each array straight into its vector: staging the file in a buffer first would touch every
+// page twice, and first-touch page faults, not the copying, are most of the cost of a load.
 Vocabulary Vocabulary::load(const std::filesystem::path& file) {
   const std::string name = file.string();
   std::ifstream in(file, std::ios::binary | std::ios::ate);
