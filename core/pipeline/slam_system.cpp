@@ -77,7 +77,9 @@ void SlamSystem::run_mapping(MappingRequest req) {
   LoopReport loop;
   if (loop_ && out.keyframe != kNoId) {
     if (Map* map = mapper_.mutable_map()) {
+      loop_running_ = true;
       loop = loop_->process(*map, out.keyframe, &abort_ba_);
+      loop_running_ = false;
       if (loop.searched && !loop.closed) log().debug("loop closing, keyframe {}: {}", loop.keyframe, loop.message);
       if (loop.closed) {
         out.snapshot = map->snapshot();
@@ -131,7 +133,9 @@ TrackingOutput SlamSystem::track(const cv::Mat& image, std::size_t index, double
     if (mode_ == ExecutionMode::kSequential) {
       run_mapping(std::move(*out.request));
     } else {
-      if (!replay_ && queue_.size() > 0) abort_ba_ = true;  // a backlog: let the running BA finish early
+      // A backlog, or a keyframe arriving while a loop's global BA runs: let the BA finish early
+      // (tracking would otherwise go on without new keyframes for the seconds a global BA takes).
+      if (!replay_ && (queue_.size() > 0 || loop_running_)) abort_ba_ = true;
       {
         std::lock_guard lock(mutex_);
         ++sent_;

@@ -80,6 +80,7 @@ class SlamSystem {
   std::unique_ptr<LoopCloser> loop_;  // null when loop closing is off
   BoundedQueue<MappingRequest> queue_;
   std::atomic<bool> abort_ba_{false};
+  std::atomic<bool> loop_running_{false};  // loop closing is working on the map (mapping thread)
   std::thread mapping_thread_;
 
   mutable std::mutex mutex_;  // guards the fields below
