@@ -87,3 +87,21 @@ add_test(NAME architecture_render
          COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/architecture/architecture_test.py render ${PROJECT_SOURCE_DIR})
 set_tests_properties(architecture_names architecture_render PROPERTIES TIMEOUT 60 LABELS docs)
 set_tests_properties(architecture_render PROPERTIES SKIP_RETURN_CODE 77)
+
+# scripts/compare-builds (old and new qdslam-run back to back, new / old ratios): the same program
+# twice on a few KITTI frames gives ratio 1 for the deterministic figures; a missing program is
+# named in a clear error.
+if(QDSLAM_BUILD_TOOLS)
+  add_test(NAME compare_builds
+           COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/compare-builds
+                   --old $<TARGET_FILE:qdslam-run> --new $<TARGET_FILE:qdslam-run> --repeat 1
+                   -- --dataset ${QDSLAM_DATA_DIR}/kitti06_frames0-50 --no-dense --max-frames 15 --no-backfill)
+  set_tests_properties(compare_builds PROPERTIES TIMEOUT 120 LABELS scripts
+                       PASS_REGULAR_EXPRESSION "frames tracked +[0-9]+ +[0-9]+ +1\\.000")
+  add_test(NAME compare_builds_bad_program
+           COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/compare-builds
+                   --old ${CMAKE_CURRENT_BINARY_DIR}/no-such-qdslam-run --new $<TARGET_FILE:qdslam-run>
+                   -- --dataset ${QDSLAM_DATA_DIR}/kitti06_frames0-50)
+  set_tests_properties(compare_builds_bad_program PROPERTIES TIMEOUT 60 LABELS scripts
+                       PASS_REGULAR_EXPRESSION "--old .*no-such-qdslam-run: not an executable file")
+endif()
