@@ -248,6 +248,14 @@ int run(const Options& opt) {
                        {"local_mapping", timing_summary(t.mapping_ms)},
                        {"loop_closing", timing_summary(t.loop_ms)}};
   summary["keyframes_requested"] = slam.keyframes_requested();
+  {
+    // How local mapping's cost grows with the map, one line per keyframe request.
+    std::ofstream csv((out_dir / "mapping.csv").string());
+    csv << "request,map_keyframes,map_landmarks,mapping_cpu_ms,snapshot_cpu_ms,loop_cpu_ms,mapping_wall_ms\n";
+    for (std::size_t i = 0; i < t.map_keyframes.size(); ++i)
+      csv << i << ',' << t.map_keyframes[i] << ',' << t.map_landmarks[i] << ',' << t.mapping_cpu_ms[i] << ','
+          << t.snapshot_cpu_ms[i] << ',' << t.loop_ms[i] << ',' << t.mapping_ms[i] << '\n';
+  }
   const std::vector<LoopReport> loops = slam.loops();
   summary["loop_closing"] = slam.loop_closing();
   summary["loops_closed"] = loops.size();
@@ -364,8 +372,7 @@ int run(const Options& opt) {
   }
   std::cout << "results in " << out_dir.string()
             << " (trajectory.tum, trajectory_live.tum, trajectory_full.tum, keyframes.tum, sparse.ply, "
-            << "map.qdmap, "
-            << (summary.contains("dense") ? "dense.ply, " : "") << "summary.json)\n";
+            << "map.qdmap, " << (summary.contains("dense") ? "dense.ply, " : "") << "mapping.csv, summary.json)\n";
   return 0;
 }
 
