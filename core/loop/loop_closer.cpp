@@ -103,13 +103,12 @@ LoopReport LoopCloser::process(Map& map, KeyframeId kf, const std::atomic<bool>*
     report.searched = true;
     // A candidate must resemble the new keyframe at least as much as its weakest close neighbour
     // does: the score that counts as "the same place" differs from scene to scene.
-    std::vector<KeyframeId> neighbours = map.covisible(kf, 0, config_.exclude_covisible_weight);
-    if (neighbours.empty()) neighbours = map.covisible(kf, 5);
+    const std::vector<KeyframeId> close_v = map.covisible(kf, 0, config_.exclude_covisible_weight);
+    const std::set<KeyframeId> excluded(close_v.begin(), close_v.end());
+    const std::vector<KeyframeId> neighbours = close_v.empty() ? map.covisible(kf, 5) : close_v;
     double min_score = neighbours.empty() ? 0.0 : 1.0;
     for (KeyframeId n : neighbours)
       if (const Keyframe* nk = map.keyframe(n)) min_score = std::min(min_score, bow_score(wk.bow, words(*nk).bow));
-    const std::vector<KeyframeId> excluded_v = map.covisible(kf, 0, config_.exclude_covisible_weight);
-    const std::set<KeyframeId> excluded(excluded_v.begin(), excluded_v.end());
     std::vector<KeyframeId> candidates;
     for (const PlaceCandidate& c : db_.query(wk.bow, 50, min_score)) {
       if (static_cast<long>(c.id) + config_.min_keyframe_gap > static_cast<long>(kf) || excluded.count(c.id)) continue;
