@@ -67,7 +67,7 @@ loop:
   min_loop_matches: 40  # landmark matches a verified loop needs after the guided search — allowed [3, 10000]
   pose_graph_iterations: 20  # essential-graph optimisation iterations — allowed [0, 1000]
   pose_graph_covisibility: 100  # shared landmarks for a covisibility edge to join the essential graph — allowed [1, 100000]
-  global_ba_iterations: 10  # global bundle adjustment iterations after a loop (0 = off) — allowed [0, 1000]
+  global_ba_iterations: 30  # global bundle adjustment iterations after a loop (0 = off) — allowed [0, 1000]
   ransac_seed: 7  # seed of the Sim3 RANSAC (determinism) — allowed any
 densify:
   enabled: true  # densify keyframe pairs — allowed true/false

@@ -20,7 +20,7 @@ struct LoopConfig {
   int min_loop_matches = 40;              // after the guided search in the candidate's neighbourhood
   int pose_graph_iterations = 20;         // Levenberg-Marquardt iterations over the essential graph
   int pose_graph_covisibility = 100;      // covisibility edges in the essential graph need this weight
-  int global_ba_iterations = 10;          // after the pose graph (0 = off)
+  int global_ba_iterations = 30;          // after the pose graph (0 = off); cut short live (docs/slam.md)
   unsigned ransac_seed = 7;               // deterministic RANSAC
 
   template <class V>
