@@ -15,7 +15,7 @@
 #include "core/loop/loop_closer.hpp"
 #include "core/pipeline/slam_system.hpp"
 #include "integration/run_program.hpp"
-#include "tools/synth/sequence.hpp"
+#include "integration/small_sweep.hpp"
 
 namespace qdslam {
 namespace {
@@ -24,14 +24,8 @@ class LoopClosing : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new testing::TempDir();
-    synth::SynthConfig c;
-    c.output = dir_->str("seq");
-    c.width = 320;
-    c.height = 240;
-    c.frames = 240;
-    c.seed = 7;
+    synth::SynthConfig c = testing::small_sweep(dir_->str("seq"), 240, "loop_test");
     c.events = {"loop"};
-    c.command_line = "loop_test";
     synth::generate_sequence(c, nullptr);
     auto source = open_dataset(dir_->str("seq"));
     camera_ = new PinholeCamera(*source->calibration());

@@ -16,6 +16,7 @@
 #include "core/pipeline/backfill.hpp"
 #include "core/pipeline/slam_system.hpp"
 #include "integration/run_program.hpp"
+#include "integration/small_sweep.hpp"
 #include "tools/synth/sequence.hpp"
 
 namespace qdslam {
@@ -72,14 +73,7 @@ class SynthSlam : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new testing::TempDir();
-    synth::SynthConfig c;
-    c.output = dir_->str("seq");
-    c.width = 320;
-    c.height = 240;
-    c.frames = 90;
-    c.seed = 7;
-    c.command_line = "slam_test";
-    synth::generate_sequence(c, nullptr);
+    synth::generate_sequence(testing::small_sweep(dir_->str("seq"), 90, "slam_test"), nullptr);
   }
   static void TearDownTestSuite() {
     delete dir_;
