@@ -241,7 +241,9 @@ std::filesystem::path resolve_vocabulary(const std::string& setting, const std::
   for (const char* candidate : {QDSLAM_VOCABULARY_INSTALLED, QDSLAM_VOCABULARY_SOURCE})
     if (std::filesystem::exists(candidate)) return candidate;
   throw IoError(key + " 'shipped': the vocabulary is in neither " + QDSLAM_VOCABULARY_INSTALLED + " nor " +
-                QDSLAM_VOCABULARY_SOURCE + "; name a .qdvoc file");
+                QDSLAM_VOCABULARY_SOURCE +
+                "; name a .qdvoc file, or set it to \"\" (relocalisation then ranks keyframes by thumbnails and "
+                "loop closing is off)");
 }
 
 std::shared_ptr<const Vocabulary> load_shared_vocabulary(const std::filesystem::path& file) {
