@@ -292,7 +292,8 @@ void LoopCloser::close(Map& map, KeyframeId kf, KeyframeId cand, const Verified&
   report.loop_matches = v.loop_matches;
   report.scale = v.S12.s;
 
-  // The poses before anything moves: the relative motions the essential graph keeps.
+  // The poses before anything moves: the relative motions the essential graph keeps. Closing adds
+  // and erases no keyframe, so every keyframe has one.
   std::unordered_map<KeyframeId, Sim3> before;
   for (const auto& [id, k] : map.keyframes()) before.emplace(id, to_sim3(k.T_c_w()));
 
@@ -368,20 +369,20 @@ void LoopCloser::close(Map& map, KeyframeId kf, KeyframeId cand, const Verified&
   for (KeyframeId n : loop_side) map.update_covisibility(n);
   for (KeyframeId n : current)
     for (KeyframeId m : map.covisible(n))
-      if (!current_set.count(m) && !connected_before.at(n).count(m) && before.count(m)) new_edges.emplace_back(n, m);
+      if (!current_set.count(m) && !connected_before.at(n).count(m)) new_edges.emplace_back(n, m);
 
   // 3. The essential graph: spanning tree, strong covisibility, earlier loops (all measured before
   //    the correction) and this loop's edges (measured after it).
   std::unordered_map<KeyframeId, Sim3> S;
-  for (const auto& [id, k] : map.keyframes()) {
+  for (const auto& [id, S_before] : before) {
     auto c = corrected.find(id);
-    S.emplace(id, c != corrected.end() ? c->second : before.count(id) ? before.at(id) : to_sim3(k.T_c_w()));
+    S.emplace(id, c != corrected.end() ? c->second : S_before);
   }
   std::vector<PoseGraphEdge> edges;
   std::set<std::pair<KeyframeId, KeyframeId>> have;
   auto key = [](KeyframeId a, KeyframeId b) { return std::make_pair(std::min(a, b), std::max(a, b)); };
   auto add_measured_before = [&](KeyframeId a, KeyframeId b) {
-    if (a == b || !before.count(a) || !before.count(b) || !have.insert(key(a, b)).second) return;
+    if (a == b || !have.insert(key(a, b)).second) return;
     edges.push_back({a, b, before.at(a) * before.at(b).inverse()});
   };
   for (const auto& [a, b] : new_edges) {
@@ -410,24 +411,26 @@ void LoopCloser::close(Map& map, KeyframeId kf, KeyframeId cand, const Verified&
       } else {
         r = map.keyframe(lm.reference) ? lm.reference
                                         : (lm.observations.empty() ? kNoId : lm.observations.begin()->first);
-        if (r != kNoId && before.count(r)) pre = &before.at(r);
+        if (r != kNoId) pre = &before.at(r);
       }
-      if (!pre || !S.count(r)) continue;
+      if (!pre) continue;
       map.landmark(id)->p_w = S.at(r).inverse() * (*pre * lm.p_w);
     }
     for (auto& [id, Sv] : S) map.keyframe(id)->T_w_c = to_se3(Sv).inverse();
   }
-  for (const auto& [id, lm] : map.landmarks()) map.update_landmark_appearance(id);
   report.correct_ms = thread_cpu_ms() - t0;
 
-  // 4. A bounded global bundle adjustment refines what the pose graph could only spread.
+  // 4. A bounded global bundle adjustment refines what the pose graph could only spread. When it
+  //    ran, it refreshed every landmark's appearance and the covisibility of the keyframes it
+  //    thinned; otherwise the moved landmarks' normals and distance ranges are refreshed here.
   const double t1 = thread_cpu_ms();
   if (config_.global_ba_iterations > 0) {
     BundleAdjustmentOptions o;
     o.iterations = config_.global_ba_iterations;
     report.ba = global_bundle_adjustment(map, camera_, o, stop);
-    for (const auto& [id, k] : map.keyframes()) map.update_covisibility(id);
   }
+  if (!report.ba.ok)
+    for (const auto& [id, lm] : map.landmarks()) map.update_landmark_appearance(id);
   report.ba_ms = thread_cpu_ms() - t1;
   report.closed = true;
   last_loop_ = kf;
