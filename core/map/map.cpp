@@ -28,6 +28,7 @@ Keyframe& Map::restore_keyframe(KeyframeId id, FrameDataPtr frame, const SE3d& T
   kf.landmarks.assign(frame ? frame->size() : 0, kNoId);
   kf.frame = std::move(frame);
   next_kf_ = std::max(next_kf_, id + 1);
+  changed_keyframe(id);
   ++version_;
   return keyframes_.emplace(id, std::move(kf)).first->second;
 }
@@ -46,14 +47,17 @@ Landmark& Map::restore_landmark(LandmarkId id, const Eigen::Vector3d& p_w) {
   lm.id = id;
   lm.p_w = p_w;
   next_lm_ = std::max(next_lm_, id + 1);
+  changed_landmark(id);
   ++version_;
   return landmarks_.emplace(id, std::move(lm)).first->second;
 }
 
 void Map::add_observation(LandmarkId lm_id, KeyframeId kf_id, int kp) {
-  Landmark* lm = landmark(lm_id);
-  Keyframe* kf = keyframe(kf_id);
+  Landmark* lm = find_landmark(lm_id);
+  Keyframe* kf = find_keyframe(kf_id);
   if (!lm || !kf || kp < 0 || kp >= static_cast<int>(kf->landmarks.size())) return;
+  changed_landmark(lm_id);
+  changed_keyframe(kf_id);
   LandmarkId& slot = kf->landmarks[static_cast<size_t>(kp)];
   if (slot != kNoId && slot != lm_id) erase_observation(slot, kf_id);
   // A landmark is seen once per keyframe: an older link from another keypoint is dropped.
@@ -66,13 +70,15 @@ void Map::add_observation(LandmarkId lm_id, KeyframeId kf_id, int kp) {
 }
 
 void Map::erase_observation(LandmarkId lm_id, KeyframeId kf_id) {
-  Landmark* lm = landmark(lm_id);
+  Landmark* lm = find_landmark(lm_id);
   if (!lm) return;
   auto it = lm->observations.find(kf_id);
   if (it == lm->observations.end()) return;
-  if (Keyframe* kf = keyframe(kf_id)) {
+  changed_landmark(lm_id);
+  if (Keyframe* kf = find_keyframe(kf_id)) {
     auto& slot = kf->landmarks[static_cast<size_t>(it->second)];
     if (slot == lm_id) slot = kNoId;
+    changed_keyframe(kf_id);
   }
   lm->observations.erase(it);
   if (lm->reference == kf_id && !lm->observations.empty()) lm->reference = lm->observations.begin()->first;
@@ -80,20 +86,22 @@ void Map::erase_observation(LandmarkId lm_id, KeyframeId kf_id) {
 }
 
 void Map::erase_landmark(LandmarkId lm_id) {
-  Landmark* lm = landmark(lm_id);
+  Landmark* lm = find_landmark(lm_id);
   if (!lm) return;
   for (const auto& [kf_id, kp] : lm->observations) {
-    if (Keyframe* kf = keyframe(kf_id)) {
+    if (Keyframe* kf = find_keyframe(kf_id)) {
       auto& slot = kf->landmarks[static_cast<size_t>(kp)];
       if (slot == lm_id) slot = kNoId;
+      changed_keyframe(kf_id);
     }
   }
   landmarks_.erase(lm_id);
+  changed_landmark(lm_id);
   ++version_;
 }
 
 void Map::erase_keyframe(KeyframeId kf_id) {
-  Keyframe* kf = keyframe(kf_id);
+  Keyframe* kf = find_keyframe(kf_id);
   if (!kf) return;
   const KeyframeId parent = kf->parent;
   std::vector<LandmarkId> seen;
@@ -102,7 +110,7 @@ void Map::erase_keyframe(KeyframeId kf_id) {
   for (LandmarkId l : seen) erase_observation(l, kf_id);
   // Landmarks left with a single observation carry no triangulation: drop them.
   for (LandmarkId l : seen) {
-    if (const Landmark* lm = landmark(l); lm && lm->observations.size() < 2) erase_landmark(l);
+    if (const Landmark* lm = find_landmark(l); lm && lm->observations.size() < 2) erase_landmark(l);
   }
   std::vector<KeyframeId> neighbours;
   if (auto it = covis_.find(kf_id); it != covis_.end()) {
@@ -113,6 +121,7 @@ void Map::erase_keyframe(KeyframeId kf_id) {
     covis_.erase(it);
   }
   keyframes_.erase(kf_id);
+  changed_keyframe(kf_id);
   for (auto& [id, other] : keyframes_) {
     if (other.parent == kf_id) other.parent = parent;
   }
@@ -122,8 +131,8 @@ void Map::erase_keyframe(KeyframeId kf_id) {
 
 void Map::merge_landmarks(LandmarkId from_id, LandmarkId into_id) {
   if (from_id == into_id) return;
-  Landmark* from = landmark(from_id);
-  Landmark* into = landmark(into_id);
+  Landmark* from = find_landmark(from_id);
+  Landmark* into = find_landmark(into_id);
   if (!from || !into) return;
   const auto obs = from->observations;
   into->visible += from->visible;
@@ -131,18 +140,19 @@ void Map::merge_landmarks(LandmarkId from_id, LandmarkId into_id) {
   erase_landmark(from_id);
   for (const auto& [kf_id, kp] : obs) {
     // Keep the existing observation when both were seen by the same keyframe.
-    if (!landmark(into_id)->observations.count(kf_id)) add_observation(into_id, kf_id, kp);
+    if (!find_landmark(into_id)->observations.count(kf_id)) add_observation(into_id, kf_id, kp);
   }
   update_landmark_appearance(into_id);
 }
 
 void Map::update_landmark_appearance(LandmarkId lm_id) {
-  Landmark* lm = landmark(lm_id);
+  Landmark* lm = find_landmark(lm_id);
   if (!lm || lm->observations.empty()) return;
+  changed_landmark(lm_id);
   std::vector<cv::Mat> descs;
   Eigen::Vector3d normal = Eigen::Vector3d::Zero();
   for (const auto& [kf_id, kp] : lm->observations) {
-    const Keyframe* kf = keyframe(kf_id);
+    const Keyframe* kf = find_keyframe(kf_id);
     if (!kf || !kf->frame) continue;
     descs.push_back(kf->frame->descriptors.row(kp));
     normal += (lm->p_w - kf->center()).normalized();
@@ -164,8 +174,8 @@ void Map::update_landmark_appearance(LandmarkId lm_id) {
   lm->descriptor = descs[best].clone();  // a new buffer: snapshots may share the old one
   if (normal.norm() > 0) lm->normal = normal.normalized();
 
-  const Keyframe* ref = keyframe(lm->reference);
-  if (!ref) ref = keyframe(lm->observations.begin()->first);
+  const Keyframe* ref = find_keyframe(lm->reference);
+  if (!ref) ref = find_keyframe(lm->observations.begin()->first);
   const auto& fr = *ref->frame;
   const int kp = lm->observations.count(ref->id) ? lm->observations.at(ref->id) : -1;
   if (kp < 0) return;
@@ -176,27 +186,36 @@ void Map::update_landmark_appearance(LandmarkId lm_id) {
 }
 
 void Map::update_covisibility(KeyframeId kf_id) {
-  Keyframe* kf = keyframe(kf_id);
+  Keyframe* kf = find_keyframe(kf_id);
   if (!kf) return;
+  changed_keyframe(kf_id);
   std::unordered_map<KeyframeId, int> counts;
   for (LandmarkId l : kf->landmarks) {
     if (l == kNoId) continue;
-    const Landmark* lm = landmark(l);
+    const Landmark* lm = find_landmark(l);
     if (!lm) continue;
     for (const auto& [other, kp] : lm->observations)
       if (other != kf_id) ++counts[other];
   }
   // Drop stale edges, then write the fresh weights on both sides.
   if (auto it = covis_.find(kf_id); it != covis_.end()) {
-    for (const auto& [other, w] : it->second)
-      if (!counts.count(other)) covis_[other].erase(kf_id);
+    for (const auto& [other, w] : it->second) {
+      if (!counts.count(other)) {
+        covis_[other].erase(kf_id);
+        changed_keyframe(other);
+      }
+    }
   }
-  covis_[kf_id] = counts;
-  for (const auto& [other, w] : counts) covis_[other][kf_id] = w;
-  if (kf->parent == kNoId || !keyframe(kf->parent)) {
+  for (const auto& [other, w] : counts) {
+    int& back = covis_[other][kf_id];
+    if (back != w) changed_keyframe(other);  // its neighbour list (order, weights) changes
+    back = w;
+  }
+  covis_[kf_id] = std::move(counts);
+  if (kf->parent == kNoId || !find_keyframe(kf->parent)) {
     KeyframeId best = kNoId;
     int best_w = 0;
-    for (const auto& [other, w] : counts) {
+    for (const auto& [other, w] : covis_[kf_id]) {
       if (other < kf_id && (w > best_w || (w == best_w && other < best))) {
         best = other;
         best_w = w;
@@ -232,6 +251,11 @@ int Map::covisibility_weight(KeyframeId a, KeyframeId b) const {
 }
 
 Keyframe* Map::keyframe(KeyframeId id) {
+  Keyframe* kf = find_keyframe(id);
+  if (kf) changed_keyframe(id);
+  return kf;
+}
+Keyframe* Map::find_keyframe(KeyframeId id) {
   auto it = keyframes_.find(id);
   return it == keyframes_.end() ? nullptr : &it->second;
 }
@@ -240,6 +264,11 @@ const Keyframe* Map::keyframe(KeyframeId id) const {
   return it == keyframes_.end() ? nullptr : &it->second;
 }
 Landmark* Map::landmark(LandmarkId id) {
+  Landmark* lm = find_landmark(id);
+  if (lm) changed_landmark(id);
+  return lm;
+}
+Landmark* Map::find_landmark(LandmarkId id) {
   auto it = landmarks_.find(id);
   return it == landmarks_.end() ? nullptr : &it->second;
 }
@@ -280,29 +309,49 @@ std::optional<double> keyframe_median_depth(const MapSnapshot& snapshot, const M
   return *mid;
 }
 
+MapSnapshot::KeyframeView Map::keyframe_view(const Keyframe& kf) const {
+  MapSnapshot::KeyframeView v;
+  v.id = kf.id;
+  v.T_w_c = kf.T_w_c;
+  v.frame = kf.frame;
+  v.landmarks = kf.landmarks;
+  for (KeyframeId o : covisible(kf.id)) v.covisible.push_back({o, covisibility_weight(kf.id, o)});
+  return v;
+}
+
+MapSnapshot::LandmarkView Map::landmark_view(const Landmark& lm) const {
+  MapSnapshot::LandmarkView v{lm.id, lm.p_w, lm.descriptor, lm.normal, lm.min_distance,
+                              lm.max_distance, static_cast<int>(lm.observations.size()), {}};
+  v.observers.reserve(lm.observations.size());
+  for (const auto& [kf, kp] : lm.observations) v.observers.push_back(kf);
+  return v;
+}
+
 MapSnapshotPtr Map::snapshot() const {
+  last_snapshot_changes_ = changed_kf_.ids.size() + changed_lm_.ids.size();
+  for (KeyframeId id : changed_kf_.ids) {
+    if (const Keyframe* kf = keyframe(id)) {
+      keyframe_views_.insert_or_assign(id, keyframe_view(*kf));
+    } else {
+      keyframe_views_.erase(id);
+    }
+  }
+  for (LandmarkId id : changed_lm_.ids) {
+    if (const Landmark* lm = landmark(id)) {
+      landmark_views_.insert_or_assign(id, landmark_view(*lm));
+    } else {
+      landmark_views_.erase(id);
+    }
+  }
+  changed_kf_.reset();
+  changed_lm_.reset();
   auto s = std::make_shared<MapSnapshot>();
   s->map_id = id_;
   s->version = version_;
-  s->keyframes.reserve(keyframes_.size());
-  for (const auto& [id, kf] : keyframes_) {
-    MapSnapshot::KeyframeView v;
-    v.id = id;
-    v.T_w_c = kf.T_w_c;
-    v.frame = kf.frame;
-    v.landmarks = kf.landmarks;
-    for (KeyframeId o : covisible(id)) v.covisible.push_back({o, covisibility_weight(id, o)});
-    s->keyframes.emplace(id, std::move(v));
-    s->keyframe_order.push_back(id);
-  }
-  s->landmarks.reserve(landmarks_.size());
-  for (const auto& [id, lm] : landmarks_) {
-    MapSnapshot::LandmarkView v{id, lm.p_w, lm.descriptor, lm.normal, lm.min_distance,
-                                lm.max_distance, static_cast<int>(lm.observations.size()), {}};
-    v.observers.reserve(lm.observations.size());
-    for (const auto& [kf, kp] : lm.observations) v.observers.push_back(kf);
-    s->landmarks.emplace(id, std::move(v));
-  }
+  s->keyframes = keyframe_views_;  // shares every view (SharedTable)
+  s->landmarks = landmark_views_;
+  s->keyframe_order.reserve(keyframes_.size());
+  for (const auto& [id, kf] : keyframes_) s->keyframe_order.push_back(id);
   return s;
 }
 
@@ -310,6 +359,10 @@ void Map::clear() {
   keyframes_.clear();
   landmarks_.clear();
   covis_.clear();
+  keyframe_views_.clear();
+  landmark_views_.clear();
+  changed_kf_.reset();
+  changed_lm_.reset();
   ++version_;
 }
 

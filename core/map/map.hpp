@@ -15,6 +15,7 @@
 #include "core/base/error.hpp"
 #include "core/geometry/pose.hpp"
 #include "core/map/frame_data.hpp"
+#include "core/map/shared_table.hpp"
 
 namespace qdslam {
 
@@ -44,7 +45,9 @@ struct Landmark {
   double found_ratio() const { return static_cast<double>(found) / std::max(1, visible); }
 };
 
-// Immutable copy of what tracking and the publishers need; cheap enough to take after each update.
+// Immutable copy of what tracking and the publishers need. Its tables share every view that did
+// not change with the previous snapshot of the same map (SharedTable), so taking one after each
+// update costs what the update changed, not the size of the map.
 struct MapSnapshot {
   struct KeyframeView {
     KeyframeId id = kNoId;
@@ -64,18 +67,12 @@ struct MapSnapshot {
   };
   std::uint64_t map_id = 0;   // which Map object this is a copy of (a reset makes a new map)
   std::uint64_t version = 0;  // increases with every change of that map
-  std::unordered_map<KeyframeId, KeyframeView> keyframes;
-  std::unordered_map<LandmarkId, LandmarkView> landmarks;
+  SharedTable<KeyframeView> keyframes;    // iterated in id order
+  SharedTable<LandmarkView> landmarks;
   std::vector<KeyframeId> keyframe_order;  // by id (creation order)
 
-  const KeyframeView* keyframe(KeyframeId id) const {
-    auto it = keyframes.find(id);
-    return it == keyframes.end() ? nullptr : &it->second;
-  }
-  const LandmarkView* landmark(LandmarkId id) const {
-    auto it = landmarks.find(id);
-    return it == landmarks.end() ? nullptr : &it->second;
-  }
+  const KeyframeView* keyframe(KeyframeId id) const { return keyframes.get(id); }
+  const LandmarkView* landmark(LandmarkId id) const { return landmarks.get(id); }
 };
 using MapSnapshotPtr = std::shared_ptr<const MapSnapshot>;
 
@@ -108,6 +105,8 @@ class Map {
   std::vector<KeyframeId> covisible(KeyframeId kf, std::size_t n = 0, int min_weight = 1) const;
   int covisibility_weight(KeyframeId a, KeyframeId b) const;
 
+  // Mutable access marks the keyframe / landmark as changed for the next snapshot (so reading
+  // through a non-const Map costs snapshot work: prefer the const overloads for reading).
   Keyframe* keyframe(KeyframeId id);
   const Keyframe* keyframe(KeyframeId id) const;
   Landmark* landmark(LandmarkId id);
@@ -119,7 +118,12 @@ class Map {
   // Median depth of the landmarks seen by kf (in kf's camera); nullopt when it sees none.
   std::optional<double> median_depth(KeyframeId kf) const;
 
+  // The map as it is now. Rebuilds the views of what changed since the previous call and shares the
+  // rest with it; call it from the thread that mutates the map (it updates that cache), and do not
+  // keep a Keyframe* / Landmark* across it to write through later (that write would be missed).
   MapSnapshotPtr snapshot() const;
+  // Keyframe and landmark views rebuilt by the last snapshot() (what it cost beyond a pointer copy).
+  std::size_t last_snapshot_changes() const { return last_snapshot_changes_; }
   void clear();
 
   // Ids continue across erase; exposed for map files.
@@ -142,6 +146,35 @@ class Map {
   KeyframeId next_kf_ = 0;
   LandmarkId next_lm_ = 0;
   std::uint64_t version_ = 0;
+
+  // Ids whose views changed since the last snapshot (a flag per id plus the list of flagged ids).
+  struct ChangeSet {
+    std::vector<std::uint8_t> flag;
+    std::vector<std::uint32_t> ids;
+    void mark(std::uint32_t id) {
+      if (id >= flag.size()) flag.resize(std::max<std::size_t>(id + 1, flag.size() * 2), 0);
+      if (!flag[id]) {
+        flag[id] = 1;
+        ids.push_back(id);
+      }
+    }
+    void reset() {
+      for (std::uint32_t id : ids) flag[id] = 0;
+      ids.clear();
+    }
+  };
+  void changed_keyframe(KeyframeId id) { changed_kf_.mark(id); }
+  void changed_landmark(LandmarkId id) { changed_lm_.mark(id); }
+  Keyframe* find_keyframe(KeyframeId id);  // no change mark (for the map's own bookkeeping)
+  Landmark* find_landmark(LandmarkId id);
+  MapSnapshot::KeyframeView keyframe_view(const Keyframe& kf) const;
+  MapSnapshot::LandmarkView landmark_view(const Landmark& lm) const;
+
+  // The views of the last snapshot, shared with it; updated by snapshot() from the change sets.
+  mutable ChangeSet changed_kf_, changed_lm_;
+  mutable SharedTable<MapSnapshot::KeyframeView> keyframe_views_;
+  mutable SharedTable<MapSnapshot::LandmarkView> landmark_views_;
+  mutable std::size_t last_snapshot_changes_ = 0;
 };
 
 }  // namespace qdslam

@@ -256,8 +256,8 @@ TEST(Densifier, RigidMoveFollowsAndRelativeChangeRedensifies) {
   T.linear() = Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()).toRotationMatrix();
   T.translation() = Eigen::Vector3d(5.0, -2.0, 3.0);
   auto moved = std::make_shared<MapSnapshot>(*s.full);
-  for (auto& [id, kf] : moved->keyframes) kf.T_w_c = T * kf.T_w_c;
-  for (auto& [id, lm] : moved->landmarks) lm.p_w = T * lm.p_w;
+  moved->keyframes.modify_all([&](MapSnapshot::KeyframeView& kf) { kf.T_w_c = T * kf.T_w_c; });
+  moved->landmarks.modify_all([&](MapSnapshot::LandmarkView& lm) { lm.p_w = T * lm.p_w; });
   d.add_snapshot(moved);
   const PointCloud after = d.finish();
   EXPECT_EQ(counting->calls, densified);
@@ -276,8 +276,9 @@ TEST(Densifier, RigidMoveFollowsAndRelativeChangeRedensifies) {
   static_assert(kRetriangulateAngleDeg < 0.03 && 0.03 < kRedensifyAngleDeg);
   auto nudged = std::make_shared<MapSnapshot>(*moved);
   const KeyframeId last = nudged->keyframe_order.back();
-  auto& nudged_pose = nudged->keyframes.at(last).T_w_c;
-  nudged_pose.linear() = nudged_pose.linear() * Eigen::AngleAxisd(0.03 * M_PI / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  nudged->keyframes.modify(last, [](MapSnapshot::KeyframeView& kf) {
+    kf.T_w_c.linear() = kf.T_w_c.linear() * Eigen::AngleAxisd(0.03 * M_PI / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  });
   d.add_snapshot(nudged);
   const PointCloud after_nudge = d.finish();
   EXPECT_EQ(counting->calls, densified);
@@ -287,7 +288,7 @@ TEST(Densifier, RigidMoveFollowsAndRelativeChangeRedensifies) {
 
   // One keyframe moves relative to the others: its pairs are densified again.
   auto bent = std::make_shared<MapSnapshot>(*moved);
-  bent->keyframes.at(last).T_w_c.translation() += Eigen::Vector3d(0.5, 0.0, 0.0);
+  bent->keyframes.modify(last, [](MapSnapshot::KeyframeView& kf) { kf.T_w_c.translation() += Eigen::Vector3d(0.5, 0.0, 0.0); });
   d.add_snapshot(bent);
   d.finish();
   EXPECT_GT(counting->calls, densified);
@@ -306,7 +307,7 @@ TEST(Densifier, PairThatLeavesTheGraphIsDropped) {
   const std::size_t before = d.stats().pairs_done;
   auto far = std::make_shared<MapSnapshot>(*s.full);
   const KeyframeId last = far->keyframe_order.back();
-  far->keyframes.at(last).T_w_c.translation() += Eigen::Vector3d(12.0, 0.0, 0.0);
+  far->keyframes.modify(last, [](MapSnapshot::KeyframeView& kf) { kf.T_w_c.translation() += Eigen::Vector3d(12.0, 0.0, 0.0); });
   far->version += 1;
   const auto graph = build_neighbourhood_graph(*far, DensifyConfig{}, s.cam);
   for (const auto& e : graph.edges) ASSERT_TRUE(e.first != last && e.second != last) << "the move must end its pairs";
@@ -415,8 +416,12 @@ TEST(Densifier, ResetAndNewMapForgetEverything) {
 TEST(Densifier, DegenerateKeyframesAreReportedNotFatal) {
   const Scene s;
   auto bad = std::make_shared<MapSnapshot>(*s.full);
-  bad->keyframes.at(bad->keyframe_order[2]).T_w_c.translation().x() = std::numeric_limits<double>::quiet_NaN();
-  bad->keyframes.at(bad->keyframe_order[3]).T_w_c.linear()(1, 1) = std::numeric_limits<double>::infinity();
+  bad->keyframes.modify(bad->keyframe_order[2], [](MapSnapshot::KeyframeView& kf) {
+    kf.T_w_c.translation().x() = std::numeric_limits<double>::quiet_NaN();
+  });
+  bad->keyframes.modify(bad->keyframe_order[3], [](MapSnapshot::KeyframeView& kf) {
+    kf.T_w_c.linear()(1, 1) = std::numeric_limits<double>::infinity();
+  });
   Densifier d(DensifyConfig{}, s.cam, std::make_shared<NccMatcher>(NccOptions{}));
   d.add_snapshot(bad);
   const PointCloud c = d.finish();

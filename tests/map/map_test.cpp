@@ -1,6 +1,8 @@
 // Map store: observations both ways, covisibility, spanning tree, erasure, merging, snapshots.
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include "core/map/map.hpp"
 
 namespace qdslam {
@@ -121,6 +123,116 @@ TEST_F(Fixture, SnapshotIsAnIndependentCopy) {
   EXPECT_EQ(s->keyframe(k1)->covisible.front().first, k0);
   EXPECT_EQ(s->keyframe_order, (std::vector<KeyframeId>{k0, k1, k2}));
   EXPECT_GT(map.snapshot()->version, s->version);
+}
+
+// What a snapshot of `map` must hold, computed from the map's own accessors (not from its cache).
+void expect_snapshot_matches(const Map& map, const MapSnapshot& s) {
+  ASSERT_EQ(s.keyframes.size(), map.keyframe_count());
+  ASSERT_EQ(s.landmarks.size(), map.landmark_count());
+  std::vector<KeyframeId> order;
+  for (const auto& [id, kf] : map.keyframes()) {
+    order.push_back(id);
+    const auto* v = s.keyframe(id);
+    ASSERT_NE(v, nullptr) << "keyframe " << id;
+    EXPECT_TRUE(v->T_w_c.isApprox(kf.T_w_c, 0.0)) << "keyframe " << id;
+    EXPECT_EQ(v->landmarks, kf.landmarks) << "keyframe " << id;
+    EXPECT_EQ(v->frame, kf.frame);
+    std::vector<std::pair<KeyframeId, int>> covisible;
+    for (KeyframeId o : map.covisible(id)) covisible.push_back({o, map.covisibility_weight(id, o)});
+    EXPECT_EQ(v->covisible, covisible) << "keyframe " << id;
+  }
+  EXPECT_EQ(s.keyframe_order, order);
+  for (const auto& [id, lm] : map.landmarks()) {
+    const auto* v = s.landmark(id);
+    ASSERT_NE(v, nullptr) << "landmark " << id;
+    EXPECT_EQ(v->p_w, lm.p_w) << "landmark " << id;
+    EXPECT_EQ(v->normal, lm.normal) << "landmark " << id;
+    EXPECT_EQ(v->observations, static_cast<int>(lm.observations.size())) << "landmark " << id;
+    std::vector<KeyframeId> observers;
+    for (const auto& [kf, kp] : lm.observations) observers.push_back(kf);
+    EXPECT_EQ(v->observers, observers) << "landmark " << id;
+    EXPECT_EQ(v->min_distance, lm.min_distance);
+    EXPECT_EQ(v->max_distance, lm.max_distance);
+    ASSERT_EQ(v->descriptor.empty(), lm.descriptor.empty());
+    if (!lm.descriptor.empty()) {
+      EXPECT_EQ(cv::norm(v->descriptor, lm.descriptor, cv::NORM_HAMMING), 0.0);
+    }
+  }
+}
+
+// Snapshots are built from what changed since the previous one: after every kind of edit, in a
+// random sequence with snapshots in between, the snapshot equals the map (and older snapshots
+// still show the map as it was).
+TEST(Map, IncrementalSnapshotsFollowEveryKindOfEdit) {
+  Map map;
+  std::mt19937 rng(5);
+  auto pick = [&](std::size_t n) { return static_cast<std::size_t>(std::uniform_int_distribution<std::size_t>(0, n - 1)(rng)); };
+  std::vector<KeyframeId> kfs;
+  std::vector<LandmarkId> lms;
+  std::vector<std::pair<MapSnapshotPtr, std::vector<Eigen::Vector3d>>> old;  // a snapshot and its landmark positions
+  for (int step = 0; step < 400; ++step) {
+    const int op = static_cast<int>(pick(10));
+    if (kfs.size() < 3 || op == 0) {
+      kfs.push_back(map.add_keyframe(frame_with(40, static_cast<unsigned char>(step)), at(0.1 * step)));
+    } else if (op <= 2 || lms.size() < 5) {
+      const LandmarkId l = map.add_landmark(Eigen::Vector3d(pick(100), pick(100), 10), kfs[pick(kfs.size())]);
+      lms.push_back(l);
+      for (int k = 0; k < 3; ++k) map.add_observation(l, kfs[pick(kfs.size())], static_cast<int>(pick(40)));
+      map.update_landmark_appearance(l);
+    } else if (op == 3) {
+      map.add_observation(lms[pick(lms.size())], kfs[pick(kfs.size())], static_cast<int>(pick(40)));
+    } else if (op == 4) {
+      map.erase_observation(lms[pick(lms.size())], kfs[pick(kfs.size())]);
+    } else if (op == 5) {
+      map.update_covisibility(kfs[pick(kfs.size())]);
+    } else if (op == 6) {
+      if (Landmark* lm = map.landmark(lms[pick(lms.size())])) lm->p_w += Eigen::Vector3d(0.5, 0, 0);
+      if (Keyframe* kf = map.keyframe(kfs[pick(kfs.size())])) kf->T_w_c.translation().y() += 0.25;
+    } else if (op == 7) {
+      map.merge_landmarks(lms[pick(lms.size())], lms[pick(lms.size())]);
+    } else if (op == 8 && pick(4) == 0) {
+      map.erase_keyframe(kfs[pick(kfs.size())]);
+    } else {
+      map.erase_landmark(lms[pick(lms.size())]);
+    }
+    if (pick(5) == 0) {
+      const MapSnapshotPtr s = map.snapshot();
+      expect_snapshot_matches(map, *s);
+      if (HasFailure()) return;
+      std::vector<Eigen::Vector3d> positions;
+      for (const auto& [id, v] : s->landmarks) positions.push_back(v.p_w);
+      old.push_back({s, positions});
+    }
+  }
+  for (const auto& [s, positions] : old) {
+    std::vector<Eigen::Vector3d> now;
+    for (const auto& [id, v] : s->landmarks) now.push_back(v.p_w);
+    EXPECT_EQ(now, positions) << "a snapshot changed after it was taken (version " << s->version << ")";
+  }
+}
+
+// A snapshot rebuilds only what changed: moving one landmark costs one view, and every other view
+// is the very object the previous snapshot holds.
+TEST_F(Fixture, SnapshotSharesWhatDidNotChange) {
+  const MapSnapshotPtr a = map.snapshot();
+  const MapSnapshotPtr same = map.snapshot();
+  EXPECT_EQ(map.last_snapshot_changes(), 0u);
+  EXPECT_EQ(same->landmark(lms[0]), a->landmark(lms[0]));
+  map.landmark(lms[2])->p_w = Eigen::Vector3d(7, 7, 7);
+  const MapSnapshotPtr b = map.snapshot();
+  EXPECT_EQ(map.last_snapshot_changes(), 1u);
+  EXPECT_EQ(b->landmark(lms[2])->p_w, Eigen::Vector3d(7, 7, 7));
+  EXPECT_EQ(a->landmark(lms[2])->p_w, Eigen::Vector3d(2, 0, 10));
+  EXPECT_EQ(b->landmark(lms[3]), a->landmark(lms[3]));
+  EXPECT_EQ(b->keyframe(k0), a->keyframe(k0));
+  // A new observation changes the landmark and the keyframe, and covisibility the neighbours.
+  map.add_observation(lms[0], k2, 0);
+  map.update_covisibility(k2);
+  const MapSnapshotPtr c = map.snapshot();
+  EXPECT_NE(c->keyframe(k2), b->keyframe(k2));
+  EXPECT_NE(c->landmark(lms[0]), b->landmark(lms[0]));
+  EXPECT_EQ(c->landmark(lms[1]), b->landmark(lms[1]));
+  expect_snapshot_matches(map, *c);
 }
 
 TEST(Map, DuplicateIdOnRestoreIsAnError) {

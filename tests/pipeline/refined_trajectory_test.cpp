@@ -31,7 +31,7 @@ MapSnapshotPtr snapshot(std::uint64_t map_id, std::uint64_t version,
     v.id = id;
     v.T_w_c = T;
     v.frame = f;
-    s->keyframes[id] = v;
+    s->keyframes.insert_or_assign(id, v);
     s->keyframe_order.push_back(id);
   }
   return s;
