@@ -190,6 +190,7 @@ double rms(double sum2, int n) { return n > 0 ? std::sqrt(sum2 / n) : 0.0; }
 BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, const PinholeCamera& camera,
                                              const BundleAdjustmentOptions& options, const std::atomic<bool>* stop) {
   BundleAdjustmentReport rep;
+  const Map& reading = map;  // const reads do not mark views changed for the next snapshot
   const double fx = camera.intrinsics().fx, fy = camera.intrinsics().fy;
   if (!(options.huber_chi2 > 0) || !std::isfinite(options.huber_chi2)) {
     rep.message = "huber_chi2 = " + std::to_string(options.huber_chi2) + " (must be a positive number)";
@@ -202,7 +203,7 @@ BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, cons
   std::map<KeyframeId, std::size_t> pose_index;
   std::vector<std::array<double, 6>> poses;
   for (KeyframeId id : pose_ids) {
-    const Keyframe* k = map.keyframe(id);
+    const Keyframe* k = reading.keyframe(id);
     if (!k || !k->T_w_c.matrix().allFinite()) continue;
     pose_index[id] = poses.size();
     poses.push_back(to_params(k->T_c_w()));
@@ -213,14 +214,14 @@ BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, cons
   std::vector<Observation> obs;
   std::vector<std::pair<LandmarkId, KeyframeId>> unusable;  // behind the camera before we start
   for (LandmarkId l : win.landmarks) {
-    const Landmark* lm = map.landmark(l);
+    const Landmark* lm = reading.landmark(l);
     if (!lm || !lm->p_w.allFinite()) continue;
     const std::size_t pi = points.size();
     const std::array<double, 3> p{lm->p_w.x(), lm->p_w.y(), lm->p_w.z()};
     std::size_t added = 0;
     for (const auto& [kf_id, kp] : lm->observations) {
       auto it = pose_index.find(kf_id);
-      const Keyframe* k = map.keyframe(kf_id);
+      const Keyframe* k = reading.keyframe(kf_id);
       if (it == pose_index.end() || !k || !k->frame) continue;
       const FrameData& f = *k->frame;
       const auto kpi = static_cast<std::size_t>(kp);
@@ -345,7 +346,7 @@ BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, cons
     }
     rep.outliers_removed = static_cast<int>(outliers.size());
     for (LandmarkId l : thinned) {
-      const Landmark* lm = map.landmark(l);
+      const Landmark* lm = reading.landmark(l);
       if (!lm || lm->observations.size() >= 2) continue;
       for (const auto& [k, kp] : lm->observations) touched_keyframes.insert(k);
       map.erase_landmark(l);
@@ -365,12 +366,13 @@ BundleAdjustmentReport local_bundle_adjustment(Map& map, KeyframeId kf, const Pi
                                                const BundleAdjustmentOptions& options,
                                                const std::atomic<bool>* stop) {
   BundleAdjustmentReport rep;
+  const Map& reading = map;  // const reads do not mark views changed for the next snapshot
   if (stop && stop->load()) {
     rep.ok = true;
     rep.message = "interrupted before it started";
     return rep;
   }
-  if (!map.keyframe(kf)) {
+  if (!reading.keyframe(kf)) {
     rep.message = "local BA: keyframe " + std::to_string(kf) + " is not in the map";
     return rep;
   }
@@ -382,8 +384,8 @@ BundleAdjustmentReport local_bundle_adjustment(Map& map, KeyframeId kf, const Pi
   std::sort(win.optimised.begin(), win.optimised.end());
   std::set<LandmarkId> lms;
   for (KeyframeId k : win.optimised) {
-    for (LandmarkId l : map.keyframe(k)->landmarks)
-      if (l != kNoId && map.landmark(l)) lms.insert(l);
+    for (LandmarkId l : reading.keyframe(k)->landmarks)
+      if (l != kNoId && reading.landmark(l)) lms.insert(l);
   }
   if (lms.empty()) {
     rep.message = "local BA: keyframe " + std::to_string(kf) + " and its covisible keyframes see no landmarks";
@@ -393,8 +395,8 @@ BundleAdjustmentReport local_bundle_adjustment(Map& map, KeyframeId kf, const Pi
   const std::set<KeyframeId> local(win.optimised.begin(), win.optimised.end());
   std::set<KeyframeId> fixed;
   for (LandmarkId l : win.landmarks) {
-    for (const auto& [k, kp] : map.landmark(l)->observations)
-      if (!local.count(k) && map.keyframe(k)) fixed.insert(k);
+    for (const auto& [k, kp] : reading.landmark(l)->observations)
+      if (!local.count(k) && reading.keyframe(k)) fixed.insert(k);
   }
   win.fixed.assign(fixed.begin(), fixed.end());
   rep = run_bundle_adjustment(map, win, camera, options, stop);

@@ -101,7 +101,8 @@ std::vector<LandmarkId> triangulate_pair(Map& map, KeyframeId a_id, KeyframeId b
 
 int fuse_into_keyframe(Map& map, KeyframeId kf_id, const std::vector<LandmarkId>& landmarks,
                        const PinholeCamera& camera) {
-  const Keyframe* kf = map.keyframe(kf_id);
+  const Map& reading = map;  // const reads do not mark views changed for the next snapshot
+  const Keyframe* kf = reading.keyframe(kf_id);
   if (!kf) return 0;
   const FrameData& f = *kf->frame;
   const SE3d T_c_w = kf->T_c_w();
@@ -112,7 +113,7 @@ int fuse_into_keyframe(Map& map, KeyframeId kf_id, const std::vector<LandmarkId>
   int fused = 0;
   std::vector<int> near;
   for (LandmarkId l : landmarks) {
-    const Landmark* lm = map.landmark(l);
+    const Landmark* lm = reading.landmark(l);
     if (!lm || lm->observations.count(kf_id) || lm->descriptor.empty()) continue;
     const Eigen::Vector3d p_c = T_c_w * lm->p_w;
     const auto px = camera.project(p_c);
@@ -138,9 +139,9 @@ int fuse_into_keyframe(Map& map, KeyframeId kf_id, const std::vector<LandmarkId>
       }
     }
     if (best_k < 0) continue;
-    const LandmarkId existing = map.keyframe(kf_id)->landmarks[static_cast<size_t>(best_k)];
+    const LandmarkId existing = reading.keyframe(kf_id)->landmarks[static_cast<size_t>(best_k)];
     if (existing != kNoId && existing != l) {
-      const Landmark* other = map.landmark(existing);
+      const Landmark* other = reading.landmark(existing);
       if (other && other->observations.size() > lm->observations.size()) {
         map.merge_landmarks(l, existing);
       } else {

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <set>
+#include <utility>
 
 #include "core/base/stage_clock.hpp"
 #include "core/mapping/landmark_creation.hpp"
@@ -88,6 +89,7 @@ MappingOutput LocalMapper::insert_keyframe(KeyframeRequest& req, const std::atom
   out.culled_keyframes = cull_redundant_keyframes(kf);
   lap(out.cpu.cull_ms);
   out.snapshot = map.snapshot();
+  out.snapshot_changes = map.last_snapshot_changes();
   lap(out.cpu.snapshot_ms);
   out.message = "keyframe " + std::to_string(kf) + ": +" + std::to_string(out.new_landmarks) + " landmarks, " +
                 std::to_string(out.fused) + " fused, -" + std::to_string(out.culled_landmarks) + " culled, -" +
@@ -120,7 +122,7 @@ int LocalMapper::triangulate_new_landmarks(KeyframeId kf) {
   const Keyframe* k = map.keyframe(kf);
   int created = 0;
   for (KeyframeId n : map.covisible(kf, static_cast<std::size_t>(config_.triangulation_neighbours))) {
-    const Keyframe* nk = map.keyframe(n);
+    const Keyframe* nk = std::as_const(map).keyframe(n);
     const auto depth = map.median_depth(n);
     if (!nk || !depth || *depth <= 0) continue;
     if ((k->center() - nk->center()).norm() / *depth < config_.min_baseline_ratio) continue;
@@ -144,7 +146,7 @@ int LocalMapper::fuse_duplicates(KeyframeId kf) {
   }
   auto landmarks_of = [&](KeyframeId id) {
     std::vector<LandmarkId> v;
-    if (const Keyframe* k = map.keyframe(id))
+    if (const Keyframe* k = std::as_const(map).keyframe(id))
       for (LandmarkId l : k->landmarks)
         if (l != kNoId) v.push_back(l);
     return v;
@@ -167,15 +169,16 @@ int LocalMapper::fuse_duplicates(KeyframeId kf) {
 int LocalMapper::cull_redundant_keyframes(KeyframeId kf) {
   if (config_.redundant_keyframe_ratio >= 1.0) return 0;
   Map& map = *map_;
+  const Map& reading = map;  // reads through const access do not mark views for the snapshot
   const KeyframeId first = map.keyframes().begin()->first;
   int culled = 0;
   for (KeyframeId n : map.covisible(kf)) {
     if (n == first || n == kf) continue;
-    const Keyframe* k = map.keyframe(n);
+    const Keyframe* k = reading.keyframe(n);
     if (!k) continue;
     int total = 0, redundant = 0;
     for (size_t i = 0; i < k->landmarks.size(); ++i) {
-      const Landmark* lm = map.landmark(k->landmarks[i]);
+      const Landmark* lm = reading.landmark(k->landmarks[i]);
       if (!lm) continue;
       ++total;
       if (lm->observations.size() <= 3) continue;
@@ -183,7 +186,7 @@ int LocalMapper::cull_redundant_keyframes(KeyframeId kf) {
       int others = 0;
       for (const auto& [oid, okp] : lm->observations) {
         if (oid == n) continue;
-        const Keyframe* o = map.keyframe(oid);
+        const Keyframe* o = reading.keyframe(oid);
         if (o && o->frame->keypoints[static_cast<size_t>(okp)].octave <= level + 1 && ++others >= 3) break;
       }
       if (others >= 3) ++redundant;

@@ -33,6 +33,7 @@ struct MappingOutput {
   int fused = 0;
   int culled_landmarks = 0;
   int culled_keyframes = 0;
+  std::size_t snapshot_changes = 0;  // keyframe and landmark views the snapshot rebuilt
   BundleAdjustmentReport ba;
   std::string message;
   MappingProfile cpu;

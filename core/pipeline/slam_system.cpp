@@ -100,8 +100,8 @@ void SlamSystem::run_mapping(MappingRequest req) {
       timings_.loop_ms.push_back(loop.detect_ms + loop.correct_ms + loop.ba_ms);
       timings_.map_keyframes.push_back(out.snapshot ? out.snapshot->keyframes.size() : 0);
       timings_.map_landmarks.push_back(out.snapshot ? out.snapshot->landmarks.size() : 0);
-      timings_.mapping_cpu_ms.push_back(out.cpu.total_ms);
-      timings_.snapshot_cpu_ms.push_back(out.cpu.snapshot_ms);
+      timings_.mapping_cpu.push_back(out.cpu);
+      timings_.snapshot_changes.push_back(out.snapshot_changes);
     }
     if (loop.closed) loops_.push_back(loop);
     cb = callback_;

@@ -30,10 +30,10 @@ struct StageTimings {
   std::vector<double> tracking_ms;  // per frame
   std::vector<double> mapping_ms;   // per keyframe request (local mapping and loop closing)
   std::vector<double> loop_ms;      // per keyframe request: loop closing's share (thread CPU)
-  // Per keyframe request, how the cost grows with the map: its size after the request and the
-  // thread CPU of local mapping (all steps) and of the snapshot copy within it.
-  std::vector<std::size_t> map_keyframes, map_landmarks;
-  std::vector<double> mapping_cpu_ms, snapshot_cpu_ms;
+  // Per keyframe request, how the cost grows with the map: its size after the request, the
+  // thread CPU of local mapping per step, and the views its snapshot rebuilt.
+  std::vector<std::size_t> map_keyframes, map_landmarks, snapshot_changes;
+  std::vector<MappingProfile> mapping_cpu;
 };
 
 class SlamSystem {
