@@ -35,6 +35,8 @@ struct FrameData {
   // is not kept.)
   cv::Mat valid_mask;
   cv::Mat color;                             // BGR image if the source had colour (for coloured clouds)
+  // The images above are empty when the run does not densify (TrackerConfig::keep_images).
+  std::vector<cv::Vec3b> keypoint_colors;    // BGR at each keypoint if the source had colour (sparse cloud)
   cv::Mat thumbnail;                         // small blurred zero-mean image for relocalisation, CV_32F
 
   std::size_t size() const { return keypoints.size(); }

@@ -39,7 +39,9 @@ struct SystemConfig {
 };
 
 // The sections the tracking stage reads.
-inline TrackerConfig tracker_config(const SystemConfig& c) { return {c.preprocess, c.features, c.tracking}; }
+inline TrackerConfig tracker_config(const SystemConfig& c) {
+  return {c.preprocess, c.features, c.tracking, c.densify.enabled};
+}
 
 // Reads a config file; absent keys keep their defaults. Throws ConfigError naming file, key, value, range.
 SystemConfig load_system_config(const std::string& path);

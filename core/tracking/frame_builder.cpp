@@ -1,6 +1,7 @@
 // FrameData construction (see frame_builder.hpp).
 #include "core/tracking/frame_builder.hpp"
 
+#include <algorithm>
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.hpp"
@@ -12,8 +13,8 @@ constexpr int kThumbWidth = 40, kThumbHeight = 30;  // small blurry image for re
 }
 
 FrameBuilder::FrameBuilder(const PreprocessConfig& preprocess, const FeatureConfig& features,
-                           const PinholeCamera& camera)
-    : preprocess_(preprocess), orb_(features), camera_(camera) {}
+                           const PinholeCamera& camera, bool keep_images)
+    : preprocess_(preprocess), orb_(features), camera_(camera), keep_images_(keep_images) {}
 
 FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, double timestamp,
                                  const cv::Mat& extra_mask, FrameBuildTimes* times) const {
@@ -71,6 +72,13 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
                                 : Eigen::Vector2d(std::numeric_limits<double>::quiet_NaN(), 0.0));
   }
   f->grid = FeatureGrid(f->keypoints, f->width, f->height, 16);
+  if (image.channels() == 3 && image.depth() == CV_8U) {
+    f->keypoint_colors.reserve(f->keypoints.size());
+    for (const auto& kp : f->keypoints) {
+      const int x = std::clamp(cvRound(kp.pt.x), 0, image.cols - 1), y = std::clamp(cvRound(kp.pt.y), 0, image.rows - 1);
+      f->keypoint_colors.push_back(image.at<cv::Vec3b>(y, x));
+    }
+  }
 
   cv::Mat small;
   cv::resize(f->gray, small, cv::Size(kThumbWidth, kThumbHeight), 0, 0, cv::INTER_AREA);
@@ -80,6 +88,11 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
   const double norm = cv::norm(small);
   if (norm > 1e-6) small /= norm;
   f->thumbnail = small;
+  if (!keep_images_) {
+    f->gray.release();
+    f->valid_mask.release();
+    f->color.release();
+  }
   lap(&FrameBuildTimes::rest_ms);
   return f;
 }

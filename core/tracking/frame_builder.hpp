@@ -19,7 +19,9 @@ struct FrameBuildTimes {
 
 class FrameBuilder {
  public:
-  FrameBuilder(const PreprocessConfig& preprocess, const FeatureConfig& features, const PinholeCamera& camera);
+  // keep_images: see TrackerConfig::keep_images.
+  FrameBuilder(const PreprocessConfig& preprocess, const FeatureConfig& features, const PinholeCamera& camera,
+               bool keep_images = true);
 
   // Throws InputError when the image is empty, of an unsupported type or not the calibrated size.
   // `extra_mask` (optional, 0 = excluded) is ANDed with the computed valid mask (e.g. a data set's FOV mask).
@@ -33,6 +35,7 @@ class FrameBuilder {
   Preprocessor preprocess_;
   OrbExtractor orb_;
   PinholeCamera camera_;
+  bool keep_images_;
 };
 
 // Similarity of two thumbnails (zero-mean, unit-norm): in [-1, 1].

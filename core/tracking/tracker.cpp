@@ -44,7 +44,7 @@ std::size_t count_matches(const std::vector<LandmarkId>& m) {
 }  // namespace
 
 Tracker::Tracker(const TrackerConfig& config, const PinholeCamera& camera)
-    : cfg_(config.tracking), builder_(config.preprocess, config.features, camera) {
+    : cfg_(config.tracking), builder_(config.preprocess, config.features, camera, config.keep_images) {
   if (!cfg_.vocabulary.empty())
     vocabulary_ = load_shared_vocabulary(resolve_vocabulary(cfg_.vocabulary, "tracking.vocabulary"));
 }

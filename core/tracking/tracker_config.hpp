@@ -13,6 +13,10 @@ struct TrackerConfig {
   PreprocessConfig preprocess;
   FeatureConfig features;
   TrackingConfig tracking;
+  // Whether frames keep their grey, mask and colour images (FrameData::gray, valid_mask, color).
+  // Only densification reads them after feature extraction, and at 1280x720 they are 4.6 MB a
+  // keyframe, most of the memory of a run without it.
+  bool keep_images = true;
 };
 
 }  // namespace qdslam

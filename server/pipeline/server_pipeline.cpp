@@ -377,13 +377,20 @@ void ServerPipeline::publish_map(const MapSnapshotPtr& map) {
   std::unordered_map<LandmarkId, Rgb> colour;
   for (KeyframeId kid : map->keyframe_order) {
     const auto* kf = map->keyframe(kid);
+    // The colours kept per keypoint, else (a keyframe read from a map file) its colour image.
+    const auto& kc = kf->frame->keypoint_colors;
     const cv::Mat& c = kf->frame->color;
-    if (c.empty() || c.type() != CV_8UC3) continue;
+    if (kc.empty() && (c.empty() || c.type() != CV_8UC3)) continue;
     for (std::size_t k = 0; k < kf->landmarks.size() && k < kf->frame->keypoints.size(); ++k) {
       if (kf->landmarks[k] == kNoId || colour.count(kf->landmarks[k])) continue;
-      const cv::Point pt(cvRound(kf->frame->keypoints[k].pt.x), cvRound(kf->frame->keypoints[k].pt.y));
-      if (pt.x < 0 || pt.y < 0 || pt.x >= c.cols || pt.y >= c.rows) continue;
-      const cv::Vec3b bgr = c.at<cv::Vec3b>(pt);
+      cv::Vec3b bgr;
+      if (k < kc.size()) {
+        bgr = kc[k];
+      } else {
+        const cv::Point pt(cvRound(kf->frame->keypoints[k].pt.x), cvRound(kf->frame->keypoints[k].pt.y));
+        if (c.empty() || pt.x < 0 || pt.y < 0 || pt.x >= c.cols || pt.y >= c.rows) continue;
+        bgr = c.at<cv::Vec3b>(pt);
+      }
       colour[kf->landmarks[k]] = Rgb{bgr[2], bgr[1], bgr[0]};
     }
   }

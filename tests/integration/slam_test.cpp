@@ -2,11 +2,13 @@
 // sinus sequences, determinism of the sequential mode, the threaded mode, and bad input.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
-#include <chrono>
 #include <random>
+#include <sstream>
 #include <thread>
 
 #include "core/eval/trajectory_eval.hpp"
@@ -279,10 +281,36 @@ TEST_F(SynthSlam, FramesWithoutALivePoseAreBackfilled) {
   EXPECT_EQ(backfilled, full.size() - live.size());
   const auto ate_live = evaluate_trajectory(live, gt), ate_full = evaluate_trajectory(full, gt);
   EXPECT_LT(ate_full.ate_rmse_percent, 1.5 * ate_live.ate_rmse_percent + 0.1);
+  // mapping.csv: one line per keyframe request, local mapping's CPU by step and the snapshot's size.
+  std::ifstream csv(out_dir + "/mapping.csv");
+  std::string header;
+  std::getline(csv, header);
+  EXPECT_EQ(header,
+            "request,map_keyframes,map_landmarks,mapping_cpu_ms,insert_cpu_ms,triangulate_cpu_ms,fuse_cpu_ms,"
+            "ba_cpu_ms,cull_cpu_ms,snapshot_cpu_ms,snapshot_changes,loop_cpu_ms,mapping_wall_ms");
+  std::size_t requests = 0, with_changes = 0;
+  for (std::string row; std::getline(csv, row);) {
+    ++requests;
+    std::vector<std::string> cells;
+    std::stringstream ss(row);
+    for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
+    ASSERT_EQ(cells.size(), 13u) << row;
+    if (std::stoul(cells[10]) > 0) ++with_changes;
+  }
+  const auto summary = nlohmann::json::parse(std::ifstream(out_dir + "/summary.json"));
+  EXPECT_EQ(requests, summary.at("keyframes_requested").get<std::size_t>());
+  EXPECT_EQ(with_changes, requests) << "every keyframe changes the map its snapshot shows";
   // A frame that shows nothing of the map gets no pose.
   auto source = open_dataset(dir_->str("seq"));
   const PinholeCamera camera(*source->calibration());
   const LoadedMap loaded = load_map(out_dir + "/map.qdmap");
+  // Without densification keyframes keep no images (the saved map neither), which the back-fill
+  // does not need: it localises with features and thumbnails.
+  for (const auto& [id, kf] : loaded.map->keyframes()) {
+    ASSERT_TRUE(kf.frame);
+    EXPECT_TRUE(kf.frame->gray.empty() && kf.frame->color.empty() && kf.frame->valid_mask.empty()) << "keyframe " << id;
+    EXPECT_FALSE(kf.frame->thumbnail.empty()) << "keyframe " << id;
+  }
   Backfiller filler(SystemConfig{}, camera, loaded.map->snapshot());
   filler.start_gap();
   EXPECT_FALSE(filler.localize(cv::Mat(camera.height(), camera.width(), CV_8UC3, cv::Scalar(40, 40, 40)), 0));

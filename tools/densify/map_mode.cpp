@@ -72,6 +72,15 @@ Trajectory keyframe_poses(const MapSnapshot& s) {
   return t;
 }
 
+// Maps saved by a run without densification keep no keyframe images (TrackerConfig::keep_images).
+void require_images(const MapSnapshot& snapshot, const std::string& path) {
+  for (const auto& [id, kf] : snapshot.keyframes)
+    if (kf.frame && !kf.frame->gray.empty()) return;
+  throw InputError("map '" + path + "': its keyframes carry no images to densify (it was saved by a run " +
+                   "with densification off, densify.enabled: false / --no-dense); save the map from a run " +
+                   "with densification on");
+}
+
 }  // namespace
 
 int run_map(const MapOptions& opt) {
@@ -80,6 +89,7 @@ int run_map(const MapOptions& opt) {
   const LoadedMap loaded = load_map(opt.map);
   const MapSnapshotPtr snapshot = loaded.map->snapshot();
   log().info("map '{}': {} keyframes, {} landmarks", opt.map, snapshot->keyframes.size(), snapshot->landmarks.size());
+  require_images(*snapshot, opt.map);
   const DenseRun run = densify_snapshot(snapshot, loaded.camera, config, !opt.no_postprocess);
   write_cloud(opt.output, run.cloud);
   const nlohmann::json j = report_json(run);
@@ -95,6 +105,7 @@ int run_map(const MapOptions& opt) {
 int run_compare(const CompareOptions& opt) {
   const LoadedMap loaded = load_map(opt.map);
   const MapSnapshotPtr snapshot = loaded.map->snapshot();
+  require_images(*snapshot, opt.map);
   const TriangleMesh mesh = read_ply_mesh(opt.reference);
 
   CloudEvalOptions eval;
