@@ -116,6 +116,7 @@ void Map::erase_keyframe(KeyframeId kf_id) {
   if (auto it = covis_.find(kf_id); it != covis_.end()) {
     for (const auto& [other, w] : it->second) {
       covis_[other].erase(kf_id);
+      changed_keyframe(other);
       neighbours.push_back(other);
     }
     covis_.erase(it);
@@ -202,13 +203,13 @@ void Map::update_covisibility(KeyframeId kf_id) {
     for (const auto& [other, w] : it->second) {
       if (!counts.count(other)) {
         covis_[other].erase(kf_id);
-        changed_keyframe(other);
+        changed_covisibility(other, kf_id, 0);
       }
     }
   }
   for (const auto& [other, w] : counts) {
     int& back = covis_[other][kf_id];
-    if (back != w) changed_keyframe(other);  // its neighbour list (order, weights) changes
+    if (back != w) changed_covisibility(other, kf_id, w);
     back = w;
   }
   covis_[kf_id] = std::move(counts);
@@ -309,13 +310,37 @@ std::optional<double> keyframe_median_depth(const MapSnapshot& snapshot, const M
   return *mid;
 }
 
+void Map::changed_covisibility(KeyframeId other, KeyframeId kf, int weight) {
+  if (changed_kf_.flag.size() > other && changed_kf_.flag[other]) return;
+  // Not marked since the last snapshot, so its view's list is the strongest neighbours as they are
+  // now (up to this change). The change matters if kf is on the list, or could now join it.
+  const MapSnapshot::KeyframeView* v = keyframe_views_.get(other);
+  if (!v) return changed_keyframe(other);
+  const auto& list = v->covisible;
+  const bool listed = std::any_of(list.begin(), list.end(), [kf](const auto& e) { return e.first == kf; });
+  if (listed || (weight > 0 && (list.size() < MapSnapshot::KeyframeView::kViewCovisible || weight >= list.back().second)))
+    changed_keyframe(other);
+}
+
 MapSnapshot::KeyframeView Map::keyframe_view(const Keyframe& kf) const {
   MapSnapshot::KeyframeView v;
   v.id = kf.id;
   v.T_w_c = kf.T_w_c;
   v.frame = kf.frame;
   v.landmarks = kf.landmarks;
-  for (KeyframeId o : covisible(kf.id)) v.covisible.push_back({o, covisibility_weight(kf.id, o)});
+  // The strongest neighbours: a partial sort of the weights (the same order as covisible()).
+  auto it = covis_.find(kf.id);
+  if (it != covis_.end()) {
+    std::vector<std::pair<KeyframeId, int>> all;
+    all.reserve(it->second.size());
+    for (const auto& [other, w] : it->second)
+      if (w > 0 && keyframes_.count(other)) all.push_back({other, w});
+    auto stronger = [](const auto& a, const auto& b) { return a.second != b.second ? a.second > b.second : a.first < b.first; };
+    const std::size_t n = std::min(all.size(), MapSnapshot::KeyframeView::kViewCovisible);
+    std::partial_sort(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(n), all.end(), stronger);
+    all.resize(n);
+    v.covisible = std::move(all);
+  }
   return v;
 }
 

@@ -54,7 +54,14 @@ struct MapSnapshot {
     SE3d T_w_c;
     FrameDataPtr frame;
     std::vector<LandmarkId> landmarks;
-    std::vector<std::pair<KeyframeId, int>> covisible;  // by decreasing weight
+    // The kViewCovisible strongest neighbours, by decreasing weight (ties: lower id first). Bounded so
+    // that a new keyframe's weights with its many neighbours in a revisited place change the views
+    // of only the neighbours whose strongest list it enters or leaves. Tracking's local map reads at
+    // most 2 x tracking.local_keyframes + 3 entries of a list (43 by default), so up to
+    // local_keyframes 30 it sees what the whole list would give; with 20 entries it did not, and the
+    // long sweeps tracked differently.
+    std::vector<std::pair<KeyframeId, int>> covisible;
+    static constexpr std::size_t kViewCovisible = 64;
   };
   struct LandmarkView {
     LandmarkId id = kNoId;
@@ -164,6 +171,9 @@ class Map {
     }
   };
   void changed_keyframe(KeyframeId id) { changed_kf_.mark(id); }
+  // Marks `other` changed if its weight with `kf` becoming `weight` (0 = edge removed) can change
+  // its view's strongest-neighbour list.
+  void changed_covisibility(KeyframeId other, KeyframeId kf, int weight);
   void changed_landmark(LandmarkId id) { changed_lm_.mark(id); }
   Keyframe* find_keyframe(KeyframeId id);  // no change mark (for the map's own bookkeeping)
   Landmark* find_landmark(LandmarkId id);

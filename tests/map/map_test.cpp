@@ -138,7 +138,8 @@ void expect_snapshot_matches(const Map& map, const MapSnapshot& s) {
     EXPECT_EQ(v->landmarks, kf.landmarks) << "keyframe " << id;
     EXPECT_EQ(v->frame, kf.frame);
     std::vector<std::pair<KeyframeId, int>> covisible;
-    for (KeyframeId o : map.covisible(id)) covisible.push_back({o, map.covisibility_weight(id, o)});
+    for (KeyframeId o : map.covisible(id, MapSnapshot::KeyframeView::kViewCovisible))
+      covisible.push_back({o, map.covisibility_weight(id, o)});
     EXPECT_EQ(v->covisible, covisible) << "keyframe " << id;
   }
   EXPECT_EQ(s.keyframe_order, order);
@@ -162,7 +163,8 @@ void expect_snapshot_matches(const Map& map, const MapSnapshot& s) {
 
 // Snapshots are built from what changed since the previous one: after every kind of edit, in a
 // random sequence with snapshots in between, the snapshot equals the map (and older snapshots
-// still show the map as it was).
+// still show the map as it was). Keyframes here have more neighbours than a view lists, so views
+// whose strongest-neighbour list a change cannot reach are kept, and must still be right.
 TEST(Map, IncrementalSnapshotsFollowEveryKindOfEdit) {
   Map map;
   std::mt19937 rng(5);
@@ -170,17 +172,18 @@ TEST(Map, IncrementalSnapshotsFollowEveryKindOfEdit) {
   std::vector<KeyframeId> kfs;
   std::vector<LandmarkId> lms;
   std::vector<std::pair<MapSnapshotPtr, std::vector<Eigen::Vector3d>>> old;  // a snapshot and its landmark positions
-  for (int step = 0; step < 400; ++step) {
+  std::size_t longest = 0;  // the most neighbours a keyframe had
+  for (int step = 0; step < 3000; ++step) {
     const int op = static_cast<int>(pick(10));
-    if (kfs.size() < 3 || op == 0) {
-      kfs.push_back(map.add_keyframe(frame_with(40, static_cast<unsigned char>(step)), at(0.1 * step)));
+    if (kfs.size() < 3 || (op == 0 && pick(2) == 0)) {
+      kfs.push_back(map.add_keyframe(frame_with(80, static_cast<unsigned char>(step)), at(0.1 * step)));
     } else if (op <= 2 || lms.size() < 5) {
       const LandmarkId l = map.add_landmark(Eigen::Vector3d(pick(100), pick(100), 10), kfs[pick(kfs.size())]);
       lms.push_back(l);
-      for (int k = 0; k < 3; ++k) map.add_observation(l, kfs[pick(kfs.size())], static_cast<int>(pick(40)));
+      for (int k = 0; k < 12; ++k) map.add_observation(l, kfs[pick(kfs.size())], static_cast<int>(pick(80)));
       map.update_landmark_appearance(l);
     } else if (op == 3) {
-      map.add_observation(lms[pick(lms.size())], kfs[pick(kfs.size())], static_cast<int>(pick(40)));
+      map.add_observation(lms[pick(lms.size())], kfs[pick(kfs.size())], static_cast<int>(pick(80)));
     } else if (op == 4) {
       map.erase_observation(lms[pick(lms.size())], kfs[pick(kfs.size())]);
     } else if (op == 5) {
@@ -190,20 +193,24 @@ TEST(Map, IncrementalSnapshotsFollowEveryKindOfEdit) {
       if (Keyframe* kf = map.keyframe(kfs[pick(kfs.size())])) kf->T_w_c.translation().y() += 0.25;
     } else if (op == 7) {
       map.merge_landmarks(lms[pick(lms.size())], lms[pick(lms.size())]);
-    } else if (op == 8 && pick(4) == 0) {
+    } else if (op == 8 && pick(20) == 0) {
       map.erase_keyframe(kfs[pick(kfs.size())]);
-    } else {
+    } else if (op == 9 && pick(3) == 0) {
       map.erase_landmark(lms[pick(lms.size())]);
+    } else {
+      map.update_covisibility(kfs[pick(kfs.size())]);
     }
     if (pick(5) == 0) {
       const MapSnapshotPtr s = map.snapshot();
       expect_snapshot_matches(map, *s);
+      for (const auto& [id, kf] : map.keyframes()) longest = std::max(longest, map.covisible(id).size());
       if (HasFailure()) return;
       std::vector<Eigen::Vector3d> positions;
       for (const auto& [id, v] : s->landmarks) positions.push_back(v.p_w);
       old.push_back({s, positions});
     }
   }
+  EXPECT_GT(longest, MapSnapshot::KeyframeView::kViewCovisible) << "the bounded lists were not exercised";
   for (const auto& [s, positions] : old) {
     std::vector<Eigen::Vector3d> now;
     for (const auto& [id, v] : s->landmarks) now.push_back(v.p_w);
