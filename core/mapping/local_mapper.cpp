@@ -166,37 +166,6 @@ int LocalMapper::fuse_duplicates(KeyframeId kf) {
   return fused;
 }
 
-int LocalMapper::cull_redundant_keyframes(KeyframeId kf) {
-  if (config_.redundant_keyframe_ratio >= 1.0) return 0;
-  Map& map = *map_;
-  const Map& reading = map;  // reads through const access do not mark views for the snapshot
-  const KeyframeId first = map.keyframes().begin()->first;
-  int culled = 0;
-  for (KeyframeId n : map.covisible(kf)) {
-    if (n == first || n == kf) continue;
-    const Keyframe* k = reading.keyframe(n);
-    if (!k) continue;
-    int total = 0, redundant = 0;
-    for (size_t i = 0; i < k->landmarks.size(); ++i) {
-      const Landmark* lm = reading.landmark(k->landmarks[i]);
-      if (!lm) continue;
-      ++total;
-      if (lm->observations.size() <= 3) continue;
-      const int level = k->frame->keypoints[i].octave;
-      int others = 0;
-      for (const auto& [oid, okp] : lm->observations) {
-        if (oid == n) continue;
-        const Keyframe* o = reading.keyframe(oid);
-        if (o && o->frame->keypoints[static_cast<size_t>(okp)].octave <= level + 1 && ++others >= 3) break;
-      }
-      if (others >= 3) ++redundant;
-    }
-    if (total > 0 && redundant > config_.redundant_keyframe_ratio * total) {
-      map.erase_keyframe(n);
-      ++culled;
-    }
-  }
-  return culled;
-}
+int LocalMapper::cull_redundant_keyframes(KeyframeId kf) { return qdslam::cull_redundant_keyframes(*map_, kf, config_); }
 
 }  // namespace qdslam
