@@ -116,8 +116,7 @@ void Map::erase_keyframe(KeyframeId kf_id) {
   if (auto it = covis_.find(kf_id); it != covis_.end()) {
     for (const auto& [other, w] : it->second) {
       covis_[other].erase(kf_id);
-      changed_keyframe(other);
-      neighbours.push_back(other);
+      neighbours.push_back(other);  // update_covisibility() below marks their views
     }
     covis_.erase(it);
   }
