@@ -117,7 +117,6 @@ class SharedTable {
 
   const_iterator find(Id id) const { return get(id) ? const_iterator(this, id / kChunk, id % kChunk) : end(); }
   std::size_t count(Id id) const { return get(id) ? 1 : 0; }
-  bool contains(Id id) const { return get(id) != nullptr; }
   // The entry's value, or nullptr.
   const V* get(Id id) const {
     const std::size_t c = id / kChunk;

@@ -86,7 +86,7 @@ MappingOutput LocalMapper::insert_keyframe(KeyframeRequest& req, const std::atom
     out.ba = local_bundle_adjustment(map, kf, camera_, o, abort_ba);
   }
   lap(out.cpu.ba_ms);
-  out.culled_keyframes = cull_redundant_keyframes(kf);
+  out.culled_keyframes = cull_redundant_keyframes(map, kf, config_);
   lap(out.cpu.cull_ms);
   out.snapshot = map.snapshot();
   out.snapshot_changes = map.last_snapshot_changes();
@@ -165,7 +165,5 @@ int LocalMapper::fuse_duplicates(KeyframeId kf) {
   for (KeyframeId t : targets) map.update_covisibility(t);
   return fused;
 }
-
-int LocalMapper::cull_redundant_keyframes(KeyframeId kf) { return qdslam::cull_redundant_keyframes(*map_, kf, config_); }
 
 }  // namespace qdslam

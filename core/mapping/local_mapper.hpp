@@ -60,7 +60,6 @@ class LocalMapper {
   int cull_recent_landmarks();
   int triangulate_new_landmarks(KeyframeId kf);
   int fuse_duplicates(KeyframeId kf);
-  int cull_redundant_keyframes(KeyframeId kf);
 
   MappingConfig config_;
   PinholeCamera camera_;
