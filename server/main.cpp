@@ -19,6 +19,7 @@
 #include "server/commands.hpp"
 #include "server/daemon/sd_notify.hpp"
 #include "server/daemon/signals.hpp"
+#include "server/pipeline/server_commands.hpp"
 #include "server/pipeline/server_pipeline.hpp"
 #include "server/preflight.hpp"
 #include "server/sources/libcamera_source.hpp"
@@ -112,7 +113,7 @@ int serve(const Options& opt, SignalFd& signals) {
   gate.pipeline = pipeline.get();
   publisher->on_command([&gate](const transport::Command& c) {
     std::lock_guard lock(gate.mutex);
-    if (gate.pipeline) return dispatch_command(*gate.pipeline, c);
+    if (gate.pipeline) return dispatch_command(gate.pipeline->commands(), c);
     transport::CommandReply r;
     r.request_id = c.request_id;
     r.client_id = c.client_id;
@@ -147,7 +148,7 @@ int serve(const Options& opt, SignalFd& signals) {
     while (auto sig = signals.take()) {
       if (*sig == SIGHUP) {
         try {
-          log().info("SIGHUP: reloading {}: {}", opt.config, pipeline->reload(load_server_config(opt.config)));
+          log().info("SIGHUP: reloading {}: {}", opt.config, pipeline->commands().reload(load_server_config(opt.config)));
         } catch (const std::exception& e) {
           log().error("SIGHUP: {} not reloaded, the running configuration stays: {}", opt.config, e.what());
         }
@@ -176,7 +177,7 @@ int serve(const Options& opt, SignalFd& signals) {
   }
   const RunOutcome outcome = pipeline->wait();
   if (!stopping) sd_notify("STOPPING=1");
-  for (const auto& w : pipeline->save_on_exit()) log().info("{}", w);
+  for (const auto& w : pipeline->commands().save_on_exit()) log().info("{}", w);
   if (!pipeline->flush_publishing(std::chrono::seconds(5))) {
     log().warn("some subscribers did not acknowledge the last samples within 5 s");
   }

@@ -22,7 +22,7 @@ function(qdslam_test module)
   gtest_discover_tests(qdslam_${module}_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${QDSLAM_TEST_TIMEOUT} LABELS ${module})
 endfunction()
 
-qdslam_test(base LIBS qdslam::base)
+qdslam_test(base LIBS qdslam::base TBB::tbb)
 qdslam_test(geometry LIBS qdslam::geometry opencv_calib3d)
 qdslam_test(image LIBS qdslam::image opencv_imgcodecs)
 qdslam_test(features LIBS qdslam::features)

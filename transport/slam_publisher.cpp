@@ -1,6 +1,8 @@
-// SlamPublisher: the server's DDS topics. Every publish_* posts to a latest-wins worker (one
-// thread per topic) so a slow or stalled reader can hold up only that topic's thread; commands
-// run on one command thread so a long command (save_map) never blocks DDS reception.
+// SlamPublisher: the server's DDS topics. Every publish_* posts to the topic's own Stage
+// (core/base/stage.hpp: a thread per topic behind a latest-wins or drop-oldest lane), so a writer
+// stalled by a slow reader holds up only that topic's thread, never the caller (tracking) or
+// another topic; publish_* is a move under a mutex. Commands run on one command thread so a long
+// command (save_map) never blocks DDS reception.
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
@@ -20,15 +22,14 @@
 #include "qdslam_msgs/msg/StatusPubSubTypes.h"
 #include "tf2_msgs/msg/TFMessagePubSubTypes.h"
 #include "core/base/log.hpp"
+#include "core/base/stage.hpp"
 #include "transport/cloud_type.hpp"
 #include "transport/dds_entities.hpp"
-#include "transport/latest_worker.hpp"
 #include "transport/slam_topics.hpp"
 #include "transport/wire.hpp"
 
 namespace qdslam::transport {
 
-using detail::LatestWorker;
 using detail::ReturnCode;
 using detail::TopicKind;
 namespace dds = eprosima::fastdds::dds;
@@ -44,8 +45,9 @@ namespace {
 
 // Commands waiting for the command thread; beyond this a client gets a "busy" reply at once.
 constexpr std::size_t kCommandQueueCapacity = 64;
-// Poses waiting for the pose thread (~2 s at 30 fps): a burst while that thread waits for a CPU is
-// written in order, not thinned; tracking still never waits.
+// Poses waiting for the pose thread (~2 s at 30 fps), beyond which the oldest goes: a burst while
+// that thread waits for a CPU is written in order, not thinned; tracking still never waits. For
+// clouds, the keyframe path and the status only the newest matters (latest-wins).
 constexpr std::size_t kPoseQueueDepth = 64;
 // Replies remembered per (client, request) so a resent request is answered, not executed twice.
 constexpr std::size_t kReplyCacheSize = 256;
@@ -58,6 +60,14 @@ struct StampedCloud {
   double stamp = 0;
   std::shared_ptr<const PointCloud> cloud;
 };
+
+// The lane of one topic: its writer runs on the stage's thread.
+template <class T>
+std::unique_ptr<Stage<T>> topic_stage(const std::string& topic, typename Stage<T>::Body write,
+                                      std::size_t depth = 1) {
+  const LanePolicy policy = depth > 1 ? LanePolicy::kDropOldest : LanePolicy::kLatestWins;
+  return std::make_unique<Stage<T>>(StageOptions{"dds " + topic, policy, depth, RunMode::kThreaded}, std::move(write));
+}
 
 void write_or_throw(dds::DataWriter* writer, void* sample) {
   if (!writer->write(sample))
@@ -140,26 +150,26 @@ struct SlamPublisher::Impl : public dds::DataReaderListener {
     command_reader = detail::make_reader(*subscriber, topic("command", command_type), TopicKind::kCommand, this);
 
     const std::string world = options.world_frame, camera = options.camera_frame;
-    pose_lane = std::make_unique<LatestWorker<StampedPose>>("camera_pose", [this, world, camera](StampedPose& p) {
+    pose_lane = topic_stage<StampedPose>("camera_pose", [this, world, camera](StampedPose& p) {
       auto pose = wire::to_pose_stamped(p, world);
       write_or_throw(pose_writer, &pose);
       auto tf = wire::to_tf(p, world, camera);
       write_or_throw(tf_writer, &tf);
     }, kPoseQueueDepth);
-    keyframes_lane = std::make_unique<LatestWorker<Keyframes>>("keyframes", [this, world](Keyframes& k) {
+    keyframes_lane = topic_stage<Keyframes>("keyframes", [this, world](Keyframes& k) {
       auto path = wire::to_path(k.stamp, k.poses, world);
       write_or_throw(keyframes_writer, &path);
     });
     // Clouds are packed straight into the CDR payload by CloudPubSubType.
-    sparse_lane = std::make_unique<LatestWorker<StampedCloud>>("sparse_map", [this, world](StampedCloud& c) {
+    sparse_lane = topic_stage<StampedCloud>("sparse_map", [this, world](StampedCloud& c) {
       detail::CloudSample sample{c.stamp, world, std::move(c.cloud), {}};
       write_or_throw(sparse_writer, &sample);
     });
-    dense_lane = std::make_unique<LatestWorker<StampedCloud>>("dense_cloud", [this, world](StampedCloud& c) {
+    dense_lane = topic_stage<StampedCloud>("dense_cloud", [this, world](StampedCloud& c) {
       detail::CloudSample sample{c.stamp, world, std::move(c.cloud), {}};
       write_or_throw(dense_writer, &sample);
     });
-    status_lane = std::make_unique<LatestWorker<Status>>("status", [this](Status& s) {
+    status_lane = topic_stage<Status>("status", [this](Status& s) {
       auto msg = wire::to_status(s);
       write_or_throw(status_writer, &msg);
     });
@@ -278,10 +288,10 @@ struct SlamPublisher::Impl : public dds::DataReaderListener {
   detail::MatchSignal match_signal;
   detail::WriterMatchListener pose_matches{match_signal}, sparse_matches{match_signal}, dense_matches{match_signal};
 
-  std::unique_ptr<LatestWorker<StampedPose>> pose_lane;
-  std::unique_ptr<LatestWorker<Keyframes>> keyframes_lane;
-  std::unique_ptr<LatestWorker<StampedCloud>> sparse_lane, dense_lane;
-  std::unique_ptr<LatestWorker<Status>> status_lane;
+  std::unique_ptr<Stage<StampedPose>> pose_lane;
+  std::unique_ptr<Stage<Keyframes>> keyframes_lane;
+  std::unique_ptr<Stage<StampedCloud>> sparse_lane, dense_lane;
+  std::unique_ptr<Stage<Status>> status_lane;
 
   std::mutex command_mutex;
   std::condition_variable command_wake;

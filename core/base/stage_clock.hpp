@@ -1,10 +1,16 @@
-// Per-thread CPU time for the SLAM stages' own timing: on a shared machine wall time also counts
-// the time other processes hold the core, CPU time of the stage's thread does not.
+// Clocks for the stages' own timing: wall time, and per-thread CPU time (on a shared machine wall
+// time also counts the time other processes hold the core, CPU time of the stage's thread does not).
 #pragma once
 
+#include <chrono>
 #include <ctime>
 
 namespace qdslam {
+
+// Wall time since `t0`, in milliseconds.
+inline double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
 
 // CPU time consumed by the calling thread so far, in milliseconds.
 inline double thread_cpu_ms() {

@@ -3,34 +3,18 @@
 // share in densifier_impl.hpp).
 #include "core/dense/densifier.hpp"
 
-#include <sys/resource.h>
 #include <tbb/parallel_for.h>
-#include <unistd.h>
+#include <tbb/task_arena.h>
 
 #include <opencv2/imgproc.hpp>
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
-#include <cstring>
 
 #include "core/base/log.hpp"
 #include "core/dense/densifier_impl.hpp"
 
 namespace qdslam {
 namespace densify_internal {
-
-// Lowers the calling thread's priority by `increment` nice levels. Linux applies setpriority with
-// PRIO_PROCESS and a thread id to that thread alone. Raising a priority again needs privileges, so
-// this is only ever done to threads the densifier owns. Failure is logged, not fatal.
-void lower_thread_priority(int increment) {
-  if (increment <= 0) return;
-  const auto tid = static_cast<id_t>(gettid());
-  errno = 0;
-  const int now = getpriority(PRIO_PROCESS, tid);
-  if (errno != 0 || setpriority(PRIO_PROCESS, tid, std::min(19, now + increment)) != 0)
-    log().warn("densifier: cannot lower the background thread's priority (nice +{}): {}", increment,
-               std::strerror(errno));
-}
 
 // The camera of the images the densifier works on: the frames' own, or resized by
 // DensifyConfig::image_scale.

@@ -2,7 +2,6 @@
 // keeps per pair and per keyframe. Not part of the public API (densifier.hpp).
 #pragma once
 
-#include <tbb/task_arena.h>
 
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -17,10 +16,11 @@
 #include <optional>
 #include <set>
 #include <string>
-#include <thread>
 #include <utility>
 #include <vector>
 
+#include "core/base/stage_clock.hpp"
+#include "core/base/stage_threads.hpp"
 #include "core/dense/densifier.hpp"
 #include "core/dense/fusion.hpp"
 #include "core/dense/neighbourhood_graph.hpp"
@@ -83,12 +83,7 @@ inline bool moved(const SE3d& a, const SE3d& b, double median_depth) {
          rotation_deg(a.linear(), b.linear()) > kSettleAngleDeg;
 }
 
-inline double ms_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
 // Defined in densifier.cpp.
-void lower_thread_priority(int increment);
 PinholeCamera working_camera(const PinholeCamera& cam, double scale);
 FrameData resized_frame(const FrameData& f, int w, int h);
 
@@ -149,8 +144,8 @@ struct Densifier::Impl {
   mutable bool cache_valid = false;
   std::atomic<std::size_t> points{0};
 
-  std::unique_ptr<tbb::task_arena> arena;  // slots for the background threads only
-  std::vector<std::thread> threads;
+  // The background threads, in an arena of their own at background priority (densifier.hpp).
+  std::unique_ptr<StageThreads> threads;
 
   // With image_scale < 1: each keyframe's frame resized once, for its pairs and its fusion alike,
   // keyed by the frame it was made from (kept alive with it); dropped with the keyframe.
@@ -242,14 +237,8 @@ struct Densifier::Impl {
   }
 
   void start_threads() {
-    const int n = std::max(1, config.threads);
-    // All slots reserved for these threads: TBB's own workers never join this arena.
-    arena = std::make_unique<tbb::task_arena>(n, static_cast<unsigned>(n));
-    for (int i = 0; i < n; ++i)
-      threads.emplace_back([this] {
-        lower_thread_priority(config.background_nice);
-        arena->execute([this] { background_loop(); });
-      });
+    threads = std::make_unique<StageThreads>("densifier", StageThreadOptions{config.threads, config.background_nice, true},
+                                             [this] { background_loop(); });
   }
 
   void stop_threads() {
@@ -261,8 +250,7 @@ struct Densifier::Impl {
       queued.clear();
     }
     wake.notify_all();
-    for (std::thread& t : threads) t.join();
-    threads.clear();
+    threads.reset();  // joins
   }
 
   // A graph edge that is neither settled nor done with the current poses, whose keyframes have

@@ -7,6 +7,7 @@
 #include <exception>
 #include <opencv2/imgproc.hpp>
 
+#include "core/base/stage_clock.hpp"
 #include "core/dense/densifier.hpp"
 #include "core/dense/feature_densify.hpp"
 #include "core/dense/propagation.hpp"
@@ -14,10 +15,6 @@
 
 namespace qdslam {
 namespace {
-
-double ms_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
 
 // Converts an 8-bit image to one channel; empty when that is not possible.
 cv::Mat as_gray(const cv::Mat& image) {

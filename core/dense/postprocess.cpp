@@ -13,21 +13,18 @@
 #include <optional>
 
 #include "core/base/error.hpp"
+#include "core/base/stage_clock.hpp"
 #include "core/dense/knn.hpp"
 
 namespace qdslam {
 
-struct PostProcessor::Stage {
+struct PostProcessor::Step {
   PluginInfo info;
   std::shared_ptr<OutlierFilter> filter;  // exactly one of the two is set
   std::shared_ptr<Denoiser> denoiser;
 };
 
 namespace {
-
-double ms_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
 
 // The points with keep[i] != 0, with every per-point attribute that is present.
 PointCloud select(const PointCloud& in, const std::vector<std::uint8_t>& keep) {
@@ -65,15 +62,15 @@ std::string stage_name(const PluginInfo& info) { return std::string(to_string(in
 
 PostProcessor::PostProcessor(const PostprocessConfig& config, PluginRegistry& registry)
     : config_(config), registry_(registry) {
-  filter_ = make_stage(config_.outlier_filter, PluginKind::kOutlierFilter, config_.outlier_filter_params);
-  denoiser_ = make_stage(config_.denoiser, PluginKind::kDenoiser, config_.denoiser_params);
+  filter_ = make_step(config_.outlier_filter, PluginKind::kOutlierFilter, config_.outlier_filter_params);
+  denoiser_ = make_step(config_.denoiser, PluginKind::kDenoiser, config_.denoiser_params);
 }
 
 PostProcessor::~PostProcessor() = default;
 
-std::shared_ptr<const PostProcessor::Stage> PostProcessor::make_stage(const std::string& name, PluginKind kind,
+std::shared_ptr<const PostProcessor::Step> PostProcessor::make_step(const std::string& name, PluginKind kind,
                                                                       const PluginParams& params) const {
-  auto stage = std::make_shared<Stage>();
+  auto stage = std::make_shared<Step>();
   stage->info = registry_.info(name, kind);
   if (kind == PluginKind::kOutlierFilter) {
     stage->filter = registry_.create_outlier_filter(name, OutlierFilterSettings{config_.kappa, config_.rho}, params);
@@ -84,14 +81,14 @@ std::shared_ptr<const PostProcessor::Stage> PostProcessor::make_stage(const std:
 }
 
 void PostProcessor::set_outlier_filter(const std::string& name, const PluginParams& params) {
-  auto stage = make_stage(name, PluginKind::kOutlierFilter, params);  // may throw: the old stage stays
+  auto stage = make_step(name, PluginKind::kOutlierFilter, params);  // may throw: the old stage stays
   std::lock_guard lock(mutex_);
   filter_ = std::move(stage);
   ++version_;
 }
 
 void PostProcessor::set_denoiser(const std::string& name, const PluginParams& params) {
-  auto stage = make_stage(name, PluginKind::kDenoiser, params);
+  auto stage = make_step(name, PluginKind::kDenoiser, params);
   std::lock_guard lock(mutex_);
   denoiser_ = std::move(stage);
   ++version_;
@@ -125,7 +122,7 @@ PointCloud PostProcessor::process(const PointCloud& in, PostprocessStats* stats_
 PointCloud PostProcessor::process(const PointCloud& in, std::vector<std::uint32_t>& kept_indices,
                                   PostprocessStats* stats_out) const {
   const auto t_start = std::chrono::steady_clock::now();
-  std::shared_ptr<const Stage> filter, denoiser;
+  std::shared_ptr<const Step> filter, denoiser;
   {
     std::lock_guard lock(mutex_);
     filter = filter_;

@@ -68,14 +68,14 @@ class PostProcessor {
   int min_tile_points() const;
 
  private:
-  struct Stage;
-  std::shared_ptr<const Stage> make_stage(const std::string& name, PluginKind kind, const PluginParams& params) const;
+  struct Step;  // one plugin with its description
+  std::shared_ptr<const Step> make_step(const std::string& name, PluginKind kind, const PluginParams& params) const;
 
   PostprocessConfig config_;
   PluginRegistry& registry_;
   mutable std::mutex mutex_;
-  std::shared_ptr<const Stage> filter_;
-  std::shared_ptr<const Stage> denoiser_;
+  std::shared_ptr<const Step> filter_;
+  std::shared_ptr<const Step> denoiser_;
   std::uint64_t version_ = 0;
 };
 

@@ -5,14 +5,11 @@
 #include <chrono>
 
 #include "core/base/log.hpp"
+#include "core/base/stage_clock.hpp"
 
 namespace qdslam {
 
 namespace {
-
-double ms_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
 
 std::shared_ptr<const Matcher> make_matcher(PluginRegistry& registry, const DensifyConfig& cfg, const std::string& name,
                                             const PluginParams& params) {

@@ -6,18 +6,14 @@
 #include "core/base/log.hpp"
 
 namespace qdslam {
-namespace {
-double ms_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-}  // namespace
 
-SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, ExecutionMode mode)
+SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, RunMode mode)
     : config_(config),
       mode_(mode),
       tracker_(tracker_config(config), camera),
       mapper_(config.mapping, camera),
-      queue_(static_cast<std::size_t>(config.mapping.queue_capacity)) {
+      mapping_({"local_mapping", LanePolicy::kBlocking, static_cast<std::size_t>(config.mapping.queue_capacity), mode},
+               [this](MappingRequest& req) { run_mapping(req); }) {
   if (config_.loop.enabled) {
     if (config_.tracking.vocabulary.empty()) {
       log().warn("loop closing is off: it recognises places with tracking.vocabulary, which is empty");
@@ -27,13 +23,9 @@ SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, 
           load_shared_vocabulary(resolve_vocabulary(config_.tracking.vocabulary, "tracking.vocabulary")));
     }
   }
-  if (mode_ == ExecutionMode::kThreaded) mapping_thread_ = std::thread([this] { mapping_loop(); });
 }
 
-SlamSystem::~SlamSystem() {
-  queue_.close();
-  if (mapping_thread_.joinable()) mapping_thread_.join();
-}
+SlamSystem::~SlamSystem() { mapping_.stop(); }
 
 void SlamSystem::on_mapping_output(std::function<void(const MappingOutput&)> callback) {
   std::lock_guard lock(mutex_);
@@ -69,7 +61,7 @@ void SlamSystem::load_map(std::shared_ptr<Map> map) {
   publish(snapshot);
 }
 
-void SlamSystem::run_mapping(MappingRequest req) {
+void SlamSystem::run_mapping(MappingRequest& req) {
   const auto t0 = std::chrono::steady_clock::now();
   abort_ba_ = false;
   const bool is_keyframe = std::holds_alternative<KeyframeRequest>(req);
@@ -109,22 +101,13 @@ void SlamSystem::run_mapping(MappingRequest req) {
   if (cb) cb(out);
 }
 
-void SlamSystem::mapping_loop() {
-  while (auto req = queue_.pop()) {
-    run_mapping(std::move(*req));
-    std::lock_guard lock(mutex_);
-    ++done_;
-    idle_cv_.notify_all();
-  }
-}
-
 TrackingOutput SlamSystem::track(const cv::Mat& image, std::size_t index, double timestamp, const cv::Mat& mask) {
   // A replay has no camera that would drop frames meanwhile: when the last frame held on to few
   // landmarks, the keyframes mapping is still working on are waited for, so tracking does not run
   // off the edge of a map that is about to grow.
-  if (mode_ == ExecutionMode::kThreaded && replay_ && weak_) flush();
+  if (mode_ == RunMode::kThreaded && replay_ && weak_) flush();
   const auto t0 = std::chrono::steady_clock::now();
-  const bool accepts = mode_ == ExecutionMode::kSequential || replay_ || !queue_.full();
+  const bool accepts = mode_ == RunMode::kSequential || replay_ || !mapping_.full();
   TrackingOutput out = tracker_.process(image, index, timestamp, map(), accepts, mask);
   weak_ = !out.T_w_c || out.tracked < 2 * config_.tracking.min_tracked;
   const double ms = ms_since(t0);
@@ -134,33 +117,22 @@ TrackingOutput SlamSystem::track(const cv::Mat& image, std::size_t index, double
   }
   if (out.request) {
     if (std::holds_alternative<KeyframeRequest>(*out.request)) ++keyframes_requested_;
-    if (mode_ == ExecutionMode::kSequential) {
-      run_mapping(std::move(*out.request));
+    // A backlog, or a keyframe arriving while a loop's global BA runs: let the BA finish early
+    // (tracking would otherwise go on without new keyframes for the seconds a global BA takes).
+    if (mode_ == RunMode::kThreaded && !replay_ && (mapping_.waiting() > 0 || loop_running_)) abort_ba_ = true;
+    // Keyframe requests only come while the lane had room (or, replaying, wait for it); initial
+    // map / reset must never be lost. Sequential: mapped here, before the next frame.
+    const bool keyframe = std::holds_alternative<KeyframeRequest>(*out.request);
+    if (replay_ && keyframe) {
+      mapping_.post(std::move(*out.request));
     } else {
-      // A backlog, or a keyframe arriving while a loop's global BA runs: let the BA finish early
-      // (tracking would otherwise go on without new keyframes for the seconds a global BA takes).
-      if (!replay_ && (queue_.size() > 0 || loop_running_)) abort_ba_ = true;
-      {
-        std::lock_guard lock(mutex_);
-        ++sent_;
-      }
-      // Keyframe requests only come while the queue had room (or, replaying, wait for it); initial
-      // map / reset must never be lost.
-      const bool keyframe = std::holds_alternative<KeyframeRequest>(*out.request);
-      if (!(replay_ && keyframe ? queue_.push(std::move(*out.request)) : queue_.force_push(std::move(*out.request)))) {
-        std::lock_guard lock(mutex_);
-        --sent_;
-      }
+      mapping_.post_urgent(std::move(*out.request));
     }
     out.request.reset();
   }
   return out;
 }
 
-void SlamSystem::flush() {
-  if (mode_ == ExecutionMode::kSequential) return;
-  std::unique_lock lock(mutex_);
-  idle_cv_.wait(lock, [&] { return done_ >= sent_; });
-}
+void SlamSystem::flush() { mapping_.flush(); }
 
 }  // namespace qdslam

@@ -2,9 +2,10 @@
 // server: tracking at frame rate, local mapping at keyframe rate.
 //   Sequential mode: one thread; each mapping request is processed before the next frame —
 //   deterministic, used by tests.
-//   Threaded mode: local mapping runs on its own thread behind a bounded queue; tracking never
-//   waits for it (a keyframe is not requested while the queue is full; initial-map and reset
-//   messages always get through) and reads the newest published snapshot.
+//   Threaded mode: local mapping is a Stage (core/base/stage.hpp) on its own thread behind a
+//   blocking lane of mapping.queue_capacity; tracking never waits for it (a keyframe is not
+//   requested while the lane is full; initial-map and reset messages are urgent and always get
+//   through) and reads the newest published snapshot.
 // Loop closing (core/loop) runs after local mapping on the same thread, on the same map: the map
 // keeps one owner, and the snapshot published after a closed loop is the corrected map.
 #pragma once
@@ -16,15 +17,13 @@
 #include <thread>
 #include <vector>
 
-#include "core/base/bounded_queue.hpp"
+#include "core/base/stage.hpp"
 #include "core/loop/loop_closer.hpp"
 #include "core/mapping/local_mapper.hpp"
 #include "core/pipeline/system_config.hpp"
 #include "core/tracking/tracker.hpp"
 
 namespace qdslam {
-
-enum class ExecutionMode { kSequential, kThreaded };
 
 struct StageTimings {
   std::vector<double> tracking_ms;  // per frame
@@ -38,13 +37,13 @@ struct StageTimings {
 
 class SlamSystem {
  public:
-  SlamSystem(const SystemConfig& config, const PinholeCamera& camera, ExecutionMode mode);
+  SlamSystem(const SystemConfig& config, const PinholeCamera& camera, RunMode mode);
   ~SlamSystem();
   SlamSystem(const SlamSystem&) = delete;
   SlamSystem& operator=(const SlamSystem&) = delete;
 
   // Frames come from a recording read as fast as the stages go (threaded mode only): a keyframe
-  // request then waits for room in mapping's queue instead of being put off, local BA is not cut
+  // request then waits for room in mapping's lane instead of being put off, local BA is not cut
   // short for a backlog, and after a frame that tracked fewer than 2 x tracking.min_tracked
   // landmarks the next waits until mapping is idle: a free-running replay maps like the
   // sequential mode. A live source
@@ -62,6 +61,8 @@ class SlamSystem {
 
   StageTimings timings() const;
   std::size_t keyframes_requested() const { return keyframes_requested_; }
+  // Local mapping as a stage: its requests handled, latency, and the lane's depth.
+  const Stage<MappingRequest>& mapping_stage() const { return mapping_; }
   // The loops closed so far, in order (after flush(): all of them).
   std::vector<LoopReport> loops() const;
   bool loop_closing() const { return static_cast<bool>(loop_); }
@@ -71,30 +72,27 @@ class SlamSystem {
   void load_map(std::shared_ptr<Map> map);
 
  private:
-  void run_mapping(MappingRequest req);
-  void mapping_loop();
+  void run_mapping(MappingRequest& req);
   void publish(const MapSnapshotPtr& s);
 
   SystemConfig config_;
-  ExecutionMode mode_;
+  RunMode mode_;
   bool replay_ = false;
   bool weak_ = false;  // the last frame tracked few landmarks (replay waits for mapping then)
   Tracker tracker_;
   LocalMapper mapper_;
   std::unique_ptr<LoopCloser> loop_;  // null when loop closing is off
-  BoundedQueue<MappingRequest> queue_;
   std::atomic<bool> abort_ba_{false};
   std::atomic<bool> loop_running_{false};  // loop closing is working on the map (mapping thread)
-  std::thread mapping_thread_;
 
   mutable std::mutex mutex_;  // guards the fields below
-  std::condition_variable idle_cv_;
-  std::size_t sent_ = 0, done_ = 0;
   MapSnapshotPtr latest_;
   StageTimings timings_;
   std::function<void(const MappingOutput&)> callback_;
   std::size_t keyframes_requested_ = 0;
   std::vector<LoopReport> loops_;
+
+  Stage<MappingRequest> mapping_;  // last: its thread uses everything above
 };
 
 }  // namespace qdslam

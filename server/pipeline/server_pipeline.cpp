@@ -1,5 +1,5 @@
 // ServerPipeline: the stage graph, its threads and the status (see server_pipeline.hpp). The
-// command side (reset, finish_exploration, saves, plugin changes, SIGHUP) is in server_control.cpp.
+// command side (reset, finish_exploration, saves, plugin changes, SIGHUP) is ServerCommands.
 #include "server/pipeline/server_pipeline.hpp"
 
 #include <sys/eventfd.h>
@@ -12,7 +12,8 @@
 
 #include "core/base/log.hpp"
 #include "core/base/stage_clock.hpp"
-#include "server/pipeline/dense_stage.hpp"
+#include "server/pipeline/dense_controller.hpp"
+#include "server/pipeline/server_commands.hpp"
 
 namespace qdslam::server {
 
@@ -54,20 +55,30 @@ double wall_clock_now() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-transport::StageStatus stage_status(const StageStats& s, std::uint32_t depth = 0, std::uint32_t capacity = 0) {
+transport::StageStatus stage_status(const StageStats& s, std::size_t depth = 0, std::size_t capacity = 0) {
   transport::StageStatus st;
   st.name = s.name();
   const LatencySummary l = s.latency();
   st.latency_p50_ms = l.p50_ms;
   st.latency_p99_ms = l.p99_ms;
-  st.queue_depth = depth;
-  st.queue_capacity = capacity;
+  st.queue_depth = static_cast<std::uint32_t>(depth);
+  st.queue_capacity = static_cast<std::uint32_t>(capacity);
   st.processed = s.processed();
   st.dropped = s.dropped();
   return st;
 }
 
+template <class T>
+transport::StageStatus stage_status(const Stage<T>& s) {
+  return stage_status(s.stats(), s.in_flight(), s.capacity());
+}
+
 }  // namespace
+
+LanePolicy capture_policy(const SourceConfig& s) {
+  const bool fast = (s.kind == "dataset" || s.kind == "video") && s.pace == "fast";
+  return fast ? LanePolicy::kBlocking : LanePolicy::kDropOldest;
+}
 
 ServerPipeline::ServerPipeline(ServerConfig config, std::unique_ptr<ReconnectingSource> source,
                                const CameraIntrinsics& camera, PublishSink& sink, PluginRegistry* registry)
@@ -77,16 +88,18 @@ ServerPipeline::ServerPipeline(ServerConfig config, std::unique_ptr<Reconnecting
       camera_(camera),
       fov_mask_(source_->fov_mask()),
       sink_(sink),
-      capture_queue_(static_cast<std::size_t>(config_.source.queue_capacity)) {
+      capture_queue_(capture_policy(config_.source), static_cast<std::size_t>(config_.source.queue_capacity)) {
   if (config_.slam.densify.enabled) {
     if (!registry) throw Error("densification is enabled but no plugin registry was given");
-    dense_ = std::make_unique<DenseStage>(config_.slam, camera_, *registry);
+    dense_ = std::make_unique<DenseController>(config_.slam, camera_, *registry);
   }
   max_in_flight_ = config_.source.decode_threads + 1;
   done_fd_ = eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
   if (done_fd_ < 0) throw Error("eventfd failed");
   graph_ = std::make_unique<Graph>(*this, config_.source.decode_threads);
-  lane_ = std::make_unique<LatestWinsLane>(std::vector<std::string>{"publish_map"});
+  publish_ = std::make_unique<Stage<std::function<void()>>>(
+      StageOptions{"publish_map", LanePolicy::kLatestWins, 1, RunMode::kThreaded}, [](std::function<void()>& job) { job(); });
+  commands_ = std::make_unique<ServerCommands>(*this);
   std::lock_guard lock(slam_mutex_);
   make_slam();
 }
@@ -106,7 +119,7 @@ ServerPipeline::~ServerPipeline() {
     std::lock_guard lock(slam_mutex_);
     slam_.reset();
   }
-  lane_.reset();
+  publish_.reset();
   dense_.reset();
   if (done_fd_ >= 0) ::close(done_fd_);
 }
@@ -115,11 +128,11 @@ void ServerPipeline::make_slam() {
   slam_.reset();
   const std::uint64_t generation = ++map_generation_;
   SystemConfig slam_config;
-  ExecutionMode mode;
+  RunMode mode;
   {
     std::lock_guard lock(config_mutex_);
     slam_config = config_.slam;
-    mode = config_.pipeline.mapping == "sequential" ? ExecutionMode::kSequential : ExecutionMode::kThreaded;
+    mode = config_.pipeline.mapping == "sequential" ? RunMode::kSequential : RunMode::kThreaded;
   }
   slam_ = std::make_unique<SlamSystem>(slam_config, camera_, mode);
   slam_->on_mapping_output([this, generation](const MappingOutput& out) { on_mapping_output(out, generation); });
@@ -169,14 +182,6 @@ void ServerPipeline::end_run(RunOutcome outcome, const std::string& why) {
 void ServerPipeline::capture_loop() {
   std::string failure;
   bool ended = false;
-  // A camera, or a recording paced like one, cannot wait for tracking: frames are dropped. A
-  // recording read as fast as possible (pace: fast) waits instead, so that every frame is tracked.
-  bool live;
-  {
-    std::lock_guard lock(config_mutex_);
-    const SourceConfig& s = config_.source;
-    live = !((s.kind == "dataset" || s.kind == "video") && s.pace == "fast");
-  }
   try {
     while (!stop_) {
       CaptureSource::Result r = source_->next(std::chrono::milliseconds(200));
@@ -187,13 +192,8 @@ void ServerPipeline::capture_loop() {
       if (r.status != CaptureSource::Status::kFrame) continue;
       capture_stats_.add_processed();
       if (r.frame.raw) capture_stats_.add_latency(std::max(0.0, 1000.0 * (wall_clock_now() - r.frame.timestamp)));
-      auto frame = std::make_shared<const CapturedFrame>(std::move(r.frame));
-      if (live) {
-        // Never waits: when tracking is behind, the oldest waiting frame goes (counted by the queue).
-        capture_queue_.push_drop_oldest(std::move(frame));
-      } else {
-        capture_queue_.push(std::move(frame));
-      }
+      // By the lane's policy (capture_policy): drops the oldest frame when live, waits when not.
+      capture_queue_.push(std::make_shared<const CapturedFrame>(std::move(r.frame)));
     }
   } catch (const std::exception& e) {
     failure = e.what();
@@ -233,17 +233,17 @@ void ServerPipeline::feed_loop() {
       slam_->flush();
       map = slam_->map();
     }
-    if (map) lane_->post(0, [this, map] { publish_map(map); });
+    if (map) publish_snapshot(map);
     if (ended && !stop_ && failure.empty()) {
       log().info("source finished after {} frames ({} dropped, {} tracked): finishing the exploration",
                  capture_stats_.processed(), capture_queue_.dropped(), tracking_stats_.processed());
-      log().info("{}", finish_exploration_impl());
+      log().info("{}", commands_->finish_exploration());
     }
   } catch (const std::exception& e) {
     failure = e.what();
     log().error("end of run: {}", failure);
   }
-  lane_->drain(std::chrono::seconds(30));
+  publish_->flush(std::chrono::seconds(30));
   if (!failure.empty()) {
     end_run(RunOutcome::kFailed, failure);
   } else if (ended && !stop_) {
@@ -335,6 +335,78 @@ void ServerPipeline::track(const Prepared& p) {
   }
 }
 
+ServerConfig ServerPipeline::config() const {
+  std::lock_guard lock(config_mutex_);
+  return config_;
+}
+
+void ServerPipeline::update_config(const std::function<void(ServerConfig&)>& edit) {
+  std::lock_guard lock(config_mutex_);
+  edit(config_);
+}
+
+MapSnapshotPtr ServerPipeline::current_map() const {
+  std::lock_guard lock(slam_mutex_);
+  return slam_->map();
+}
+
+MapSnapshotPtr ServerPipeline::settled_map() {
+  std::lock_guard lock(slam_mutex_);
+  slam_->flush();
+  return slam_->map();
+}
+
+std::shared_ptr<const Map> ServerPipeline::copy_of_map() {
+  std::lock_guard lock(slam_mutex_);
+  slam_->flush();
+  const auto map = slam_->owned_map();
+  if (!map || map->keyframe_count() == 0) return nullptr;
+  return std::make_shared<const Map>(*map);
+}
+
+void ServerPipeline::start_new_map(const std::string& why) {
+  {
+    std::lock_guard lock(slam_mutex_);
+    make_slam();
+  }
+  double stamp;
+  {
+    std::lock_guard lock(state_mutex_);
+    keyframes_ = 0;
+    sparse_points_ = 0;
+    dense_points_ = 0;
+    exploration_finished_ = false;
+    tracking_state_ = "NOT_INITIALIZED";
+    tracking_reason_ = why;
+    stamp = last_stamp_;
+  }
+  // Subscribers see the reset: the transient-local keyframe path and sparse map are emptied.
+  publish_->post([this, stamp] {
+    sink_.keyframes(stamp, {});
+    sink_.sparse_map(stamp, std::make_shared<PointCloud>());
+  });
+}
+
+void ServerPipeline::publish_snapshot(const MapSnapshotPtr& snapshot) {
+  publish_->post([this, snapshot] { publish_map(snapshot); });
+}
+
+double ServerPipeline::last_stamp() const {
+  std::lock_guard lock(state_mutex_);
+  return last_stamp_;
+}
+
+void ServerPipeline::set_exploration_finished(bool finished, std::uint64_t dense_points) {
+  std::lock_guard lock(state_mutex_);
+  exploration_finished_ = finished;
+  dense_points_ = dense_points;
+}
+
+void ServerPipeline::add_postprocess_time(double ms) {
+  postprocess_stats_.add_latency(ms);
+  postprocess_stats_.add_processed();
+}
+
 StageTimings ServerPipeline::slam_timings() const {
   std::lock_guard lock(slam_mutex_);
   return slam_ ? slam_->timings() : StageTimings{};
@@ -353,9 +425,8 @@ void ServerPipeline::on_mapping_output(const MappingOutput& out, std::uint64_t g
     keyframes_ = static_cast<std::uint32_t>(out.snapshot->keyframes.size());
     sparse_points_ = out.snapshot->landmarks.size();
   }
-  MapSnapshotPtr snapshot = out.snapshot;
-  lane_->post(0, [this, snapshot] { publish_map(snapshot); });
-  if (dense_) dense_->add_snapshot(snapshot);
+  publish_snapshot(out.snapshot);
+  if (dense_) dense_->add_snapshot(out.snapshot);
 }
 
 void ServerPipeline::publish_map(const MapSnapshotPtr& map) {
@@ -441,43 +512,21 @@ void ServerPipeline::status_loop() {
 transport::Status ServerPipeline::status() const {
   transport::Status st;
   st.stamp = wall_clock_now();
-  StageTimings timings;
-  std::size_t keyframes_requested = 0;
-  {
-    std::lock_guard lock(slam_mutex_);
-    if (slam_) {
-      timings = slam_->timings();
-      keyframes_requested = slam_->keyframes_requested();
-    }
-  }
-  int mapping_capacity;
-  {
-    std::lock_guard lock(config_mutex_);
-    mapping_capacity = config_.slam.mapping.queue_capacity;
-  }
-  st.stages.push_back(stage_status(capture_stats_, static_cast<std::uint32_t>(capture_queue_.size()),
-                                   static_cast<std::uint32_t>(capture_queue_.capacity())));
+  st.stages.push_back(stage_status(capture_stats_, capture_queue_.size(), capture_queue_.capacity()));
   st.stages.back().dropped = capture_queue_.dropped();
   {
-    std::uint32_t depth;
+    std::size_t depth;
     {
       std::lock_guard lock(flight_mutex_);
-      depth = static_cast<std::uint32_t>(std::max(in_flight_, 0));
+      depth = static_cast<std::size_t>(std::max(in_flight_, 0));
     }
-    st.stages.push_back(stage_status(decode_stats_, depth, static_cast<std::uint32_t>(max_in_flight_)));
+    st.stages.push_back(stage_status(decode_stats_, depth, static_cast<std::size_t>(max_in_flight_)));
   }
   st.stages.push_back(stage_status(tracking_stats_));
   {
-    transport::StageStatus m;
-    m.name = "local_mapping";
-    const auto& ms = timings.mapping_ms;
-    std::vector<double> recent(ms.end() - static_cast<std::ptrdiff_t>(std::min<std::size_t>(ms.size(), 512)), ms.end());
-    m.latency_p50_ms = percentile(recent, 0.50);
-    m.latency_p99_ms = percentile(recent, 0.99);
-    m.processed = ms.size();
-    m.queue_depth = static_cast<std::uint32_t>(keyframes_requested > ms.size() ? keyframes_requested - ms.size() : 0);
-    m.queue_capacity = static_cast<std::uint32_t>(mapping_capacity);
-    st.stages.push_back(m);
+    // Every mapping request (initial map, keyframes, reset), its wall time, and the requests waiting.
+    std::lock_guard lock(slam_mutex_);
+    if (slam_) st.stages.push_back(stage_status(slam_->mapping_stage()));
   }
   if (dense_) {
     const DensifyStats d = dense_->stats();
@@ -492,7 +541,7 @@ transport::Status ServerPipeline::status() const {
     st.stages.push_back(stage_status(postprocess_stats_));
   }
   st.stages.push_back(stage_status(pose_stats_));
-  st.stages.push_back(stage_status(lane_->stats(0), static_cast<std::uint32_t>(lane_->pending()), 1));
+  st.stages.push_back(stage_status(*publish_));
   st.stages.push_back(stage_status(latency_stats_));
 
   const std::uint64_t incremental_points = dense_ ? dense_->stats().points : 0;
@@ -517,7 +566,7 @@ transport::Status ServerPipeline::status() const {
 
 bool ServerPipeline::flush_publishing(std::chrono::milliseconds timeout) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
-  if (!lane_->drain(timeout)) return false;
+  if (!publish_->flush(timeout)) return false;
   const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
   return sink_.flush(std::max(left, std::chrono::milliseconds(0)));
 }

@@ -1,19 +1,21 @@
-// The server's stage graph, on TBB:
+// The server's pipeline: the wiring of its stages (docs/architecture.md draws it).
 //
-//   capture thread ──drop-oldest queue──► feeder ─► decode (flow::function_node, decode_threads)
-//     ─► sequencer_node (frame order) ─► tracking (serial function_node: SlamSystem::track)
-//     ─► pose published at once;  local mapping runs inside SlamSystem (threaded mode, its own
-//     bounded queue) ─► map snapshots ─► publishing lane (latest-wins) and the densifier
-//     (background TBB work) ─► post-processing when exploration finishes ─► dense cloud published.
+//   capture thread ─► capture lane (drop-oldest; blocking for `pace: fast`) ─► feeder
+//     ─► decode (TBB flow::function_node, decode_threads in parallel) ─► sequencer_node (frame order)
+//     ─► tracking (serial function_node: SlamSystem::track) ─► pose to the sink at once
+//   SlamSystem ─► local_mapping Stage (blocking lane, urgent control messages) ─► map snapshots
+//     ─► publish_map Stage (latest-wins) and the DenseController (densifier's background threads)
+//   finish_exploration ─► post-processing ─► dense cloud to the sink
 //
-// Queue policies (DESIGN.md): camera → tracking drops the OLDEST frame when tracking falls behind
-// (counted in the status as capture.dropped; a recording with `pace: fast` waits instead); tracking → mapping is
-// SlamSystem's bounded queue; publishing is latest-wins per topic. Tracking never waits for mapping, densification or
-// the network. Frames in the graph are bounded (decode_threads + 1 in flight), so the drop happens in the capture queue
-// and nowhere else.
+// Policies (core/base/lane.hpp): tracking never waits for mapping, densification or the network.
+// Frames in the TBB graph are bounded (decode_threads + 1 in flight), so when tracking falls
+// behind a live source the drop happens in the capture lane and nowhere else (counted in the
+// status as capture.dropped). Every stage reports its StageStats on the status topic.
 //
-// The pipeline is also the ServerControl the command topic drives. With a finite source it runs
-// to the end, finishes the exploration (final dense cloud published) and reports done().
+// The command topic, SIGHUP and the saves at exit go through ServerCommands (server_commands.hpp),
+// which acts on the pipeline through the thread-safe methods below. With a finite source the
+// pipeline runs to the end, finishes the exploration (final dense cloud published) and reports
+// done().
 #pragma once
 
 #include <sys/types.h>
@@ -27,12 +29,11 @@
 #include <string>
 #include <thread>
 
-#include "core/base/bounded_queue.hpp"
+#include "core/base/lane.hpp"
+#include "core/base/stage.hpp"
+#include "core/base/stage_stats.hpp"
 #include "core/pipeline/slam_system.hpp"
-#include "server/commands.hpp"
-#include "server/pipeline/latest_lane.hpp"
 #include "server/pipeline/publish_sink.hpp"
-#include "server/pipeline/stage_stats.hpp"
 #include "server/server_config.hpp"
 #include "server/sources/reconnecting_source.hpp"
 
@@ -42,7 +43,7 @@ class PluginRegistry;
 
 namespace qdslam::server {
 
-class DenseStage;
+class DenseController;
 
 // One tracked frame's cost, for benchmarks (ServerPipeline::on_frame_timing).
 struct FrameTiming {
@@ -53,6 +54,11 @@ struct FrameTiming {
   bool pose = false;           // a pose was published
 };
 
+// The capture -> tracking lane's policy: a camera, or a recording paced like one, cannot wait for
+// tracking, so when tracking falls behind the oldest waiting frame goes (counted). A recording
+// read as fast as possible (pace: fast) waits instead, so that every frame is tracked.
+LanePolicy capture_policy(const SourceConfig& source);
+
 enum class RunOutcome {
   kRunning,
   kFinished,  // the source ended and the exploration was finished
@@ -60,13 +66,15 @@ enum class RunOutcome {
   kFailed,    // the source failed for good or a stage threw; failure() says why
 };
 
-class ServerPipeline final : public ServerControl {
+class ServerCommands;
+
+class ServerPipeline {
  public:
   // `source` is open; `camera` matches its frame size; `registry` may be null when
   // slam.densify.enabled is false. Throws ConfigError for unknown plugins.
   ServerPipeline(ServerConfig config, std::unique_ptr<ReconnectingSource> source, const CameraIntrinsics& camera,
                  PublishSink& sink, PluginRegistry* registry);
-  ~ServerPipeline() override;  // request_stop() + join
+  ~ServerPipeline();  // request_stop() + join
   ServerPipeline(const ServerPipeline&) = delete;
   ServerPipeline& operator=(const ServerPipeline&) = delete;
 
@@ -81,25 +89,35 @@ class ServerPipeline final : public ServerControl {
   // Readable (eventfd) once the run is over: for poll() in main.
   int done_fd() const { return done_fd_; }
 
-  // output.save_map_on_exit / save_cloud_on_exit, after the run. Returns what was written.
-  std::vector<std::string> save_on_exit();
-  // SIGHUP: applies the safe part of a re-read config (log level, densification plugins and
-  // post-processing settings); returns a summary, including what needs a restart.
-  std::string reload(const ServerConfig& config);
+  // The command topic, SIGHUP and the saves at exit (server_commands.hpp).
+  ServerCommands& commands() { return *commands_; }
   transport::Status status() const;
   // Waits until published samples reached subscribers (see PublishSink::flush).
   bool flush_publishing(std::chrono::milliseconds timeout);
 
-  // ServerControl (the command topic).
-  std::string reset() override;
-  std::string finish_exploration() override;
-  std::string start_densification() override;
-  std::string stop_densification() override;
-  std::string save_map(const std::string& path) override;
-  std::string save_cloud(const std::string& path) override;
-  std::string set_matcher(const std::string& name) override;
-  std::string set_denoiser(const std::string& name) override;
-  std::string effective_config() const override;
+  // What the command handler acts on; each is thread-safe and may run while frames are tracked.
+  ServerConfig config() const;
+  void update_config(const std::function<void(ServerConfig&)>& edit);
+  const CameraIntrinsics& intrinsics() const { return intrinsics_; }
+  PublishSink& sink() { return sink_; }
+  DenseController* dense() { return dense_.get(); }  // null when densification is disabled
+  // The newest map snapshot; settled_map() first lets mapping finish the keyframes it has (tracking
+  // waits for that: one local BA at most).
+  MapSnapshotPtr current_map() const;
+  MapSnapshotPtr settled_map();
+  // A consistent copy of the settled map (between two frames, mapping idle); null before the
+  // tracker initialised.
+  std::shared_ptr<const Map> copy_of_map();
+  // A fresh SLAM system (from the current config); late outputs of the old map are ignored, the
+  // run state starts over and subscribers' keyframe path and sparse map are emptied.
+  void start_new_map(const std::string& why);
+  // The keyframe path and sparse map of `snapshot`, on the publishing stage.
+  void publish_snapshot(const MapSnapshotPtr& snapshot);
+  // The newest tracked frame's timestamp (stamps of what the commands publish).
+  double last_stamp() const;
+  // finish_exploration's outcome for the status: finished or not, and the published dense cloud's size.
+  void set_exploration_finished(bool finished, std::uint64_t dense_points = 0);
+  void add_postprocess_time(double ms);
 
   // Benchmarks: called on the tracking thread after every tracked frame. Set before start().
   void on_frame_timing(std::function<void(const FrameTiming&)> callback) { frame_timing_ = std::move(callback); }
@@ -125,8 +143,6 @@ class ServerPipeline final : public ServerControl {
   void on_mapping_output(const MappingOutput& out, std::uint64_t generation);
   void publish_map(const MapSnapshotPtr& snapshot);
   void make_slam();  // slam_mutex_ held
-  std::string finish_exploration_impl();
-  std::string resolve_output_path(const std::string& path) const;
   void end_run(RunOutcome outcome, const std::string& why);
 
   mutable std::mutex config_mutex_;  // guards config_ (commands and SIGHUP change parts of it)
@@ -136,21 +152,21 @@ class ServerPipeline final : public ServerControl {
   PinholeCamera camera_;
   cv::Mat fov_mask_;
   PublishSink& sink_;
-  std::unique_ptr<DenseStage> dense_;
+  std::unique_ptr<DenseController> dense_;
 
   // Tracking owns the SLAM system; commands that need the map between frames take this lock.
   mutable std::mutex slam_mutex_;
   std::unique_ptr<SlamSystem> slam_;
   std::atomic<std::uint64_t> map_generation_{0};  // bumped by reset: late outputs of the old map are ignored
 
-  BoundedQueue<CapturedFramePtr> capture_queue_;
+  Lane<CapturedFramePtr> capture_queue_;
   std::unique_ptr<Graph> graph_;
   mutable std::mutex flight_mutex_;
   std::condition_variable flight_cv_;
   int in_flight_ = 0;
   int max_in_flight_ = 2;
 
-  std::unique_ptr<LatestWinsLane> lane_;  // publishing of map snapshots (latest-wins)
+  std::unique_ptr<Stage<std::function<void()>>> publish_;  // publishing of map snapshots (latest-wins)
   StageStats capture_stats_{"capture"};
   StageStats decode_stats_{"preprocess"};
   StageStats tracking_stats_{"tracking"};
@@ -173,13 +189,13 @@ class ServerPipeline final : public ServerControl {
   bool source_ended_ = false;
   std::condition_variable done_cv_;
 
-  std::mutex finish_mutex_;  // one finish_exploration at a time
   std::atomic<bool> stop_{false};
   std::atomic<bool> started_{false};
   std::mutex status_mutex_;
   std::condition_variable status_cv_;
   bool shutdown_ = false;  // guarded by status_mutex_: ends the status thread
   int done_fd_ = -1;
+  std::unique_ptr<ServerCommands> commands_;
   std::thread capture_thread_, feed_thread_, status_thread_;
 };
 

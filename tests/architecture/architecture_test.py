@@ -2,7 +2,9 @@
 """Keeps docs/architecture.dot (and its rendering docs/architecture.svg) true.
 
   architecture_test.py names SOURCE_DIR    every directory under core/ is named in the .dot as
-                                           core/<name>, every plugin under plugins/ as plugins/<name>
+                                           core/<name>, every plugin under plugins/ as plugins/<name>;
+                                           every class the .dot names (a CamelCase word) is declared
+                                           in the code; every Stage the code names is in the .dot
   architecture_test.py render SOURCE_DIR   `dot -Tsvg` of the .dot equals the committed SVG (exit 77,
                                            skipped, when Graphviz is not installed; when the installed
                                            Graphviz is another version than the one that rendered the
@@ -24,9 +26,47 @@ def names(src):
                 missing.append(f"{top}/{d}")
     for m in missing:
         print(f"docs/architecture.dot does not name {m}: add it to the picture (and re-render the SVG)")
-    if not missing:
-        print("architecture_test: every core module and plugin is named in docs/architecture.dot")
-    return 1 if missing else 0
+    stale = stale_classes(src, dot)
+    for c in stale:
+        print(f"docs/architecture.dot names {c}, which no header or source declares: rename or remove it")
+    unnamed = unnamed_stages(src, dot)
+    for n in unnamed:
+        print(f"the code has a Stage \"{n}\" that docs/architecture.dot does not name")
+    if not (missing or stale or unnamed):
+        print("architecture_test: every core module, plugin and stage is named in docs/architecture.dot, "
+              "and every class it names exists")
+    return 1 if (missing or stale or unnamed) else 0
+
+
+CODE_DIRS = ("core", "server", "transport", "plugins")
+NOT_CLASSES = {"FoV", "V4L2"}  # CamelCase words of the picture that are not type names
+
+
+def code_files(src):
+    for top in CODE_DIRS:
+        for root, _, files in os.walk(os.path.join(src, top)):
+            for f in files:
+                if f.endswith((".hpp", ".cpp", ".h")):
+                    yield os.path.join(root, f)
+
+
+def stale_classes(src, dot):
+    words = set(re.findall(r"\b[A-Z][a-z0-9]+(?:[A-Z][a-z0-9]*)+\b", dot)) - NOT_CLASSES
+    declared = set()
+    for path in code_files(src):
+        text = open(path, encoding="utf-8", errors="replace").read()
+        declared.update(re.findall(r"\b(?:class|struct|enum class|using)\s+([A-Z]\w*)", text))
+    return sorted(words - declared)
+
+
+def unnamed_stages(src, dot):
+    names = set()
+    for path in code_files(src):
+        text = open(path, encoding="utf-8", errors="replace").read()
+        # A stage's options start with its name: StageOptions{"name", ...} or ({"name", LanePolicy::...
+        names.update(re.findall(r'StageOptions\{"([a-z_]+)"', text))
+        names.update(re.findall(r'\{"([a-z_]+)",\s*LanePolicy::', text))
+    return sorted(n for n in names if n not in dot)
 
 
 def version(svg):

@@ -31,7 +31,7 @@ class LoopClosing : public ::testing::Test {
     camera_ = new PinholeCamera(*source->calibration());
     SystemConfig config;
     config.loop.enabled = false;
-    SlamSystem slam(config, *camera_, ExecutionMode::kSequential);
+    SlamSystem slam(config, *camera_, RunMode::kSequential);
     while (auto f = source->next()) slam.track(f->image, f->index, f->timestamp);
     slam.flush();
     map_ = new Map(*slam.owned_map());

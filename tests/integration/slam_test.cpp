@@ -36,7 +36,7 @@ struct RunResult {
 
 // paced: frames arrive at the recorded rate (as from a camera) instead of as fast as possible.
 // replay: SlamSystem::set_replay (a free-running threaded replay may wait for mapping).
-RunResult run_slam(const std::string& dataset, ExecutionMode mode, SystemConfig config = {},
+RunResult run_slam(const std::string& dataset, RunMode mode, SystemConfig config = {},
                    std::size_t max_frames = 0, bool paced = false, bool replay = false) {
   auto source = open_dataset(dataset);
   const PinholeCamera camera(*source->calibration());
@@ -91,7 +91,7 @@ class SynthSlam : public ::testing::Test {
 testing::TempDir* SynthSlam::dir_ = nullptr;
 
 TEST_F(SynthSlam, TracksTheSweepAccurately) {
-  const RunResult r = run_slam(dir_->str("seq"), ExecutionMode::kSequential, small_config());
+  const RunResult r = run_slam(dir_->str("seq"), RunMode::kSequential, small_config());
   ASSERT_TRUE(r.first_tracked.has_value()) << join(r.reasons);
   EXPECT_LE(*r.first_tracked, 15u) << join(r.reasons);
   // Every frame after initialisation is tracked.
@@ -105,8 +105,8 @@ TEST_F(SynthSlam, TracksTheSweepAccurately) {
 }
 
 TEST_F(SynthSlam, SequentialModeIsDeterministic) {
-  const RunResult a = run_slam(dir_->str("seq"), ExecutionMode::kSequential, small_config(), 40);
-  const RunResult b = run_slam(dir_->str("seq"), ExecutionMode::kSequential, small_config(), 40);
+  const RunResult a = run_slam(dir_->str("seq"), RunMode::kSequential, small_config(), 40);
+  const RunResult b = run_slam(dir_->str("seq"), RunMode::kSequential, small_config(), 40);
   ASSERT_EQ(a.estimate.size(), b.estimate.size());
   ASSERT_FALSE(a.estimate.empty());
   for (size_t i = 0; i < a.estimate.size(); ++i) {
@@ -124,7 +124,7 @@ TEST_F(SynthSlam, KeyframesFollowTheBaselineOverDepth) {
     c.tracking.keyframe_tracked_ratio = 0.1;  // "weak" only after losing 90 % of the landmarks
     c.tracking.keyframe_max_gap = 1000;       // never "overdue" by frame count
     c.tracking.keyframe_max_baseline_ratio = ratio;
-    return run_slam(dir_->str("seq"), ExecutionMode::kSequential, c, 60);
+    return run_slam(dir_->str("seq"), RunMode::kSequential, c, 60);
   };
   const RunResult off = run_with(0.0), coarse = run_with(0.08), fine = run_with(0.02);
   ASSERT_TRUE(off.map && coarse.map && fine.map);
@@ -139,7 +139,7 @@ TEST_F(SynthSlam, KeyframesFollowTheBaselineOverDepth) {
 // wait for it. Known limit (issue 3 notes): at this size local mapping cannot keep up with the keyframe
 // rate tracking asks for, and tracking is lost after ~40 frames; the guard below is what holds today.
 TEST_F(SynthSlam, ThreadedModeTracksToo) {
-  const RunResult r = run_slam(dir_->str("seq"), ExecutionMode::kThreaded, small_config(), 0, true);
+  const RunResult r = run_slam(dir_->str("seq"), RunMode::kThreaded, small_config(), 0, true);
   ASSERT_TRUE(r.first_tracked.has_value()) << join(r.reasons);
   EXPECT_GE(r.estimate.size(), 30u) << join(r.reasons);
 #if !defined(__SANITIZE_THREAD__)
@@ -154,7 +154,7 @@ TEST_F(SynthSlam, ThreadedModeTracksToo) {
 TEST_F(SynthSlam, BadFramesNeverCrashAndSayWhy) {
   auto source = open_dataset(dir_->str("seq"));
   const PinholeCamera camera(*source->calibration());
-  SlamSystem slam(small_config(), camera, ExecutionMode::kSequential);
+  SlamSystem slam(small_config(), camera, RunMode::kSequential);
   std::size_t i = 0;
   double t = 0;
   for (; i < 30; ++i) {
@@ -231,7 +231,7 @@ TEST_F(SynthSlam, RelocalisesARolledCameraByItsWords) {
   // The frame of a keyframe, the camera rolled by 180 degrees (the principal point is the image
   // centre, so the rotated image is what the rolled camera sees): thumbnails no longer look alike,
   // the bag of words does not change.
-  const RunResult r = run_slam(dir_->str("seq"), ExecutionMode::kSequential, small_config());
+  const RunResult r = run_slam(dir_->str("seq"), RunMode::kSequential, small_config());
   ASSERT_TRUE(r.map);
   ASSERT_GE(r.map->keyframe_order.size(), 6u);
   auto source = open_dataset(dir_->str("seq"));
@@ -322,7 +322,7 @@ TEST_F(SynthSlam, FramesWithoutALivePoseAreBackfilled) {
 RunResult run_real(const std::string& name, std::size_t max_frames = 0, SystemConfig config = {}) {
   const std::string path = std::string(QDSLAM_DATA_DIR) + "/" + name;
   if (!fs::exists(path)) ADD_FAILURE() << "real data missing: " << path << " (../shared/data beside the repository)";
-  return run_slam(path, ExecutionMode::kSequential, std::move(config), max_frames);
+  return run_slam(path, RunMode::kSequential, std::move(config), max_frames);
 }
 
 TEST(RealSlam, Kitti06) {
@@ -341,7 +341,7 @@ TEST(RealSlam, Kitti06) {
 TEST(RealSlam, Kitti06FreeRunningReplayTracksAsSequential) {
   const std::string path = std::string(QDSLAM_DATA_DIR) + "/kitti06_frames0-50";
   ASSERT_TRUE(fs::exists(path)) << "real data missing: " << path << " (../shared/data beside the repository)";
-  const RunResult r = run_slam(path, ExecutionMode::kThreaded, SystemConfig{}, 0, false, true);
+  const RunResult r = run_slam(path, RunMode::kThreaded, SystemConfig{}, 0, false, true);
   ASSERT_EQ(r.frames, 51u);
   EXPECT_GE(r.estimate.size(), 50u) << join(r.reasons);
   const auto ate = evaluate_trajectory(r.estimate, r.groundtruth);

@@ -13,6 +13,7 @@
 #include "core/io/ply.hpp"
 #include "core/map/map_file.hpp"
 #include "server/commands.hpp"
+#include "server/pipeline/server_commands.hpp"
 #include "server/pipeline/server_pipeline.hpp"
 #include "server/preflight.hpp"
 #include "server/sources/source_factory.hpp"
@@ -102,7 +103,7 @@ TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
     command.request_id = 1;
     command.command = c;
     command.argument = a;
-    return dispatch_command(p, command);
+    return dispatch_command(p.commands(), command);
   };
 
   auto r = cmd("save_map", "maps/run.qdmap");  // relative: under output.directory
@@ -251,7 +252,7 @@ TEST(ServerPipeline, StopRequestEndsAPacedRunEarlyAndSavesOnExit) {
   EXPECT_LT(p.frames_captured(), static_cast<std::uint64_t>(test::kSynthFrames));
   EXPECT_EQ(sink.locked([](RecordingSink& s) { return s.dense_clouds.size(); }), 0u)
       << "a stop is not the end of the sweep";
-  const auto written = p.save_on_exit();
+  const auto written = p.commands().save_on_exit();
   ASSERT_EQ(written.size(), 1u);
   EXPECT_TRUE(fs::exists(out.str("out/map.qdmap")));
   EXPECT_NO_THROW(load_map(out.str("out/map.qdmap")));

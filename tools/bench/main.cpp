@@ -103,7 +103,7 @@ struct MappingCpuTimes {
   }
 };
 
-nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool paced, ExecutionMode mode) {
+nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool paced, RunMode mode) {
   auto source = open_dataset(dir.string(), DatasetFormat::kAuto);
   const PinholeCamera camera(*source->calibration());
   SlamSystem slam(config, camera, mode);
@@ -216,7 +216,7 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   try {
     const SystemConfig config = config_path.empty() ? SystemConfig{} : load_system_config(config_path);
-    const ExecutionMode mode = mode_name == "threaded" ? ExecutionMode::kThreaded : ExecutionMode::kSequential;
+    const RunMode mode = mode_name == "threaded" ? RunMode::kThreaded : RunMode::kSequential;
     set_log_level("warn");
     std::vector<std::pair<std::string, fs::path>> sequences;
     if (!dataset.empty()) {

@@ -141,7 +141,7 @@ int run(const Options& opt) {
   if (opt.localization_only) config.tracking.localization_only = true;
   if (opt.no_dense) config.densify.enabled = false;
   set_log_level(config.log_level);
-  const ExecutionMode mode = opt.mode == "threaded" ? ExecutionMode::kThreaded : ExecutionMode::kSequential;
+  const RunMode mode = opt.mode == "threaded" ? RunMode::kThreaded : RunMode::kSequential;
 
   auto source = open_dataset(opt.dataset, parse_dataset_format(opt.format));
   std::optional<CameraIntrinsics> intrinsics;

@@ -1,10 +1,10 @@
-// server::DenseStage: the thread-safe wrapper of qdslam::DenseStage — what SIGHUP reload applies
+// server::DenseController: the thread-safe wrapper of qdslam::DenseStage — what SIGHUP reload applies
 // now, what waits for the next reset, and that a bad plugin leaves the old settings in place.
 #include <gtest/gtest.h>
 
 #include "core/base/error.hpp"
 #include "core/dense/plugin_registry.hpp"
-#include "server/pipeline/dense_stage.hpp"
+#include "server/pipeline/dense_controller.hpp"
 
 namespace qdslam::server {
 namespace {
@@ -26,8 +26,8 @@ SystemConfig base_config() {
   return c;
 }
 
-TEST(ServerDenseStage, ReloadSwitchesPluginsNowAndTheRestAtTheNextReset) {
-  DenseStage stage(base_config(), test_camera(), PluginRegistry::instance());
+TEST(DenseController, ReloadSwitchesPluginsNowAndTheRestAtTheNextReset) {
+  DenseController stage(base_config(), test_camera(), PluginRegistry::instance());
   EXPECT_EQ(stage.reload(base_config()), "densification unchanged");
 
   SystemConfig fresh = base_config();
@@ -43,8 +43,8 @@ TEST(ServerDenseStage, ReloadSwitchesPluginsNowAndTheRestAtTheNextReset) {
   EXPECT_EQ(stage.final_cloud(), nullptr);
 }
 
-TEST(ServerDenseStage, UnknownPluginOnReloadThrowsAndKeepsTheOldOne) {
-  DenseStage stage(base_config(), test_camera(), PluginRegistry::instance());
+TEST(DenseController, UnknownPluginOnReloadThrowsAndKeepsTheOldOne) {
+  DenseController stage(base_config(), test_camera(), PluginRegistry::instance());
   SystemConfig bad = base_config();
   bad.postprocess.denoiser = "no_such_denoiser";
   EXPECT_THROW(stage.reload(bad), ConfigError);
@@ -53,8 +53,8 @@ TEST(ServerDenseStage, UnknownPluginOnReloadThrowsAndKeepsTheOldOne) {
   EXPECT_EQ(stage.matcher(), base_config().densify.matcher);
 }
 
-TEST(ServerDenseStage, FinishWithoutKeyframesGivesAnEmptyCloud) {
-  DenseStage stage(base_config(), test_camera(), PluginRegistry::instance());
+TEST(DenseController, FinishWithoutKeyframesGivesAnEmptyCloud) {
+  DenseController stage(base_config(), test_camera(), PluginRegistry::instance());
   const DenseResult r = stage.finish();
   ASSERT_NE(r.cloud, nullptr);
   EXPECT_TRUE(r.cloud->empty());

@@ -1,10 +1,10 @@
 // StageStats (see stage_stats.hpp).
-#include "server/pipeline/stage_stats.hpp"
+#include "core/base/stage_stats.hpp"
 
 #include <algorithm>
 #include <cmath>
 
-namespace qdslam::server {
+namespace qdslam {
 
 StageStats::StageStats(std::string name, std::size_t window)
     : name_(std::move(name)), ring_(std::max<std::size_t>(window, 1)) {}
@@ -60,4 +60,4 @@ double percentile(std::vector<double>& samples, double p) {
   return *nth;
 }
 
-}  // namespace qdslam::server
+}  // namespace qdslam

@@ -1,15 +1,15 @@
-// Per-stage measurements for the status topic: latency percentiles over a sliding window of the
-// most recent samples, and monotonically increasing counters (processed / dropped). Written by the
-// stage's thread, read by the status thread; both sides only take a short lock.
+// Per-stage measurements, kept by every Stage (stage.hpp) and reported on the server's status
+// topic: latency percentiles over a sliding window of the most recent samples, and monotonically
+// increasing counters (processed / dropped). Written by the stage's thread, read by the status
+// thread; both sides only take a short lock.
 #pragma once
 
-#include <chrono>
 #include <cstdint>
 #include <mutex>
 #include <string>
 #include <vector>
 
-namespace qdslam::server {
+namespace qdslam {
 
 struct LatencySummary {
   double p50_ms = 0.0, p99_ms = 0.0;
@@ -41,8 +41,4 @@ class StageStats {
 // Nearest-rank percentile of unsorted samples (the vector is reordered); 0 for none. p in [0, 1].
 double percentile(std::vector<double>& samples, double p);
 
-inline double ms_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
-}  // namespace qdslam::server
+}  // namespace qdslam

@@ -27,12 +27,12 @@ struct DenseResult {
   std::string postprocess_error;  // a post-processing plugin failed: the cloud is the fused one
 };
 
-class DenseStage {
+class DenseController {
  public:
   // Creates the matcher and both post-processing plugins: an unknown or broken plugin or a bad
   // plugin parameter throws ConfigError / Error here, before the server starts.
-  DenseStage(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry);
-  ~DenseStage();
+  DenseController(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry);
+  ~DenseController();
 
   // Hands a new map snapshot to the densifier when densification is active (or when forced:
   // the final snapshot of finish_exploration); never blocks.

@@ -1,5 +1,5 @@
-// DenseStage (see dense_stage.hpp): the server's thread-safe wrapper of qdslam::DenseStage.
-#include "server/pipeline/dense_stage.hpp"
+// DenseController (see dense_stage.hpp): the server's thread-safe wrapper of qdslam::DenseStage.
+#include "server/pipeline/dense_controller.hpp"
 
 namespace qdslam::server {
 namespace {
@@ -11,7 +11,7 @@ bool same_yaml(const T& a, const T& b) {
 
 }  // namespace
 
-DenseStage::DenseStage(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry)
+DenseController::DenseController(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry)
     : registry_(registry), config_(config), camera_(camera) {
   config_.densify.enabled = true;  // the server makes this object only when densification is on
   stage_ = std::make_shared<qdslam::DenseStage>(config_, camera_, registry_);
@@ -19,19 +19,19 @@ DenseStage::DenseStage(const SystemConfig& config, const PinholeCamera& camera, 
 
 // The pointer is copied under the lock and used outside it, so that a slow call (fusion of a large
 // cloud) never holds up add_snapshot() on the mapping thread.
-std::shared_ptr<qdslam::DenseStage> DenseStage::stage() const {
+std::shared_ptr<qdslam::DenseStage> DenseController::stage() const {
   std::lock_guard lock(mutex_);
   return stage_;
 }
 
-DenseStage::~DenseStage() = default;
+DenseController::~DenseController() = default;
 
-void DenseStage::add_snapshot(MapSnapshotPtr snapshot, bool even_if_inactive) {
+void DenseController::add_snapshot(MapSnapshotPtr snapshot, bool even_if_inactive) {
   if (!snapshot || (!active_ && !even_if_inactive)) return;
   stage()->add_snapshot(std::move(snapshot));
 }
 
-DenseResult DenseStage::finish() {
+DenseResult DenseController::finish() {
   std::lock_guard finish_lock(finish_mutex_);
   const auto s = stage();
   DenseStageReport report;
@@ -49,21 +49,21 @@ DenseResult DenseStage::finish() {
   return r;
 }
 
-std::shared_ptr<const PointCloud> DenseStage::final_cloud() const {
+std::shared_ptr<const PointCloud> DenseController::final_cloud() const {
   std::lock_guard lock(mutex_);
   return final_;
 }
 
-PointCloud DenseStage::current_cloud() const { return stage()->current(); }
+PointCloud DenseController::current_cloud() const { return stage()->current(); }
 
-DensifyStats DenseStage::stats() const { return stage()->stats(); }
+DensifyStats DenseController::stats() const { return stage()->stats(); }
 
-PostprocessStats DenseStage::last_postprocess() const {
+PostprocessStats DenseController::last_postprocess() const {
   std::lock_guard lock(mutex_);
   return last_post_;
 }
 
-void DenseStage::reset() {
+void DenseController::reset() {
   std::lock_guard finish_lock(finish_mutex_);
   SystemConfig c;
   {
@@ -83,7 +83,7 @@ void DenseStage::reset() {
   }
 }
 
-void DenseStage::set_matcher(const std::string& name) {
+void DenseController::set_matcher(const std::string& name) {
   std::lock_guard lock(mutex_);
   // Another plugin's parameters do not carry over.
   const PluginParams params = name == config_.densify.matcher ? config_.densify.matcher_params : PluginParams{};
@@ -92,7 +92,7 @@ void DenseStage::set_matcher(const std::string& name) {
   config_.densify.matcher_params = params;
 }
 
-void DenseStage::set_denoiser(const std::string& name) {
+void DenseController::set_denoiser(const std::string& name) {
   std::lock_guard lock(mutex_);
   const PluginParams params =
       name == config_.postprocess.denoiser ? config_.postprocess.denoiser_params : PluginParams{};
@@ -102,7 +102,7 @@ void DenseStage::set_denoiser(const std::string& name) {
   config_.postprocess.denoiser_params = params;
 }
 
-std::string DenseStage::reload(const SystemConfig& fresh) {
+std::string DenseController::reload(const SystemConfig& fresh) {
   std::lock_guard lock(mutex_);
   std::string msg;
   const auto add = [&msg](const std::string& part) { msg += (msg.empty() ? "" : ", ") + part; };
@@ -141,12 +141,12 @@ std::string DenseStage::reload(const SystemConfig& fresh) {
   return msg.empty() ? "densification unchanged" : msg;
 }
 
-std::string DenseStage::matcher() const {
+std::string DenseController::matcher() const {
   std::lock_guard lock(mutex_);
   return config_.densify.matcher;
 }
 
-std::string DenseStage::denoiser() const {
+std::string DenseController::denoiser() const {
   std::lock_guard lock(mutex_);
   return config_.postprocess.denoiser;
 }
