@@ -112,12 +112,8 @@ struct SlamPublisher::Impl : public dds::DataReaderListener {
     sparse_lane.reset();
     dense_lane.reset();
     status_lane.reset();
-    {
-      std::lock_guard lock(command_mutex);
-      command_stop = true;
-    }
-    command_wake.notify_all();
-    if (command_thread.joinable()) command_thread.join();
+    // Commands still waiting are not run at shutdown; the one running finishes.
+    if (commands) commands->cancel();
     detail::destroy_participant(participant);
   }
 
@@ -162,18 +158,20 @@ struct SlamPublisher::Impl : public dds::DataReaderListener {
     });
     // Clouds are packed straight into the CDR payload by CloudPubSubType.
     sparse_lane = topic_stage<StampedCloud>("sparse_map", [this, world](StampedCloud& c) {
-      detail::CloudSample sample{c.stamp, world, std::move(c.cloud), {}};
+      detail::CloudWireSample sample{c.stamp, world, std::move(c.cloud), {}};
       write_or_throw(sparse_writer, &sample);
     });
     dense_lane = topic_stage<StampedCloud>("dense_cloud", [this, world](StampedCloud& c) {
-      detail::CloudSample sample{c.stamp, world, std::move(c.cloud), {}};
+      detail::CloudWireSample sample{c.stamp, world, std::move(c.cloud), {}};
       write_or_throw(dense_writer, &sample);
     });
     status_lane = topic_stage<Status>("status", [this](Status& s) {
       auto msg = wire::to_status(s);
       write_or_throw(status_writer, &msg);
     });
-    command_thread = std::thread([this] { command_loop(); });
+    commands = std::make_unique<Stage<Command>>(
+        StageOptions{"commands", LanePolicy::kBlocking, kCommandQueueCapacity, RunMode::kThreaded},
+        [this](Command& c) { run_command(c); });
   }
 
   // DDS thread: queue the command, answer at once only when it cannot be queued.
@@ -192,39 +190,36 @@ struct SlamPublisher::Impl : public dds::DataReaderListener {
         send_reply(cached);
         continue;
       }
-      if (command_queue.size() >= kCommandQueueCapacity) {
+      // Only this thread posts, so a lane below capacity takes the command without waiting.
+      if (commands->in_flight() >= kCommandQueueCapacity) {
         lock.unlock();
         send_reply({c.request_id, c.client_id, false, "server busy: " + std::to_string(kCommandQueueCapacity) +
                                                           " commands already waiting", ""});
         continue;
       }
       in_progress.insert(key);
-      command_queue.push_back(std::move(c));
       lock.unlock();
-      command_wake.notify_one();
+      commands->post(std::move(c));
     }
   }
 
-  void command_loop() {
-    std::unique_lock lock(command_mutex);
-    for (;;) {
-      command_wake.wait(lock, [&] { return command_stop || !command_queue.empty(); });
-      if (command_stop) return;
-      Command c = std::move(command_queue.front());
-      command_queue.pop_front();
-      auto handler = command_handler;
-      lock.unlock();
-      CommandReply reply = execute(c, handler);
-      send_reply(reply);
-      lock.lock();
-      const auto key = std::make_pair(c.client_id, c.request_id);
-      in_progress.erase(key);
-      reply_cache[key] = reply;
-      reply_order.push_back(key);
-      if (reply_order.size() > kReplyCacheSize) {
-        reply_cache.erase(reply_order.front());
-        reply_order.pop_front();
-      }
+  // On the command stage's thread.
+  void run_command(const Command& c) {
+    std::function<CommandReply(const Command&)> handler;
+    {
+      std::lock_guard lock(command_mutex);
+      handler = command_handler;
+    }
+    const CommandReply reply = execute(c, handler);
+    send_reply(reply);
+    std::lock_guard lock(command_mutex);
+    const auto key = std::make_pair(c.client_id, c.request_id);
+    in_progress.erase(key);
+    reply_cache[key] = reply;
+    reply_order.push_back(key);
+    if (reply_order.size() > kReplyCacheSize) {
+      reply_cache.erase(reply_order.front());
+      reply_order.pop_front();
     }
   }
 
@@ -293,15 +288,12 @@ struct SlamPublisher::Impl : public dds::DataReaderListener {
   std::unique_ptr<Stage<StampedCloud>> sparse_lane, dense_lane;
   std::unique_ptr<Stage<Status>> status_lane;
 
-  std::mutex command_mutex;
-  std::condition_variable command_wake;
-  std::deque<Command> command_queue;
-  bool command_stop = false;
+  std::mutex command_mutex;  // guards the handler, in_progress and the reply cache
   std::function<CommandReply(const Command&)> command_handler;
   std::set<std::pair<std::string, std::uint64_t>> in_progress;
   std::map<std::pair<std::string, std::uint64_t>, CommandReply> reply_cache;
   std::deque<std::pair<std::string, std::uint64_t>> reply_order;
-  std::thread command_thread;
+  std::unique_ptr<Stage<Command>> commands;  // one command at a time, in arrival order
   std::mutex reply_mutex;
 };
 

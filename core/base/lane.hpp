@@ -12,7 +12,7 @@
 // push_urgent() bypasses the policy for control messages that must never be lost or wait (the
 // initial map and a reset for local mapping): it may exceed the capacity by the few such messages.
 // Shutdown is close(): later pushes are refused, consumers drain what is left, then pop() returns
-// nullopt. Waiting is on condition variables, never polling. All methods are thread-safe.
+// nullopt; close_and_discard() also throws away what is left. Waiting is on condition variables, never polling. All methods are thread-safe.
 #pragma once
 
 #include <condition_variable>
@@ -84,6 +84,16 @@ class Lane {
     closed_ = true;
     not_empty_.notify_all();
     not_full_.notify_all();
+  }
+  // close(), and the values still waiting are discarded (not counted in dropped()): how many.
+  std::size_t close_and_discard() {
+    std::lock_guard lock(mutex_);
+    closed_ = true;
+    const std::size_t n = items_.size();
+    items_.clear();
+    not_empty_.notify_all();
+    not_full_.notify_all();
+    return n;
   }
 
   std::size_t size() const {

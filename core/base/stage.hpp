@@ -86,13 +86,25 @@ class Stage {
     lane_.close();
     if (threads_) threads_->join();
   }
+  // Refuses new values, discards those still waiting (counted as dropped), lets the one being
+  // handled finish, and ends the thread: for work that is pointless once the process shuts down.
+  void cancel() {
+    const std::size_t n = lane_.close_and_discard();
+    if (n) {
+      stats_.add_dropped(n);
+      std::lock_guard lock(mutex_);
+      discarded_ += n;
+      done_cv_.notify_all();
+    }
+    if (threads_) threads_->join();
+  }
 
   // Values waiting in the lane.
   std::size_t waiting() const { return lane_.size(); }
   // Posted and neither handled nor dropped yet: waiting, being handled, or a producer waiting for room.
   std::size_t in_flight() const {
     std::lock_guard lock(mutex_);
-    const std::uint64_t out = handled_ + lane_.dropped();
+    const std::uint64_t out = handled_ + discarded_ + lane_.dropped();
     return posted_ > out ? static_cast<std::size_t>(posted_ - out) : 0;
   }
   bool full() const { return lane_.full(); }
@@ -155,7 +167,9 @@ class Stage {
     done_cv_.notify_all();
   }
 
-  bool settled_locked(std::uint64_t target) const { return finished_ || handled_ + lane_.dropped() >= target; }
+  bool settled_locked(std::uint64_t target) const {
+    return finished_ || handled_ + discarded_ + lane_.dropped() >= target;
+  }
 
   const StageOptions options_;
   const Body body_;
@@ -163,7 +177,7 @@ class Stage {
   StageStats stats_;
   mutable std::mutex mutex_;  // guards the counters below
   std::condition_variable done_cv_;
-  std::uint64_t posted_ = 0, handled_ = 0;
+  std::uint64_t posted_ = 0, handled_ = 0, discarded_ = 0;
   bool finished_ = false;
   std::unique_ptr<StageThreads> threads_;  // last: its thread uses everything above
 };

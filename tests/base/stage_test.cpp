@@ -183,6 +183,29 @@ TEST(Stage, StopHandlesWhatIsWaitingThenRefuses) {
   EXPECT_EQ(ran.load(), 6);
 }
 
+TEST(Stage, CancelDiscardsWhatIsWaitingAndLetsTheRunningOneFinish) {
+  Gate gate;
+  std::vector<int> seen;
+  Stage<int> s({"commands", LanePolicy::kBlocking, 8, RunMode::kThreaded}, [&](int& v) {
+    if (v == 0) gate.wait();
+    seen.push_back(v);
+  });
+  s.post(0);
+  wait_until([&] { return gate.entered.load() == 1; });
+  for (int i = 1; i <= 5; ++i) s.post(i);
+  std::thread releaser([&] {
+    std::this_thread::sleep_for(20ms);
+    gate.release();
+  });
+  s.cancel();
+  releaser.join();
+  EXPECT_EQ(seen, (std::vector<int>{0}));
+  EXPECT_EQ(s.stats().dropped(), 5u);
+  EXPECT_EQ(s.in_flight(), 0u);
+  EXPECT_TRUE(s.flush(0ms));
+  EXPECT_FALSE(s.post(6));
+}
+
 TEST(Stage, FlushFromSeveralThreadsWhileProducing) {
   std::atomic<int> ran{0};
   Stage<int> s({"x", LanePolicy::kDropOldest, 4, RunMode::kThreaded}, [&](int&) { ++ran; });
