@@ -3,7 +3,7 @@
 //
 // We do NOT rectify. Rectifying the keyframe pairs of a hand-held sweep degenerates as soon as the
 // motion has a forward component (stereoRectify on a synthetic pair with a (-4.9, 0.2, -2.6) mm
-// translation at ~70 mm depth gave a x40 zoom, and most pairs were unusable for a horizontal
+// translation at ~70 mm depth gives a x40 zoom, which leaves most pairs unusable for a horizontal
 // matcher, see shared/notes/dependencies.md). Instead, as in the paper, the search runs along the
 // epipolar curves of the raw, distorted images: a pixel's ray is back-projected at a range of
 // depths and projected into the other keyframe through the full distortion model, so distorted

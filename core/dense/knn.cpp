@@ -33,7 +33,7 @@ constexpr int kMaxDim = 1 << 20;  // cells per axis; keeps the linear cell key w
 // never make a point outside the searched cells look safely far away.
 constexpr float kSafety = 1e-5f;
 // Cell edge / median k-th neighbour distance: a little above 1, so that for most points the k-th
-// neighbour lies inside the 27 cells around them (on 350k-point surfaces 1.3 was fastest of 1.0 .. 2.0).
+// neighbour lies inside the 27 cells around them (on 350k-point surfaces 1.3 is the fastest of 1.0 .. 2.0).
 constexpr float kCellPerKth = 1.3f;
 
 // A neighbour candidate packed as (squared distance bits << 32 | index): the bits of a

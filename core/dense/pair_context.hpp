@@ -75,9 +75,9 @@ struct PairContext {
 // A match's standard deviation along the epipolar line (px), the same for every match: the depth's
 // sigma is this times the pair's depth per pixel (Triangulated::depth_per_px), so it carries the
 // geometry (baseline, parallax, depth), and fusion scales it by the noise each keyframe shows.
-// Per-match precisions were tried and not kept: the texture's noise-predicted disparity error
-// (WindowTexture::disparity_std) in quadrature with this floor widened the bound in low texture,
-// where the errors are largest and least Gaussian (docs/dense.md, "Uncertainty-driven fusion").
+// Not per match: the texture's noise-predicted disparity error (WindowTexture::disparity_std) in
+// quadrature with this floor widens the bound in low texture, where the errors are largest and
+// least Gaussian (docs/dense.md, "Uncertainty-driven fusion").
 inline constexpr double kMatchSigmaPx = 0.05;
 
 // Matches further from the epipolar line than this (px) are rejected: with exact poses the true

@@ -4,8 +4,8 @@
 // window differently — a scale change (motion along the viewing direction), a slanted or curved
 // surface — the disparity a window finds is the disparity of its strongest texture, not of its
 // centre: beside a vessel the whole window locks onto the vessel, so the error changes sign across
-// every vessel and grows with the distance from it (qdslam-dense-diag measured a median error of
-// 0.16 px on the synthetic sequence, independent of noise and of the sub-pixel phase, falling with
+// every vessel and grows with the distance from it (qdslam-dense-diag shows a median error of
+// ~0.16 px on the synthetic sequence, independent of noise and of the sub-pixel phase, falling with
 // the window size). The quadratic peak of finish_match() inherits that error.
 //
 // How: for every match, the local surface is the least-squares plane of inverse depth over the

@@ -343,7 +343,7 @@ std::vector<Bytes> encode_keyframes(const Map& map, const std::string& source) {
   std::vector<Bytes> chunks(kfs.size() + 1);
   std::vector<std::string> errors(kfs.size());
   // TBB, like every other parallel loop of ours (OpenCV's own thread pool synchronises in ways
-  // ThreadSanitizer cannot see, so every save was reported as racing with the map's destruction).
+  // ThreadSanitizer cannot see, so it reports every save as racing with the map's destruction).
   tbb::parallel_for(std::size_t{0}, kfs.size(), [&](std::size_t k) {
     try {
       chunks[k + 1] = encode_keyframe(*kfs[k]);

@@ -4,7 +4,7 @@
 // (Gaussian weights over the neighbour distances, h = the eta-th neighbour's distance, or
 // uniform like PCL's order-1 MLS); its normal is the new point normal, turned to agree with the
 // input normal when the cloud has one. PCL's MovingLeastSquares fits the same plane per point but
-// searches a radius itself: on 350k points (2 cores) it took about ten times as long as this step,
+// searches a radius itself: on 350k points (2 cores) it takes about ten times as long as this step,
 // and about three times as long as this step plus the shared graph.
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
