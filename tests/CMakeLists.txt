@@ -78,6 +78,13 @@ add_test(NAME include_order_fixture
          COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/include_check/fixture_test.py
                  ${PROJECT_SOURCE_DIR}/scripts/check-includes ${PROJECT_SOURCE_DIR}/core/module_order.txt)
 set_tests_properties(include_order include_order_fixture PROPERTIES TIMEOUT 60 LABELS include_check)
+# class_rules: no class over ~300 lines of members and logic without a reason above it, no two
+# classes with the same name (scripts/check-classes); class_rules_fixture shows it fails on both.
+add_test(NAME class_rules COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/check-classes ${PROJECT_SOURCE_DIR})
+add_test(NAME class_rules_fixture
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/include_check/class_rules_fixture.py
+                 ${PROJECT_SOURCE_DIR}/scripts/check-classes)
+set_tests_properties(class_rules class_rules_fixture PROPERTIES TIMEOUT 60 LABELS include_check)
 
 # docs/architecture.dot stays true: it names every core module and plugin, and the committed SVG
 # is its rendering (skipped where Graphviz is missing; scripts/install-deps installs it).

@@ -36,7 +36,7 @@ std::size_t cdr_string(std::size_t pos, const std::string& s) {
 
 }  // namespace
 
-std::uint32_t cloud_serialized_size(const CloudSample& sample) {
+std::uint32_t cloud_serialized_size(const CloudWireSample& sample) {
   if (!sample.source) throw InputError("cloud sample without a cloud");
   const CloudLayout layout = cloud_layout(*sample.source);
   std::size_t pos = 8;  // stamp: sec, nanosec
@@ -66,7 +66,7 @@ CloudPubSubType::CloudPubSubType() {
 }
 
 bool CloudPubSubType::serialize(void* data, SerializedPayload_t* payload) {
-  const auto* sample = static_cast<const CloudSample*>(data);
+  const auto* sample = static_cast<const CloudWireSample*>(data);
   if (!sample->source) return false;
   const PointCloud& cloud = *sample->source;
   const CloudLayout layout = cloud_layout(cloud);
@@ -94,7 +94,7 @@ bool CloudPubSubType::serialize(void* data, SerializedPayload_t* payload) {
 }
 
 bool CloudPubSubType::deserialize(SerializedPayload_t* payload, void* data) {
-  auto* sample = static_cast<CloudSample*>(data);
+  auto* sample = static_cast<CloudWireSample*>(data);
   FastBuffer buffer(reinterpret_cast<char*>(payload->data), payload->length);
   Cdr deser(buffer, Cdr::DEFAULT_ENDIAN, Cdr::DDS_CDR);
   try {
@@ -135,12 +135,12 @@ bool CloudPubSubType::deserialize(SerializedPayload_t* payload, void* data) {
 }
 
 std::function<uint32_t()> CloudPubSubType::getSerializedSizeProvider(void* data) {
-  return [data]() { return cloud_serialized_size(*static_cast<const CloudSample*>(data)); };
+  return [data]() { return cloud_serialized_size(*static_cast<const CloudWireSample*>(data)); };
 }
 
-void* CloudPubSubType::createData() { return new CloudSample(); }
+void* CloudPubSubType::createData() { return new CloudWireSample(); }
 
-void CloudPubSubType::deleteData(void* data) { delete static_cast<CloudSample*>(data); }
+void CloudPubSubType::deleteData(void* data) { delete static_cast<CloudWireSample*>(data); }
 
 bool CloudPubSubType::getKey(void*, eprosima::fastrtps::rtps::InstanceHandle_t*, bool) { return false; }
 

@@ -16,7 +16,7 @@
 namespace qdslam::transport::detail {
 
 // The sample a cloud writer writes and a cloud reader takes.
-struct CloudSample {
+struct CloudWireSample {
   double stamp = 0;
   std::string frame_id;
   std::shared_ptr<const PointCloud> source;  // writing: the cloud to pack
@@ -37,6 +37,6 @@ class CloudPubSubType : public eprosima::fastdds::dds::TopicDataType {
 };
 
 // Exact CDR size (with the 4-byte encapsulation header) of the PointCloud2 for this sample.
-std::uint32_t cloud_serialized_size(const CloudSample& sample);
+std::uint32_t cloud_serialized_size(const CloudWireSample& sample);
 
 }  // namespace qdslam::transport::detail

@@ -208,7 +208,7 @@ struct SlamSubscriber::Impl {
   detail::MatchSignal signal;
   detail::WriterMatchListener command_matches{signal};
   // The decoded cloud is swapped, not copied: both buffers keep their capacity.
-  static void to_cloud(detail::CloudSample& m, StampedCloud& out) {
+  static void to_cloud(detail::CloudWireSample& m, StampedCloud& out) {
     out.stamp = m.stamp;
     std::swap(out.cloud, m.decoded);
   }
@@ -217,8 +217,8 @@ struct SlamSubscriber::Impl {
   Reader<wire::PathMsg, Stamped> keyframes{signal, [](const wire::PathMsg& m, Stamped& out) {
     out = Stamped{wire::from_time(m.header().stamp()), wire::from_path(m)};
   }};
-  Reader<detail::CloudSample, StampedCloud> sparse{signal, to_cloud};
-  Reader<detail::CloudSample, StampedCloud> dense{signal, to_cloud};
+  Reader<detail::CloudWireSample, StampedCloud> sparse{signal, to_cloud};
+  Reader<detail::CloudWireSample, StampedCloud> dense{signal, to_cloud};
   Reader<wire::StatusMsg, Status> status{signal, [](const wire::StatusMsg& m, Status& out) { out = wire::from_status(m); }};
   Reader<wire::CommandReplyMsg, CommandReply> replies{
       signal, [](const wire::CommandReplyMsg& m, CommandReply& out) { out = wire::from_reply(m); }};

@@ -91,6 +91,11 @@ FrameData resized_frame(const FrameData& f, int w, int h);
 
 using namespace densify_internal;  // NOLINT: Impl below and its two source files use these throughout
 
+// Large class: the incremental densifier's state behind one mutex — the settled-pair schedule,
+// the per-pair results, the background threads' bookkeeping — and the fusion state they update.
+// Its invariants span all of it (a pair is in at most one of queued / running / done; results of
+// an older generation are dropped; fusion_mutex is taken before mutex), so it stays one struct;
+// its code is split by concern: scheduling and pairs in densifier.cpp, fusion in densifier_fusion.cpp.
 struct Densifier::Impl {
   Impl(const DensifyConfig& c, const PinholeCamera& cam, std::shared_ptr<const Matcher> m)
       : config(c), frame_camera(cam), camera(working_camera(cam, c.image_scale)),
@@ -290,8 +295,8 @@ struct Densifier::Impl {
   bool hook_waiting_locked() const { return hook_due && hook && !in_hook; }
 
   // The hook (background post-processing) starts only when no pair waits and none runs on another
-  // thread: its cloud is superseded by the next pair anyway, and started beside a pair it took one
-  // of the two cores for a whole update, so that in a real-time sweep the pairs fell behind
+  // thread: its cloud is superseded by the next pair anyway, and started beside a pair it takes one
+  // of the two cores for a whole update, so that in a real-time sweep the pairs fall behind
   // (docs/dense.md, "Incremental post-processing").
   bool hook_ready_locked() const { return hook_waiting_locked() && pending.empty() && in_pair == 0; }
 
@@ -317,10 +322,10 @@ struct Densifier::Impl {
   // mode each keyframe is fused about once.
   // Returns the number of keyframes whose contribution was redone. `poses`: also follow keyframes
   // that only moved (the background defers that while pairs are waiting: in a SLAM run the local
-  // BA window moves a dozen keyframes per snapshot, and re-binning them after every pair cost more
-  // than the pairs). A keyframe that only moved is re-binned with its stored consistent points; its
-  // neighbours' consistency checks are not redone for it (a move below the re-densification bounds
-  // changes them by far less than their tolerance).
+  // BA window moves a dozen keyframes per snapshot, and re-binning them after every pair would cost
+  // more than the pairs). A keyframe that only moved is re-binned with its stored consistent
+  // points; its neighbours' consistency checks are not redone for it (a move below the
+  // re-densification bounds changes them by far less than their tolerance).
   std::size_t update_fusion(bool all = false, bool poses = true);
 
   // Keeps the background threads from starting anything new and waits until none is working.

@@ -47,6 +47,10 @@ struct LoopReport {
   std::string message;
 };
 
+// Large class: detection (keyframe database, bag-of-words per keyframe), geometric verification
+// (Sim3 and guided matching) and correction (landmark fusion, pose graph, global BA) of one loop
+// share the candidate's matches and the loop edges closed before; the solvers themselves are
+// separate (sim3_solver, pose_graph, mapping's bundle adjustment).
 class LoopCloser {
  public:
   LoopCloser(const LoopConfig& config, const PinholeCamera& camera, std::shared_ptr<const Vocabulary> vocabulary);

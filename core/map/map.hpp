@@ -87,6 +87,10 @@ using MapSnapshotPtr = std::shared_ptr<const MapSnapshot>;
 // depths only); nullopt when it observes none or its pose is not finite.
 std::optional<double> keyframe_median_depth(const MapSnapshot& snapshot, const MapSnapshot::KeyframeView& keyframe);
 
+// Large class: the one owner of keyframes and landmarks. Every edit keeps the links both ways
+// (keyframe keypoint <-> landmark observation), the covisibility weights and the change marks
+// that make snapshot() incremental consistent with each other, which needs the edits and the
+// bookkeeping in one class; storage (SharedTable) and the snapshot views are separate.
 class Map {
  public:
   Map();

@@ -20,7 +20,7 @@ std::shared_ptr<const Matcher> make_matcher(PluginRegistry& registry, const Dens
 
 }  // namespace
 
-DenseStage::DenseStage(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry)
+DenseStage::DenseStage(const DenseSettings& config, const PinholeCamera& camera, PluginRegistry& registry)
     : enabled_(config.densify.enabled), config_(config), registry_(registry), matcher_name_(config.densify.matcher) {
   if (!enabled_) return;
   densifier_ = std::make_unique<Densifier>(

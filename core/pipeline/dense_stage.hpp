@@ -13,9 +13,15 @@
 
 #include "core/dense/densifier.hpp"
 #include "core/dense/postprocess.hpp"
-#include "core/pipeline/system_config.hpp"
+#include "core/dense/dense_config.hpp"
 
 namespace qdslam {
+
+// The two config sections the dense stage takes (SystemConfig's densify and postprocess).
+struct DenseSettings {
+  DensifyConfig densify;
+  PostprocessConfig postprocess;
+};
 
 struct DenseStageReport {
   DensifyStats densify;
@@ -34,7 +40,7 @@ class DenseStage {
  public:
   // Creates the plugins; an unknown or broken plugin or a bad parameter throws ConfigError / Error
   // before anything runs.
-  DenseStage(const SystemConfig& config, const PinholeCamera& camera,
+  DenseStage(const DenseSettings& config, const PinholeCamera& camera,
              PluginRegistry& registry = PluginRegistry::instance());
   ~DenseStage();
   DenseStage(const DenseStage&) = delete;
@@ -64,7 +70,7 @@ class DenseStage {
   void background_postprocess(const std::atomic<bool>& interrupt);
 
   bool enabled_;
-  SystemConfig config_;
+  DenseSettings config_;
   PluginRegistry& registry_;
   mutable std::mutex mutex_;  // guards matcher_name_ and tiled_
   std::string matcher_name_;

@@ -49,6 +49,12 @@ struct TrackingOutput {
   TrackingProfile cpu;             // thread CPU time of this call, per step
 };
 
+// Large class: the tracking state machine (initialising, tracking, lost, relocalising) and the
+// per-frame steps that move it — motion model, reference keyframe, local map, relocalisation,
+// the keyframe decision — all read and update the same state (the current snapshot, the last
+// frame and its matches, the velocity, the landmark visibility counts since the last keyframe).
+// The algorithms they call are their own units: FrameBuilder, Initializer, search, the pose
+// optimiser, the vocabulary. (Relocalisation's keyframe ranking is the part that could leave next.)
 class Tracker {
  public:
   Tracker(const TrackerConfig& config, const PinholeCamera& camera);

@@ -11,7 +11,7 @@ bool same_yaml(const T& a, const T& b) {
 
 }  // namespace
 
-DenseController::DenseController(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry)
+DenseController::DenseController(const DenseSettings& config, const PinholeCamera& camera, PluginRegistry& registry)
     : registry_(registry), config_(config), camera_(camera) {
   config_.densify.enabled = true;  // the server makes this object only when densification is on
   stage_ = std::make_shared<qdslam::DenseStage>(config_, camera_, registry_);
@@ -65,7 +65,7 @@ PostprocessStats DenseController::last_postprocess() const {
 
 void DenseController::reset() {
   std::lock_guard finish_lock(finish_mutex_);
-  SystemConfig c;
+  DenseSettings c;
   {
     std::lock_guard lock(mutex_);
     c = config_;
@@ -102,7 +102,7 @@ void DenseController::set_denoiser(const std::string& name) {
   config_.postprocess.denoiser_params = params;
 }
 
-std::string DenseController::reload(const SystemConfig& fresh) {
+std::string DenseController::reload(const DenseSettings& fresh) {
   std::lock_guard lock(mutex_);
   std::string msg;
   const auto add = [&msg](const std::string& part) { msg += (msg.empty() ? "" : ", ") + part; };
@@ -123,8 +123,8 @@ std::string DenseController::reload(const SystemConfig& fresh) {
   }
   // Everything else (window, Table I constants, kappa / rho / eta, tiles) takes effect with the
   // next reset, when a fresh stage is built from the reloaded config.
-  SystemConfig rest_new = fresh, rest_old = config_;
-  for (SystemConfig* c : {&rest_new, &rest_old}) {
+  DenseSettings rest_new = fresh, rest_old = config_;
+  for (DenseSettings* c : {&rest_new, &rest_old}) {
     c->densify.matcher = rest_old.densify.matcher;
     c->densify.matcher_params = rest_old.densify.matcher_params;
     c->densify.enabled = true;

@@ -14,7 +14,6 @@
 #include "core/dense/plugin_registry.hpp"
 #include "core/geometry/camera.hpp"
 #include "core/pipeline/dense_stage.hpp"
-#include "core/pipeline/system_config.hpp"
 
 namespace qdslam::server {
 
@@ -31,7 +30,7 @@ class DenseController {
  public:
   // Creates the matcher and both post-processing plugins: an unknown or broken plugin or a bad
   // plugin parameter throws ConfigError / Error here, before the server starts.
-  DenseController(const SystemConfig& config, const PinholeCamera& camera, PluginRegistry& registry);
+  DenseController(const DenseSettings& config, const PinholeCamera& camera, PluginRegistry& registry);
   ~DenseController();
 
   // Hands a new map snapshot to the densifier when densification is active (or when forced:
@@ -58,7 +57,7 @@ class DenseController {
   void set_denoiser(const std::string& name);
   // SIGHUP: matcher (for pairs scheduled from now on) and post-processing settings / plugins.
   // Returns what changed; throws like the constructor (the old settings stay).
-  std::string reload(const SystemConfig& config);
+  std::string reload(const DenseSettings& config);
   std::string matcher() const;
   std::string denoiser() const;
 
@@ -66,7 +65,7 @@ class DenseController {
   std::shared_ptr<qdslam::DenseStage> stage() const;
 
   PluginRegistry& registry_;
-  SystemConfig config_;  // guarded by mutex_ (matcher and postprocess parts change at run time)
+  DenseSettings config_;  // guarded by mutex_ (matcher and postprocess parts change at run time)
   PinholeCamera camera_;
   std::atomic<bool> active_{true};
   mutable std::mutex mutex_;  // guards the pointers (replaced by reset / reload) and the fields below

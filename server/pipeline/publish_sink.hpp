@@ -1,7 +1,7 @@
 // Where the pipeline's outputs go. The server plugs in the DDS publisher (transport_sink.hpp);
 // the unit tests plug in a recorder, so that the stage graph, the queue policies and the commands
 // are tested without a network. Every method may be called from any pipeline thread and must not
-// block on a consumer (SlamPublisher's publish_* only fill mailboxes).
+// block on a consumer (SlamPublisher's publish_* only post to its topics' stages).
 #pragma once
 
 #include <memory>

@@ -169,7 +169,7 @@ std::string ServerCommands::reload(const ServerConfig& fresh) {
   // The plugins first: they are the part that can fail, and a failed reload changes nothing.
   if (dense && (!same_yaml(fresh.slam.densify, current.slam.densify) ||
                  !same_yaml(fresh.slam.postprocess, current.slam.postprocess))) {
-    applied.push_back(dense->reload(fresh.slam));
+    applied.push_back(dense->reload({fresh.slam.densify, fresh.slam.postprocess}));
   }
   if (fresh.slam.log_level != current.slam.log_level) {
     set_log_level(fresh.slam.log_level);

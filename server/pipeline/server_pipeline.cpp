@@ -8,11 +8,11 @@
 
 #include <algorithm>
 #include <ctime>
-#include <unordered_map>
 
 #include "core/base/log.hpp"
 #include "core/base/stage_clock.hpp"
 #include "server/pipeline/dense_controller.hpp"
+#include "server/pipeline/map_message.hpp"
 #include "server/pipeline/server_commands.hpp"
 
 namespace qdslam::server {
@@ -91,7 +91,7 @@ ServerPipeline::ServerPipeline(ServerConfig config, std::unique_ptr<Reconnecting
       capture_queue_(capture_policy(config_.source), static_cast<std::size_t>(config_.source.queue_capacity)) {
   if (config_.slam.densify.enabled) {
     if (!registry) throw Error("densification is enabled but no plugin registry was given");
-    dense_ = std::make_unique<DenseController>(config_.slam, camera_, *registry);
+    dense_ = std::make_unique<DenseController>(DenseSettings{config_.slam.densify, config_.slam.postprocess}, camera_, *registry);
   }
   max_in_flight_ = config_.source.decode_threads + 1;
   done_fd_ = eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
@@ -430,53 +430,9 @@ void ServerPipeline::on_mapping_output(const MappingOutput& out, std::uint64_t g
 }
 
 void ServerPipeline::publish_map(const MapSnapshotPtr& map) {
-  Trajectory keyframes;
-  double stamp = 0.0;
-  for (KeyframeId id : map->keyframe_order) {
-    const auto* kf = map->keyframe(id);
-    keyframes.push_back({kf->frame->timestamp, kf->T_w_c});
-    stamp = std::max(stamp, kf->frame->timestamp);
-  }
-  std::sort(keyframes.begin(), keyframes.end(), [](const auto& a, const auto& b) { return a.timestamp < b.timestamp; });
-
-  // Landmarks in id order, coloured from the first keyframe that observes them (when colour exists).
-  auto cloud = std::make_shared<PointCloud>();
-  std::vector<LandmarkId> ids;
-  ids.reserve(map->landmarks.size());
-  for (const auto& [id, lm] : map->landmarks) ids.push_back(id);
-  std::sort(ids.begin(), ids.end());
-  std::unordered_map<LandmarkId, Rgb> colour;
-  for (KeyframeId kid : map->keyframe_order) {
-    const auto* kf = map->keyframe(kid);
-    // The colours kept per keypoint, else (a keyframe read from a map file) its colour image.
-    const auto& kc = kf->frame->keypoint_colors;
-    const cv::Mat& c = kf->frame->color;
-    if (kc.empty() && (c.empty() || c.type() != CV_8UC3)) continue;
-    for (std::size_t k = 0; k < kf->landmarks.size() && k < kf->frame->keypoints.size(); ++k) {
-      if (kf->landmarks[k] == kNoId || colour.count(kf->landmarks[k])) continue;
-      cv::Vec3b bgr;
-      if (k < kc.size()) {
-        bgr = kc[k];
-      } else {
-        const cv::Point pt(cvRound(kf->frame->keypoints[k].pt.x), cvRound(kf->frame->keypoints[k].pt.y));
-        if (c.empty() || pt.x < 0 || pt.y < 0 || pt.x >= c.cols || pt.y >= c.rows) continue;
-        bgr = c.at<cv::Vec3b>(pt);
-      }
-      colour[kf->landmarks[k]] = Rgb{bgr[2], bgr[1], bgr[0]};
-    }
-  }
-  const bool coloured = !colour.empty();
-  for (LandmarkId id : ids) {
-    const auto& lm = map->landmarks.at(id);
-    cloud->points.push_back(lm.p_w.cast<float>());
-    cloud->normals.push_back(lm.normal.cast<float>());
-    if (coloured) {
-      const auto it = colour.find(id);
-      cloud->colors.push_back(it == colour.end() ? Rgb{128, 128, 128} : it->second);
-    }
-  }
-  sink_.keyframes(stamp, keyframes);
-  sink_.sparse_map(stamp, std::move(cloud));
+  SparseMapMessage m = sparse_map_message(*map);
+  sink_.keyframes(m.stamp, m.keyframes);
+  sink_.sparse_map(m.stamp, std::move(m.cloud));
 }
 
 void ServerPipeline::status_loop() {

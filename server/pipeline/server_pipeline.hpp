@@ -68,6 +68,11 @@ enum class RunOutcome {
 
 class ServerCommands;
 
+// Large class: the wiring of the server's stages (capture, decode, tracking, mapping, publishing,
+// densification) and the status built from all of their statistics. Each method is one stage's
+// glue; what ties them together is the state they share (the SLAM system and its lock, the run
+// state the status reports), so it stays one class. The commands are ServerCommands; the map
+// message map_message.hpp; the stages are core/base's Lane and Stage.
 class ServerPipeline {
  public:
   // `source` is open; `camera` matches its frame size; `registry` may be null when

@@ -271,7 +271,8 @@ void LibcameraSource::Impl::on_request(lc::Request* request) {
   std::lock_guard lock(mutex);
   frame->sequence = sequence++;
   ready.push_back(std::move(*frame));
-  // The capture thread normally takes each frame at once; if it does not, keep the newest.
+  // The capture thread normally takes each frame at once; if it does not, keep the newest two.
+  // (Not a Lane: next() also wakes for a disconnect or an interrupt and has a frame deadline.)
   while (ready.size() > 2) ready.pop_front();
   last_frame = std::chrono::steady_clock::now();
   cv.notify_all();

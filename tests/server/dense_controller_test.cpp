@@ -19,8 +19,8 @@ PinholeCamera test_camera() {
   return PinholeCamera(k);
 }
 
-SystemConfig base_config() {
-  SystemConfig c;
+DenseSettings base_config() {
+  DenseSettings c;
   c.postprocess.outlier_filter = "none";
   c.postprocess.denoiser = "none";
   return c;
@@ -30,7 +30,7 @@ TEST(DenseController, ReloadSwitchesPluginsNowAndTheRestAtTheNextReset) {
   DenseController stage(base_config(), test_camera(), PluginRegistry::instance());
   EXPECT_EQ(stage.reload(base_config()), "densification unchanged");
 
-  SystemConfig fresh = base_config();
+  DenseSettings fresh = base_config();
   fresh.postprocess.denoiser = "fast_mls";
   const std::string msg = stage.reload(fresh);
   EXPECT_NE(msg.find("denoiser 'fast_mls'"), std::string::npos) << msg;
@@ -45,7 +45,7 @@ TEST(DenseController, ReloadSwitchesPluginsNowAndTheRestAtTheNextReset) {
 
 TEST(DenseController, UnknownPluginOnReloadThrowsAndKeepsTheOldOne) {
   DenseController stage(base_config(), test_camera(), PluginRegistry::instance());
-  SystemConfig bad = base_config();
+  DenseSettings bad = base_config();
   bad.postprocess.denoiser = "no_such_denoiser";
   EXPECT_THROW(stage.reload(bad), ConfigError);
   EXPECT_EQ(stage.denoiser(), "none");

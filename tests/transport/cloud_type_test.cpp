@@ -33,7 +33,7 @@ class CloudTypeAgainstGenerated : public ::testing::TestWithParam<std::tuple<std
 TEST_P(CloudTypeAgainstGenerated, PayloadsAreByteIdentical) {
   const auto [n, normals, colors, confidence, frame] = GetParam();
   const auto cloud = cloud_with(n, normals, colors, confidence);
-  detail::CloudSample sample{12.75, frame, cloud, {}};
+  detail::CloudWireSample sample{12.75, frame, cloud, {}};
   detail::CloudPubSubType custom;
   sensor_msgs::msg::dds_::PointCloud2_PubSubType generated;
   EXPECT_STREQ(custom.getName(), generated.getName());
@@ -49,7 +49,7 @@ TEST_P(CloudTypeAgainstGenerated, PayloadsAreByteIdentical) {
   EXPECT_EQ(bytes(ours), bytes(theirs));
 
   // Decoding the generated type's payload with ours, and ours with the generated one.
-  detail::CloudSample decoded;
+  detail::CloudWireSample decoded;
   ASSERT_TRUE(custom.deserialize(&theirs, &decoded));
   EXPECT_DOUBLE_EQ(decoded.stamp, 12.75);
   EXPECT_EQ(decoded.frame_id, frame);
@@ -85,7 +85,7 @@ INSTANTIATE_TEST_SUITE_P(Layouts, CloudTypeAgainstGenerated,
                          layout_name);
 
 TEST(CloudType, TruncatedPayloadIsRejected) {
-  detail::CloudSample sample{1.0, "map", cloud_with(10, true, true, true), {}};
+  detail::CloudWireSample sample{1.0, "map", cloud_with(10, true, true, true), {}};
   detail::CloudPubSubType type;
   SerializedPayload_t p(type.getSerializedSizeProvider(&sample)());
   ASSERT_TRUE(type.serialize(&sample, &p));
@@ -93,13 +93,13 @@ TEST(CloudType, TruncatedPayloadIsRejected) {
     SerializedPayload_t shorter(p.length);
     std::memcpy(shorter.data, p.data, cut);
     shorter.length = cut;
-    detail::CloudSample out;
+    detail::CloudWireSample out;
     EXPECT_FALSE(type.deserialize(&shorter, &out)) << "cut at " << cut;
   }
 }
 
 TEST(CloudType, TooSmallPayloadBufferFailsToSerialize) {
-  detail::CloudSample sample{1.0, "map", cloud_with(100, false, true, false), {}};
+  detail::CloudWireSample sample{1.0, "map", cloud_with(100, false, true, false), {}};
   detail::CloudPubSubType type;
   SerializedPayload_t p(type.getSerializedSizeProvider(&sample)() - 10);
   EXPECT_FALSE(type.serialize(&sample, &p));

@@ -181,7 +181,7 @@ int run(const Options& o) {
   const PinholeCamera camera(*calib);
   const FrameBuilder builder(config.preprocess, config.features, camera);
   // Plugins are created here: an unknown one stops the run before the images are read.
-  DenseStage stage(config, camera);
+  DenseStage stage({config.densify, config.postprocess}, camera);
 
   // Keyframes every `keyframe_stride` frames with their GT poses.
   std::vector<KeyframeInput> kfs;

@@ -39,7 +39,7 @@ DenseRun densify_snapshot(const MapSnapshotPtr& snapshot, const CameraIntrinsics
   }
   config.densify.enabled = true;
   const auto t0 = std::chrono::steady_clock::now();
-  DenseStage stage(config, PinholeCamera(camera));
+  DenseStage stage({config.densify, config.postprocess}, PinholeCamera(camera));
   DenseRun run;
   run.cloud = stage.finish(snapshot, &run.report);
   run.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -162,7 +162,7 @@ int run(const Options& opt) {
              camera.height(), opt.mode);
 
   // Plugins are created before the first frame: an unknown or broken one stops the run here.
-  DenseStage dense(config, camera);
+  DenseStage dense({config.densify, config.postprocess}, camera);
   SlamSystem slam(config, camera, mode);
   // Unpaced, the recording is read as fast as the stages go: tracking may wait for mapping.
   slam.set_replay(!opt.realtime);

@@ -51,6 +51,10 @@ struct SensorState {
   double time = 0.0;   // seconds, animates the smoke's pattern
 };
 
+// Large class: the image formation of the synthetic laparoscope — rasterised geometry, tissue
+// texture, the light at the tip with specular glints, instruments, smoke, motion blur, the sensor's
+// gain, noise and compression — shares per-frame buffers and one random stream keyed by the frame,
+// which is what makes a frame reproducible. The geometry is Rasterizer's, the texture TissueTexture's.
 class Renderer {
  public:
   // Throws ConfigError if the options are out of range or the distortion cannot be inverted
