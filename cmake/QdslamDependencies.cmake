@@ -12,3 +12,12 @@ if(QDSLAM_BUILD_TESTS)
 endif()
 find_package(Ceres 2.0 REQUIRED)
 find_package(Threads REQUIRED)
+if(QDSLAM_BUILD_SERVER)
+  # OpenIGTLink (libopenigtlink-dev) for the server's endpoint to 3D Slicer and other navigation
+  # software. Its config file sets include and library directories, not a target: one is made here.
+  find_package(OpenIGTLink CONFIG REQUIRED)
+  find_library(QDSLAM_OPENIGTLINK_LIBRARY NAMES OpenIGTLink HINTS ${OpenIGTLink_LIBRARY_DIRS} REQUIRED)
+  add_library(qdslam_openigtlink INTERFACE)
+  target_include_directories(qdslam_openigtlink SYSTEM INTERFACE ${OpenIGTLink_INCLUDE_DIRS})
+  target_link_libraries(qdslam_openigtlink INTERFACE ${QDSLAM_OPENIGTLINK_LIBRARY})
+endif()

@@ -9,6 +9,10 @@ source:
 transport:
   namespace: demo
   loopback_only: true        # the demo never talks to the network
+integrations:
+  openigtlink:               # 3D Slicer: OpenIGTLinkIF, client to localhost:18944 (docs/integrations.md)
+    enabled: true
+    bind: 127.0.0.1
 output:
   directory: out/demo/server
   save_map_on_exit: true

@@ -20,6 +20,13 @@ source:
   queue_capacity: 2          # camera -> tracking; when tracking falls behind the OLDEST frame is dropped
   decode_threads: 2          # MJPEG decode / YUV conversion in parallel
 
+integrations:
+  openigtlink:               # 3D Slicer, PLUS, MITK on port 18944 (docs/integrations.md)
+    enabled: false
+    bind: 127.0.0.1          # the navigation workstation's side of the OR network to serve it there
+    port: 18944
+    image_scale: 0.5         # the frames sent as IMAGE, resized
+
 transport:
   domain_id: 0               # ROS_DOMAIN_ID of the OR network's ROS 2 / DDS applications
   namespace: qdslam          # topics /qdslam/camera_pose, /qdslam/dense_cloud, ... (docs/transport.md)

@@ -1,5 +1,5 @@
 # qdslam-server: capture sources (dataset/video, V4L2, libcamera), the stage graph on TBB, the
-# command topic, signals and sd_notify. qdslam_server_core holds everything but the DDS sink and
+# command topic, the OpenIGTLink endpoint, signals and sd_notify. qdslam_server_core holds everything but the DDS sink and
 # main(), so that the unit tests run without DDS; qdslam-server adds qdslam::transport.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBCAMERA REQUIRED IMPORTED_TARGET libcamera)
@@ -8,6 +8,7 @@ file(GLOB _server_sources CONFIGURE_DEPENDS
   ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/sources/*.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/pipeline/*.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/integrations/*.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/daemon/*.cpp)
 list(REMOVE_ITEM _server_sources
   ${CMAKE_CURRENT_SOURCE_DIR}/main.cpp
@@ -19,7 +20,7 @@ add_library(qdslam::server_core ALIAS qdslam_server_core)
 target_include_directories(qdslam_server_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(qdslam_server_core
   PUBLIC qdslam::pipeline qdslam::io qdslam::dense TBB::tbb Threads::Threads
-  PRIVATE qdslam::options PkgConfig::LIBCAMERA opencv_imgcodecs)
+  PRIVATE qdslam::options PkgConfig::LIBCAMERA opencv_imgcodecs qdslam_openigtlink)
 
 qdslam_program(qdslam-server SOURCES main.cpp transport_sink.cpp
   LIBS qdslam::server_core qdslam::transport CLI11::CLI11)
@@ -29,3 +30,8 @@ install(FILES qdslam-server.service DESTINATION ${CMAKE_INSTALL_DATADIR}/qdslam)
 # qdslam-bench-stall: tracking latency with no / a normal / a stalled / a killed subscriber.
 qdslam_program(qdslam-bench-stall SOURCES bench/bench_stall.cpp transport_sink.cpp
   LIBS qdslam::server_core qdslam::transport CLI11::CLI11 nlohmann_json::nlohmann_json)
+
+# qdslam-bench-igtl: pose latency, 1M-point cloud delivery and tracking with a stalled client,
+# for the OpenIGTLink endpoint (a client on the OpenIGTLink library).
+qdslam_program(qdslam-bench-igtl SOURCES bench/bench_igtl.cpp
+  LIBS qdslam::server_core qdslam_openigtlink CLI11::CLI11 nlohmann_json::nlohmann_json)

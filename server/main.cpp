@@ -23,6 +23,7 @@
 #include "server/pipeline/server_pipeline.hpp"
 #include "server/preflight.hpp"
 #include "server/sources/libcamera_source.hpp"
+#include "server/integrations/igtl_sink.hpp"
 #include "server/transport_sink.hpp"
 #include "transport/hugepage_malloc.hpp"
 
@@ -102,7 +103,22 @@ int serve(const Options& opt, SignalFd& signals) {
     std::cerr << "qdslam-server: DDS: " << e.what() << "\n";
     return kExitTransport;
   }
-  TransportSink sink(*publisher);
+  TransportSink dds_sink(*publisher);
+  // OpenIGTLink beside DDS when configured: each sink only posts, neither waits for a client.
+  std::unique_ptr<IgtlServer> igtl;
+  std::unique_ptr<IgtlSink> igtl_sink;
+  if (config.integrations.openigtlink.enabled) {
+    try {
+      igtl = std::make_unique<IgtlServer>(config.integrations.openigtlink);
+    } catch (const std::exception& e) {
+      std::cerr << "qdslam-server: " << e.what() << "\n";
+      return kExitTransport;
+    }
+    igtl_sink = std::make_unique<IgtlSink>(*igtl);
+  }
+  std::vector<PublishSink*> sinks{&dds_sink};
+  if (igtl_sink) sinks.push_back(igtl_sink.get());
+  FanOutSink sink(sinks);
   std::unique_ptr<ServerPipeline> pipeline;
   try {
     pipeline = std::make_unique<ServerPipeline>(config, std::move(opened.source), opened.intrinsics, sink, &registry);

@@ -1,6 +1,7 @@
 // Parsing, cross-field checks and printing of ServerConfig (see server_config.hpp).
 #include "server/server_config.hpp"
 
+#include <algorithm>
 #include <cctype>
 
 namespace qdslam::server {
@@ -38,6 +39,24 @@ void TransportConfig::check() const {
     throw ConfigError("config key 'transport.profile': value '" + profile +
                       "' needs 'transport.profile_file' (the XML file that defines it)");
   }
+}
+
+void OpenIgtlinkConfig::check() const {
+  const std::vector<std::pair<const char*, const std::string*>> devices = {
+      {"pose_device", &pose_device},     {"dense_device", &dense_device}, {"sparse_device", &sparse_device},
+      {"path_device", &path_device},     {"image_device", &image_device}, {"status_device", &status_device}};
+  for (std::size_t i = 0; i < devices.size(); ++i) {
+    const std::string& d = *devices[i].second;
+    const bool printable = std::all_of(d.begin(), d.end(), [](char c) { return std::isprint(static_cast<unsigned char>(c)); });
+    if (d.empty() || d.size() > 20 || !printable)
+      throw ConfigError(std::string("config key 'integrations.openigtlink.") + devices[i].first + "': value '" + d +
+                        "' is not allowed (allowed: 1 to 20 printable characters, OpenIGTLink's device name)");
+  }
+  // Receivers tell messages apart by type and device name: the three POLYDATA streams need their own.
+  if (dense_device == sparse_device || dense_device == path_device || sparse_device == path_device)
+    throw ConfigError("config keys 'integrations.openigtlink.dense_device', 'sparse_device' and 'path_device' are '" +
+                      dense_device + "', '" + sparse_device + "', '" + path_device +
+                      "' (allowed: three different names: they are all POLYDATA)");
 }
 
 void ServerConfig::check() const {

@@ -1,6 +1,6 @@
 // qdslam-server's configuration: where frames come from (`source`), how the stages are scheduled
-// (`pipeline`), how it is reached on the network (`transport`), what it writes on exit (`output`)
-// and the SLAM configuration itself
+// (`pipeline`), how it is reached on the network (`transport`), what it writes on exit (`output`),
+// the endpoints for other software (`integrations`: OpenIGTLink) and the SLAM configuration itself
 // (`slam`, the same SystemConfig qdslam-run reads). Parsed by the reflective config system of
 // core/base/config.hpp: unknown keys and out-of-range values are ConfigErrors naming file, key,
 // value and the allowed range.
@@ -137,11 +137,61 @@ struct PipelineConfig {
   }
 };
 
+// The OpenIGTLink endpoint (server/integrations/igtl_server.hpp, docs/integrations.md).
+struct OpenIgtlinkConfig {
+  bool enabled = false;
+  std::string bind = "127.0.0.1";
+  int port = 18944;
+  int max_clients = 8;
+  int send_timeout_ms = 5000;
+  std::string pose_device = "Laparoscope";
+  std::string dense_device = "DenseCloud";
+  std::string sparse_device = "SparseMap";
+  std::string path_device = "KeyframePath";
+  std::string image_device = "LaparoscopeImage";
+  std::string status_device = "qdslam";
+  bool send_image = true;
+  double image_scale = 0.5;
+  int image_every = 1;
+  int max_cloud_points = 1000000;
+
+  template <class V>
+  void visit(V& v) {
+    v("enabled", enabled, "serve OpenIGTLink (3D Slicer, PLUS, MITK) on bind:port");
+    v("bind", bind, "IPv4 address to listen on (127.0.0.1 = this host only; 0.0.0.0 = every interface)");
+    v("port", port, "TCP port (18944 is OpenIGTLink's; 0 = any free port)", in_range(0, 65535));
+    v("max_clients", max_clients, "clients served at once; more are refused", in_range(1, 64));
+    v("send_timeout_ms", send_timeout_ms, "a client whose socket takes no data for this long is disconnected",
+      in_range(100, 600000));
+    v("pose_device", pose_device, "TRANSFORM device name of the camera pose T_map_camera");
+    v("dense_device", dense_device, "POLYDATA device name of the dense cloud");
+    v("sparse_device", sparse_device, "POLYDATA device name of the sparse map");
+    v("path_device", path_device, "POLYDATA device name of the keyframe path (one polyline)");
+    v("image_device", image_device, "IMAGE device name of the current frame");
+    v("status_device", status_device, "STRING and STATUS device name of the tracking state");
+    v("send_image", send_image, "send the tracked frames as IMAGE messages");
+    v("image_scale", image_scale, "frames are resized by this factor before sending", in_range(0.05, 1.0));
+    v("image_every", image_every, "send every N-th tracked frame", in_range(1, 1000));
+    v("max_cloud_points", max_cloud_points, "clouds larger than this are thinned to it by a regular stride (0 = all)",
+      in_range(0, 100000000));
+  }
+  void check() const;
+};
+
+struct IntegrationsConfig {
+  OpenIgtlinkConfig openigtlink;
+  template <class V>
+  void visit(V& v) {
+    v.section("openigtlink", openigtlink);
+  }
+};
+
 struct ServerConfig {
   SourceConfig source;
   PipelineConfig pipeline;
   TransportConfig transport;
   OutputConfig output;
+  IntegrationsConfig integrations;
   SystemConfig slam;
 
   template <class V>
@@ -150,6 +200,7 @@ struct ServerConfig {
     v.section("pipeline", pipeline);
     v.section("transport", transport);
     v.section("output", output);
+    v.section("integrations", integrations);
     v.section("slam", slam);
   }
   void check() const;

@@ -58,6 +58,18 @@ if(QDSLAM_BUILD_SERVER AND QDSLAM_BUILD_TOOLS)
   get_property(_qdslam_server_plugins GLOBAL PROPERTY QDSLAM_PLUGIN_TARGETS)
   add_dependencies(qdslam_server_tests ${_qdslam_server_plugins})
   add_subdirectory(server_e2e)
+  # The OpenIGTLink endpoint, read by a client on the OpenIGTLink library: TCP on loopback, inside a
+  # private network namespace like the DDS tests (run_in_netns.sh as the launcher).
+  file(GLOB _igtl_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/igtl/*_test.cpp)
+  add_executable(qdslam_igtl_tests ${_igtl_srcs})
+  target_link_libraries(qdslam_igtl_tests PRIVATE qdslam::options qdslam::server_core qdslam_openigtlink qdslam_synth
+    GTest::gtest_main)
+  target_include_directories(qdslam_igtl_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(qdslam_igtl_tests PRIVATE
+    QDSLAM_DATA_DIR="${QDSLAM_DATA_DIR}" QDSLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}" QDSLAM_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  add_dependencies(qdslam_igtl_tests ${_qdslam_server_plugins})
+  set_target_properties(qdslam_igtl_tests PROPERTIES CROSSCOMPILING_EMULATOR ${QDSLAM_NETNS_LAUNCHER})
+  gtest_discover_tests(qdslam_igtl_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${QDSLAM_TEST_TIMEOUT} LABELS server)
 endif()
 
 # ThreadSanitizer builds: proof that the run uses the TSan-instrumented libtbb (see the file).

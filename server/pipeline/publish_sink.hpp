@@ -4,7 +4,10 @@
 // block on a consumer (SlamPublisher's publish_* only post to its topics' stages).
 #pragma once
 
+#include <chrono>
 #include <memory>
+#include <opencv2/core.hpp>
+#include <vector>
 
 #include "core/geometry/point_cloud.hpp"
 #include "core/geometry/pose.hpp"
@@ -20,9 +23,55 @@ class PublishSink {
   virtual void sparse_map(double stamp, std::shared_ptr<const PointCloud> cloud) = 0;
   virtual void dense_cloud(double stamp, std::shared_ptr<const PointCloud> cloud) = 0;
   virtual void status(const transport::Status& status) = 0;
+  // Tracked frames (the decoded image, shared: not to be written to), for sinks that show them;
+  // the pipeline calls frame() only when wants_frames() is true.
+  virtual bool wants_frames() const { return false; }
+  virtual void frame(double /*stamp*/, const cv::Mat& /*image*/) {}
   // Waits until what was published reached the matched subscribers (before the process exits);
   // false on timeout. Sinks without delivery guarantees return true.
   virtual bool flush(std::chrono::milliseconds /*timeout*/) { return true; }
+};
+
+// Hands every output to each of several sinks in turn (DDS and OpenIGTLink, say).
+class FanOutSink final : public PublishSink {
+ public:
+  explicit FanOutSink(std::vector<PublishSink*> sinks) : sinks_(std::move(sinks)) {}
+  void pose(const StampedPose& T_w_c) override {
+    for (auto* s : sinks_) s->pose(T_w_c);
+  }
+  void keyframes(double stamp, const Trajectory& keyframes) override {
+    for (auto* s : sinks_) s->keyframes(stamp, keyframes);
+  }
+  void sparse_map(double stamp, std::shared_ptr<const PointCloud> cloud) override {
+    for (auto* s : sinks_) s->sparse_map(stamp, cloud);
+  }
+  void dense_cloud(double stamp, std::shared_ptr<const PointCloud> cloud) override {
+    for (auto* s : sinks_) s->dense_cloud(stamp, cloud);
+  }
+  void status(const transport::Status& status) override {
+    for (auto* s : sinks_) s->status(status);
+  }
+  bool wants_frames() const override {
+    for (auto* s : sinks_)
+      if (s->wants_frames()) return true;
+    return false;
+  }
+  void frame(double stamp, const cv::Mat& image) override {
+    for (auto* s : sinks_)
+      if (s->wants_frames()) s->frame(stamp, image);
+  }
+  bool flush(std::chrono::milliseconds timeout) override {
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    bool ok = true;
+    for (auto* s : sinks_) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      ok = s->flush(std::max(left, std::chrono::milliseconds(0))) && ok;
+    }
+    return ok;
+  }
+
+ private:
+  std::vector<PublishSink*> sinks_;
 };
 
 }  // namespace qdslam::server

@@ -88,6 +88,7 @@ ServerPipeline::ServerPipeline(ServerConfig config, std::unique_ptr<Reconnecting
       camera_(camera),
       fov_mask_(source_->fov_mask()),
       sink_(sink),
+      frames_wanted_(sink.wants_frames()),
       capture_queue_(capture_policy(config_.source), static_cast<std::size_t>(config_.source.queue_capacity)) {
   if (config_.slam.densify.enabled) {
     if (!registry) throw Error("densification is enabled but no plugin registry was given");
@@ -327,6 +328,7 @@ void ServerPipeline::track(const Prepared& p) {
     pose_stats_.add_processed();
     ++poses_published_;
   }
+  if (frames_wanted_) sink_.frame(p.frame->timestamp, p.image);
   latency_stats_.add_latency(ms_since(p.frame->captured_at));
   latency_stats_.add_processed();
   if (timed) {

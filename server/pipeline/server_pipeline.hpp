@@ -157,6 +157,7 @@ class ServerPipeline {
   PinholeCamera camera_;
   cv::Mat fov_mask_;
   PublishSink& sink_;
+  const bool frames_wanted_;  // the sink shows tracked frames (OpenIGTLink IMAGE)
   std::unique_ptr<DenseController> dense_;
 
   // Tracking owns the SLAM system; commands that need the map between frames take this lock.

@@ -107,6 +107,34 @@ TEST(ServerConfig, ShippedConfigsLoad) {
   }
   const ServerConfig laparoscope = load_server_config(std::string(QDSLAM_SOURCE_DIR) + "/config/server.yaml");
   EXPECT_EQ(laparoscope.source.kind, "v4l2");
+  EXPECT_FALSE(laparoscope.integrations.openigtlink.enabled);
+  const ServerConfig demo = load_server_config(std::string(QDSLAM_SOURCE_DIR) + "/config/demo.yaml");
+  EXPECT_TRUE(demo.integrations.openigtlink.enabled);
+  EXPECT_EQ(demo.integrations.openigtlink.bind, "127.0.0.1");
+  EXPECT_FALSE(ServerConfig{}.integrations.openigtlink.enabled) << "off by default";
+}
+
+TEST(ServerConfig, OpenIgtlinkKeysAreChecked) {
+  const std::string base = "source:\n  path: /data/sweep\n";
+  const auto error = [&](const std::string& yaml) {
+    try {
+      parse_server_config(base + yaml);
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_NE(error("integrations:\n  openigtlink:\n    port: 70000\n").find("integrations.openigtlink.port"),
+            std::string::npos);
+  EXPECT_NE(error("integrations:\n  openigtlink:\n    pose_device: ThisNameIsFarTooLongForIgtl\n")
+                .find("integrations.openigtlink.pose_device"),
+            std::string::npos);
+  EXPECT_NE(error("integrations:\n  openigtlink:\n    sparse_device: DenseCloud\n").find("three different names"),
+            std::string::npos);
+  EXPECT_NE(error("integrations:\n  openigtlink:\n    colour: red\n").find("colour"), std::string::npos);
+  const ServerConfig ok = parse_server_config(base + "integrations:\n  openigtlink:\n    enabled: true\n    port: 0\n");
+  EXPECT_TRUE(ok.integrations.openigtlink.enabled);
+  EXPECT_EQ(ok.integrations.openigtlink.port, 0);
 }
 
 TEST(ServerConfig, SplitList) {

@@ -1,0 +1,243 @@
+// qdslam-bench-igtl: the OpenIGTLink endpoint measured with a client on the OpenIGTLink library
+// (igtl_library_client.hpp), loopback only:
+//   latency  --poses poses at --rate Hz: publish_pose() -> the client has unpacked the TRANSFORM
+//            (CRC checked); p50 / p99 / max.
+//   cloud    --clouds clouds of --cloud-points coloured points, one at a time: publish_dense_cloud()
+//            -> the client has unpacked the POLYDATA (packing, CRC, TCP, the library's decoding);
+//            and the server's packing alone.
+//   stall    the server pipeline on --sequence (pace fast, sequential mapping: every case does the
+//            same work) with the endpoint on, --rounds times per case: no client, a library client
+//            reading everything, and a client that connects and never reads. Tracking-thread CPU per
+//            frame, p50 / p99 per case and the change against `none`.
+// JSON on stdout, progress on stderr. Run it in a private network namespace:
+//   tests/transport/run_in_netns.sh build/release/server/qdslam-bench-igtl --sequence DIR
+#include <CLI/CLI.hpp>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <nlohmann/json.hpp>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <iostream>
+#include <map>
+
+#include "core/base/log.hpp"
+#include "core/base/stage_clock.hpp"
+#include "core/base/stage_stats.hpp"
+#include "core/dense/plugin_registry.hpp"
+#include "server/bench/igtl_library_client.hpp"
+#include "server/integrations/igtl_server.hpp"
+#include "server/integrations/igtl_sink.hpp"
+#include "server/pipeline/server_pipeline.hpp"
+#include "server/preflight.hpp"
+
+using namespace std::chrono_literals;
+using nlohmann::json;
+using namespace qdslam;
+using namespace qdslam::server;
+
+namespace {
+
+double now_s() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+json summary(std::vector<double> ms) {
+  json j;
+  j["n"] = ms.size();
+  if (ms.empty()) return j;
+  j["p50_ms"] = percentile(ms, 0.5);
+  j["p99_ms"] = percentile(ms, 0.99);
+  j["max_ms"] = *std::max_element(ms.begin(), ms.end());
+  return j;
+}
+
+OpenIgtlinkConfig endpoint() {
+  OpenIgtlinkConfig c;
+  c.enabled = true;
+  c.port = 0;
+  return c;
+}
+
+bool wait_until(const std::function<bool()>& done, std::chrono::seconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (!done()) {
+    if (std::chrono::steady_clock::now() > deadline) return false;
+    std::this_thread::sleep_for(1ms);
+  }
+  return true;
+}
+
+json latency(int poses, double rate) {
+  IgtlServer server(endpoint());
+  IgtlLibraryClient client;
+  if (!client.connect(server.port()) || !wait_until([&] { return server.clients() == 1; }, 10s))
+    throw Error("the client could not connect");
+  const auto period = std::chrono::duration<double>(1.0 / rate);
+  auto next = std::chrono::steady_clock::now();
+  for (int i = 0; i < poses; ++i) {
+    SE3d T = SE3d::Identity();
+    T.translation() = Eigen::Vector3d(i, 0, 0);
+    server.publish_pose(now_s(), T);  // the stamp is the send time: the client subtracts it
+    next += std::chrono::duration_cast<std::chrono::steady_clock::duration>(period);
+    std::this_thread::sleep_until(next);
+  }
+  client.wait_for([&](const Received& r) { return static_cast<int>(r.transforms.size()) >= poses; }, 10s);
+  const Received r = client.copy();
+  std::vector<double> ms;
+  for (std::size_t i = 0; i < r.transforms.size(); ++i) ms.push_back(1e3 * (r.transform_received[i] - r.transform_stamps[i]));
+  json j = summary(ms);
+  j["sent"] = poses;
+  j["received"] = r.transforms.size();
+  return j;
+}
+
+json clouds(int count, std::size_t points) {
+  IgtlServer server(endpoint());
+  IgtlLibraryClient client;
+  if (!client.connect(server.port()) || !wait_until([&] { return server.clients() == 1; }, 10s))
+    throw Error("the client could not connect");
+  auto cloud = std::make_shared<PointCloud>();
+  for (std::size_t i = 0; i < points; ++i) {
+    cloud->points.emplace_back(static_cast<float>(i % 1000), static_cast<float>(i / 1000), 100.0f);
+    cloud->colors.push_back(Rgb{static_cast<std::uint8_t>(i), 100, 200});
+  }
+  std::vector<double> ms;
+  for (int k = 0; k < count; ++k) {
+    const int before = client.copy().count["POLYDATA"];
+    const double t0 = now_s();
+    server.publish_dense_cloud(k, cloud);
+    if (!client.wait_for([&](const Received& r) { return r.count.count("POLYDATA") && r.count.at("POLYDATA") > before; },
+                         60s))
+      throw Error("a cloud did not arrive within 60 s");
+    ms.push_back(1e3 * (client.copy().cloud_received - t0));
+    std::cerr << "cloud " << k + 1 << "/" << count << ": " << ms.back() << " ms\n";
+  }
+  json j = summary(ms);
+  j["points"] = points;
+  j["each_ms"] = ms;
+  // The server's own share: packing (thinning, byte order, CRC-64) of the same cloud.
+  std::vector<double> pack;
+  for (int k = 0; k < 3; ++k) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const igtl_wire::Bytes b = igtl_wire::pack_points("DenseCloud", 0.0, *cloud);
+    pack.push_back(ms_since(t0));
+    j["message_bytes"] = b->size();
+  }
+  j["server_pack"] = summary(pack);
+  return j;
+}
+
+// A sink that takes everything and keeps nothing: DDS's place in the stall runs.
+class NullSink final : public PublishSink {
+ public:
+  void pose(const StampedPose&) override {}
+  void keyframes(double, const Trajectory&) override {}
+  void sparse_map(double, std::shared_ptr<const PointCloud>) override {}
+  void dense_cloud(double, std::shared_ptr<const PointCloud>) override {}
+  void status(const transport::Status&) override {}
+};
+
+int raw_connect(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) throw Error("raw connect failed");
+  return fd;
+}
+
+std::vector<double> pipeline_run(const std::string& sequence, const std::string& who) {
+  ServerConfig cfg;
+  cfg.source.kind = "dataset";
+  cfg.source.path = sequence;
+  cfg.source.pace = "fast";
+  cfg.pipeline.mapping = "sequential";
+  cfg.slam.postprocess.outlier_filter = "none";
+  cfg.slam.postprocess.denoiser = "none";
+  cfg.integrations.openigtlink = endpoint();
+  cfg.integrations.openigtlink.send_timeout_ms = 600000;  // the stalled client stays connected
+  IgtlServer igtl(cfg.integrations.openigtlink);
+  std::unique_ptr<IgtlLibraryClient> reader;
+  int stalled = -1;
+  if (who == "normal") {
+    reader = std::make_unique<IgtlLibraryClient>();
+    reader->connect(igtl.port());
+  } else if (who == "stalled") {
+    stalled = raw_connect(igtl.port());
+  }
+  wait_until([&] { return igtl.clients() == (who == "none" ? 0u : 1u); }, 10s);
+  NullSink dds;
+  IgtlSink igtl_sink(igtl);
+  FanOutSink sink({&dds, &igtl_sink});
+  OpenedSource opened = open_source(cfg);
+  ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
+  std::vector<double> cpu;
+  p.on_frame_timing([&cpu](const FrameTiming& t) { cpu.push_back(t.track_cpu_ms); });
+  p.start();
+  if (p.wait() != RunOutcome::kFinished) throw Error("the pipeline run failed: " + p.failure());
+  if (stalled >= 0) ::close(stalled);
+  return cpu;
+}
+
+json stall(const std::string& sequence, int rounds) {
+  const std::vector<std::string> cases = {"none", "normal", "stalled"};
+  std::map<std::string, std::vector<double>> cpu;
+  for (int r = 0; r < rounds; ++r) {
+    for (std::size_t k = 0; k < cases.size(); ++k) {
+      const std::string& c = cases[(k + static_cast<std::size_t>(r)) % cases.size()];  // rotated order
+      const auto v = pipeline_run(sequence, c);
+      cpu[c].insert(cpu[c].end(), v.begin(), v.end());
+      std::cerr << "round " << r + 1 << "/" << rounds << " " << c << ": " << v.size() << " frames\n";
+    }
+  }
+  json j;
+  const json none = summary(cpu["none"]);
+  for (const auto& c : cases) {
+    json s = summary(cpu[c]);
+    if (c != "none") {
+      s["p50_change"] = s["p50_ms"].get<double>() / none["p50_ms"].get<double>() - 1.0;
+      s["p99_change"] = s["p99_ms"].get<double>() / none["p99_ms"].get<double>() - 1.0;
+    }
+    j[c] = s;
+  }
+  return j;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"qdslam-bench-igtl: pose latency, 1M-point cloud delivery and tracking with a stalled client, "
+               "for the OpenIGTLink endpoint (loopback; run inside tests/transport/run_in_netns.sh)"};
+  int poses = 2000, cloud_count = 5, rounds = 3;
+  double rate = 100.0;
+  std::size_t cloud_points = 1000000;
+  std::string sequence;
+  std::vector<std::string> parts = {"latency", "cloud", "stall"};
+  app.add_option("--poses", poses, "poses for the latency part")->check(CLI::Range(1, 1000000));
+  app.add_option("--rate", rate, "pose rate (Hz)")->check(CLI::Range(1.0, 10000.0));
+  app.add_option("--clouds", cloud_count, "clouds for the cloud part")->check(CLI::Range(1, 100));
+  app.add_option("--cloud-points", cloud_points, "points per cloud")->check(CLI::Range(1, 50000000));
+  app.add_option("--sequence", sequence, "recorded sequence for the stall part (e.g. a qdslam-synth folder)");
+  app.add_option("--rounds", rounds, "stall part: runs per case")->check(CLI::Range(1, 100));
+  app.add_option("--parts", parts, "which parts to run")->check(CLI::IsMember({"latency", "cloud", "stall"}));
+  CLI11_PARSE(app, argc, argv);
+  set_log_level("warn");
+  try {
+    json out;
+    for (const auto& part : parts) {
+      std::cerr << "== " << part << "\n";
+      if (part == "latency") out["pose_latency"] = latency(poses, rate);
+      if (part == "cloud") out["cloud_delivery"] = clouds(cloud_count, cloud_points);
+      if (part == "stall") {
+        if (sequence.empty()) throw Error("the stall part needs --sequence");
+        out["stall_tracking_cpu"] = stall(sequence, rounds);
+      }
+    }
+    std::cout << out.dump(2) << "\n";
+  } catch (const std::exception& e) {
+    std::cerr << "qdslam-bench-igtl: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
