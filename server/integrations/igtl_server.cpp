@@ -41,7 +41,7 @@ bool write_all(int fd, const std::uint8_t* p, std::size_t n, int timeout_ms, std
     if (k < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
       why = "stopped reading (a write waited " + std::to_string(timeout_ms) + " ms)";
     } else {
-      why = k < 0 ? errno_text() : "connection closed";
+      why = k < 0 ? "write failed (" + errno_text() + ")" : "closed the connection";
     }
     return false;
   }

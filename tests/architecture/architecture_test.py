@@ -39,7 +39,7 @@ def names(src):
 
 
 CODE_DIRS = ("core", "server", "transport", "plugins")
-NOT_CLASSES = {"FoV", "V4L2"}  # CamelCase words of the picture that are not type names
+NOT_CLASSES = {"FoV", "V4L2", "OpenIGTLink", "OpenIGTLinkIF"}  # CamelCase words of the picture that are not type names
 
 
 def code_files(src):

@@ -203,7 +203,7 @@ TEST(IgtlServer, AClientThatStopsReadingIsDisconnectedAndHoldsNobodyUp) {
   ::close(stalled);
 }
 
-TEST(IgtlServer, ALateClientGetsTheNewestCloudsAndPath) {
+TEST(IgtlServer, ALateClientGetsTheNewestCloudsAndAnEmptyOneAfterAReset) {
   IgtlServer server(local_config());
   server.publish_dense_cloud(1.0, cloud(10, false));
   server.publish_dense_cloud(2.0, cloud(321, false));
@@ -215,6 +215,9 @@ TEST(IgtlServer, ALateClientGetsTheNewestCloudsAndPath) {
   const Received r = late.copy();
   EXPECT_EQ(r.clouds.at("DenseCloud").points, 321);
   EXPECT_EQ(r.clouds.at("SparseMap").points, 45);
+  // A reset empties the cloud: an empty POLYDATA.
+  server.publish_dense_cloud(3.0, std::make_shared<PointCloud>());
+  EXPECT_TRUE(late.wait_for([](const Received& now) { return now.clouds.at("DenseCloud").points == 0; }));
 }
 
 TEST(IgtlServer, AClientBeyondMaxClientsIsRefusedAndAPortInUseIsAClearError) {
