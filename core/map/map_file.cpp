@@ -203,6 +203,7 @@ std::string frame_problem(const FrameData& f, std::size_t landmark_slots) {
     return "descriptors are not N x 32 CV_8U";
   if (f.normalized.size() != n) return sizes("normalized points", f.normalized.size());
   if (landmark_slots != n) return sizes("landmark slots", landmark_slots);
+  if (!f.keypoint_colors.empty() && f.keypoint_colors.size() != n) return sizes("keypoint colours", f.keypoint_colors.size());
   for (std::size_t i = 0; i < n; ++i) {
     const int o = f.keypoints[i].octave;
     if (o < 0 || static_cast<std::size_t>(o) >= f.level_scales.size())
@@ -304,7 +305,7 @@ SE3d get_pose(ByteReader& r) {
   return T;
 }
 
-Bytes encode_keyframe(const Keyframe& kf) {
+Bytes encode_keyframe(const Keyframe& kf, std::uint32_t version) {
   const FrameData* f = kf.frame.get();
   // PNGs are smaller than the raw images, so this reserves enough for the whole keyframe.
   ByteWriter w(256 + (f ? f->size() * 84 + (f->gray.total() * f->gray.elemSize()) +
@@ -326,6 +327,8 @@ Bytes encode_keyframe(const Keyframe& kf) {
     put_mat(w, f->valid_mask, true, "valid mask");
     put_mat(w, f->color, true, "colour image");
     put_mat(w, f->thumbnail, false, "thumbnail");
+    static_assert(sizeof(cv::Vec3b) == 3);
+    if (version >= 2) w.put_array(f->keypoint_colors.data(), f->keypoint_colors.size(), 1);
   }
   w.put_array(kf.landmarks.data(), kf.landmarks.size(), sizeof(LandmarkId));
   return w.take();
@@ -333,7 +336,7 @@ Bytes encode_keyframe(const Keyframe& kf) {
 
 // The KFRM payload as chunks (a count, then one per keyframe), encoded in parallel: PNG
 // compression is most of the saving time.
-std::vector<Bytes> encode_keyframes(const Map& map, const std::string& source) {
+std::vector<Bytes> encode_keyframes(const Map& map, const std::string& source, std::uint32_t version) {
   std::vector<const Keyframe*> kfs;
   for (const auto& [id, kf] : map.keyframes()) {
     const std::string problem = kf.frame ? frame_problem(*kf.frame, kf.landmarks.size()) : std::string();
@@ -346,7 +349,7 @@ std::vector<Bytes> encode_keyframes(const Map& map, const std::string& source) {
   // ThreadSanitizer cannot see, so it reports every save as racing with the map's destruction).
   tbb::parallel_for(std::size_t{0}, kfs.size(), [&](std::size_t k) {
     try {
-      chunks[k + 1] = encode_keyframe(*kfs[k]);
+      chunks[k + 1] = encode_keyframe(*kfs[k], version);
     } catch (const std::exception& e) {
       errors[k] = e.what();
     }
@@ -380,7 +383,7 @@ Bytes encode_landmarks(const Map& map) {
 
 // The whole file as a list of byte chunks, so that saving writes it without one more copy.
 std::vector<Bytes> encode_chunks(const Map& map, const CameraIntrinsics& camera, const std::string& created_by,
-                                 const std::string& source) {
+                                 const std::string& source, std::uint32_t version) {
   ByteWriter header;
   const auto& d = camera.dist;
   header.put(camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, d[0], d[1], d[2], d[3], d[4]);
@@ -389,7 +392,7 @@ std::vector<Bytes> encode_chunks(const Map& map, const CameraIntrinsics& camera,
   const Bytes h = header.take();
   ByteWriter pre;
   pre.put_bytes(kMagic.data(), kMagic.size());
-  pre.put(kMapFileVersion, static_cast<std::uint32_t>(h.size()));
+  pre.put(version, static_cast<std::uint32_t>(h.size()));
   pre.put_bytes(h.data(), h.size());
   pre.put(crc32(h));
 
@@ -397,7 +400,7 @@ std::vector<Bytes> encode_chunks(const Map& map, const CameraIntrinsics& camera,
   out.push_back(pre.take());
   std::vector<Bytes> landmarks;
   landmarks.push_back(encode_landmarks(map));
-  std::array<std::vector<Bytes>, 3> payloads{encode_keyframes(map, source), std::move(landmarks), {}};
+  std::array<std::vector<Bytes>, 3> payloads{encode_keyframes(map, source, version), std::move(landmarks), {}};
   for (std::size_t s = 0; s < payloads.size(); ++s) {
     std::uint64_t length = 0;
     std::uint32_t crc = 0;
@@ -425,9 +428,9 @@ MapFileInfo decode_header(ByteReader& r, const std::string& source) {
   r.take(kMagic.size() - have);
   MapFileInfo info;
   info.version = r.get<std::uint32_t>();
-  if (info.version != kMapFileVersion)
-    fail(source, "map file version " + std::to_string(info.version) + ", this build reads version " +
-                     std::to_string(kMapFileVersion));
+  if (info.version < kOldestMapFileVersion || info.version > kMapFileVersion)
+    fail(source, "map file version " + std::to_string(info.version) + ", this build reads versions " +
+                     std::to_string(kOldestMapFileVersion) + " to " + std::to_string(kMapFileVersion));
   const auto length = r.get<std::uint32_t>();
   if (length > kMaxHeaderBytes) fail(source, "corrupt header (length " + std::to_string(length) + ")");
   r.set_section("header");
@@ -449,7 +452,7 @@ struct PendingKeyframe {
   std::vector<LandmarkId> landmarks;
 };
 
-std::vector<PendingKeyframe> decode_keyframes(ByteReader& r, std::vector<PendingPng>& pngs) {
+std::vector<PendingKeyframe> decode_keyframes(ByteReader& r, std::vector<PendingPng>& pngs, std::uint32_t version) {
   const std::size_t n = r.get_count<std::uint64_t>(4 + 4 + 56 + 1 + 4);
   std::vector<PendingKeyframe> out(n);
   for (std::size_t i = 0; i < n; ++i) {
@@ -472,6 +475,7 @@ std::vector<PendingKeyframe> decode_keyframes(ByteReader& r, std::vector<Pending
       get_mat(r, f->valid_mask, &pngs, "valid mask");
       get_mat(r, f->color, &pngs, "colour image");
       get_mat(r, f->thumbnail, nullptr, "thumbnail");
+      if (version >= 2) r.get_array(f->keypoint_colors, 1);
       k.frame = std::move(f);
     }
     r.get_array(k.landmarks, sizeof(LandmarkId));
@@ -550,8 +554,10 @@ std::uint32_t crc32(std::span<const std::uint8_t> data, std::uint32_t crc) {
 }
 
 std::vector<std::uint8_t> encode_map(const Map& map, const CameraIntrinsics& camera, const std::string& created_by,
-                                     const std::string& source) {
-  std::vector<Bytes> chunks = encode_chunks(map, camera, created_by, source);
+                                     const std::string& source, std::uint32_t version) {
+  if (version < kOldestMapFileVersion || version > kMapFileVersion)
+    fail(source, "cannot write map file version " + std::to_string(version));
+  std::vector<Bytes> chunks = encode_chunks(map, camera, created_by, source, version);
   std::size_t total = 0;
   for (const Bytes& c : chunks) total += c.size();
   Bytes out;
@@ -589,7 +595,7 @@ LoadedMap decode_map(std::span<const std::uint8_t> bytes, const std::string& sou
 
   std::vector<PendingPng> pngs;
   ByteReader kr(payloads[0], source, kSectionNames[0]);
-  std::vector<PendingKeyframe> keyframes = decode_keyframes(kr, pngs);
+  std::vector<PendingKeyframe> keyframes = decode_keyframes(kr, pngs, info.version);
   decode_pngs(pngs, source);
   auto map = std::make_shared<Map>();
   for (PendingKeyframe& k : keyframes) {
@@ -630,7 +636,7 @@ LoadedMap decode_map(std::span<const std::uint8_t> bytes, const std::string& sou
 }
 
 void save_map(const std::string& path, const Map& map, const CameraIntrinsics& camera, const std::string& created_by) {
-  const std::vector<Bytes> chunks = encode_chunks(map, camera, created_by, path);
+  const std::vector<Bytes> chunks = encode_chunks(map, camera, created_by, path, kMapFileVersion);
   static std::atomic<unsigned> counter{0};
   const std::string tmp = path + ".tmp-" + std::to_string(::getpid()) + "-" + std::to_string(counter++);
   auto give_up = [&](const std::string& what) {

@@ -2,10 +2,11 @@
 // tree) so that a run can be reloaded to continue mapping, to localise only, or to be densified
 // offline (`qdslam-densify map`).
 //
-// Format, version 1. Every number is little-endian; f32/f64 are IEEE-754 bit patterns.
+// Format, version 2 (version 1, still read, lacks the keypoint colours). Every number is
+// little-endian; f32/f64 are IEEE-754 bit patterns.
 //
 //   "QDSLAMMP"                      8-byte magic
-//   u32 format version              (1)
+//   u32 format version              (2)
 //   u32 header length H             bytes of the header that follows
 //   header (H bytes):
 //     i32 width, i32 height, f64 fx, fy, cx, cy, f64 dist[5] (k1 k2 p1 p2 k3)
@@ -27,6 +28,7 @@
 //     mat descriptors (N x 32 CV_8U), u32 N + N {f64 x, y} normalized,
 //     mat gray, mat valid_mask, mat color (PNG if 8/16-bit with 1, 3 or 4 channels, else raw),
 //     mat thumbnail (raw CV_32F),
+//     u32 C + C {u8 b, g, r} keypoint colours (C is 0 or N; absent in version 1),
 //   u32 N + N u32 landmark id per keypoint (0xffffffff = unmatched).
 // LMRK payload: u64 count, then per landmark (ascending id):
 //   u32 id, f64 p_w[3], mat descriptor, u32 M + M {u32 keyframe, i32 keypoint} observations,
@@ -52,7 +54,8 @@
 
 namespace qdslam {
 
-inline constexpr std::uint32_t kMapFileVersion = 1;
+inline constexpr std::uint32_t kMapFileVersion = 2;      // what save_map writes
+inline constexpr std::uint32_t kOldestMapFileVersion = 1;  // the oldest load_map reads
 
 struct MapFileInfo {
   std::uint32_t version = 0;
@@ -85,9 +88,11 @@ LoadedMap load_map(const std::string& path);
 MapFileInfo read_map_info(const std::string& path);
 
 // The in-memory forms behind save_map / load_map (tests, transport). `source` names the data in
-// error messages (a file path, or e.g. "<memory>").
+// error messages (a file path, or e.g. "<memory>"). `version` may name an older format the reader
+// still accepts (its tests write one that way); what that format lacks is not written.
 std::vector<std::uint8_t> encode_map(const Map& map, const CameraIntrinsics& camera,
-                                     const std::string& created_by = "qdslam", const std::string& source = "<memory>");
+                                     const std::string& created_by = "qdslam", const std::string& source = "<memory>",
+                                     std::uint32_t version = kMapFileVersion);
 LoadedMap decode_map(std::span<const std::uint8_t> bytes, const std::string& source = "<memory>");
 
 // CRC-32 (IEEE 802.3 / zlib) of `data`, continuing from `crc` (0 to start).

@@ -12,10 +12,7 @@
 // JSON on stdout, progress on stderr. Run it in a private network namespace:
 //   tests/transport/run_in_netns.sh build/release/server/qdslam-bench-igtl --sequence DIR
 #include <CLI/CLI.hpp>
-#include <arpa/inet.h>
-#include <netinet/in.h>
 #include <nlohmann/json.hpp>
-#include <sys/socket.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -137,16 +134,6 @@ class NullSink final : public PublishSink {
   void status(const transport::Status&) override {}
 };
 
-int raw_connect(int port) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_port = htons(static_cast<std::uint16_t>(port));
-  inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) throw Error("raw connect failed");
-  return fd;
-}
-
 std::vector<double> pipeline_run(const std::string& sequence, const std::string& who) {
   ServerConfig cfg;
   cfg.source.kind = "dataset";
@@ -164,7 +151,8 @@ std::vector<double> pipeline_run(const std::string& sequence, const std::string&
     reader = std::make_unique<IgtlLibraryClient>();
     reader->connect(igtl.port());
   } else if (who == "stalled") {
-    stalled = raw_connect(igtl.port());
+    stalled = connect_raw_peer(igtl.port());
+    if (stalled < 0) throw Error("the stalled client could not connect");
   }
   wait_until([&] { return igtl.clients() == (who == "none" ? 0u : 1u); }, 10s);
   NullSink dds;

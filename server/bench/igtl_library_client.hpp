@@ -4,6 +4,7 @@
 // (tests/igtl) and qdslam-bench-igtl.
 #pragma once
 
+#include <arpa/inet.h>
 #include <igtlClientSocket.h>
 #include <igtlImageMessage.h>
 #include <igtlMessageHeader.h>
@@ -11,6 +12,9 @@
 #include <igtlStatusMessage.h>
 #include <igtlStringMessage.h>
 #include <igtlTransformMessage.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
 #include <array>
 #include <atomic>
@@ -46,6 +50,19 @@ struct Received {
   int crc_failures = 0;
   bool closed = false;  // the server ended the connection
 };
+
+// A bare TCP connection to 127.0.0.1:port (-1 when it fails): a peer that sends garbage, or one
+// that connects and never reads.
+inline int connect_raw_peer(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
+  if (fd >= 0 && ::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0) return fd;
+  if (fd >= 0) ::close(fd);
+  return -1;
+}
 
 class IgtlLibraryClient {
  public:

@@ -4,9 +4,7 @@
 // go on; a client that stops reading is disconnected and never holds up the publisher; a client
 // that connects late gets the newest clouds; and the whole server pipeline on the synthetic
 // sequence. Run inside a private network namespace (CTest launcher run_in_netns.sh).
-#include <arpa/inet.h>
 #include <gtest/gtest.h>
-#include <netinet/in.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -60,20 +58,6 @@ bool wait_until(const std::function<bool()>& done, std::chrono::milliseconds tim
     std::this_thread::sleep_for(2ms);
   }
   return true;
-}
-
-// A raw TCP peer: for garbage and for a client that never reads.
-int raw_connect(int port) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_port = htons(static_cast<std::uint16_t>(port));
-  inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
-    ::close(fd);
-    return -1;
-  }
-  return fd;
 }
 
 TEST(IgtlMessages, ThinningKeepsTheBudgetAndGarbageHeadersAreNamed) {
@@ -154,7 +138,7 @@ TEST(IgtlServer, AClientSendingGarbageIsDroppedAndTheOthersGoOn) {
   IgtlServer server(local_config());
   IgtlClient good;
   ASSERT_TRUE(good.connect(server.port()));
-  const int bad = raw_connect(server.port());
+  const int bad = connect_raw_peer(server.port());
   ASSERT_GE(bad, 0);
   ASSERT_TRUE(wait_until([&] { return server.clients() == 2; }));
   std::mt19937 rng(5);
@@ -175,7 +159,7 @@ TEST(IgtlServer, AClientThatStopsReadingIsDisconnectedAndHoldsNobodyUp) {
   OpenIgtlinkConfig cfg = local_config();
   cfg.send_timeout_ms = 300;
   IgtlServer server(cfg);
-  const int stalled = raw_connect(server.port());  // connects, never reads
+  const int stalled = connect_raw_peer(server.port());  // connects, never reads
   ASSERT_GE(stalled, 0);
   IgtlClient good;
   ASSERT_TRUE(good.connect(server.port()));
@@ -247,15 +231,7 @@ TEST(IgtlServer, AClientBeyondMaxClientsIsRefusedAndAPortInUseIsAClearError) {
 // The server pipeline on the synthetic sequence, published to DDS's stand-in (the recorder) and to
 // OpenIGTLink at once: the library client gets every pose the pipeline published and the final cloud.
 TEST(IgtlServer, ThePipelinesPosesAndFinalCloudReachAClient) {
-  ServerConfig cfg;
-  cfg.source.kind = "dataset";
-  cfg.source.path = test::synth_sequence();
-  cfg.source.pace = "fast";
-  cfg.pipeline.mapping = "sequential";
-  cfg.slam.features.num_features = 1000;
-  cfg.slam.postprocess.outlier_filter = "none";
-  cfg.slam.postprocess.denoiser = "none";
-  cfg.transport.status_period_ms = 100;
+  ServerConfig cfg = test::small_config();
   cfg.source.max_frames = 60;
   cfg.integrations.openigtlink = local_config();
   IgtlServer igtl(cfg.integrations.openigtlink);

@@ -305,11 +305,13 @@ TEST_F(SynthSlam, FramesWithoutALivePoseAreBackfilled) {
   const PinholeCamera camera(*source->calibration());
   const LoadedMap loaded = load_map(out_dir + "/map.qdmap");
   // Without densification keyframes keep no images (the saved map neither), which the back-fill
-  // does not need: it localises with features and thumbnails.
+  // does not need: it localises with features and thumbnails ...
   for (const auto& [id, kf] : loaded.map->keyframes()) {
     ASSERT_TRUE(kf.frame);
     EXPECT_TRUE(kf.frame->gray.empty() && kf.frame->color.empty() && kf.frame->valid_mask.empty()) << "keyframe " << id;
     EXPECT_FALSE(kf.frame->thumbnail.empty()) << "keyframe " << id;
+    // ... but the colour at each keypoint (the sparse cloud's colours), saved in the map file.
+    EXPECT_EQ(kf.frame->keypoint_colors.size(), kf.frame->keypoints.size()) << "keyframe " << id;
   }
   Backfiller filler(SystemConfig{}, camera, loaded.map->snapshot());
   filler.start_gap();

@@ -1,5 +1,6 @@
 // Map files: complete round trip, determinism, id continuation, and every way a file can be bad
-// (magic, version, truncation anywhere, flipped bytes, inconsistent links, missing file).
+// (magic, version, truncation anywhere, flipped bytes, inconsistent links, missing file); version 1
+// files (no keypoint colours) still load.
 #include "core/map/map_file.hpp"
 
 #include <gtest/gtest.h>
@@ -44,6 +45,7 @@ std::shared_ptr<FrameData> make_frame(cv::RNG& rng, std::size_t index, int n) {
   cv::circle(f->valid_mask, {80, 60}, 55, cv::Scalar(255), cv::FILLED);
   f->color.create(120, 160, CV_8UC3);
   rng.fill(f->color, cv::RNG::UNIFORM, 0, 256);
+  for (int i = 0; i < n; ++i) f->keypoint_colors.push_back(f->color.at<cv::Vec3b>(i % 120, (7 * i) % 160));
   f->thumbnail.create(30, 40, CV_32F);
   rng.fill(f->thumbnail, cv::RNG::NORMAL, 0.0, 0.1);
   f->grid = FeatureGrid(f->keypoints, f->width, f->height, 16);
@@ -125,6 +127,7 @@ void expect_frame_eq(const FrameData& a, const FrameData& b) {
   expect_mat_eq(a.valid_mask, b.valid_mask, "valid_mask");
   expect_mat_eq(a.color, b.color, "color");
   expect_mat_eq(a.thumbnail, b.thumbnail, "thumbnail");
+  EXPECT_EQ(a.keypoint_colors, b.keypoint_colors);
   // The rebuilt grid answers queries as the original does.
   for (const cv::KeyPoint& kp : a.keypoints) EXPECT_EQ(a.grid.query(kp.pt, 20.f), b.grid.query(kp.pt, 20.f));
 }
@@ -304,8 +307,28 @@ TEST_F(MapFile, AnotherVersionNamesBothVersions) {
   auto bytes = encode_map(map, camera);
   bytes[8] = 3;
   const std::string path = write("v3.qdmap", bytes);
-  expect_io_error([&] { load_map(path); }, {path, "map file version 3, this build reads version 1"});
-  expect_io_error([&] { read_map_info(path); }, {"map file version 3, this build reads version 1"});
+  expect_io_error([&] { load_map(path); }, {path, "map file version 3, this build reads versions 1 to 2"});
+  expect_io_error([&] { read_map_info(path); }, {"map file version 3, this build reads versions 1 to 2"});
+  bytes[8] = 0;
+  expect_io_error([&] { decode_map(bytes); }, {"map file version 0"});
+}
+
+TEST_F(MapFile, VersionOneFilesStillLoadWithoutKeypointColours) {
+  const auto v1 = encode_map(map, camera, "map_file_test", "<memory>", 1);
+  const auto v2 = encode_map(map, camera, "map_file_test");
+  EXPECT_LT(v1.size(), v2.size());
+  const LoadedMap loaded = decode_map(v1);
+  EXPECT_EQ(read_map_info(write("v1.qdmap", v1)).version, 1u);
+  EXPECT_EQ(read_map_info(write("v2.qdmap", v2)).version, 2u);
+  // Everything but the colours per keypoint, which version 1 does not have.
+  Map expected = map;
+  for (const auto& [id, kf] : map.keyframes()) {
+    if (!kf.frame) continue;
+    auto f = std::make_shared<FrameData>(*kf.frame);
+    f->keypoint_colors.clear();
+    expected.keyframe(id)->frame = f;
+  }
+  expect_map_eq(expected, *loaded.map);
 }
 
 TEST_F(MapFile, TruncationAnywhereIsATruncatedError) {

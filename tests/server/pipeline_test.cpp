@@ -26,21 +26,7 @@ namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using test::RecordingSink;
 
-ServerConfig small_config() {
-  ServerConfig c;
-  c.source.kind = "dataset";
-  c.source.path = test::synth_sequence();
-  c.source.pace = "fast";
-  // Deterministic replay: each keyframe is mapped before the next frame (threaded mode cannot keep
-  // up at this size, see tests/integration/slam_test.cpp); the camera-like tests switch back.
-  c.pipeline.mapping = "sequential";
-  c.slam.features.num_features = 1000;
-  // Built-in post-processing: the test is about the pipeline, not the plugins.
-  c.slam.postprocess.outlier_filter = "none";
-  c.slam.postprocess.denoiser = "none";
-  c.transport.status_period_ms = 100;
-  return c;
-}
+using test::small_config;
 
 std::set<std::string> stage_names(const transport::Status& s) {
   std::set<std::string> n;

@@ -1,6 +1,7 @@
 // Shared by the server tests: a small synthetic laparoscopy sequence (320x240, 90 frames, the synth
-// library) generated once per build tree, a BGR -> YUYV encoder (the camera side of a
-// conversion, for raw frames), and a PublishSink that records what the pipeline publishes.
+// library) generated once per build tree and a config that replays it, a BGR -> YUYV encoder (the
+// camera side of a conversion, for raw frames), and a PublishSink that records what the pipeline
+// publishes.
 #pragma once
 
 #include <unistd.h>
@@ -16,6 +17,7 @@
 
 #include "integration/run_program.hpp"
 #include "server/pipeline/publish_sink.hpp"
+#include "server/server_config.hpp"
 #include "server/sources/pixel_formats.hpp"
 #include "tools/synth/sequence.hpp"
 
@@ -47,6 +49,23 @@ inline const std::string& synth_sequence() {
     return target.string();
   }();
   return path;
+}
+
+// A server config replaying the synthetic sequence as fast as tracking goes, deterministically:
+// each keyframe is mapped before the next frame (threaded mode cannot keep up at this size, see
+// tests/integration/slam_test.cpp; the camera-like tests switch back), with the built-in
+// post-processing (the tests are about the pipeline, not the plugins).
+inline ServerConfig small_config() {
+  ServerConfig c;
+  c.source.kind = "dataset";
+  c.source.path = synth_sequence();
+  c.source.pace = "fast";
+  c.pipeline.mapping = "sequential";
+  c.slam.features.num_features = 1000;
+  c.slam.postprocess.outlier_filter = "none";
+  c.slam.postprocess.denoiser = "none";
+  c.transport.status_period_ms = 100;
+  return c;
 }
 
 // BT.601 limited-range YUYV, as a UVC camera sends it.
