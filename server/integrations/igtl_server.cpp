@@ -15,6 +15,7 @@
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
+#include "core/base/stage_clock.hpp"
 
 namespace qdslam::server {
 namespace {
@@ -60,6 +61,7 @@ struct IgtlServer::Client {
   std::string why;  // why a write failed
   std::array<std::unique_ptr<Stage<igtl_wire::Bytes>>, kChannels> out;
   // Reading: the header being assembled, then the body bytes still to skip.
+  StageStats* writes = nullptr;  // the server's
   std::array<std::uint8_t, igtl_wire::kHeaderBytes> header{};
   std::size_t header_fill = 0;
   std::uint64_t skip = 0;
@@ -69,7 +71,13 @@ struct IgtlServer::Client {
     std::string failure;
     {
       std::lock_guard lock(write_mutex);
-      if (dead || write_all(fd, m->data(), m->size(), timeout_ms, failure)) return;
+      if (dead) return;
+      const auto t0 = std::chrono::steady_clock::now();
+      if (write_all(fd, m->data(), m->size(), timeout_ms, failure)) {
+        writes->add_latency(ms_since(t0));
+        writes->add_processed();
+        return;
+      }
     }
     {
       std::lock_guard lock(why_mutex);
@@ -209,6 +217,19 @@ void IgtlServer::publish_state(double stamp, const std::string& tracking_state, 
   broadcast(kStream, igtl_wire::pack_status(config_.status_device, stamp, code, tracking_state, text));
 }
 
+transport::StageStatus IgtlServer::status() const {
+  transport::StageStatus s;
+  s.name = writes_.name();
+  const LatencySummary l = writes_.latency();
+  s.latency_p50_ms = l.p50_ms;
+  s.latency_p99_ms = l.p99_ms;
+  s.processed = writes_.processed();
+  s.dropped = writes_.dropped();
+  s.queue_depth = static_cast<std::uint32_t>(clients());
+  s.queue_capacity = static_cast<std::uint32_t>(config_.max_clients);
+  return s;
+}
+
 bool IgtlServer::flush(std::chrono::milliseconds timeout) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   const auto left = [&] {
@@ -253,6 +274,7 @@ void IgtlServer::accept_client() {
   c->fd = fd;
   c->peer = name;
   c->timeout_ms = config_.send_timeout_ms;
+  c->writes = &writes_;
   const std::uint64_t id = ++next_client_;
   static constexpr std::array<const char*, kChannels> kNames = {"stream", "image", "sparse", "dense", "path"};
   for (int ch = 0; ch < kChannels; ++ch) {
@@ -318,6 +340,7 @@ void IgtlServer::drop(const std::shared_ptr<Client>& c, const std::string& why) 
     log().info("openigtlink: client {} disconnected ({} left)", c->peer, clients());
   } else {
     ++dropped_clients_;
+    writes_.add_dropped();
     log().warn("openigtlink: client {} {}: disconnected ({} left)", c->peer, why, clients());
   }
 }

@@ -27,10 +27,12 @@
 #include <vector>
 
 #include "core/base/stage.hpp"
+#include "core/base/stage_stats.hpp"
 #include "core/geometry/point_cloud.hpp"
 #include "core/geometry/pose.hpp"
 #include "server/integrations/igtl_messages.hpp"
 #include "server/server_config.hpp"
+#include "transport/slam_topics.hpp"
 
 namespace qdslam::server {
 
@@ -46,6 +48,10 @@ class IgtlServer {
   int port() const { return port_; }
   std::size_t clients() const;
   std::uint64_t clients_dropped() const { return dropped_clients_; }  // disconnected for garbage or stalls
+  // The endpoint's row of the status topic, "openigtlink": messages written to clients and the
+  // write time of each (p50 / p99), clients disconnected for garbage or stalls (dropped), clients
+  // connected (queue depth) of max_clients (capacity).
+  transport::StageStatus status() const;
 
   // Thread-safe; none of them waits for a client.
   void publish_pose(double stamp, const SE3d& T_map_camera);
@@ -88,6 +94,7 @@ class IgtlServer {
   std::array<igtl_wire::Bytes, kChannels> last_;  // newest clouds and path, for clients that connect later
   std::atomic<std::uint64_t> dropped_clients_{0};
   std::atomic<std::uint64_t> frames_{0};
+  StageStats writes_{"openigtlink"};  // every message written to a client, and its write time
   std::uint64_t next_client_ = 0;
   // Packing off the caller's thread, once for every client (latest-wins).
   std::unique_ptr<Stage<Stamped>> dense_, sparse_, path_, image_;

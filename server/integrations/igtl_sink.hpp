@@ -30,6 +30,7 @@ class IgtlSink final : public PublishSink {
   bool wants_frames() const override { return server_.wants_frames(); }
   void frame(double stamp, const cv::Mat& image) override { server_.publish_frame(stamp, image); }
   bool flush(std::chrono::milliseconds timeout) override { return server_.flush(timeout); }
+  void add_stages(std::vector<transport::StageStatus>& stages) const override { stages.push_back(server_.status()); }
 
  private:
   IgtlServer& server_;

@@ -27,6 +27,8 @@ class PublishSink {
   // the pipeline calls frame() only when wants_frames() is true.
   virtual bool wants_frames() const { return false; }
   virtual void frame(double /*stamp*/, const cv::Mat& /*image*/) {}
+  // Rows of the sink's own stages for the status topic (the OpenIGTLink endpoint has one).
+  virtual void add_stages(std::vector<transport::StageStatus>& /*stages*/) const {}
   // Waits until what was published reached the matched subscribers (before the process exits);
   // false on timeout. Sinks without delivery guarantees return true.
   virtual bool flush(std::chrono::milliseconds /*timeout*/) { return true; }
@@ -59,6 +61,9 @@ class FanOutSink final : public PublishSink {
   void frame(double stamp, const cv::Mat& image) override {
     for (auto* s : sinks_)
       if (s->wants_frames()) s->frame(stamp, image);
+  }
+  void add_stages(std::vector<transport::StageStatus>& stages) const override {
+    for (auto* s : sinks_) s->add_stages(stages);
   }
   bool flush(std::chrono::milliseconds timeout) override {
     const auto deadline = std::chrono::steady_clock::now() + timeout;

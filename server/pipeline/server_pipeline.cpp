@@ -501,6 +501,7 @@ transport::Status ServerPipeline::status() const {
   st.stages.push_back(stage_status(pose_stats_));
   st.stages.push_back(stage_status(*publish_));
   st.stages.push_back(stage_status(latency_stats_));
+  sink_.add_stages(st.stages);  // the sinks' own (the OpenIGTLink endpoint)
 
   const std::uint64_t incremental_points = dense_ ? dense_->stats().points : 0;
   const SourceHealth health = source_->health();

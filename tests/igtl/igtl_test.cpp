@@ -132,6 +132,11 @@ TEST(IgtlServer, EveryPoseArrivesWithItsMatrixAndCloudsWithTheirPoints) {
   EXPECT_EQ(r.image_first_pixel, (std::array<unsigned char, 3>{30, 20, 10})) << "RGB on the wire";
   EXPECT_EQ(r.last_status_code, 1);
   EXPECT_NE(r.last_string.find("OK: tracking with 120 landmarks"), std::string::npos) << r.last_string;
+  const transport::StageStatus st = server.status();
+  EXPECT_EQ(st.name, "openigtlink");
+  EXPECT_GE(st.processed, static_cast<std::uint64_t>(kPoses + 6)) << "every message written is counted";
+  EXPECT_EQ(st.queue_depth, 1u);
+  EXPECT_EQ(st.queue_capacity, 8u);
 }
 
 TEST(IgtlServer, AClientSendingGarbageIsDroppedAndTheOthersGoOn) {
@@ -146,6 +151,8 @@ TEST(IgtlServer, AClientSendingGarbageIsDroppedAndTheOthersGoOn) {
   for (auto& b : junk) b = static_cast<std::uint8_t>(rng());
   ASSERT_EQ(::send(bad, junk.data(), junk.size(), MSG_NOSIGNAL), static_cast<ssize_t>(junk.size()));
   ASSERT_TRUE(wait_until([&] { return server.clients_dropped() == 1 && server.clients() == 1; }));
+  EXPECT_EQ(server.status().dropped, 1u);
+  EXPECT_EQ(server.status().queue_depth, 1u);
   // The dropped peer sees the connection closed.
   char c;
   EXPECT_EQ(::recv(bad, &c, 1, 0), 0);
@@ -265,6 +272,9 @@ TEST(IgtlServer, ThePipelinesPosesAndFinalCloudReachAClient) {
   EXPECT_GT(r.count.at("IMAGE"), 0);
   EXPECT_GT(r.count.at("STATUS"), 0);
   EXPECT_GT(r.clouds.at("SparseMap").points, 100);
+  bool row = false;
+  for (const auto& stage : p.status().stages) row = row || stage.name == "openigtlink";
+  EXPECT_TRUE(row) << "the endpoint has its row in the status";
   EXPECT_GE(r.clouds.at("KeyframePath").points, 3);
   EXPECT_EQ(r.crc_failures, 0);
 }

@@ -3,7 +3,7 @@
 # tests/transport) on the loopback-only participant setup. Every process stops by itself.
 add_executable(qdslam_server_e2e_tests server_e2e_test.cpp)
 target_link_libraries(qdslam_server_e2e_tests PRIVATE qdslam::options qdslam::transport qdslam::io qdslam::map
-  qdslam_synth GTest::gtest_main)
+  qdslam_synth qdslam_openigtlink GTest::gtest_main)
 target_include_directories(qdslam_server_e2e_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests ${PROJECT_SOURCE_DIR})
 target_compile_definitions(qdslam_server_e2e_tests PRIVATE
   QDSLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}"

@@ -17,6 +17,7 @@
 #include "core/map/map_file.hpp"
 #include "integration/run_program.hpp"
 #include "sanitizers/bounds.hpp"
+#include "server/bench/igtl_library_client.hpp"
 #include "server/server_test_util.hpp"
 #include "transport/bench/child_process.hpp"
 #include "transport/inbox.hpp"
@@ -197,6 +198,41 @@ TEST_F(ServerE2e, FiniteRunPublishesTheCloudAndExitsZeroByItself) {
       << "the final dense cloud reaches the subscriber before the server exits";
   EXPECT_GE(poses.items().size(), 54u);
   EXPECT_TRUE(fs::exists(out_->str("out/map.qdmap")));
+}
+
+// The program with OpenIGTLink on beside DDS (18944 is free: the test runs in its own network
+// namespace): a client on the OpenIGTLink library gets every pose the DDS subscriber gets, and the
+// same final dense cloud.
+TEST_F(ServerE2e, OpenIgtlinkClientGetsWhatDdsGets) {
+  const std::string extra = "integrations:\n  openigtlink:\n    enabled: true\n    port: 18944\n"
+                            "    max_cloud_points: 0\n";
+  const std::string config = write_config("igtl.yaml", true);
+  std::ofstream(config, std::ios::app) << extra;
+  ChildProcess server({QDSLAM_SERVER_EXE, "--config", config});
+  // The server listens before it waits for the DDS subscriber, and capture starts only once that
+  // subscriber exists: connecting first, the client misses nothing.
+  server::IgtlLibraryClient igtl;
+  const auto deadline = std::chrono::steady_clock::now() + bound(30s);
+  bool connected = false;
+  while (!(connected = igtl.connect(18944)) && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(50ms);
+  ASSERT_TRUE(connected) << "the OpenIGTLink endpoint did not come up";
+  Collector<PointCloud> dense;
+  Collector<StampedPose> poses;
+  transport::SlamSubscriber sub(options_, "e2e-igtl");
+  sub.on_dense_cloud([&](double, const PointCloud& c) { dense.push(c); });
+  sub.on_pose([&](const StampedPose& p) { poses.push(p); });
+  EXPECT_EQ(server.wait(bound(120s)), std::optional<int>(0));
+  ASSERT_TRUE(dense.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, bound(10s)));
+  const std::size_t cloud_points = dense.items().back().size();
+  EXPECT_TRUE(igtl.wait_for([](const server::Received& r) { return r.closed; }, bound(10s)))
+      << "the server closes the connection when it exits";
+  const server::Received r = igtl.copy();
+  EXPECT_GE(poses.items().size(), 54u);
+  EXPECT_EQ(r.transforms.size(), poses.items().size()) << "every pose DDS delivered";
+  ASSERT_TRUE(r.clouds.count("DenseCloud"));
+  EXPECT_EQ(r.clouds.at("DenseCloud").points, static_cast<int>(cloud_points)) << "the same final cloud";
+  EXPECT_EQ(r.crc_failures, 0);
 }
 
 TEST_F(ServerE2e, SigtermMidRunStopsWithinABoundAndSaves) {
