@@ -12,7 +12,8 @@
 // push_urgent() bypasses the policy for control messages that must never be lost or wait (the
 // initial map and a reset for local mapping): it may exceed the capacity by the few such messages.
 // Shutdown is close(): later pushes are refused, consumers drain what is left, then pop() returns
-// nullopt; close_and_discard() also throws away what is left. Waiting is on condition variables, never polling. All methods are thread-safe.
+// nullopt; close_and_discard() also throws away what is left. Waiting is on condition variables,
+// never polling. All methods are thread-safe.
 #pragma once
 
 #include <condition_variable>

@@ -1,7 +1,8 @@
 // A stage: one step of the pipeline with a typed input lane (lane.hpp), the body that handles
 // each value, and its statistics (stage_stats.hpp). Local mapping, publishing of map snapshots,
-// and every DDS topic's writer are Stages; the server's capture, decode and tracking steps share
-// the same Lane and StageStats (server_pipeline.hpp); the densifier runs its own pair scheduling on
+// every DDS topic's writer, the DDS command queue and the OpenIGTLink endpoint's channels are
+// Stages; the server's capture lane is a Lane and its decode and tracking steps (a TBB flow graph)
+// keep StageStats (server_pipeline.hpp); the densifier runs its own pair scheduling on
 // StageThreads (densifier.hpp). docs/architecture.md draws them all.
 //
 // Run modes:
@@ -149,6 +150,11 @@ class Stage {
       stats_.add_dropped();
       if (rethrow) throw;
       log().error("{}: {}", options_.name, e.what());
+      return;
+    } catch (...) {
+      stats_.add_dropped();
+      if (rethrow) throw;
+      log().error("{}: an exception that is not a std::exception", options_.name);
       return;
     }
     stats_.add_latency(ms_since(t0));
