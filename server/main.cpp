@@ -19,11 +19,11 @@
 #include "server/commands.hpp"
 #include "server/daemon/sd_notify.hpp"
 #include "server/daemon/signals.hpp"
+#include "server/integrations/igtl_sink.hpp"
 #include "server/pipeline/server_commands.hpp"
 #include "server/pipeline/server_pipeline.hpp"
 #include "server/preflight.hpp"
 #include "server/sources/libcamera_source.hpp"
-#include "server/integrations/igtl_sink.hpp"
 #include "server/transport_sink.hpp"
 #include "transport/hugepage_malloc.hpp"
 
@@ -164,7 +164,8 @@ int serve(const Options& opt, SignalFd& signals) {
     while (auto sig = signals.take()) {
       if (*sig == SIGHUP) {
         try {
-          log().info("SIGHUP: reloading {}: {}", opt.config, pipeline->commands().reload(load_server_config(opt.config)));
+          log().info("SIGHUP: reloading {}: {}", opt.config,
+                     pipeline->commands().reload(load_server_config(opt.config)));
         } catch (const std::exception& e) {
           log().error("SIGHUP: {} not reloaded, the running configuration stays: {}", opt.config, e.what());
         }

@@ -43,11 +43,12 @@ void TransportConfig::check() const {
 
 void OpenIgtlinkConfig::check() const {
   const std::vector<std::pair<const char*, const std::string*>> devices = {
-      {"pose_device", &pose_device},     {"dense_device", &dense_device}, {"sparse_device", &sparse_device},
-      {"path_device", &path_device},     {"image_device", &image_device}, {"status_device", &status_device}};
+      {"pose_device", &pose_device}, {"dense_device", &dense_device}, {"sparse_device", &sparse_device},
+      {"path_device", &path_device}, {"image_device", &image_device}, {"status_device", &status_device}};
   for (std::size_t i = 0; i < devices.size(); ++i) {
     const std::string& d = *devices[i].second;
-    const bool printable = std::all_of(d.begin(), d.end(), [](char c) { return std::isprint(static_cast<unsigned char>(c)); });
+    const bool printable =
+        std::all_of(d.begin(), d.end(), [](char c) { return std::isprint(static_cast<unsigned char>(c)); });
     if (d.empty() || d.size() > 20 || !printable)
       throw ConfigError(std::string("config key 'integrations.openigtlink.") + devices[i].first + "': value '" + d +
                         "' is not allowed (allowed: 1 to 20 printable characters, OpenIGTLink's device name)");

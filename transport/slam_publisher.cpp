@@ -3,26 +3,25 @@
 // stalled by a slow reader holds up only that topic's thread, never the caller (tracking) or
 // another topic; publish_* is a move under a mutex. Commands run on one command thread so a long
 // command (save_map) never blocks DDS reception.
+#include <algorithm>
+#include <cmath>
+#include <deque>
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
-
-#include <algorithm>
-#include <cmath>
-#include <deque>
 #include <map>
 #include <set>
 #include <thread>
 
+#include "core/base/log.hpp"
+#include "core/base/stage.hpp"
 #include "geometry_msgs/msg/PoseStampedPubSubTypes.h"
 #include "nav_msgs/msg/PathPubSubTypes.h"
 #include "qdslam_msgs/msg/CommandPubSubTypes.h"
 #include "qdslam_msgs/msg/CommandReplyPubSubTypes.h"
 #include "qdslam_msgs/msg/StatusPubSubTypes.h"
 #include "tf2_msgs/msg/TFMessagePubSubTypes.h"
-#include "core/base/log.hpp"
-#include "core/base/stage.hpp"
 #include "transport/cloud_type.hpp"
 #include "transport/dds_entities.hpp"
 #include "transport/slam_topics.hpp"
@@ -63,8 +62,7 @@ struct StampedCloud {
 
 // The lane of one topic: its writer runs on the stage's thread.
 template <class T>
-std::unique_ptr<Stage<T>> topic_stage(const std::string& topic, typename Stage<T>::Body write,
-                                      std::size_t depth = 1) {
+std::unique_ptr<Stage<T>> topic_stage(const std::string& topic, typename Stage<T>::Body write, std::size_t depth = 1) {
   const LanePolicy policy = depth > 1 ? LanePolicy::kDropOldest : LanePolicy::kLatestWins;
   return std::make_unique<Stage<T>>(StageOptions{"dds " + topic, policy, depth, RunMode::kThreaded}, std::move(write));
 }
@@ -146,12 +144,15 @@ struct SlamPublisher::Impl : public dds::DataReaderListener {
     command_reader = detail::make_reader(*subscriber, topic("command", command_type), TopicKind::kCommand, this);
 
     const std::string world = options.world_frame, camera = options.camera_frame;
-    pose_lane = topic_stage<StampedPose>("camera_pose", [this, world, camera](StampedPose& p) {
-      auto pose = wire::to_pose_stamped(p, world);
-      write_or_throw(pose_writer, &pose);
-      auto tf = wire::to_tf(p, world, camera);
-      write_or_throw(tf_writer, &tf);
-    }, kPoseQueueDepth);
+    pose_lane = topic_stage<StampedPose>(
+        "camera_pose",
+        [this, world, camera](StampedPose& p) {
+          auto pose = wire::to_pose_stamped(p, world);
+          write_or_throw(pose_writer, &pose);
+          auto tf = wire::to_tf(p, world, camera);
+          write_or_throw(tf_writer, &tf);
+        },
+        kPoseQueueDepth);
     keyframes_lane = topic_stage<Keyframes>("keyframes", [this, world](Keyframes& k) {
       auto path = wire::to_path(k.stamp, k.poses, world);
       write_or_throw(keyframes_writer, &path);

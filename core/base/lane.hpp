@@ -28,9 +28,12 @@ enum class LanePolicy { kBlocking, kDropOldest, kLatestWins };
 
 inline const char* to_string(LanePolicy p) {
   switch (p) {
-    case LanePolicy::kBlocking: return "blocking";
-    case LanePolicy::kDropOldest: return "drop-oldest";
-    case LanePolicy::kLatestWins: return "latest-wins";
+    case LanePolicy::kBlocking:
+      return "blocking";
+    case LanePolicy::kDropOldest:
+      return "drop-oldest";
+    case LanePolicy::kLatestWins:
+      return "latest-wins";
   }
   return "?";
 }

@@ -37,9 +37,9 @@ namespace qdslam {
 enum class RunMode { kSequential, kThreaded };
 
 struct StageOptions {
-  std::string name;                            // in logs and the status topic
-  LanePolicy policy = LanePolicy::kBlocking;   // of the input lane (threaded mode)
-  std::size_t capacity = 1;                    // of the input lane (kLatestWins: always 1)
+  std::string name;                           // in logs and the status topic
+  LanePolicy policy = LanePolicy::kBlocking;  // of the input lane (threaded mode)
+  std::size_t capacity = 1;                   // of the input lane (kLatestWins: always 1)
   RunMode mode = RunMode::kThreaded;
 };
 

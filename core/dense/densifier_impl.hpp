@@ -2,7 +2,6 @@
 // keeps per pair and per keyframe. Not part of the public API (densifier.hpp).
 #pragma once
 
-
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <atomic>
@@ -242,8 +241,8 @@ struct Densifier::Impl {
   }
 
   void start_threads() {
-    threads = std::make_unique<StageThreads>("densifier", StageThreadOptions{config.threads, config.background_nice, true},
-                                             [this] { background_loop(); });
+    threads = std::make_unique<StageThreads>(
+        "densifier", StageThreadOptions{config.threads, config.background_nice, true}, [this] { background_loop(); });
   }
 
   void stop_threads() {

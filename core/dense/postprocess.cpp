@@ -69,7 +69,7 @@ PostProcessor::PostProcessor(const PostprocessConfig& config, PluginRegistry& re
 PostProcessor::~PostProcessor() = default;
 
 std::shared_ptr<const PostProcessor::Step> PostProcessor::make_step(const std::string& name, PluginKind kind,
-                                                                      const PluginParams& params) const {
+                                                                    const PluginParams& params) const {
   auto stage = std::make_shared<Step>();
   stage->info = registry_.info(name, kind);
   if (kind == PluginKind::kOutlierFilter) {

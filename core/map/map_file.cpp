@@ -203,7 +203,8 @@ std::string frame_problem(const FrameData& f, std::size_t landmark_slots) {
     return "descriptors are not N x 32 CV_8U";
   if (f.normalized.size() != n) return sizes("normalized points", f.normalized.size());
   if (landmark_slots != n) return sizes("landmark slots", landmark_slots);
-  if (!f.keypoint_colors.empty() && f.keypoint_colors.size() != n) return sizes("keypoint colours", f.keypoint_colors.size());
+  if (!f.keypoint_colors.empty() && f.keypoint_colors.size() != n)
+    return sizes("keypoint colours", f.keypoint_colors.size());
   for (std::size_t i = 0; i < n; ++i) {
     const int o = f.keypoints[i].octave;
     if (o < 0 || static_cast<std::size_t>(o) >= f.level_scales.size())

@@ -54,7 +54,7 @@
 
 namespace qdslam {
 
-inline constexpr std::uint32_t kMapFileVersion = 2;      // what save_map writes
+inline constexpr std::uint32_t kMapFileVersion = 2;        // what save_map writes
 inline constexpr std::uint32_t kOldestMapFileVersion = 1;  // the oldest load_map reads
 
 struct MapFileInfo {

@@ -11,9 +11,9 @@
 #include <mutex>
 #include <string>
 
+#include "core/dense/dense_config.hpp"
 #include "core/dense/densifier.hpp"
 #include "core/dense/postprocess.hpp"
-#include "core/dense/dense_config.hpp"
 
 namespace qdslam {
 

@@ -11,13 +11,13 @@
 //            frame, p50 / p99 per case and the change against `none`.
 // JSON on stdout, progress on stderr. Run it in a private network namespace:
 //   tests/transport/run_in_netns.sh build/release/server/qdslam-bench-igtl --sequence DIR
-#include <CLI/CLI.hpp>
-#include <nlohmann/json.hpp>
 #include <unistd.h>
 
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <iostream>
 #include <map>
+#include <nlohmann/json.hpp>
 
 #include "core/base/log.hpp"
 #include "core/base/stage_clock.hpp"
@@ -81,7 +81,8 @@ json latency(int poses, double rate) {
   client.wait_for([&](const Received& r) { return static_cast<int>(r.transforms.size()) >= poses; }, 10s);
   const Received r = client.copy();
   std::vector<double> ms;
-  for (std::size_t i = 0; i < r.transforms.size(); ++i) ms.push_back(1e3 * (r.transform_received[i] - r.transform_stamps[i]));
+  for (std::size_t i = 0; i < r.transforms.size(); ++i)
+    ms.push_back(1e3 * (r.transform_received[i] - r.transform_stamps[i]));
   json j = summary(ms);
   j["sent"] = poses;
   j["received"] = r.transforms.size();
@@ -103,8 +104,8 @@ json clouds(int count, std::size_t points) {
     const int before = client.copy().count["POLYDATA"];
     const double t0 = now_s();
     server.publish_dense_cloud(k, cloud);
-    if (!client.wait_for([&](const Received& r) { return r.count.count("POLYDATA") && r.count.at("POLYDATA") > before; },
-                         60s))
+    if (!client.wait_for(
+            [&](const Received& r) { return r.count.count("POLYDATA") && r.count.at("POLYDATA") > before; }, 60s))
       throw Error("a cloud did not arrive within 60 s");
     ms.push_back(1e3 * (client.copy().cloud_received - t0));
     std::cerr << "cloud " << k + 1 << "/" << count << ": " << ms.back() << " ms\n";
@@ -195,8 +196,9 @@ json stall(const std::string& sequence, int rounds) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"qdslam-bench-igtl: pose latency, 1M-point cloud delivery and tracking with a stalled client, "
-               "for the OpenIGTLink endpoint (loopback; run inside tests/transport/run_in_netns.sh)"};
+  CLI::App app{
+      "qdslam-bench-igtl: pose latency, 1M-point cloud delivery and tracking with a stalled client, "
+      "for the OpenIGTLink endpoint (loopback; run inside tests/transport/run_in_netns.sh)"};
   int poses = 2000, cloud_count = 5, rounds = 3;
   double rate = 100.0;
   std::size_t cloud_points = 1000000;

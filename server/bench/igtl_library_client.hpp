@@ -31,7 +31,7 @@ struct ReceivedCloud {
   std::string device;
   int points = 0;
   int vertices = 0, lines = 0;
-  std::vector<std::array<float, 3>> first;   // up to 10 points
+  std::vector<std::array<float, 3>> first;    // up to 10 points
   std::vector<std::array<float, 3>> colours;  // the "RGB" point scalar of those, when sent
   bool has_colour = false;
 };
@@ -39,9 +39,9 @@ struct ReceivedCloud {
 struct Received {
   std::vector<std::array<float, 16>> transforms;  // row-major 4x4, in arrival order
   std::vector<double> transform_stamps;
-  std::vector<double> transform_received;  // steady clock (s) when each was unpacked
-  double cloud_received = 0.0;             // steady clock (s) when the newest POLYDATA was unpacked
-  std::map<std::string, int> count;  // per type
+  std::vector<double> transform_received;       // steady clock (s) when each was unpacked
+  double cloud_received = 0.0;                  // steady clock (s) when the newest POLYDATA was unpacked
+  std::map<std::string, int> count;             // per type
   std::map<std::string, ReceivedCloud> clouds;  // newest per device
   int image_width = 0, image_height = 0, image_components = 0;
   std::array<unsigned char, 3> image_first_pixel{};
@@ -179,7 +179,8 @@ class IgtlLibraryClient {
         r_.image_width = size[0];
         r_.image_height = size[1];
         r_.image_components = m->GetNumComponents();
-        for (int k = 0; k < 3 && k < m->GetNumComponents(); ++k) r_.image_first_pixel[static_cast<std::size_t>(k)] = px[k];
+        for (int k = 0; k < 3 && k < m->GetNumComponents(); ++k)
+          r_.image_first_pixel[static_cast<std::size_t>(k)] = px[k];
         ++r_.count[type];
       } else if (type == "STRING") {
         auto m = body<igtl::StringMessage>(header);

@@ -4,7 +4,6 @@
 // for a million points, where the C packer reads three flat arrays).
 #include "server/integrations/igtl_messages.hpp"
 
-
 #include <igtlImageMessage.h>
 #include <igtlStatusMessage.h>
 #include <igtlStringMessage.h>
@@ -143,8 +142,9 @@ Bytes pack_image(const std::string& device, double stamp, const cv::Mat& image, 
     throw InputError("openigtlink image: an 8-bit grey or BGR image is needed");
   cv::Mat img = image;
   if (scale > 0.0 && scale < 1.0) {
-    cv::resize(image, img, cv::Size(std::max(1, static_cast<int>(std::lround(image.cols * scale))),
-                                    std::max(1, static_cast<int>(std::lround(image.rows * scale)))),
+    cv::resize(image, img,
+               cv::Size(std::max(1, static_cast<int>(std::lround(image.cols * scale))),
+                        std::max(1, static_cast<int>(std::lround(image.rows * scale)))),
                0, 0, cv::INTER_AREA);
   }
   if (img.channels() == 3) cv::cvtColor(img, img, cv::COLOR_BGR2RGB);

@@ -119,8 +119,7 @@ IgtlServer::IgtlServer(const OpenIgtlinkConfig& config) : config_(config) {
   if (::bind(listen_fd_, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 || ::listen(listen_fd_, 8) != 0) {
     const std::string e = errno_text();
     ::close(listen_fd_);
-    throw IoError("openigtlink: cannot listen on " + where + ": " + e +
-                  " (integrations.openigtlink.bind / port)");
+    throw IoError("openigtlink: cannot listen on " + where + ": " + e + " (integrations.openigtlink.bind / port)");
   }
   socklen_t len = sizeof addr;
   ::getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&addr), &len);
@@ -135,11 +134,11 @@ IgtlServer::IgtlServer(const OpenIgtlinkConfig& config) : config_(config) {
   };
   dense_ = std::make_unique<Stage<Stamped>>(encoder("igtl_dense"), [this](Stamped& s) {
     broadcast(kDense, igtl_wire::pack_points(config_.dense_device, s.stamp, *s.cloud,
-                                        static_cast<std::size_t>(config_.max_cloud_points)));
+                                             static_cast<std::size_t>(config_.max_cloud_points)));
   });
   sparse_ = std::make_unique<Stage<Stamped>>(encoder("igtl_sparse"), [this](Stamped& s) {
     broadcast(kSparse, igtl_wire::pack_points(config_.sparse_device, s.stamp, *s.cloud,
-                                         static_cast<std::size_t>(config_.max_cloud_points)));
+                                              static_cast<std::size_t>(config_.max_cloud_points)));
   });
   path_ = std::make_unique<Stage<Stamped>>(encoder("igtl_path"), [this](Stamped& s) {
     broadcast(kPath, igtl_wire::pack_path(config_.path_device, s.stamp, s.path));
@@ -149,10 +148,11 @@ IgtlServer::IgtlServer(const OpenIgtlinkConfig& config) : config_(config) {
     broadcast(kImage, igtl_wire::pack_image(config_.image_device, s.stamp, s.image, config_.image_scale));
   });
   io_thread_ = std::thread([this] { io_loop(); });
-  log().info("openigtlink: listening on {}:{} (devices: {} TRANSFORM, {} / {} / {} POLYDATA, {} IMAGE, {} STRING "
-             "and STATUS)",
-             config_.bind, port_, config_.pose_device, config_.dense_device, config_.sparse_device,
-             config_.path_device, config_.image_device, config_.status_device);
+  log().info(
+      "openigtlink: listening on {}:{} (devices: {} TRANSFORM, {} / {} / {} POLYDATA, {} IMAGE, {} STRING "
+      "and STATUS)",
+      config_.bind, port_, config_.pose_device, config_.dense_device, config_.sparse_device, config_.path_device,
+      config_.image_device, config_.status_device);
 }
 
 IgtlServer::~IgtlServer() {
@@ -199,7 +199,9 @@ void IgtlServer::publish_sparse_map(double stamp, std::shared_ptr<const PointClo
   if (cloud) sparse_->post({stamp, std::move(cloud), {}, {}});
 }
 
-void IgtlServer::publish_path(double stamp, const Trajectory& keyframes) { path_->post({stamp, nullptr, keyframes, {}}); }
+void IgtlServer::publish_path(double stamp, const Trajectory& keyframes) {
+  path_->post({stamp, nullptr, keyframes, {}});
+}
 
 void IgtlServer::publish_frame(double stamp, const cv::Mat& image) {
   if (!config_.send_image || image.empty()) return;
@@ -233,8 +235,8 @@ transport::StageStatus IgtlServer::status() const {
 bool IgtlServer::flush(std::chrono::milliseconds timeout) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   const auto left = [&] {
-    return std::max(std::chrono::milliseconds(0), std::chrono::duration_cast<std::chrono::milliseconds>(
-                                                      deadline - std::chrono::steady_clock::now()));
+    return std::max(std::chrono::milliseconds(0),
+                    std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now()));
   };
   for (auto* s : {&dense_, &sparse_, &path_, &image_})
     if (!(*s)->flush(left())) return false;
@@ -323,8 +325,8 @@ bool IgtlServer::read_from(Client& c) {
         c.why = "sent a message that is not OpenIGTLink (" + h.error + ")";
         return false;
       }
-      log().debug("openigtlink: client {} sent {} '{}' ({} bytes), ignored", c.peer, h.header->type,
-                  h.header->device, h.header->body_size);
+      log().debug("openigtlink: client {} sent {} '{}' ({} bytes), ignored", c.peer, h.header->type, h.header->device,
+                  h.header->body_size);
       c.skip = h.header->body_size;
     }
   }

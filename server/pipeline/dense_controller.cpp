@@ -109,7 +109,8 @@ std::string DenseController::reload(const DenseSettings& fresh) {
   // Plugins first: a bad name or parameter throws here, before anything has changed.
   const PostprocessConfig& np = fresh.postprocess;
   const PostprocessConfig& op = config_.postprocess;
-  if (fresh.densify.matcher != config_.densify.matcher || fresh.densify.matcher_params != config_.densify.matcher_params) {
+  if (fresh.densify.matcher != config_.densify.matcher ||
+      fresh.densify.matcher_params != config_.densify.matcher_params) {
     stage_->set_matcher(fresh.densify.matcher, fresh.densify.matcher_params);
     add("matcher '" + fresh.densify.matcher + "' for new pairs");
   }

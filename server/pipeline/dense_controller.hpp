@@ -21,8 +21,8 @@ struct DenseResult {
   std::shared_ptr<const PointCloud> cloud;  // post-processed
   DensifyStats densify;
   PostprocessStats postprocess;
-  double finish_ms = 0.0;       // remaining pairs + fusion
-  double postprocess_ms = 0.0;  // post-processing in finish() (only the changed tiles when tiled)
+  double finish_ms = 0.0;         // remaining pairs + fusion
+  double postprocess_ms = 0.0;    // post-processing in finish() (only the changed tiles when tiled)
   std::string postprocess_error;  // a post-processing plugin failed: the cloud is the fused one
 };
 

@@ -69,7 +69,8 @@ class FanOutSink final : public PublishSink {
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     bool ok = true;
     for (auto* s : sinks_) {
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      const auto left =
+          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
       ok = s->flush(std::max(left, std::chrono::milliseconds(0))) && ok;
     }
     return ok;

@@ -1,4 +1,6 @@
 // ServerCommands (see server_commands.hpp).
+#include "server/pipeline/server_commands.hpp"
+
 #include <algorithm>
 #include <filesystem>
 
@@ -7,7 +9,6 @@
 #include "core/io/ply.hpp"
 #include "core/map/map_file.hpp"
 #include "server/pipeline/dense_controller.hpp"
-#include "server/pipeline/server_commands.hpp"
 #include "server/pipeline/server_pipeline.hpp"
 
 namespace qdslam::server {
@@ -73,7 +74,8 @@ std::string ServerCommands::finish_exploration() {
                 r.cloud->size(), r.densify.pairs_done, r.finish_ms, r.postprocess_ms, r.postprocess.outliers_removed,
                 r.postprocess.denoiser.c_str(), r.densify.noise_scale_median, r.densify.noise_scale_max);
   if (!r.postprocess_error.empty())
-    return std::string(buf) + "; post-processing failed, the cloud is the fused one, unprocessed: " + r.postprocess_error;
+    return std::string(buf) +
+           "; post-processing failed, the cloud is the fused one, unprocessed: " + r.postprocess_error;
   return buf;
 }
 
@@ -168,7 +170,7 @@ std::string ServerCommands::reload(const ServerConfig& fresh) {
   std::vector<std::string> applied, restart;
   // The plugins first: they are the part that can fail, and a failed reload changes nothing.
   if (dense && (!same_yaml(fresh.slam.densify, current.slam.densify) ||
-                 !same_yaml(fresh.slam.postprocess, current.slam.postprocess))) {
+                !same_yaml(fresh.slam.postprocess, current.slam.postprocess))) {
     applied.push_back(dense->reload({fresh.slam.densify, fresh.slam.postprocess}));
   }
   if (fresh.slam.log_level != current.slam.log_level) {

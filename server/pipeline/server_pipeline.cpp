@@ -92,14 +92,16 @@ ServerPipeline::ServerPipeline(ServerConfig config, std::unique_ptr<Reconnecting
       capture_queue_(capture_policy(config_.source), static_cast<std::size_t>(config_.source.queue_capacity)) {
   if (config_.slam.densify.enabled) {
     if (!registry) throw Error("densification is enabled but no plugin registry was given");
-    dense_ = std::make_unique<DenseController>(DenseSettings{config_.slam.densify, config_.slam.postprocess}, camera_, *registry);
+    dense_ = std::make_unique<DenseController>(DenseSettings{config_.slam.densify, config_.slam.postprocess}, camera_,
+                                               *registry);
   }
   max_in_flight_ = config_.source.decode_threads + 1;
   done_fd_ = eventfd(0, EFD_CLOEXEC | EFD_NONBLOCK);
   if (done_fd_ < 0) throw Error("eventfd failed");
   graph_ = std::make_unique<Graph>(*this, config_.source.decode_threads);
   publish_ = std::make_unique<Stage<std::function<void()>>>(
-      StageOptions{"publish_map", LanePolicy::kLatestWins, 1, RunMode::kThreaded}, [](std::function<void()>& job) { job(); });
+      StageOptions{"publish_map", LanePolicy::kLatestWins, 1, RunMode::kThreaded},
+      [](std::function<void()>& job) { job(); });
   commands_ = std::make_unique<ServerCommands>(*this);
   std::lock_guard lock(slam_mutex_);
   make_slam();

@@ -1,13 +1,13 @@
 // Lane: each policy when full, urgent pushes, close semantics, and a producer/consumer stress run
 // (run under TSan).
+#include "core/base/lane.hpp"
+
 #include <gtest/gtest.h>
 
 #include <atomic>
 #include <chrono>
 #include <thread>
 #include <vector>
-
-#include "core/base/lane.hpp"
 
 namespace qdslam {
 namespace {

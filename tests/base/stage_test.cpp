@@ -1,5 +1,7 @@
 // Stage: both run modes, each lane policy under a stalled body, flush, stop, failures, statistics;
 // StageThreads: own arena and priority; percentiles of StageStats (run under TSan).
+#include "core/base/stage.hpp"
+
 #include <gtest/gtest.h>
 #include <sys/resource.h>
 #include <tbb/parallel_for.h>
@@ -13,8 +15,6 @@
 #include <stdexcept>
 #include <thread>
 #include <vector>
-
-#include "core/base/stage.hpp"
 
 namespace qdslam {
 namespace {

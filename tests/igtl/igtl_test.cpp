@@ -17,8 +17,8 @@
 #include "server/integrations/igtl_sink.hpp"
 #include "server/pipeline/server_pipeline.hpp"
 #include "server/preflight.hpp"
-#include "server/sources/source_factory.hpp"
 #include "server/server_test_util.hpp"
+#include "server/sources/source_factory.hpp"
 
 namespace qdslam::server {
 namespace {
@@ -260,7 +260,8 @@ TEST(IgtlServer, ThePipelinesPosesAndFinalCloudReachAClient) {
     const auto it = r.clouds.find("DenseCloud");
     return r.transforms.size() >= rec.poses.size() && it != r.clouds.end() &&
            it->second.points == static_cast<int>(final_points);
-  })) << client.copy().transforms.size() << " of " << rec.poses.size() << " poses";
+  })) << client.copy().transforms.size()
+      << " of " << rec.poses.size() << " poses";
   const Received r = client.copy();
   EXPECT_GE(r.transforms.size() * 100, rec.poses.size() * 99) << "at least 99 % of the poses";
   EXPECT_EQ(r.transforms.size(), rec.poses.size());

@@ -36,8 +36,8 @@ struct RunResult {
 
 // paced: frames arrive at the recorded rate (as from a camera) instead of as fast as possible.
 // replay: SlamSystem::set_replay (a free-running threaded replay may wait for mapping).
-RunResult run_slam(const std::string& dataset, RunMode mode, SystemConfig config = {},
-                   std::size_t max_frames = 0, bool paced = false, bool replay = false) {
+RunResult run_slam(const std::string& dataset, RunMode mode, SystemConfig config = {}, std::size_t max_frames = 0,
+                   bool paced = false, bool replay = false) {
   auto source = open_dataset(dataset);
   const PinholeCamera camera(*source->calibration());
   SlamSystem slam(config, camera, mode);

@@ -1,10 +1,11 @@
 // server::DenseController: the thread-safe wrapper of qdslam::DenseStage — what SIGHUP reload applies
 // now, what waits for the next reset, and that a bad plugin leaves the old settings in place.
+#include "server/pipeline/dense_controller.hpp"
+
 #include <gtest/gtest.h>
 
 #include "core/base/error.hpp"
 #include "core/dense/plugin_registry.hpp"
-#include "server/pipeline/dense_controller.hpp"
 
 namespace qdslam::server {
 namespace {

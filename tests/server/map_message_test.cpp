@@ -1,10 +1,11 @@
 // sparse_map_message: the keyframe path by timestamp, landmarks in id order with normals, and each
 // landmark's colour from the first keyframe that observes it (its keypoint colour, else its colour
 // image), grey when no coloured keyframe sees it; no colours at all without any.
+#include "server/pipeline/map_message.hpp"
+
 #include <gtest/gtest.h>
 
 #include "core/map/map.hpp"
-#include "server/pipeline/map_message.hpp"
 
 namespace qdslam::server {
 namespace {
@@ -66,9 +67,9 @@ TEST(SparseMapMessage, PathByTimeCloudByIdColoursFromTheFirstObservingKeyframe) 
   ASSERT_EQ(m.cloud->colors.size(), 4u);
   ASSERT_EQ(m.cloud->normals.size(), 4u);
   for (std::size_t i = 0; i < 4; ++i) EXPECT_FLOAT_EQ(m.cloud->points[i].x(), static_cast<float>(i));
-  EXPECT_EQ(m.cloud->colors[0], (Rgb{0, 0, 255}));    // a's first keypoint, BGR (255, 0, 0)
+  EXPECT_EQ(m.cloud->colors[0], (Rgb{0, 0, 255}));  // a's first keypoint, BGR (255, 0, 0)
   EXPECT_EQ(m.cloud->colors[1], (Rgb{0, 255, 0}));
-  EXPECT_EQ(m.cloud->colors[2], (Rgb{200, 0, 0}));    // b's colour image
+  EXPECT_EQ(m.cloud->colors[2], (Rgb{200, 0, 0}));      // b's colour image
   EXPECT_EQ(m.cloud->colors[3], (Rgb{128, 128, 128}));  // no coloured keyframe sees it
 }
 

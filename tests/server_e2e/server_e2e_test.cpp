@@ -204,8 +204,9 @@ TEST_F(ServerE2e, FiniteRunPublishesTheCloudAndExitsZeroByItself) {
 // namespace): a client on the OpenIGTLink library gets every pose the DDS subscriber gets, and the
 // same final dense cloud.
 TEST_F(ServerE2e, OpenIgtlinkClientGetsWhatDdsGets) {
-  const std::string extra = "integrations:\n  openigtlink:\n    enabled: true\n    port: 18944\n"
-                            "    max_cloud_points: 0\n";
+  const std::string extra =
+      "integrations:\n  openigtlink:\n    enabled: true\n    port: 18944\n"
+      "    max_cloud_points: 0\n";
   const std::string config = write_config("igtl.yaml", true);
   std::ofstream(config, std::ios::app) << extra;
   ChildProcess server({QDSLAM_SERVER_EXE, "--config", config});
