@@ -16,6 +16,7 @@
 // never polling. All methods are thread-safe.
 #pragma once
 
+#include <chrono>
 #include <condition_variable>
 #include <cstddef>
 #include <deque>
@@ -83,6 +84,30 @@ class Lane {
     std::lock_guard lock(mutex_);
     return take_locked();
   }
+  // Waits for a value until `deadline`; nullopt at the deadline, once closed and empty, or when
+  // wake() was called (since the last pop_until that returned for it): for a consumer that also
+  // waits for other events (a device lost, an interrupt) that it checks after each return.
+  std::optional<T> pop_until(std::chrono::steady_clock::time_point deadline) {
+    std::unique_lock lock(mutex_);
+    not_empty_.wait_until(lock, deadline, [&] { return closed_ || woken_ || !items_.empty(); });
+    if (woken_ && items_.empty()) {
+      woken_ = false;
+      return std::nullopt;
+    }
+    return take_locked();
+  }
+  // Makes a waiting pop_until (or the next one) return; values are not touched.
+  void wake() {
+    std::lock_guard lock(mutex_);
+    woken_ = true;
+    not_empty_.notify_all();
+  }
+  // Drops every waiting value (not counted in dropped()); the lane stays open.
+  void clear() {
+    std::lock_guard lock(mutex_);
+    items_.clear();
+    not_full_.notify_all();
+  }
   void close() {
     std::lock_guard lock(mutex_);
     closed_ = true;
@@ -135,6 +160,7 @@ class Lane {
   std::condition_variable not_empty_, not_full_;
   std::deque<T> items_;
   bool closed_ = false;
+  bool woken_ = false;
   std::size_t dropped_ = 0;
 };
 

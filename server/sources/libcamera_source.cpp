@@ -7,14 +7,14 @@
 #include <algorithm>
 #include <array>
 #include <cerrno>
-#include <condition_variable>
+#include <atomic>
 #include <cstdlib>
 #include <cstring>
 #include <ctime>
-#include <deque>
 #include <map>
 #include <mutex>
 
+#include "core/base/lane.hpp"
 #include "core/base/log.hpp"
 
 namespace qdslam::server {
@@ -118,10 +118,11 @@ struct LibcameraSource::Impl {
   std::mutex callback_mutex;
   bool stopping = false;  // guarded by callback_mutex
 
+  // Frames from libcamera's thread to the capture thread, which normally takes each at once; if it
+  // does not, the newest two are kept. Its wait also ends for a disconnect or an interrupt (wake()).
+  Lane<CapturedFrame> ready{LanePolicy::kDropOldest, 2};
+  std::atomic<bool> lost{false}, interrupted{false};
   std::mutex mutex;  // guards the fields below
-  std::condition_variable cv;
-  std::deque<CapturedFrame> ready;
-  bool lost = false, interrupted = false;
   std::uint64_t sequence = 0;
   std::chrono::steady_clock::time_point last_frame;
 
@@ -133,9 +134,8 @@ struct LibcameraSource::Impl {
   void map_buffers();
   void on_request(lc::Request* request);
   void on_disconnect() {
-    std::lock_guard lock(mutex);
     lost = true;
-    cv.notify_all();
+    ready.wake();
   }
   void shutdown();
 };
@@ -268,14 +268,12 @@ void LibcameraSource::Impl::on_request(lc::Request* request) {
   request->reuse(lc::Request::ReuseBuffers);
   camera->queueRequest(request);
   if (!frame) return;
-  std::lock_guard lock(mutex);
-  frame->sequence = sequence++;
-  ready.push_back(std::move(*frame));
-  // The capture thread normally takes each frame at once; if it does not, keep the newest two.
-  // (Not a Lane: next() also wakes for a disconnect or an interrupt and has a frame deadline.)
-  while (ready.size() > 2) ready.pop_front();
-  last_frame = std::chrono::steady_clock::now();
-  cv.notify_all();
+  {
+    std::lock_guard lock(mutex);
+    frame->sequence = sequence++;
+    last_frame = std::chrono::steady_clock::now();
+  }
+  ready.push(std::move(*frame));
 }
 
 void LibcameraSource::Impl::shutdown() {
@@ -299,7 +297,6 @@ void LibcameraSource::Impl::shutdown() {
   config.reset();
   camera.reset();
   stream = nullptr;
-  std::lock_guard lock(mutex);
   ready.clear();
   lost = false;
 }
@@ -324,9 +321,9 @@ void LibcameraSource::open() {
       std::lock_guard callback_lock(d.callback_mutex);
       d.stopping = false;
     }
+    d.lost = false;
     {
       std::lock_guard lock(d.mutex);
-      d.lost = false;
       d.last_frame = std::chrono::steady_clock::now();
     }
     d.camera->requestCompleted.connect(&d, &Impl::on_request);
@@ -356,9 +353,8 @@ void LibcameraSource::close() {
 }
 
 void LibcameraSource::interrupt() {
-  std::lock_guard lock(impl_->mutex);
   impl_->interrupted = true;
-  impl_->cv.notify_all();
+  impl_->ready.wake();
 }
 
 std::string LibcameraSource::description() const {
@@ -374,20 +370,16 @@ SourceFormat LibcameraSource::format() const { return impl_->format; }
 CaptureSource::Result LibcameraSource::next(std::chrono::milliseconds timeout) {
   Impl& d = *impl_;
   if (!d.started) throw DeviceLostError("libcamera camera '" + d.name() + "' is not streaming");
-  std::unique_lock lock(d.mutex);
-  const auto frame_deadline = d.last_frame + std::chrono::milliseconds(d.s.frame_timeout_ms);
+  std::chrono::steady_clock::time_point frame_deadline;
+  {
+    std::lock_guard lock(d.mutex);
+    frame_deadline = d.last_frame + std::chrono::milliseconds(d.s.frame_timeout_ms);
+  }
   const auto deadline = std::min(std::chrono::steady_clock::now() + timeout, frame_deadline);
-  d.cv.wait_until(lock, deadline, [&] { return d.lost || d.interrupted || !d.ready.empty(); });
+  std::optional<CapturedFrame> frame = d.ready.pop_until(deadline);
   if (d.lost) throw DeviceLostError("libcamera camera '" + d.name() + "' disconnected");
-  if (d.interrupted) {
-    d.interrupted = false;
-    return {Status::kTimeout, {}};
-  }
-  if (!d.ready.empty()) {
-    Result r{Status::kFrame, std::move(d.ready.front())};
-    d.ready.pop_front();
-    return r;
-  }
+  if (frame) return {Status::kFrame, std::move(*frame)};
+  if (d.interrupted.exchange(false)) return {Status::kTimeout, {}};
   if (std::chrono::steady_clock::now() >= frame_deadline) {
     throw DeviceLostError("libcamera camera '" + d.name() + "' lost: no frame for " +
                           std::to_string(d.s.frame_timeout_ms) + " ms");

@@ -91,6 +91,36 @@ TEST(Lane, CloseWakesABlockedConsumerAndABlockedProducer) {
   EXPECT_EQ(result.load(), 0);
 }
 
+TEST(Lane, PopUntilEndsAtTheDeadlineOnAValueOrOnWake) {
+  using clock = std::chrono::steady_clock;
+  Lane<int> q(LanePolicy::kDropOldest, 2);
+  EXPECT_FALSE(q.pop_until(clock::now() + std::chrono::milliseconds(20)).has_value());  // deadline
+  q.push(1);
+  EXPECT_EQ(q.pop_until(clock::now() + std::chrono::seconds(10)), 1);
+  // A wake before the wait is kept: the next pop_until returns at once, empty-handed.
+  q.wake();
+  const auto t0 = clock::now();
+  EXPECT_FALSE(q.pop_until(t0 + std::chrono::seconds(10)).has_value());
+  EXPECT_LT(clock::now() - t0, std::chrono::seconds(5));
+  // A wake during the wait ends it.
+  std::thread waker([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    q.wake();
+  });
+  EXPECT_FALSE(q.pop_until(clock::now() + std::chrono::seconds(10)).has_value());
+  waker.join();
+  // Values go first: a wake with a value waiting returns the value, then the wake.
+  q.push(2);
+  q.wake();
+  EXPECT_EQ(q.pop_until(clock::now() + std::chrono::seconds(10)), 2);
+  EXPECT_FALSE(q.pop_until(clock::now() + std::chrono::seconds(10)).has_value());
+  q.push(3);
+  q.clear();
+  EXPECT_EQ(q.size(), 0u);
+  EXPECT_EQ(q.dropped(), 0u);
+  EXPECT_TRUE(q.push(4)) << "clear() leaves the lane open";
+}
+
 TEST(Lane, ProducersAndConsumersLoseNothing) {
   Lane<int> q(LanePolicy::kBlocking, 8);
   constexpr int kPerProducer = 20000;
