@@ -63,21 +63,12 @@ std::vector<FeatureMatch> match_brute_force(const std::vector<cv::KeyPoint>& que
   std::vector<FeatureMatch> best_for_train(static_cast<size_t>(train_desc.rows));
   for (auto& m : best_for_train) m.distance = std::numeric_limits<int>::max();
   for (int q = 0; q < query_desc.rows; ++q) {
-    int best = std::numeric_limits<int>::max(), second = best, best_t = -1;
-    for (int t = 0; t < train_desc.rows; ++t) {
-      const int d = orb_distance(query_desc, q, train_desc, t);
-      if (d < best) {
-        second = best;
-        best = d;
-        best_t = t;
-      } else if (d < second) {
-        second = d;
-      }
-    }
-    if (best_t < 0 || best > options.max_distance) continue;
-    if (second != std::numeric_limits<int>::max() && best >= options.ratio * second) continue;
-    auto& slot = best_for_train[static_cast<size_t>(best_t)];
-    if (best < slot.distance) slot = {q, best_t, best};
+    BestTwo b;
+    for (int t = 0; t < train_desc.rows; ++t) b.add(orb_distance(query_desc, q, train_desc, t), t);
+    if (!b.found() || b.best > options.max_distance) continue;
+    if (b.second != std::numeric_limits<int>::max() && b.best >= options.ratio * b.second) continue;
+    auto& slot = best_for_train[static_cast<size_t>(b.index)];
+    if (b.best < slot.distance) slot = {q, b.index, b.best};
   }
   std::vector<FeatureMatch> matches;
   for (const auto& m : best_for_train)

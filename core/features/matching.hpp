@@ -2,6 +2,7 @@
 // checks, and a grid index for projection-guided (windowed) search.
 #pragma once
 
+#include <limits>
 #include <opencv2/core.hpp>
 #include <vector>
 
@@ -12,6 +13,25 @@ int orb_distance(const std::uint8_t* a, const std::uint8_t* b);
 inline int orb_distance(const cv::Mat& a, int ia, const cv::Mat& b, int ib) {
   return orb_distance(a.ptr<std::uint8_t>(ia), b.ptr<std::uint8_t>(ib));
 }
+
+// The nearest and second-nearest descriptor distances of one query over its candidates, for the
+// ratio test (best < ratio x second: the match is distinctive). Without a second candidate,
+// `second` stays at its maximum and any ratio test passes.
+struct BestTwo {
+  int best = std::numeric_limits<int>::max();
+  int second = std::numeric_limits<int>::max();
+  int index = -1;  // the nearest candidate, -1 before the first
+  void add(int distance, int candidate) {
+    if (distance < best) {
+      second = best;
+      best = distance;
+      index = candidate;
+    } else if (distance < second) {
+      second = distance;
+    }
+  }
+  bool found() const { return index >= 0; }
+};
 
 struct FeatureMatch {
   int query = -1;  // index in the first set

@@ -163,20 +163,14 @@ bool LoopCloser::verify(const Map& map, KeyframeId kf, KeyframeId cand, Verified
     for (int i : ik->second) {
       const LandmarkId li = K->landmarks[static_cast<std::size_t>(i)];
       if (li == kNoId || !map.landmark(li)) continue;
-      int best = 256, second = 256, best_j = -1;
+      BestTwo b;
       for (int j : ic->second) {
         const LandmarkId lj = C->landmarks[static_cast<std::size_t>(j)];
         if (lj == kNoId || !map.landmark(lj)) continue;
-        const int d = orb_distance(fk.descriptors, i, fc.descriptors, j);
-        if (d < best) {
-          second = best;
-          best = d;
-          best_j = j;
-        } else if (d < second) {
-          second = d;
-        }
+        b.add(orb_distance(fk.descriptors, i, fc.descriptors, j), j);
       }
-      if (best_j < 0 || best > kMaxDescriptorDistance || best >= kMatchRatio * second) continue;
+      const int best = b.best, best_j = b.index;
+      if (!b.found() || best > kMaxDescriptorDistance || best >= kMatchRatio * b.second) continue;
       int& slot = best_for_train[static_cast<std::size_t>(best_j)];
       if (slot >= 0 && matches[static_cast<std::size_t>(slot)].distance <= best) continue;
       if (slot >= 0) {

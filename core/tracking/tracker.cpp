@@ -245,18 +245,10 @@ void Tracker::try_initialize(const FrameDataPtr& frame, TrackingOutput& out) {
   for (size_t i = 0; i < ref.size(); ++i) {
     if (!std::isfinite(ref.normalized[i].x())) continue;
     const auto near = frame->grid.query(init_prev_matched_[i], static_cast<float>(cfg_.init_search_radius_px));
-    int best = 256, second = 256, best_k = -1;
-    for (int k : near) {
-      const int d = orb_distance(ref.descriptors, static_cast<int>(i), frame->descriptors, k);
-      if (d < best) {
-        second = best;
-        best = d;
-        best_k = k;
-      } else if (d < second) {
-        second = d;
-      }
-    }
-    if (best_k < 0 || best > 50 || best > 0.9 * second) continue;
+    BestTwo b;
+    for (int k : near) b.add(orb_distance(ref.descriptors, static_cast<int>(i), frame->descriptors, k), k);
+    const int best = b.best, best_k = b.index;
+    if (!b.found() || best > 50 || best > 0.9 * b.second) continue;
     if (best < best_for_cur[static_cast<size_t>(best_k)]) {
       if (owner[static_cast<size_t>(best_k)] >= 0) match_of_ref[static_cast<size_t>(owner[static_cast<size_t>(best_k)])] = -1;
       best_for_cur[static_cast<size_t>(best_k)] = best;
