@@ -45,6 +45,22 @@ void wait_until(const std::function<bool()>& done) {
   ASSERT_TRUE(done());
 }
 
+// A threaded stage whose body stalls on the value 0 until the gate opens (a stalled consumer
+// downstream), recording the values it handled in order; constructed with the 0 already stalled.
+struct StalledStage {
+  Gate gate;
+  std::vector<int> seen;
+  Stage<int> stage;
+  StalledStage(LanePolicy policy, std::size_t capacity)
+      : stage({"stalled", policy, capacity, RunMode::kThreaded}, [this](int& v) {
+          if (v == 0) gate.wait();
+          seen.push_back(v);
+        }) {
+    stage.post(0);
+    wait_until([&] { return gate.entered.load() == 1; });
+  }
+};
+
 TEST(Stage, SequentialRunsTheBodyOnTheCallersThreadInOrder) {
   std::vector<int> seen;
   std::thread::id where;
@@ -91,58 +107,40 @@ TEST(Stage, ThreadedBlockingLosesNothingAndKeepsOrder) {
 }
 
 TEST(Stage, StalledBodyNeverBlocksALatestWinsProducerAndOnlyTheNewestRuns) {
-  Gate gate;
-  std::vector<int> seen;
-  Stage<int> s({"publish_map", LanePolicy::kLatestWins, 1, RunMode::kThreaded}, [&](int& v) {
-    if (v == 0) gate.wait();
-    seen.push_back(v);
-  });
-  s.post(0);
-  wait_until([&] { return gate.entered.load() == 1; });
+  StalledStage st(LanePolicy::kLatestWins, 1);
+  Stage<int>& s = st.stage;
   const auto t0 = std::chrono::steady_clock::now();
   for (int i = 1; i <= 100; ++i) EXPECT_TRUE(s.post(i));  // the body is stalled: never waits
   EXPECT_LT(std::chrono::steady_clock::now() - t0, 2s);
   EXPECT_EQ(s.waiting(), 1u);
   EXPECT_EQ(s.in_flight(), 2u);  // the stalled one and the newest
   EXPECT_FALSE(s.flush(20ms));   // still stalled
-  gate.release();
+  st.gate.release();
   EXPECT_TRUE(s.flush(10s));
-  EXPECT_EQ(seen, (std::vector<int>{0, 100}));
+  EXPECT_EQ(st.seen, (std::vector<int>{0, 100}));
   EXPECT_EQ(s.stats().dropped(), 99u);
   EXPECT_EQ(s.stats().processed(), 2u);
 }
 
 TEST(Stage, DropOldestKeepsABurstOfItsDepthInOrder) {
-  Gate gate;
-  std::vector<int> seen;
-  Stage<int> s({"camera_pose", LanePolicy::kDropOldest, 3, RunMode::kThreaded}, [&](int& v) {
-    if (v == 0) gate.wait();
-    seen.push_back(v);
-  });
-  s.post(0);
-  wait_until([&] { return gate.entered.load() == 1; });
+  StalledStage st(LanePolicy::kDropOldest, 3);
+  Stage<int>& s = st.stage;
   for (int i = 1; i <= 10; ++i) s.post(i);
-  gate.release();
+  st.gate.release();
   s.flush();
-  EXPECT_EQ(seen, (std::vector<int>{0, 8, 9, 10}));
+  EXPECT_EQ(st.seen, (std::vector<int>{0, 8, 9, 10}));
   EXPECT_EQ(s.stats().dropped(), 7u);
 }
 
 TEST(Stage, UrgentValuesGetPastAFullBlockingLane) {
-  Gate gate;
-  std::vector<int> seen;
-  Stage<int> s({"mapping", LanePolicy::kBlocking, 1, RunMode::kThreaded}, [&](int& v) {
-    if (v == 0) gate.wait();
-    seen.push_back(v);
-  });
-  s.post(0);
-  wait_until([&] { return gate.entered.load() == 1; });
+  StalledStage st(LanePolicy::kBlocking, 1);
+  Stage<int>& s = st.stage;
   s.post(1);  // fills the lane
   EXPECT_TRUE(s.full());
   EXPECT_TRUE(s.post_urgent(2));  // would otherwise wait for the stalled body
-  gate.release();
+  st.gate.release();
   s.flush();
-  EXPECT_EQ(seen, (std::vector<int>{0, 1, 2}));
+  EXPECT_EQ(st.seen, (std::vector<int>{0, 1, 2}));
 }
 
 TEST(Stage, AThrowingBodyIsLoggedCountedAndTheStageGoesOn) {
@@ -184,22 +182,16 @@ TEST(Stage, StopHandlesWhatIsWaitingThenRefuses) {
 }
 
 TEST(Stage, CancelDiscardsWhatIsWaitingAndLetsTheRunningOneFinish) {
-  Gate gate;
-  std::vector<int> seen;
-  Stage<int> s({"commands", LanePolicy::kBlocking, 8, RunMode::kThreaded}, [&](int& v) {
-    if (v == 0) gate.wait();
-    seen.push_back(v);
-  });
-  s.post(0);
-  wait_until([&] { return gate.entered.load() == 1; });
+  StalledStage st(LanePolicy::kBlocking, 8);
+  Stage<int>& s = st.stage;
   for (int i = 1; i <= 5; ++i) s.post(i);
   std::thread releaser([&] {
     std::this_thread::sleep_for(20ms);
-    gate.release();
+    st.gate.release();
   });
   s.cancel();
   releaser.join();
-  EXPECT_EQ(seen, (std::vector<int>{0}));
+  EXPECT_EQ(st.seen, (std::vector<int>{0}));
   EXPECT_EQ(s.stats().dropped(), 5u);
   EXPECT_EQ(s.in_flight(), 0u);
   EXPECT_TRUE(s.flush(0ms));
