@@ -79,6 +79,18 @@ class IgtlLibraryClient {
     if (socket_) socket_->CloseSocket();
     if (thread_.joinable()) thread_.join();
   }
+  // Sends a query (GET_TRANS, GET_POLYDATA, GET_IMAGE, GET_STATUS) for `device` ("" = any).
+  bool query(const std::string& type, const std::string& device) {
+    igtl::MessageBase::Pointer m;
+    if (type == "GET_TRANS") m = igtl::GetTransformMessage::New();
+    if (type == "GET_POLYDATA") m = igtl::GetPolyDataMessage::New();
+    if (type == "GET_IMAGE") m = igtl::GetImageMessage::New();
+    if (type == "GET_STATUS") m = igtl::GetStatusMessage::New();
+    if (!m || !socket_) return false;
+    m->SetDeviceName(device.c_str());
+    m->Pack();
+    return socket_->Send(m->GetPackPointer(), m->GetPackSize()) != 0;
+  }
   Received copy() const {
     std::lock_guard lock(mutex_);
     return r_;

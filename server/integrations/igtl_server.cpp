@@ -179,7 +179,7 @@ void IgtlServer::broadcast(Channel channel, igtl_wire::Bytes message) {
   std::vector<std::shared_ptr<Client>> to;
   {
     std::lock_guard lock(clients_mutex_);
-    if (channel == kDense || channel == kSparse || channel == kPath) last_[channel] = message;
+    if (channel != kStream) last_[channel] = message;
     to = clients_;
   }
   for (const auto& c : to)
@@ -188,7 +188,12 @@ void IgtlServer::broadcast(Channel channel, igtl_wire::Bytes message) {
 
 void IgtlServer::publish_pose(double stamp, const SE3d& T_map_camera) {
   if (clients() == 0) return;
-  broadcast(kStream, igtl_wire::pack_transform(config_.pose_device, stamp, T_map_camera));
+  igtl_wire::Bytes m = igtl_wire::pack_transform(config_.pose_device, stamp, T_map_camera);
+  {
+    std::lock_guard lock(clients_mutex_);
+    last_pose_ = m;
+  }
+  broadcast(kStream, std::move(m));
 }
 
 void IgtlServer::publish_dense_cloud(double stamp, std::shared_ptr<const PointCloud> cloud) {
@@ -215,8 +220,15 @@ void IgtlServer::publish_state(double stamp, const std::string& tracking_state, 
   // NOT_READY before the map exists.
   const bool live = tracking_state == "OK" || tracking_state == "RELOCALIZED";
   const int code = live ? 1 : tracking_state == "LOST" ? 4 : 13;
-  broadcast(kStream, igtl_wire::pack_string(config_.status_device, stamp, tracking_state + ": " + text));
-  broadcast(kStream, igtl_wire::pack_status(config_.status_device, stamp, code, tracking_state, text));
+  igtl_wire::Bytes str = igtl_wire::pack_string(config_.status_device, stamp, tracking_state + ": " + text);
+  igtl_wire::Bytes sts = igtl_wire::pack_status(config_.status_device, stamp, code, tracking_state, text);
+  {
+    std::lock_guard lock(clients_mutex_);
+    last_string_ = str;
+    last_status_ = sts;
+  }
+  broadcast(kStream, std::move(str));
+  broadcast(kStream, std::move(sts));
 }
 
 transport::StageStatus IgtlServer::status() const {
@@ -325,11 +337,34 @@ bool IgtlServer::read_from(Client& c) {
         c.why = "sent a message that is not OpenIGTLink (" + h.error + ")";
         return false;
       }
-      log().debug("openigtlink: client {} sent {} '{}' ({} bytes), ignored", c.peer, h.header->type, h.header->device,
-                  h.header->body_size);
       c.skip = h.header->body_size;
+      if (h.header->type.rfind("GET_", 0) == 0) {
+        answer(c, h.header->type, h.header->device);
+      } else {
+        log().debug("openigtlink: client {} sent {} '{}' ({} bytes), ignored", c.peer, h.header->type,
+                    h.header->device, h.header->body_size);
+      }
     }
   }
+}
+
+void IgtlServer::answer(Client& c, const std::string& type, const std::string& device) {
+  std::vector<std::pair<Channel, igtl_wire::Bytes>> reply;
+  {
+    std::lock_guard lock(clients_mutex_);
+    const auto asked = [&](const std::string& name) { return device.empty() || device == name; };
+    if (type == "GET_TRANS" && asked(config_.pose_device) && last_pose_) reply.emplace_back(kStream, last_pose_);
+    if (type == "GET_POLYDATA") {
+      if (asked(config_.dense_device) && last_[kDense]) reply.emplace_back(kDense, last_[kDense]);
+      if (asked(config_.sparse_device) && last_[kSparse]) reply.emplace_back(kSparse, last_[kSparse]);
+      if (asked(config_.path_device) && last_[kPath]) reply.emplace_back(kPath, last_[kPath]);
+    }
+    if (type == "GET_IMAGE" && asked(config_.image_device) && last_[kImage]) reply.emplace_back(kImage, last_[kImage]);
+    if (type == "GET_STATUS" && asked(config_.status_device) && last_status_) reply.emplace_back(kStream, last_status_);
+    if (type == "GET_STRING" && asked(config_.status_device) && last_string_) reply.emplace_back(kStream, last_string_);
+  }
+  log().debug("openigtlink: client {} asked {} '{}': {} message(s)", c.peer, type, device, reply.size());
+  for (auto& [channel, m] : reply) c.out[channel]->post(std::move(m));
 }
 
 void IgtlServer::drop(const std::shared_ptr<Client>& c, const std::string& why) {

@@ -10,9 +10,12 @@
 //    state drop the oldest beyond 64 waiting, clouds, the path and images are latest-wins. A client
 //    that stops reading holds up only its own stages, and is disconnected once a write has waited
 //    `send_timeout_ms`; a client that vanishes is dropped at its first failed write.
-//  * What clients send is read on the endpoint's I/O thread and only checked (GET_ and other
-//    queries are read and ignored): a header that is not OpenIGTLink (bad version, type name,
-//    device name, or a body larger than 16 MB) disconnects that client with a log line.
+//  * What clients send is read on the endpoint's I/O thread and checked: a header that is not
+//    OpenIGTLink (bad version, type name, device name, or a body larger than 16 MB) disconnects
+//    that client with a log line. Queries are answered with the newest message of the device
+//    asked for (or of every device of that type when the name is empty): GET_TRANS (a TRANSFORM),
+//    GET_POLYDATA, GET_IMAGE, GET_STATUS, GET_STRING (3D Slicer's "query remote"); other messages
+//    are read and ignored.
 #pragma once
 
 #include <array>
@@ -83,6 +86,7 @@ class IgtlServer {
   void io_loop();
   void accept_client();
   bool read_from(Client& c);  // false: the client is to be dropped
+  void answer(Client& c, const std::string& type, const std::string& device);  // a GET_ query
   void drop(const std::shared_ptr<Client>& c, const std::string& why);
 
   const OpenIgtlinkConfig config_;
@@ -91,7 +95,10 @@ class IgtlServer {
   int port_ = 0;
   mutable std::mutex clients_mutex_;
   std::vector<std::shared_ptr<Client>> clients_;
-  std::array<igtl_wire::Bytes, kChannels> last_;  // newest clouds and path, for clients that connect later
+  // The newest message per channel (clouds, path, image: also for clients that connect later) and
+  // of the pose and the state (for queries). Guarded by clients_mutex_.
+  std::array<igtl_wire::Bytes, kChannels> last_;
+  igtl_wire::Bytes last_pose_, last_string_, last_status_;
   std::atomic<std::uint64_t> dropped_clients_{0};
   std::atomic<std::uint64_t> frames_{0};
   StageStats writes_{"openigtlink"};  // every message written to a client, and its write time

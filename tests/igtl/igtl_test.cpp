@@ -211,6 +211,35 @@ TEST(IgtlServer, ALateClientGetsTheNewestCloudsAndAnEmptyOneAfterAReset) {
   EXPECT_TRUE(late.wait_for([](const Received& now) { return now.clouds.at("DenseCloud").points == 0; }));
 }
 
+TEST(IgtlServer, QueriesAreAnsweredWithTheNewestMessageOfTheDevice) {
+  IgtlServer server(local_config());
+  IgtlClient client;
+  ASSERT_TRUE(client.connect(server.port()));
+  ASSERT_TRUE(wait_until([&] { return server.clients() == 1; }));
+  server.publish_pose(7.0, pose(3));
+  server.publish_dense_cloud(7.0, cloud(222, false));
+  server.publish_sparse_map(7.0, cloud(33, false));
+  server.publish_state(7.5, "LOST", "no map point in view");
+  ASSERT_TRUE(server.flush(20s));
+  const auto polydata = [](const Received& r) { return r.count.count("POLYDATA") ? r.count.at("POLYDATA") : 0; };
+  ASSERT_TRUE(client.wait_for([&](const Received& r) { return r.transforms.size() == 1 && polydata(r) == 2; }));
+  ASSERT_TRUE(client.query("GET_TRANS", "Laparoscope"));
+  ASSERT_TRUE(client.query("GET_POLYDATA", "DenseCloud"));  // that device only
+  ASSERT_TRUE(client.query("GET_STATUS", ""));
+  ASSERT_TRUE(client.query("GET_IMAGE", ""));                 // no frame yet: nothing to send
+  ASSERT_TRUE(client.query("GET_POLYDATA", "NoSuchDevice"));  // none of ours: nothing either
+  ASSERT_TRUE(client.wait_for([&](const Received& r) { return r.transforms.size() == 2 && polydata(r) == 3; }));
+  std::this_thread::sleep_for(100ms);  // room for anything wrongly sent
+  const Received r = client.copy();
+  EXPECT_EQ(r.transforms.size(), 2u);
+  EXPECT_NEAR(r.transform_stamps.back(), 7.0, 1e-6);
+  EXPECT_EQ(polydata(r), 3);
+  EXPECT_EQ(r.clouds.at("DenseCloud").points, 222);
+  EXPECT_EQ(r.last_status_code, 4) << "LOST";
+  EXPECT_EQ(r.count.count("IMAGE"), 0u);
+  EXPECT_EQ(server.clients(), 1u) << "a query is no garbage";
+}
+
 TEST(IgtlServer, AClientBeyondMaxClientsIsRefusedAndAPortInUseIsAClearError) {
   OpenIgtlinkConfig cfg = local_config();
   cfg.max_clients = 1;
