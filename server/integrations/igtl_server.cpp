@@ -90,6 +90,9 @@ struct IgtlServer::Client {
     std::lock_guard lock(why_mutex);
     return why;
   }
+  // Reads what the client sent, on the I/O thread: false when the client is to be dropped (it
+  // closed the connection, or sent garbage: `why` says what). Queries (GET_...) go to `on_query`.
+  bool read(const std::function<void(const std::string& type, const std::string& device)>& on_query);
 
   // Ends the client's stages (a write in progress returns once the socket is shut down). On the
   // I/O thread, so that whichever thread lets go of the client last only closes its socket.
@@ -104,6 +107,44 @@ struct IgtlServer::Client {
     ::close(fd);
   }
 };
+
+bool IgtlServer::Client::read(const std::function<void(const std::string&, const std::string&)>& on_query) {
+  std::array<std::uint8_t, 65536> buf;
+  for (;;) {
+    const ssize_t n = ::recv(fd, buf.data(), buf.size(), MSG_DONTWAIT);
+    if (n == 0) return false;
+    if (n < 0) return errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR;
+    std::size_t i = 0;
+    const auto got = static_cast<std::size_t>(n);
+    while (i < got) {
+      if (skip > 0) {
+        const std::size_t k = static_cast<std::size_t>(std::min<std::uint64_t>(skip, got - i));
+        skip -= k;
+        i += k;
+        continue;
+      }
+      const std::size_t k = std::min(igtl_wire::kHeaderBytes - header_fill, got - i);
+      std::memcpy(header.data() + header_fill, buf.data() + i, k);
+      header_fill += k;
+      i += k;
+      if (header_fill < igtl_wire::kHeaderBytes) continue;
+      header_fill = 0;
+      const igtl_wire::HeaderCheck h = igtl_wire::check_header(header.data(), kMaxIncomingBody);
+      if (!h.header) {
+        std::lock_guard lock(why_mutex);
+        why = "sent a message that is not OpenIGTLink (" + h.error + ")";
+        return false;
+      }
+      skip = h.header->body_size;
+      if (h.header->type.rfind("GET_", 0) == 0) {
+        on_query(h.header->type, h.header->device);
+      } else {
+        log().debug("openigtlink: client {} sent {} '{}' ({} bytes), ignored", peer, h.header->type, h.header->device,
+                    h.header->body_size);
+      }
+    }
+  }
+}
 
 IgtlServer::IgtlServer(const OpenIgtlinkConfig& config) : config_(config) {
   const std::string where = config_.bind + ":" + std::to_string(config_.port);
@@ -310,44 +351,6 @@ void IgtlServer::accept_client() {
   log().info("openigtlink: client {} connected ({} now)", name, clients());
 }
 
-bool IgtlServer::read_from(Client& c) {
-  std::array<std::uint8_t, 65536> buf;
-  for (;;) {
-    const ssize_t n = ::recv(c.fd, buf.data(), buf.size(), MSG_DONTWAIT);
-    if (n == 0) return false;
-    if (n < 0) return errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR;
-    std::size_t i = 0;
-    const auto got = static_cast<std::size_t>(n);
-    while (i < got) {
-      if (c.skip > 0) {
-        const std::size_t k = static_cast<std::size_t>(std::min<std::uint64_t>(c.skip, got - i));
-        c.skip -= k;
-        i += k;
-        continue;
-      }
-      const std::size_t k = std::min(igtl_wire::kHeaderBytes - c.header_fill, got - i);
-      std::memcpy(c.header.data() + c.header_fill, buf.data() + i, k);
-      c.header_fill += k;
-      i += k;
-      if (c.header_fill < igtl_wire::kHeaderBytes) continue;
-      c.header_fill = 0;
-      const igtl_wire::HeaderCheck h = igtl_wire::check_header(c.header.data(), kMaxIncomingBody);
-      if (!h.header) {
-        std::lock_guard lock(c.why_mutex);
-        c.why = "sent a message that is not OpenIGTLink (" + h.error + ")";
-        return false;
-      }
-      c.skip = h.header->body_size;
-      if (h.header->type.rfind("GET_", 0) == 0) {
-        answer(c, h.header->type, h.header->device);
-      } else {
-        log().debug("openigtlink: client {} sent {} '{}' ({} bytes), ignored", c.peer, h.header->type,
-                    h.header->device, h.header->body_size);
-      }
-    }
-  }
-}
-
 void IgtlServer::answer(Client& c, const std::string& type, const std::string& device) {
   std::vector<std::pair<Channel, igtl_wire::Bytes>> reply;
   {
@@ -401,7 +404,8 @@ void IgtlServer::io_loop() {
     for (std::size_t k = 0; k < polled.size(); ++k) {
       const auto& c = polled[k];
       bool keep = !c->dead;
-      if (keep && (fds[k + 2].revents & (POLLIN | POLLHUP | POLLERR))) keep = read_from(*c);
+      if (keep && (fds[k + 2].revents & (POLLIN | POLLHUP | POLLERR)))
+        keep = c->read([&](const std::string& type, const std::string& device) { answer(*c, type, device); });
       if (!keep) drop(c, c->failure());
     }
   }

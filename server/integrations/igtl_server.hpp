@@ -22,6 +22,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <opencv2/core.hpp>
@@ -85,7 +86,6 @@ class IgtlServer {
   void broadcast(Channel channel, igtl_wire::Bytes message);
   void io_loop();
   void accept_client();
-  bool read_from(Client& c);  // false: the client is to be dropped
   void answer(Client& c, const std::string& type, const std::string& device);  // a GET_ query
   void drop(const std::shared_ptr<Client>& c, const std::string& why);
 

@@ -88,10 +88,15 @@ TEST(IgtlServer, EveryPoseArrivesWithItsMatrixAndCloudsWithTheirPoints) {
   ASSERT_TRUE(client.connect(server.port()));
   ASSERT_TRUE(wait_until([&] { return server.clients() == 1; }));
 
+  // In bursts of 50, each read before the next: within the 64 a client's pose lane holds, so none
+  // is dropped however slowly the client's thread runs (a faster burst drops the oldest, by design).
   constexpr int kPoses = 300;
   for (int i = 0; i < kPoses; ++i) {
     server.publish_pose(100.0 + i / 30.0, pose(i));
-    if (i % 50 == 0) std::this_thread::sleep_for(1ms);
+    if ((i + 1) % 50 == 0) {
+      ASSERT_TRUE(
+          client.wait_for([&](const Received& r) { return r.transforms.size() == static_cast<std::size_t>(i + 1); }));
+    }
   }
   server.publish_dense_cloud(5.0, cloud(5000, true));
   server.publish_sparse_map(5.0, cloud(700, false));
@@ -107,7 +112,7 @@ TEST(IgtlServer, EveryPoseArrivesWithItsMatrixAndCloudsWithTheirPoints) {
   }));
   const Received r = client.copy();
   EXPECT_EQ(r.crc_failures, 0);
-  ASSERT_EQ(r.transforms.size(), static_cast<std::size_t>(kPoses)) << "none replaced: the client keeps up";
+  ASSERT_EQ(r.transforms.size(), static_cast<std::size_t>(kPoses)) << "none dropped";
   for (int i = 0; i < kPoses; i += 37) {
     const Eigen::Matrix4d M = pose(i).matrix();
     for (int a = 0; a < 4; ++a)
