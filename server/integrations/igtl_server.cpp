@@ -185,7 +185,9 @@ IgtlServer::IgtlServer(const OpenIgtlinkConfig& config) : config_(config) {
     broadcast(kPath, igtl_wire::pack_path(config_.path_device, s.stamp, s.path));
   });
   image_ = std::make_unique<Stage<Stamped>>(encoder("igtl_image"), [this](Stamped& s) {
-    if (clients() == 0) return;  // an image is only worth its newest: none kept for later clients
+    // Packed only while a client is connected: a client that connects later gets the next frame
+    // (GET_IMAGE answers with the newest packed one).
+    if (clients() == 0) return;
     broadcast(kImage, igtl_wire::pack_image(config_.image_device, s.stamp, s.image, config_.image_scale));
   });
   io_thread_ = std::thread([this] { io_loop(); });
