@@ -16,6 +16,7 @@
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
 #include "core/base/stage_clock.hpp"
+#include "server/pipeline/stage_status.hpp"
 
 namespace qdslam::server {
 namespace {
@@ -275,16 +276,7 @@ void IgtlServer::publish_state(double stamp, const std::string& tracking_state, 
 }
 
 transport::StageStatus IgtlServer::status() const {
-  transport::StageStatus s;
-  s.name = writes_.name();
-  const LatencySummary l = writes_.latency();
-  s.latency_p50_ms = l.p50_ms;
-  s.latency_p99_ms = l.p99_ms;
-  s.processed = writes_.processed();
-  s.dropped = writes_.dropped();
-  s.queue_depth = static_cast<std::uint32_t>(clients());
-  s.queue_capacity = static_cast<std::uint32_t>(config_.max_clients);
-  return s;
+  return stage_status(writes_, clients(), static_cast<std::size_t>(config_.max_clients));
 }
 
 bool IgtlServer::flush(std::chrono::milliseconds timeout) {

@@ -14,6 +14,7 @@
 #include "server/pipeline/dense_controller.hpp"
 #include "server/pipeline/map_message.hpp"
 #include "server/pipeline/server_commands.hpp"
+#include "server/pipeline/stage_status.hpp"
 
 namespace qdslam::server {
 
@@ -53,24 +54,6 @@ double wall_clock_now() {
   timespec ts{};
   clock_gettime(CLOCK_REALTIME, &ts);
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
-}
-
-transport::StageStatus stage_status(const StageStats& s, std::size_t depth = 0, std::size_t capacity = 0) {
-  transport::StageStatus st;
-  st.name = s.name();
-  const LatencySummary l = s.latency();
-  st.latency_p50_ms = l.p50_ms;
-  st.latency_p99_ms = l.p99_ms;
-  st.queue_depth = static_cast<std::uint32_t>(depth);
-  st.queue_capacity = static_cast<std::uint32_t>(capacity);
-  st.processed = s.processed();
-  st.dropped = s.dropped();
-  return st;
-}
-
-template <class T>
-transport::StageStatus stage_status(const Stage<T>& s) {
-  return stage_status(s.stats(), s.in_flight(), s.capacity());
 }
 
 }  // namespace
