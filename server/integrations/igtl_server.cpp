@@ -175,21 +175,26 @@ IgtlServer::IgtlServer(const OpenIgtlinkConfig& config) : config_(config) {
     return StageOptions{name, LanePolicy::kLatestWins, 1, RunMode::kThreaded};
   };
   dense_ = std::make_unique<Stage<Stamped>>(encoder("igtl_dense"), [this](Stamped& s) {
-    broadcast(kDense, igtl_wire::pack_points(config_.dense_device, s.stamp, *s.cloud,
-                                             static_cast<std::size_t>(config_.max_cloud_points)));
+    broadcast(kDense,
+              igtl_wire::pack_points(config_.dense_device, s.stamp, *s.cloud,
+                                     static_cast<std::size_t>(config_.max_cloud_points)),
+              last_[kDense]);
   });
   sparse_ = std::make_unique<Stage<Stamped>>(encoder("igtl_sparse"), [this](Stamped& s) {
-    broadcast(kSparse, igtl_wire::pack_points(config_.sparse_device, s.stamp, *s.cloud,
-                                              static_cast<std::size_t>(config_.max_cloud_points)));
+    broadcast(kSparse,
+              igtl_wire::pack_points(config_.sparse_device, s.stamp, *s.cloud,
+                                     static_cast<std::size_t>(config_.max_cloud_points)),
+              last_[kSparse]);
   });
   path_ = std::make_unique<Stage<Stamped>>(encoder("igtl_path"), [this](Stamped& s) {
-    broadcast(kPath, igtl_wire::pack_path(config_.path_device, s.stamp, s.path));
+    broadcast(kPath, igtl_wire::pack_path(config_.path_device, s.stamp, s.path), last_[kPath]);
   });
   image_ = std::make_unique<Stage<Stamped>>(encoder("igtl_image"), [this](Stamped& s) {
     // Packed only while a client is connected: a client that connects later gets the next frame
     // (GET_IMAGE answers with the newest packed one).
     if (clients() == 0) return;
-    broadcast(kImage, igtl_wire::pack_image(config_.image_device, s.stamp, s.image, config_.image_scale));
+    broadcast(kImage, igtl_wire::pack_image(config_.image_device, s.stamp, s.image, config_.image_scale),
+              last_[kImage]);
   });
   io_thread_ = std::thread([this] { io_loop(); });
   log().info(
@@ -219,11 +224,11 @@ std::size_t IgtlServer::clients() const {
   return clients_.size();
 }
 
-void IgtlServer::broadcast(Channel channel, igtl_wire::Bytes message) {
+void IgtlServer::broadcast(Channel channel, igtl_wire::Bytes message, igtl_wire::Bytes& newest) {
   std::vector<std::shared_ptr<Client>> to;
   {
     std::lock_guard lock(clients_mutex_);
-    if (channel != kStream) last_[channel] = message;
+    newest = message;
     to = clients_;
   }
   for (const auto& c : to)
@@ -232,12 +237,7 @@ void IgtlServer::broadcast(Channel channel, igtl_wire::Bytes message) {
 
 void IgtlServer::publish_pose(double stamp, const SE3d& T_map_camera) {
   if (clients() == 0) return;
-  igtl_wire::Bytes m = igtl_wire::pack_transform(config_.pose_device, stamp, T_map_camera);
-  {
-    std::lock_guard lock(clients_mutex_);
-    last_pose_ = m;
-  }
-  broadcast(kStream, std::move(m));
+  broadcast(kStream, igtl_wire::pack_transform(config_.pose_device, stamp, T_map_camera), last_pose_);
 }
 
 void IgtlServer::publish_dense_cloud(double stamp, std::shared_ptr<const PointCloud> cloud) {
@@ -264,15 +264,8 @@ void IgtlServer::publish_state(double stamp, const std::string& tracking_state, 
   // NOT_READY before the map exists.
   const bool live = tracking_state == "OK" || tracking_state == "RELOCALIZED";
   const int code = live ? 1 : tracking_state == "LOST" ? 4 : 13;
-  igtl_wire::Bytes str = igtl_wire::pack_string(config_.status_device, stamp, tracking_state + ": " + text);
-  igtl_wire::Bytes sts = igtl_wire::pack_status(config_.status_device, stamp, code, tracking_state, text);
-  {
-    std::lock_guard lock(clients_mutex_);
-    last_string_ = str;
-    last_status_ = sts;
-  }
-  broadcast(kStream, std::move(str));
-  broadcast(kStream, std::move(sts));
+  broadcast(kStream, igtl_wire::pack_string(config_.status_device, stamp, tracking_state + ": " + text), last_string_);
+  broadcast(kStream, igtl_wire::pack_status(config_.status_device, stamp, code, tracking_state, text), last_status_);
 }
 
 transport::StageStatus IgtlServer::status() const {

@@ -83,7 +83,9 @@ class IgtlServer {
     cv::Mat image;
   };
 
-  void broadcast(Channel channel, igtl_wire::Bytes message);
+  // Posts `message` on `channel` of every client and keeps it as the newest in `newest` (a slot
+  // below, guarded by clients_mutex_).
+  void broadcast(Channel channel, igtl_wire::Bytes message, igtl_wire::Bytes& newest);
   void io_loop();
   void accept_client();
   void answer(Client& c, const std::string& type, const std::string& device);  // a GET_ query
