@@ -55,19 +55,10 @@ OpenIgtlinkConfig endpoint() {
   return c;
 }
 
-bool wait_until(const std::function<bool()>& done, std::chrono::seconds timeout) {
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
-  while (!done()) {
-    if (std::chrono::steady_clock::now() > deadline) return false;
-    std::this_thread::sleep_for(1ms);
-  }
-  return true;
-}
-
 json latency(int poses, double rate) {
   IgtlServer server(endpoint());
   IgtlLibraryClient client;
-  if (!client.connect(server.port()) || !wait_until([&] { return server.clients() == 1; }, 10s))
+  if (!client.connect(server.port()) || !poll_until([&] { return server.clients() == 1; }, 10s))
     throw Error("the client could not connect");
   const auto period = std::chrono::duration<double>(1.0 / rate);
   auto next = std::chrono::steady_clock::now();
@@ -92,7 +83,7 @@ json latency(int poses, double rate) {
 json clouds(int count, std::size_t points) {
   IgtlServer server(endpoint());
   IgtlLibraryClient client;
-  if (!client.connect(server.port()) || !wait_until([&] { return server.clients() == 1; }, 10s))
+  if (!client.connect(server.port()) || !poll_until([&] { return server.clients() == 1; }, 10s))
     throw Error("the client could not connect");
   auto cloud = std::make_shared<PointCloud>();
   for (std::size_t i = 0; i < points; ++i) {
@@ -155,7 +146,7 @@ std::vector<double> pipeline_run(const std::string& sequence, const std::string&
     stalled = connect_raw_peer(igtl.port());
     if (stalled < 0) throw Error("the stalled client could not connect");
   }
-  wait_until([&] { return igtl.clients() == (who == "none" ? 0u : 1u); }, 10s);
+  poll_until([&] { return igtl.clients() == (who == "none" ? 0u : 1u); }, 10s);
   NullSink dds;
   IgtlSink igtl_sink(igtl);
   FanOutSink sink({&dds, &igtl_sink});

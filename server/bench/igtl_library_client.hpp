@@ -19,6 +19,7 @@
 #include <array>
 #include <atomic>
 #include <chrono>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <string>
@@ -50,6 +51,18 @@ struct Received {
   int crc_failures = 0;
   bool closed = false;  // the server ended the connection
 };
+
+// Polls `done` every 2 ms until it holds; false once `timeout` has passed. For what is seen only
+// from outside the endpoint (its client count, what a client received).
+inline bool poll_until(const std::function<bool()>& done,
+                       std::chrono::milliseconds timeout = std::chrono::seconds(20)) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (!done()) {
+    if (std::chrono::steady_clock::now() > deadline) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  return true;
+}
 
 // A bare TCP connection to 127.0.0.1:port (-1 when it fails): a peer that sends garbage, or one
 // that connects and never reads.
@@ -98,16 +111,12 @@ class IgtlLibraryClient {
   // Waits until `done(received)` holds; false after `timeout`.
   template <class F>
   bool wait_for(F done, std::chrono::milliseconds timeout = std::chrono::seconds(20)) const {
-    const auto deadline = std::chrono::steady_clock::now() + timeout;
-    while (std::chrono::steady_clock::now() < deadline) {
-      {
-        std::lock_guard lock(mutex_);
-        if (done(r_)) return true;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    }
-    std::lock_guard lock(mutex_);
-    return done(r_);
+    return poll_until(
+        [&] {
+          std::lock_guard lock(mutex_);
+          return done(r_);
+        },
+        timeout);
   }
 
  private:

@@ -51,15 +51,6 @@ std::shared_ptr<PointCloud> cloud(std::size_t n, bool coloured) {
   return c;
 }
 
-bool wait_until(const std::function<bool()>& done, std::chrono::milliseconds timeout = 20s) {
-  const auto deadline = std::chrono::steady_clock::now() + timeout;
-  while (!done()) {
-    if (std::chrono::steady_clock::now() > deadline) return false;
-    std::this_thread::sleep_for(2ms);
-  }
-  return true;
-}
-
 TEST(IgtlMessages, ThinningKeepsTheBudgetAndGarbageHeadersAreNamed) {
   const igtl_wire::Bytes b = igtl_wire::pack_points("Dense", 1.0, *cloud(1000, false), 300);
   ASSERT_GT(b->size(), igtl_wire::kHeaderBytes);
@@ -86,7 +77,7 @@ TEST(IgtlServer, EveryPoseArrivesWithItsMatrixAndCloudsWithTheirPoints) {
   IgtlServer server(local_config());
   IgtlClient client;
   ASSERT_TRUE(client.connect(server.port()));
-  ASSERT_TRUE(wait_until([&] { return server.clients() == 1; }));
+  ASSERT_TRUE(poll_until([&] { return server.clients() == 1; }));
 
   // In bursts of 50, each read before the next: within the 64 a client's pose lane holds, so none
   // is dropped however slowly the client's thread runs (a faster burst drops the oldest, by design).
@@ -150,12 +141,12 @@ TEST(IgtlServer, AClientSendingGarbageIsDroppedAndTheOthersGoOn) {
   ASSERT_TRUE(good.connect(server.port()));
   const int bad = connect_raw_peer(server.port());
   ASSERT_GE(bad, 0);
-  ASSERT_TRUE(wait_until([&] { return server.clients() == 2; }));
+  ASSERT_TRUE(poll_until([&] { return server.clients() == 2; }));
   std::mt19937 rng(5);
   std::vector<std::uint8_t> junk(4096);
   for (auto& b : junk) b = static_cast<std::uint8_t>(rng());
   ASSERT_EQ(::send(bad, junk.data(), junk.size(), MSG_NOSIGNAL), static_cast<ssize_t>(junk.size()));
-  ASSERT_TRUE(wait_until([&] { return server.clients_dropped() == 1 && server.clients() == 1; }));
+  ASSERT_TRUE(poll_until([&] { return server.clients_dropped() == 1 && server.clients() == 1; }));
   EXPECT_EQ(server.status().dropped, 1u);
   EXPECT_EQ(server.status().queue_depth, 1u);
   // The dropped peer sees the connection closed.
@@ -175,14 +166,14 @@ TEST(IgtlServer, AClientThatStopsReadingIsDisconnectedAndHoldsNobodyUp) {
   ASSERT_GE(stalled, 0);
   IgtlClient good;
   ASSERT_TRUE(good.connect(server.port()));
-  ASSERT_TRUE(wait_until([&] { return server.clients() == 2; }));
+  ASSERT_TRUE(poll_until([&] { return server.clients() == 2; }));
   // Far more than the socket buffers hold: the stalled client's writes block, then time out.
   for (int k = 0; k < 12; ++k) {
     server.publish_dense_cloud(k, cloud(200000, true));
     for (int i = 0; i < 30; ++i) server.publish_pose(k + i / 30.0, pose(i));
     std::this_thread::sleep_for(20ms);
   }
-  ASSERT_TRUE(wait_until([&] { return server.clients_dropped() == 1; })) << "the stalled client is dropped";
+  ASSERT_TRUE(poll_until([&] { return server.clients_dropped() == 1; })) << "the stalled client is dropped";
   EXPECT_EQ(server.clients(), 1u);
   server.publish_dense_cloud(99.0, cloud(1234, false));
   ASSERT_TRUE(server.flush(30s));
@@ -220,7 +211,7 @@ TEST(IgtlServer, QueriesAreAnsweredWithTheNewestMessageOfTheDevice) {
   IgtlServer server(local_config());
   IgtlClient client;
   ASSERT_TRUE(client.connect(server.port()));
-  ASSERT_TRUE(wait_until([&] { return server.clients() == 1; }));
+  ASSERT_TRUE(poll_until([&] { return server.clients() == 1; }));
   server.publish_pose(7.0, pose(3));
   server.publish_dense_cloud(7.0, cloud(222, false));
   server.publish_sparse_map(7.0, cloud(33, false));
@@ -251,7 +242,7 @@ TEST(IgtlServer, AClientBeyondMaxClientsIsRefusedAndAPortInUseIsAClearError) {
   IgtlServer server(cfg);
   IgtlClient first, second;
   ASSERT_TRUE(first.connect(server.port()));
-  ASSERT_TRUE(wait_until([&] { return server.clients() == 1; }));
+  ASSERT_TRUE(poll_until([&] { return server.clients() == 1; }));
   ASSERT_TRUE(second.connect(server.port()));
   EXPECT_TRUE(second.wait_for([](const Received& r) { return r.closed; })) << "refused: closed at once";
   EXPECT_EQ(server.clients(), 1u);
@@ -278,7 +269,7 @@ TEST(IgtlServer, ThePipelinesPosesAndFinalCloudReachAClient) {
   IgtlServer igtl(cfg.integrations.openigtlink);
   IgtlClient client;
   ASSERT_TRUE(client.connect(igtl.port()));
-  ASSERT_TRUE(wait_until([&] { return igtl.clients() == 1; }));
+  ASSERT_TRUE(poll_until([&] { return igtl.clients() == 1; }));
   test::RecordingSink recorder;
   IgtlSink igtl_sink(igtl);
   FanOutSink sink({&recorder, &igtl_sink});
