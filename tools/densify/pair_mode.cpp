@@ -11,6 +11,7 @@
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
+#include "core/base/stage_clock.hpp"
 #include "core/dense/densifier.hpp"
 #include "core/dense/postprocess.hpp"
 #include "core/features/matching.hpp"
@@ -151,7 +152,7 @@ int run_pair(const PairOptions& opt) {
   const auto matcher = registry.create_matcher(config.densify.matcher, ms, config.densify.matcher_params);
   const auto t0 = std::chrono::steady_clock::now();
   const PairResult result = densify_pair(in, config.densify, *matcher);
-  const double pair_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  const double pair_ms = ms_since(t0);
   if (result.cloud_first.empty()) {
     std::cerr << "qdslam-densify pair: no points: " << result.reason << "\n";
   }

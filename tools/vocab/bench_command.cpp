@@ -12,6 +12,7 @@
 
 #include "commands.hpp"
 #include "core/base/error.hpp"
+#include "core/base/stage_clock.hpp"
 #include "core/io/calibration.hpp"
 #include "core/place/keyframe_database.hpp"
 #include "core/place/vocabulary.hpp"
@@ -23,8 +24,6 @@ namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
 namespace {
-
-double ms_since(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
