@@ -22,8 +22,8 @@
 namespace qdslam {
 namespace {
 
-// Zero int16 elements after the last pixel: the SSE2 dot product of a 19-wide window reads one
-// 8-element block for its last 3 columns, up to 5 elements past the window's last pixel.
+// Zero int16 elements after the last pixel: the SSE2 dot product reads a window row in whole
+// 8-element blocks, up to 7 elements past the window's last pixel.
 constexpr std::size_t kPixelPadding = 8;
 
 // One image prepared for scoring windows centred at its pixels.
@@ -132,33 +132,51 @@ PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const Nc
   return p;
 }
 
-// The paper's N = 19. With SSE2 (every x86-64 CPU) a row is three 8-lane multiply-adds, the
-// last with lanes 3..7 of the second window zeroed (they belong to the next columns, or to the
-// padding after the last row); integer sums, so the result is exactly the scalar loop's, which
-// the compiler otherwise vectorises for 16 columns and finishes with 3 scalar products per row.
-std::int32_t window_dot19(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b) {
 #ifdef QDSLAM_NCC_SSE2
-  const __m128i tail = _mm_setr_epi16(-1, -1, -1, 0, 0, 0, 0, 0);
+// Lanes 0 .. k-1 of an 8-lane int16 vector set (k in 1..8): the last block of a window row, whose
+// other lanes belong to the next columns (or to the padding after the last row).
+__m128i tail_mask(int k) {
+  alignas(16) std::int16_t m[8];
+  for (int i = 0; i < 8; ++i) m[i] = static_cast<std::int16_t>(i < k ? -1 : 0);
+  return _mm_load_si128(reinterpret_cast<const __m128i*>(m));
+}
+
+// A window row as kBlocks 8-lane multiply-adds, the last with the second window's lanes past the
+// row zeroed. Integer sums, so the result is exactly the scalar loop's.
+template <int kBlocks>
+std::int32_t window_dot_sse2(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b, int n) {
+  const __m128i tail = tail_mask(n - 8 * (kBlocks - 1));
   __m128i acc = _mm_setzero_si128();
-  for (int y = 0; y < 19; ++y, pa += stride_a, pb += stride_b) {
+  for (int y = 0; y < n; ++y, pa += stride_a, pb += stride_b) {
     const auto* a = reinterpret_cast<const __m128i*>(pa);
     const auto* b = reinterpret_cast<const __m128i*>(pb);
-    acc = _mm_add_epi32(acc, _mm_madd_epi16(_mm_loadu_si128(a), _mm_loadu_si128(b)));
-    acc = _mm_add_epi32(acc, _mm_madd_epi16(_mm_loadu_si128(a + 1), _mm_loadu_si128(b + 1)));
-    acc = _mm_add_epi32(acc, _mm_madd_epi16(_mm_loadu_si128(a + 2), _mm_and_si128(_mm_loadu_si128(b + 2), tail)));
+    for (int blk = 0; blk + 1 < kBlocks; ++blk)
+      acc = _mm_add_epi32(acc, _mm_madd_epi16(_mm_loadu_si128(a + blk), _mm_loadu_si128(b + blk)));
+    acc = _mm_add_epi32(
+        acc, _mm_madd_epi16(_mm_loadu_si128(a + kBlocks - 1), _mm_and_si128(_mm_loadu_si128(b + kBlocks - 1), tail)));
   }
   acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(1, 0, 3, 2)));
   acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(2, 3, 0, 1)));
   return _mm_cvtsi128_si32(acc);
-#else
-  std::int32_t dot = 0;
-  for (int y = 0; y < 19; ++y, pa += stride_a, pb += stride_b)
-    for (int x = 0; x < 19; ++x) dot += static_cast<std::int32_t>(pa[x]) * static_cast<std::int32_t>(pb[x]);
-  return dot;
-#endif
 }
+#endif
 
+// The dot product of two n x n int16 windows. With SSE2 (every x86-64 CPU) windows up to 24 wide
+// (the paper's N = 19: three blocks per row, the last with 3 lanes) are 8-lane multiply-adds,
+// which read up to 7 elements past a row's last pixel: the buffers are padded (kPixelPadding).
 std::int32_t window_dot(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b, int n) {
+#ifdef QDSLAM_NCC_SSE2
+  switch ((n + 7) / 8) {
+    case 1:
+      return window_dot_sse2<1>(pa, pb, stride_a, stride_b, n);
+    case 2:
+      return window_dot_sse2<2>(pa, pb, stride_a, stride_b, n);
+    case 3:
+      return window_dot_sse2<3>(pa, pb, stride_a, stride_b, n);
+    default:
+      break;
+  }
+#endif
   std::int32_t dot = 0;
   for (int y = 0; y < n; ++y, pa += stride_a, pb += stride_b) {
     std::int32_t row = 0;
@@ -175,46 +193,63 @@ struct JointSums {
   std::int64_t cnt = 0, s1 = 0, s2 = 0, q1 = 0, q2 = 0, x12 = 0;
 };
 
+#ifdef QDSLAM_NCC_SSE2
+// joint_sums() for windows of kBlocks 8-lane blocks per row (see window_dot_sse2).
+template <int kBlocks>
+JointSums joint_sums_sse2(const std::int16_t* ma, const std::int16_t* ka, const std::int16_t* mb,
+                          const std::int16_t* kb, int stride_ma, int stride_ka, int stride_mb, int stride_kb, int n) {
+  // Each product is at most 255 * 255, a lane pair's sum fits int32 many times over 24 rows.
+  const __m128i tail = tail_mask(n - 8 * (kBlocks - 1));
+  __m128i cnt = _mm_setzero_si128(), s1 = cnt, s2 = cnt, q1 = cnt, q2 = cnt, x12 = cnt;
+  for (int y = 0; y < n; ++y, ma += stride_ma, ka += stride_ka, mb += stride_mb, kb += stride_kb) {
+    for (int blk = 0; blk < kBlocks; ++blk) {
+      const __m128i va = _mm_loadu_si128(reinterpret_cast<const __m128i*>(ma) + blk);
+      const __m128i wa = _mm_loadu_si128(reinterpret_cast<const __m128i*>(ka) + blk);
+      __m128i vb = _mm_loadu_si128(reinterpret_cast<const __m128i*>(mb) + blk);
+      __m128i wb = _mm_loadu_si128(reinterpret_cast<const __m128i*>(kb) + blk);
+      if (blk == kBlocks - 1) {  // the row's last columns: the other lanes belong to the next ones
+        vb = _mm_and_si128(vb, tail);
+        wb = _mm_and_si128(wb, tail);
+      }
+      cnt = _mm_add_epi32(cnt, _mm_madd_epi16(wa, wb));
+      s1 = _mm_add_epi32(s1, _mm_madd_epi16(va, wb));
+      s2 = _mm_add_epi32(s2, _mm_madd_epi16(wa, vb));
+      x12 = _mm_add_epi32(x12, _mm_madd_epi16(va, vb));
+      q1 = _mm_add_epi32(q1, _mm_madd_epi16(va, _mm_mullo_epi16(va, wb)));
+      q2 = _mm_add_epi32(q2, _mm_madd_epi16(vb, _mm_mullo_epi16(vb, wa)));
+    }
+  }
+  auto total = [](__m128i v) {
+    v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(1, 0, 3, 2)));
+    v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(2, 3, 0, 1)));
+    return static_cast<std::int64_t>(_mm_cvtsi128_si32(v));
+  };
+  JointSums j;
+  j.cnt = total(cnt);
+  j.s1 = total(s1);
+  j.s2 = total(s2);
+  j.q1 = total(q1);
+  j.q2 = total(q2);
+  j.x12 = total(x12);
+  return j;
+}
+#endif
+
 JointSums joint_sums(const std::int16_t* ma, const std::int16_t* ka, const std::int16_t* mb, const std::int16_t* kb,
                      int stride_ma, int stride_ka, int stride_mb, int stride_kb, int n) {
-  JointSums j;
 #ifdef QDSLAM_NCC_SSE2
-  if (n == 19) {
-    // Each product is at most 255 * 255, a lane pair's sum fits int32 many times over 19 rows.
-    const __m128i tail = _mm_setr_epi16(-1, -1, -1, 0, 0, 0, 0, 0);
-    __m128i cnt = _mm_setzero_si128(), s1 = cnt, s2 = cnt, q1 = cnt, q2 = cnt, x12 = cnt;
-    for (int y = 0; y < 19; ++y, ma += stride_ma, ka += stride_ka, mb += stride_mb, kb += stride_kb) {
-      for (int blk = 0; blk < 3; ++blk) {
-        const __m128i va = _mm_loadu_si128(reinterpret_cast<const __m128i*>(ma) + blk);
-        const __m128i wa = _mm_loadu_si128(reinterpret_cast<const __m128i*>(ka) + blk);
-        __m128i vb = _mm_loadu_si128(reinterpret_cast<const __m128i*>(mb) + blk);
-        __m128i wb = _mm_loadu_si128(reinterpret_cast<const __m128i*>(kb) + blk);
-        if (blk == 2) {  // columns 16..18: the other lanes belong to the next columns
-          vb = _mm_and_si128(vb, tail);
-          wb = _mm_and_si128(wb, tail);
-        }
-        cnt = _mm_add_epi32(cnt, _mm_madd_epi16(wa, wb));
-        s1 = _mm_add_epi32(s1, _mm_madd_epi16(va, wb));
-        s2 = _mm_add_epi32(s2, _mm_madd_epi16(wa, vb));
-        x12 = _mm_add_epi32(x12, _mm_madd_epi16(va, vb));
-        q1 = _mm_add_epi32(q1, _mm_madd_epi16(va, _mm_mullo_epi16(va, wb)));
-        q2 = _mm_add_epi32(q2, _mm_madd_epi16(vb, _mm_mullo_epi16(vb, wa)));
-      }
-    }
-    auto total = [](__m128i v) {
-      v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(1, 0, 3, 2)));
-      v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(2, 3, 0, 1)));
-      return static_cast<std::int64_t>(_mm_cvtsi128_si32(v));
-    };
-    j.cnt = total(cnt);
-    j.s1 = total(s1);
-    j.s2 = total(s2);
-    j.q1 = total(q1);
-    j.q2 = total(q2);
-    j.x12 = total(x12);
-    return j;
+  switch ((n + 7) / 8) {
+    case 1:
+      return joint_sums_sse2<1>(ma, ka, mb, kb, stride_ma, stride_ka, stride_mb, stride_kb, n);
+    case 2:
+      return joint_sums_sse2<2>(ma, ka, mb, kb, stride_ma, stride_ka, stride_mb, stride_kb, n);
+    case 3:
+      return joint_sums_sse2<3>(ma, ka, mb, kb, stride_ma, stride_ka, stride_mb, stride_kb, n);
+    default:
+      break;
   }
 #endif
+  JointSums j;
   for (int y = 0; y < n; ++y, ma += stride_ma, ka += stride_ka, mb += stride_mb, kb += stride_kb)
     for (int x = 0; x < n; ++x) {
       const std::int64_t m = static_cast<std::int64_t>(ka[x]) * kb[x];
@@ -246,7 +281,7 @@ class NccPairMatcher final : public PairMatcher {
     if (ka == 0.0f || kb == 0.0f) return -1.0f;
     const std::int16_t* pa = &a_.pixels[index(a_, {a.x - r_, a.y - r_})];
     const std::int16_t* pb = &b_.pixels[index(b_, {b.x - r_, b.y - r_})];
-    const std::int32_t dot = n_ == 19 ? window_dot19(pa, pb, a_.width, b_.width) : window_dot(pa, pb, a_.width, b_.width, n_);
+    const std::int32_t dot = window_dot(pa, pb, a_.width, b_.width, n_);
     const std::int64_t num = static_cast<std::int64_t>(n_) * n_ * dot -
                              static_cast<std::int64_t>(a_.sum[ia]) * static_cast<std::int64_t>(b_.sum[ib]);
     const double s = static_cast<double>(num) * static_cast<double>(ka) * static_cast<double>(kb);

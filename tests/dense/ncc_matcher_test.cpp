@@ -26,7 +26,8 @@ cv::Mat noise_image(int w, int h, unsigned seed, double blur = 1.0) {
 
 TEST(NccMatcher, FastScoresEqualTheDefinition) {
   const cv::Mat a = noise_image(120, 90, 1), b = noise_image(120, 90, 2);
-  for (int window : {3, 7, 19}) {
+  // One to three 8-lane blocks per row (full and partial last blocks), and the scalar path (25).
+  for (int window : {3, 7, 9, 11, 15, 17, 19, 23, 25}) {
     const NccMatcher m(NccOptions{window, 0.0, 0.0});
     const auto pm = m.prepare(a, {}, b, {});
     std::mt19937 rng(5);
@@ -112,11 +113,14 @@ TEST(NccMatcher, PartialWindowsScoreOverThePixelsValidInBoth) {
   for (const cv::Point p : {cv::Point(50, 50), cv::Point(55, 48), cv::Point(40, 52)})
     for (const cv::Point q : {cv::Point(50, 50), cv::Point(47, 45), cv::Point(60, 40)})
       EXPECT_NEAR(pm->score(p, q), joint_reference(a, b, p, q), 1e-5) << p << " " << q;
-  // Another window size (the portable sums), and windows ending at the last row and column (the
-  // vector sums read past them into the padding).
-  const auto p7 = NccMatcher(NccOptions{7, 0.25, 0.0}).prepare(a, va, b, vb);
-  for (const cv::Point p : {cv::Point(49, 47), cv::Point(50, 43)})
-    EXPECT_NEAR(p7->score(p, p), joint_reference(a, b, p, p, 3), 1e-5) << p;
+  // Other window sizes (one to three vector blocks per row, and the portable sums beyond 24),
+  // and windows ending at the last row and column (the vector sums read past them into the padding).
+  for (int window : {7, 11, 17, 25}) {
+    const auto pw = NccMatcher(NccOptions{window, 0.25, 0.0}).prepare(a, va, b, vb);
+    for (const cv::Point p : {cv::Point(49, 47), cv::Point(50, 43), cv::Point(47, 50)})
+      EXPECT_NEAR(pw->score(p, p + cv::Point(1, 0)), joint_reference(a, b, p, p + cv::Point(1, 0), window / 2), 1e-5)
+          << window << " " << p;
+  }
   cv::Mat ve = va.clone();
   ve.at<std::uint8_t>(99, 99) = 0;
   ve.at<std::uint8_t>(95, 92) = 0;
