@@ -23,6 +23,15 @@ inline constexpr int kMinAgreeingViews = 3;
 // 0 = the fixed relative bound above.
 inline constexpr double kConsistencySigmas = 0.35;
 
+// DensifyConfig::match_level's automatic choice (-1): match on the coarsest pyramid level that is
+// still at least this wide. Why 640: a 19 px window on a level narrower than that spans too much
+// of the view (on the 640x480 synthetic sweep, matched on its 320x240 level, 1 % of the points are
+// gross outliers), while on 1280x720 and 1920x1080 frames matching on the 640 and 960 px levels
+// is as accurate as full size or more (the noise and compression of real video average out) for a
+// third of the cost (docs/benchmarks.md, 2026-12-24, session 18).
+inline constexpr int kAutoMatchLevel = -1;
+inline constexpr int kAutoMatchMinWidth = 640;
+
 // Keyframe neighbourhood graph (§II-C) and the pair matching (§II-D, §II-E).
 struct DensifyConfig {
   bool enabled = true;
@@ -44,6 +53,9 @@ struct DensifyConfig {
   int threads = 1;                  // background densification threads (own TBB arena)
   int background_nice = 10;         // nice increment of those threads: below tracking's priority
   double voxel_footprints = 2.0;    // fused voxel edge in pixel footprints: ~ the paper's point count
+  // Match on this level of the image pyramid, refine at full size (0 = match at full size;
+  // kAutoMatchLevel: the coarsest level at least kAutoMatchMinWidth wide, resolved_match_level()).
+  int match_level = -1;
   double image_scale = 1.0;         // densify the keyframe images resized by this factor (pixel parameters apply there)
   bool speculative = true;          // idle background: densify nearly settled pairs ahead of time
   // Not in the paper (subpixel_refine.hpp, window_texture.hpp):
@@ -86,6 +98,13 @@ struct DensifyConfig {
       "densify the keyframe images resized by this factor (1 = full size; 0.5: pairs ~4x faster, ~1/4 the points; "
       "the pixel parameters above apply to the resized images)",
       in_range(0.1, 1.0));
+    v("match_level", match_level,
+      "coarse to fine: feature search and propagation on this level of the image pyramid (each level halves the "
+      "size; window, band, beta and propagation_window are pixels of the level), the sub-pixel refinement at full "
+      "size (refine_window, fill_radius_px: full-size pixels); depth maps and fusion on the level (0 = all at full "
+      "size; "
+      "-1 = the coarsest level at least 640 px wide: 640x480 at full size, 1280x720 and 1920x1080 on level 1)",
+      in_range(-1, 3));
     v("speculative", speculative,
       "with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move)");
     v("subpixel_refine", subpixel_refine, "refine every match with a window warped to the local surface plane");
@@ -126,6 +145,8 @@ struct DensifyConfig {
       throw ConfigError("config key 'window': value " + std::to_string(window) + " must be odd");
     if (refine_window % 2 == 0)
       throw ConfigError("config key 'refine_window': value " + std::to_string(refine_window) + " must be odd");
+    if (match_level < kAutoMatchLevel || match_level > 3)
+      throw ConfigError("config key 'match_level': value " + std::to_string(match_level) + " must lie in [-1, 3]");
     if (!(image_scale >= 0.1 && image_scale <= 1.0))
       throw ConfigError("config key 'image_scale': value " + std::to_string(image_scale) + " must lie in [0.1, 1]");
     if (refine_stride > refine_window / 2)
@@ -133,6 +154,17 @@ struct DensifyConfig {
                         ") must not exceed half of 'refine_window' (" + std::to_string(refine_window) + ")");
   }
 };
+
+// The level a pair whose images (after image_scale) are `width` px wide matches on.
+inline int resolved_match_level(const DensifyConfig& c, int width) {
+  if (c.match_level != kAutoMatchLevel) return c.match_level;
+  int level = 0;
+  while (level < 3 && (width + 1) / 2 >= kAutoMatchMinWidth) {
+    width = (width + 1) / 2;
+    ++level;
+  }
+  return level;
+}
 
 // Post-processing (§II-F): statistical outlier removal, then MLS denoising.
 struct PostprocessConfig {

@@ -12,6 +12,7 @@
 
 #include "core/base/log.hpp"
 #include "core/dense/densifier_impl.hpp"
+#include "core/dense/image_pyramid.hpp"
 
 namespace qdslam {
 namespace densify_internal {
@@ -46,6 +47,26 @@ FrameData resized_frame(const FrameData& f, int w, int h) {
     cv::Mat m;
     cv::resize(f.valid_mask, m, cv::Size(w, h), 0, 0, cv::INTER_AREA);
     r.valid_mask = m >= 255;
+  }
+  return r;
+}
+
+// What fusion reads of a keyframe's frame on pyramid level `level` (image_pyramid.hpp): grey and
+// colour by cv::pyrDown, the valid mask eroded by the kernel, keypoints at x / 2^level.
+FrameData pyramid_frame(const FrameData& f, int level) {
+  FrameData r;
+  r.frame_index = f.frame_index;
+  r.timestamp = f.timestamp;
+  r.gray = pyramid_image(f.gray, level);
+  r.color = pyramid_image(f.color, level);
+  r.valid_mask = pyramid_mask(f.valid_mask, level);
+  r.width = r.gray.cols;
+  r.height = r.gray.rows;
+  const float s = 1.0f / static_cast<float>(1 << level);
+  r.keypoints = f.keypoints;
+  for (cv::KeyPoint& k : r.keypoints) {
+    k.pt *= s;
+    k.size *= s;
   }
   return r;
 }
@@ -131,7 +152,8 @@ PairRecordPtr Densifier::Impl::run_pair(const PairKey& k, const MapSnapshot& s, 
   MapSnapshot::KeyframeView first = *a, second = *b;
   first.frame = working_frame(a->frame);
   second.frame = working_frame(b->frame);
-  const PairInput in = keyframe_pair_input(s, first, second, camera, rays);
+  PairInput in = keyframe_pair_input(s, first, second, pair_camera, pair_rays);
+  in.level_rays_first = in.level_rays_second = rays;
   PairResult r = densify_pair(in, config, m);
   rec->samples = std::move(r.samples);
   rec->second_px = std::move(r.second_px);
@@ -413,7 +435,7 @@ HeldOutReport Densifier::held_out_check(const PointCloud& cloud, double toleranc
       v.T_w_c = f.T_w_c;
       const MapSnapshot::KeyframeView* kf = snapshot ? snapshot->keyframe(id) : nullptr;
       if (kf && kf->frame)
-        if (const FrameDataPtr w = d.working_frame(kf->frame);
+        if (const FrameDataPtr w = d.depth_frame(kf->frame);
             w && w->valid_mask.cols == d.camera.width() && w->valid_mask.rows == d.camera.height())
           v.valid = w->valid_mask;
       depths.push_back(f.depth);

@@ -106,6 +106,9 @@ struct PairInput {
   double median_depth = 0;  // of the scene (the paper: of the second keyframe's map points); 0 = estimate from known points
   // Optional precomputed rays of the two cameras (RayTable); built here when null.
   std::shared_ptr<const RayTable> rays_first, rays_second;
+  // With DensifyConfig::match_level > 0: the same for the cameras on that pyramid level
+  // (PinholeCamera::pyramid_level); built here when null.
+  std::shared_ptr<const RayTable> level_rays_first = nullptr, level_rays_second = nullptr;
   bool build_cloud = true;  // false: only `samples` (the Densifier fuses those)
 };
 
@@ -121,6 +124,12 @@ struct PairResult {
   double feature_ms = 0, propagation_ms = 0;
 };
 
+// With config.match_level = L > 0 the pair is matched coarse to fine: the images, masks, cameras
+// and keypoints are taken L levels down the image pyramid (cv::pyrDown), the feature search and
+// propagation run there, and each match is refined at full size on the input images (the warped
+// window, refine_matches()), so that its depth has the full size's precision. The result (samples,
+// second_px, cloud) is on the level: sample pixels index the level's image, second_px are level
+// pixels, for a depth map of the level's size.
 // Never throws for bad data (degenerate pose, empty or mismatched images, no depth range, a
 // matcher that throws): the result is empty with the reason.
 PairResult densify_pair(const PairInput& input, const DensifyConfig& config, const Matcher& matcher);

@@ -52,7 +52,8 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
           }
           regridded = true;
         }
-        voxels = std::make_unique<VoxelCloud>(config.voxel_footprints * median / camera.intrinsics().fx);
+        // Footprints of the pairs' pixels: matching on a coarser level keeps the cloud's spacing.
+        voxels = std::make_unique<VoxelCloud>(config.voxel_footprints * median / pair_camera.intrinsics().fx);
         voxel_depth = median;
       }
     }
@@ -82,7 +83,7 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
       if (poses && f.contributed && moved(f.T_w_c, kf->T_w_c, st == keyframes.end() ? 0.0 : st->second.median_depth))
         rebin.insert(id);
     }
-    for (const auto& [id, kf] : latest->keyframes) views[id] = {kf.T_w_c, working_frame(kf.frame)};
+    for (const auto& [id, kf] : latest->keyframes) views[id] = {kf.T_w_c, depth_frame(kf.frame)};
   }
   // Two hops in the graph: the keyframes whose depth maps a keyframe is checked against.
   auto neighbourhood = [&](KeyframeId id) {
@@ -204,7 +205,8 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
         pts = consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing,
                                 config.consistency_sigmas, &scales[i]);
       if (config.fill_holes && !pts.empty()) {
-        const std::vector<ConsistentPoint> filled = fill_holes(pts, *rays, hole_fill_options(config));
+        const std::vector<ConsistentPoint> filled =
+            fill_holes(pts, *rays, hole_fill_options(config, config.match_level));
         pts.insert(pts.end(), filled.begin(), filled.end());
       }
       checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(std::move(pts));

@@ -85,6 +85,7 @@ inline bool moved(const SE3d& a, const SE3d& b, double median_depth) {
 // Defined in densifier.cpp.
 PinholeCamera working_camera(const PinholeCamera& cam, double scale);
 FrameData resized_frame(const FrameData& f, int w, int h);
+FrameData pyramid_frame(const FrameData& f, int level);
 
 }  // namespace densify_internal
 
@@ -97,13 +98,28 @@ using namespace densify_internal;  // NOLINT: Impl below and its two source file
 // its code is split by concern: scheduling and pairs in densifier.cpp, fusion in densifier_fusion.cpp.
 struct Densifier::Impl {
   Impl(const DensifyConfig& c, const PinholeCamera& cam, std::shared_ptr<const Matcher> m)
-      : config(c), frame_camera(cam), camera(working_camera(cam, c.image_scale)),
-        rays(std::make_shared<const RayTable>(camera)), matcher(std::move(m)) {}
+      : config(with_level(c, working_camera(cam, c.image_scale).width())),
+        frame_camera(cam),
+        pair_camera(working_camera(cam, c.image_scale)),
+        camera(pair_camera.pyramid_level(config.match_level)),
+        rays(std::make_shared<const RayTable>(camera)),
+        pair_rays(config.match_level > 0 ? std::make_shared<const RayTable>(pair_camera) : rays),
+        matcher(std::move(m)) {}
+
+  // The config with match_level resolved for the pairs' image width (never kAutoMatchLevel).
+  static DensifyConfig with_level(DensifyConfig c, int width) {
+    c.match_level = resolved_match_level(c, width);
+    return c;
+  }
 
   const DensifyConfig config;
   const PinholeCamera frame_camera;  // the frames' camera
-  const PinholeCamera camera;        // the camera of the images densified (frame_camera resized by image_scale)
-  const std::shared_ptr<const RayTable> rays;
+  const PinholeCamera pair_camera;   // the camera of the images pairs read (frame_camera resized by image_scale)
+  // The camera of the depth maps and of fusion: pair_camera on pyramid level match_level (the
+  // level pairs match on; their matches are refined on pair_camera's images).
+  const PinholeCamera camera;
+  const std::shared_ptr<const RayTable> rays;       // of `camera`
+  const std::shared_ptr<const RayTable> pair_rays;  // of pair_camera
 
   // Lock order: fusion_mutex before mutex.
   mutable std::mutex mutex;  // guards everything down to `stats`
@@ -151,31 +167,44 @@ struct Densifier::Impl {
   // The background threads, in an arena of their own at background priority (densifier.hpp).
   std::unique_ptr<StageThreads> threads;
 
-  // With image_scale < 1: each keyframe's frame resized once, for its pairs and its fusion alike,
-  // keyed by the frame it was made from (kept alive with it); dropped with the keyframe.
+  // With image_scale < 1 or match_level > 0: each keyframe's frame resized once (pair_camera's
+  // size, for its pairs) and taken down the pyramid once (camera's size, for its fusion), keyed by
+  // the frame they were made from (kept alive with them); dropped with the keyframe.
   // Lock order: mutex before frames_mutex.
+  struct DerivedFrames {
+    FrameDataPtr source, working, level;
+  };
   mutable std::mutex frames_mutex;
-  mutable std::map<const FrameData*, std::pair<FrameDataPtr, FrameDataPtr>> resized_frames;
+  mutable std::map<const FrameData*, DerivedFrames> derived_frames;
 
-  // The frame as the densifier works on it. A frame of another size than the camera's is passed
-  // on as it is, for densify_pair to report.
-  FrameDataPtr working_frame(const FrameDataPtr& f) const {
-    if (!f || f->gray.empty() || (camera.width() == frame_camera.width() && camera.height() == frame_camera.height()) ||
+  // The frame as pairs read it (pair_camera's size). A frame of another size than the camera's
+  // is passed on as it is, for densify_pair to report.
+  FrameDataPtr working_frame(const FrameDataPtr& f) const { return derived(f, false); }
+  // The frame as fusion reads it (camera's size: colours, valid mask).
+  FrameDataPtr depth_frame(const FrameDataPtr& f) const { return derived(f, true); }
+  FrameDataPtr derived(const FrameDataPtr& f, bool level) const {
+    const bool resize = pair_camera.width() != frame_camera.width() || pair_camera.height() != frame_camera.height();
+    if (!f || f->gray.empty() || (!resize && (!level || config.match_level == 0)) ||
         f->gray.cols != frame_camera.width() || f->gray.rows != frame_camera.height())
       return f;
     std::lock_guard lock(frames_mutex);
-    auto it = resized_frames.find(f.get());
-    if (it == resized_frames.end()) {
-      auto r = std::make_shared<const FrameData>(resized_frame(*f, camera.width(), camera.height()));
-      it = resized_frames.emplace(f.get(), std::make_pair(f, std::move(r))).first;
-    }
-    return it->second.second;
+    DerivedFrames& d = derived_frames[f.get()];
+    d.source = f;
+    if (!d.working)
+      d.working =
+          resize ? std::make_shared<const FrameData>(resized_frame(*f, pair_camera.width(), pair_camera.height())) : f;
+    if (!level) return d.working;
+    if (!d.level)
+      d.level = config.match_level > 0
+                    ? std::make_shared<const FrameData>(pyramid_frame(*d.working, config.match_level))
+                    : d.working;
+    return d.level;
   }
   void keep_frames_of(const MapSnapshot& s) {
     std::set<const FrameData*> live;
     for (const auto& [id, kf] : s.keyframes) live.insert(kf.frame.get());
     std::lock_guard lock(frames_mutex);
-    std::erase_if(resized_frames, [&](const auto& e) { return !live.count(e.first); });
+    std::erase_if(derived_frames, [&](const auto& e) { return !live.count(e.first); });
   }
 
   void forget_locked() {

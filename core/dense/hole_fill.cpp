@@ -17,8 +17,6 @@ namespace {
 constexpr double kDepthRangeMargin = 1.25;
 // Below this many support cells the fit is a plane instead of a quadric.
 constexpr std::size_t kMinQuadricSamples = 12;
-// Interpolated points: one per unmeasured block of this many pixels square (a divisor of the cell).
-constexpr int kBlock = 4;
 // Support weight: a Gaussian of the distance with this fraction of the radius as its sigma.
 constexpr double kSigmaFraction = 0.3;
 
@@ -55,8 +53,9 @@ std::vector<ConsistentPoint> fill_holes(std::span<const ConsistentPoint> points,
                                         const HoleFillOptions& o) {
   std::vector<ConsistentPoint> out;
   const int w = rays.width(), h = rays.height();
-  // A multiple of kBlock: blocks never straddle cells.
-  const int c = std::max(kBlock, (o.cell_px + kBlock - 1) / kBlock * kBlock);
+  const int block = std::max(1, o.block_px);
+  // A multiple of the block: blocks never straddle cells.
+  const int c = std::max(block, (o.cell_px + block - 1) / block * block);
   if (w <= 0 || h <= 0 || points.empty() || !(o.radius_px >= c) || o.min_sectors < 1) return out;
   const std::size_t npix = static_cast<std::size_t>(w) * static_cast<std::size_t>(h);
   const int gw = (w + c - 1) / c, gh = (h + c - 1) / c;
@@ -155,19 +154,19 @@ std::vector<ConsistentPoint> fill_holes(std::span<const ConsistentPoint> points,
       }
       if (!(std::sqrt(r2 / wsum) <= o.max_residual)) continue;
 
-      // One point per unmeasured kBlock x kBlock block of the cell, at the block's centre pixel.
+      // One point per unmeasured block x block block of the cell, at the block's centre pixel.
       const double z_lo = z_min / kDepthRangeMargin, z_hi = z_max * kDepthRangeMargin;
       const int x_end = std::min(w, (cx + 1) * c), y_end = std::min(h, (cy + 1) * c);
-      for (int by = cy * c; by < y_end; by += kBlock)
-        for (int bx = cx * c; bx < x_end; bx += kBlock) {
+      for (int by = cy * c; by < y_end; by += block)
+        for (int bx = cx * c; bx < x_end; bx += block) {
           bool free = true;
-          for (int y = by; free && y < std::min(by + kBlock, h); ++y)
-            for (int x = bx; x < std::min(bx + kBlock, w); ++x)
+          for (int y = by; free && y < std::min(by + block, h); ++y)
+            for (int x = bx; x < std::min(bx + block, w); ++x)
               if (measured[static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x)]) {
                 free = false;
                 break;
               }
-          const int x = std::min(bx + kBlock / 2, w - 1), y = std::min(by + kBlock / 2, h - 1);
+          const int x = std::min(bx + block / 2, w - 1), y = std::min(by + block / 2, h - 1);
           if (!free || !rays.valid(x, y)) continue;
           const std::size_t i = static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x);
           const Eigen::Vector2d xn = rays.normalized(x, y);

@@ -23,6 +23,7 @@
 // interpolation alone (docs/dense.md, "Hole filling").
 #pragma once
 
+#include <algorithm>
 #include <span>
 #include <vector>
 
@@ -34,18 +35,27 @@ namespace qdslam {
 
 struct HoleFillOptions {
   int cell_px = 8;               // cell side (px)
+  int block_px = 4;              // interpolated points: one per unmeasured block this many px square
   double radius_px = 96.0;       // support around a hole cell: within this distance (px)
   int min_sectors = 6;           // of 8 directions around the hole that must hold support
   double max_residual = 0.0035;  // weighted RMS relative depth residual of the support to its fit
   int min_cell_support = 4;      // measured pixels that make a cell support
 };
 
-// The options a densify config sets (fill_radius_px, fill_min_sectors, fill_max_residual).
-inline HoleFillOptions hole_fill_options(const DensifyConfig& c) {
+// The options a densify config sets (fill_radius_px, fill_min_sectors, fill_max_residual), for
+// depth maps on pyramid level `level` of the images pairs read (DensifyConfig::match_level): the
+// pixel sizes are the pair images' pixels, so that the filled surface does not change with the
+// level the matching ran on (a radius twice as long in the scene reaches across more curvature
+// than a quadric follows, and the fit's residual bound then leaves the hole open).
+inline HoleFillOptions hole_fill_options(const DensifyConfig& c, int level = 0) {
   HoleFillOptions o;
-  o.radius_px = c.fill_radius_px;
+  const int f = 1 << std::max(0, level);
+  o.cell_px = std::max(2, o.cell_px / f);
+  o.block_px = std::max(1, o.block_px / f);
+  o.radius_px = c.fill_radius_px / f;
   o.min_sectors = c.fill_min_sectors;
   o.max_residual = c.fill_max_residual;
+  o.min_cell_support = std::max(1, o.min_cell_support / (f * f));
   return o;
 }
 

@@ -10,6 +10,7 @@
 #include "core/base/stage_clock.hpp"
 #include "core/dense/densifier.hpp"
 #include "core/dense/feature_densify.hpp"
+#include "core/dense/image_pyramid.hpp"
 #include "core/dense/propagation.hpp"
 #include "core/dense/subpixel_refine.hpp"
 
@@ -91,6 +92,23 @@ void fill_result(PairResult& r, const std::vector<PixelMatch>& matches, const Pa
   }
   r.cloud_first.scalars.push_back(std::move(confidence));
   r.cloud_first.scalars.push_back(std::move(sigma));
+}
+
+// The propagation's matches of level `level` as full-size matches (their first pixel on the
+// full image's grid of every 2^level-th pixel), and back.
+void scale_matches(std::vector<PixelMatch>& matches, int level, bool up) {
+  const int f = 1 << level;
+  for (PixelMatch& m : matches) {
+    if (up) {
+      m.first *= f;
+      m.second *= f;
+      m.second_px *= f;
+    } else {
+      m.first = {m.first.x / f, m.first.y / f};
+      m.second_px /= f;
+      m.second = {static_cast<int>(std::lround(m.second_px.x())), static_cast<int>(std::lround(m.second_px.y()))};
+    }
+  }
 }
 
 }  // namespace
@@ -186,19 +204,30 @@ PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const 
                  std::to_string(config.parallax_min_deg);
       return r;
     }
-    const PairGeometry geo(in.cam_first, in.cam_second, in.T_second_first, rays_for(in.rays_first, in.cam_first),
-                           rays_for(in.rays_second, in.cam_second));
-    const std::unique_ptr<PairMatcher> pm = matcher.prepare(g1, in.valid_first, g2, in.valid_second);
+    const auto t0 = std::chrono::steady_clock::now();
+    // The level the search and propagation run on (the input itself when match_level is 0).
+    const int level = resolved_match_level(config, in.cam_first.width());
+    const cv::Mat lg1 = pyramid_image(g1, level), lg2 = pyramid_image(g2, level);
+    const cv::Mat lv1 = pyramid_mask(in.valid_first, level), lv2 = pyramid_mask(in.valid_second, level);
+    const PinholeCamera lcam1 = in.cam_first.pyramid_level(level), lcam2 = in.cam_second.pyramid_level(level);
+    std::vector<cv::KeyPoint> features = in.features_first;
+    for (cv::KeyPoint& k : features) {
+      k.pt *= 1.0f / static_cast<float>(1 << level);
+      k.size /= static_cast<float>(1 << level);
+    }
+    const PairGeometry geo(lcam1, lcam2, in.T_second_first,
+                           rays_for(level > 0 ? in.level_rays_first : in.rays_first, lcam1),
+                           rays_for(level > 0 ? in.level_rays_second : in.rays_second, lcam2));
+    const std::unique_ptr<PairMatcher> pm = matcher.prepare(lg1, lv1, lg2, lv2);
     if (!pm) {
       r.reason = "the matcher returned no pair matcher";
       return r;
     }
-    const WindowTexture texture(g1, config.window, in.valid_first);
-    const PairContext ctx(geo, *pm, config, *median, in.valid_first, in.valid_second, &texture);
+    const WindowTexture texture(lg1, config.window, lv1);
+    const PairContext ctx(geo, *pm, config, *median, lv1, lv2, &texture);
 
-    const auto t0 = std::chrono::steady_clock::now();
     RejectCounts feature_counts, point_counts;
-    std::vector<PixelMatch> seeds = densify_features(ctx, in.features_first, feature_counts);
+    std::vector<PixelMatch> seeds = densify_features(ctx, features, feature_counts);
     r.feature_matches = seeds.size();
     std::vector<PixelMatch> from_points = seeds_from_points(ctx, in.known_points_first, point_counts);
     seeds.insert(seeds.end(), from_points.begin(), from_points.end());
@@ -214,7 +243,18 @@ PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const 
       RefineCounts rc;
       // Dropped matches leave the list; the seeds that are kept stay first.
       std::size_t seeds_kept = prop.seeds;
-      refine_matches(ctx, g1, g2, prop.matches, rc, &seeds_kept);
+      if (level == 0) {
+        refine_matches(ctx, g1, g2, prop.matches, rc, &seeds_kept);
+      } else {
+        // At full size, where the precision is: the refinement reads only the geometry, the
+        // masks and the images (the full-size matcher is never prepared).
+        const PairGeometry full_geo(in.cam_first, in.cam_second, in.T_second_first,
+                                    rays_for(in.rays_first, in.cam_first), rays_for(in.rays_second, in.cam_second));
+        const PairContext full_ctx(full_geo, *pm, config, *median, in.valid_first, in.valid_second);
+        scale_matches(prop.matches, level, true);
+        refine_matches(full_ctx, g1, g2, prop.matches, rc, &seeds_kept, RefineKernel::kAuto, 1 << level);
+        scale_matches(prop.matches, level, false);
+      }
       r.seeds = seeds_kept;
       r.propagated = prop.matches.size() - seeds_kept;
       r.summary += "; refinement: " + std::to_string(rc.refined) + " on the local plane, " +
@@ -229,7 +269,7 @@ PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const 
       return r;
     }
     r.median_depth = *median;
-    fill_result(r, prop.matches, geo, in.color_first, g1, in.build_cloud);
+    fill_result(r, prop.matches, geo, pyramid_image(in.color_first, level), lg1, in.build_cloud);
   } catch (const std::exception& e) {
     r = PairResult{};
     r.reason = std::string("pair failed: ") + e.what();

@@ -11,6 +11,9 @@
 #include <cstdint>
 #include <cstring>
 #include <opencv2/imgproc.hpp>
+#include <string>
+
+#include "core/base/error.hpp"
 
 #if defined(__x86_64__) && defined(__GNUC__)
 #include <immintrin.h>
@@ -150,8 +153,10 @@ struct PlaneGrids {
   const Grid& of(int px, int py) const { return grids[static_cast<std::size_t>(2 * py + px)]; }
 
   // The depths of `matches` in a w x h first image (other pixels: no match). `reach`: the
-  // farthest sample offset (px) from a window's centre.
-  PlaneGrids(const std::vector<PixelMatch>& matches, int w, int h, int reach) {
+  // farthest sample offset (px) from a window's centre. `even_only`: every match sits on an even
+  // x and y (matches of a coarser pyramid level), so the other three grids, which the fit then
+  // never reads, are left empty (their allocation and zeroing were most of a coarse pair's cost).
+  PlaneGrids(const std::vector<PixelMatch>& matches, int w, int h, int reach, bool even_only) {
     const int pad = reach / kPlaneStride + 8;  // reach in grid columns, plus a vector and rounding
     for (int py = 0; py < 2; ++py)
       for (int px = 0; px < 2; ++px) {
@@ -160,6 +165,10 @@ struct PlaneGrids {
         g.height = (h - py + 1) / 2;
         g.pad = pad;
         g.stride = static_cast<std::size_t>(g.width + 2 * pad);
+        if (even_only && (px != 0 || py != 0)) {
+          g.height = 0;  // no row: the fit's loops over rows do not run
+          continue;
+        }
         g.depth.assign(g.stride * static_cast<std::size_t>(std::max(g.height, 0)), 0.0f);
         g.inverse.assign(g.depth.size(), 0.0f);
       }
@@ -175,12 +184,22 @@ struct PlaneGrids {
 class Refiner {
  public:
   // `grids`: the unrefined depth of every first pixel (0 = no match), by parity.
+  // `fit_radius`: plane_fit_radius().
   Refiner(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second_f, const PlaneGrids& grids,
-          RefineKernel kernel)
-      : ctx_(ctx), first_(first), second_f_(second_f), grids_(grids), masked_first_(ctx.valid_first),
-        masked_second_(ctx.valid_second), w_(first.cols), h_(first.rows),
-        r_(ctx.config.refine_window / 2), s_(ctx.config.refine_stride),
-        along_x_(Grid{1, s_, r_}), along_y_(Grid{s_, 1, r_}) {
+          int fit_radius, RefineKernel kernel)
+      : ctx_(ctx),
+        first_(first),
+        second_f_(second_f),
+        grids_(grids),
+        masked_first_(ctx.valid_first),
+        masked_second_(ctx.valid_second),
+        w_(first.cols),
+        h_(first.rows),
+        r_(ctx.config.refine_window / 2),
+        s_(ctx.config.refine_stride),
+        fit_radius_(fit_radius),
+        along_x_(Grid{1, s_, r_}),
+        along_y_(Grid{s_, 1, r_}) {
 #ifdef QDSLAM_REFINE_AVX2
     avx2_ = kernel == RefineKernel::kAuto && __builtin_cpu_supports("avx2");
 #else
@@ -289,7 +308,7 @@ class Refiner {
   // Least-squares plane of inverse depth over the pair's matches around (x, y) that lie within
   // kPlaneDepthGate of depth z; `ok` false (and the fronto-parallel plane) without enough spread.
   Plane fit_plane(int x, int y, double z, bool& ok) const {
-    const int R = std::max(r_, ctx_.config.window / 2);
+    const int R = fit_radius_;
     // Sums over the samples within the gate, branch-free (a sample outside it has weight 0):
     // count, dx, dy, dx^2, dx dy, dy^2, and inverse depth relative to the match's (r = 1/d - 1/z,
     // small, so that float sums keep its slope) times 1, dx, dy. The samples of one window row
@@ -487,7 +506,8 @@ class Refiner {
   const PlaneGrids& grids_;
   const MaskedCount masked_first_, masked_second_;
   int w_, h_, r_;
-  int s_;  // sampling step of the window across the epipolar line (px)
+  int s_;           // sampling step of the window across the epipolar line (px)
+  int fit_radius_;  // the plane fit's window half side (px)
   // The window's sample offsets in the reference window's order, for the vector kernel: lines
   // along x (every column, every s_-th row) and along y.
   struct WindowOffsets {
@@ -509,18 +529,32 @@ class Refiner {
   bool avx2_ = false;
 };
 
+// The plane fit's window half side: the larger of the two windows' half sides, and on a grid of
+// matches every `sample_step` pixels a multiple of the step, so that the fit's samples (every
+// kPlaneStride-th pixel from the window's corner) fall on the grid's pixels.
+int plane_fit_radius(const DensifyConfig& config, int sample_step) {
+  const int r = std::max(config.refine_window / 2, config.window / 2);
+  if (sample_step <= 1) return r;
+  return (r + sample_step - 1) / sample_step * sample_step;
+}
+
 }  // namespace
 
 void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second,
-                    std::vector<PixelMatch>& matches, RefineCounts& counts, std::size_t* leading, RefineKernel kernel) {
+                    std::vector<PixelMatch>& matches, RefineCounts& counts, std::size_t* leading, RefineKernel kernel,
+                    int sample_step) {
   if (matches.empty()) return;
+  if (sample_step < 1 || (sample_step > 1 && sample_step % kPlaneStride != 0))
+    throw InputError("refine_matches: sample step " + std::to_string(sample_step) + " must be 1 or a multiple of " +
+                     std::to_string(kPlaneStride));
   cv::Mat second_f;
   second.convertTo(second_f, CV_32F);
   std::vector<Outcome> outcome(matches.size(), Outcome::kKept);
   // Every match reads only the unrefined depths, so the result does not depend on the order or
   // the threads.
-  const PlaneGrids grids(matches, first.cols, first.rows, std::max(ctx.config.refine_window / 2, ctx.config.window / 2));
-  const Refiner refiner(ctx, first, second_f, grids, kernel);
+  const int fit_radius = plane_fit_radius(ctx.config, sample_step);
+  const PlaneGrids grids(matches, first.cols, first.rows, fit_radius, sample_step > 1);
+  const Refiner refiner(ctx, first, second_f, grids, fit_radius, kernel);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, matches.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
     std::vector<float> scratch;
     for (std::size_t i = r.begin(); i != r.end(); ++i) outcome[i] = refiner.refine(matches[i], scratch);

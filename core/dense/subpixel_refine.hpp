@@ -51,9 +51,11 @@ enum class RefineKernel { kAuto, kPortable };
 
 // Refines `matches` in place; dropped matches are removed (the order of the rest is kept).
 // `first`, `second`: the pair's 8-bit grey images. `leading` (optional): on entry the number of
-// leading matches of interest (the seeds), on return how many of them are left.
+// leading matches of interest (the seeds), on return how many of them are left. `sample_step`:
+// 1 when the matches may sit on any pixel; the pyramid factor (2, 4, ...) when they were found on a
+// coarser level and lie on every sample_step-th pixel only (the plane fit then reads that grid).
 void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second,
                     std::vector<PixelMatch>& matches, RefineCounts& counts, std::size_t* leading = nullptr,
-                    RefineKernel kernel = RefineKernel::kAuto);
+                    RefineKernel kernel = RefineKernel::kAuto, int sample_step = 1);
 
 }  // namespace qdslam

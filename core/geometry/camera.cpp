@@ -175,4 +175,19 @@ PinholeCamera PinholeCamera::resized(int width, int height) const {
   return PinholeCamera(k);
 }
 
+PinholeCamera PinholeCamera::pyramid_level(int level) const {
+  if (level < 0)
+    throw InputError("PinholeCamera::pyramid_level: level " + std::to_string(level) + " must not be negative");
+  CameraIntrinsics k = k_;
+  for (int i = 0; i < level; ++i) {
+    k.width = (k.width + 1) / 2;
+    k.height = (k.height + 1) / 2;
+    k.fx *= 0.5;
+    k.fy *= 0.5;
+    k.cx *= 0.5;
+    k.cy *= 0.5;
+  }
+  return PinholeCamera(k);
+}
+
 }  // namespace qdslam

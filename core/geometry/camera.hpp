@@ -53,6 +53,10 @@ class PinholeCamera {
   // The same camera for the image resized to `width` x `height` (cv::resize's pixel-centre
   // convention: x' = (x + 0.5) w' / w - 0.5); the distortion, in normalised coordinates, stays.
   PinholeCamera resized(int width, int height) const;
+  // The same camera for the image halved `level` times by cv::pyrDown, whose pixel x' is centred
+  // on pixel 2x' of the larger image (x' = x / 2, size (w + 1) / 2): unlike resized(), a pixel of
+  // the level is a pixel of the full image, which the coarse-to-fine densification relies on.
+  PinholeCamera pyramid_level(int level) const;
 
  private:
   CameraIntrinsics k_;

@@ -132,6 +132,39 @@ TEST(Densifier, HalfImageScaleCloudLiesOnThePlaneWithAQuarterOfThePoints) {
   EXPECT_THROW(Densifier(bad, s.cam, std::make_shared<NccMatcher>(NccOptions{})), ConfigError);
 }
 
+// match_level 1: pairs match on the half-size level and refine at full size, the depth maps and
+// fusion are on the level, the voxels keep the full size's footprint: the cloud lies on the plane
+// as closely as at full size, with the same extent.
+TEST(Densifier, CoarseToFineCloudLiesOnThePlaneAsAtFullSize) {
+  const Scene s;
+  const NccMatcher m(NccOptions{});
+  DensifyStats full_stats;
+  const PointCloud full = densify_map_batch(*s.full, s.cam, DensifyConfig{}, m, &full_stats);
+  DensifyConfig coarse;
+  coarse.match_level = 1;
+  coarse.window = 9;
+  const NccMatcher m9(NccOptions{9});
+  DensifyStats st;
+  const PointCloud c = densify_map_batch(*s.full, s.cam, coarse, m9, &st);
+  EXPECT_EQ(st.pairs_failed, 0u) << st.last_reason;
+  EXPECT_EQ(st.pairs_done, full_stats.pairs_done);
+  EXPECT_LT(st.propagated, full_stats.propagated / 2);
+  ASSERT_GT(c.size(), full.size() / 4);
+  EXPECT_LT(plane_rmse(c), 1.1 * plane_rmse(full) + 0.02) << "full size " << plane_rmse(full);
+  Eigen::AlignedBox3f a, b;
+  for (const auto& p : full.points) a.extend(p);
+  for (const auto& p : c.points) b.extend(p);
+  EXPECT_GT(b.sizes().x(), 0.9f * a.sizes().x());
+  EXPECT_GT(b.sizes().y(), 0.9f * a.sizes().y());
+  // The held-out check reads the level's depth maps with the level's camera.
+  Densifier d(coarse, s.cam, std::make_shared<NccMatcher>(NccOptions{9}));
+  d.add_snapshot(s.full);
+  const PointCloud fc = d.finish();
+  const HeldOutReport q = d.held_out_check(fc);
+  EXPECT_GT(q.compared, 1000u);
+  EXPECT_GT(q.agreeing_fraction, 0.5);
+}
+
 // A textureless disc (radius 5 mm, ~19 px) in the textured plane: without hole filling nothing
 // there is interpolated; with it (the default) the disc is filled on the plane, and those points
 // are marked interpolated.

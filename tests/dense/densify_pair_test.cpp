@@ -6,11 +6,12 @@
 #include <Eigen/Geometry>
 #include <cmath>
 #include <limits>
-#include <random>
 #include <opencv2/imgproc.hpp>
+#include <random>
 
 #include "core/dense/densifier.hpp"
 #include "core/dense/feature_densify.hpp"
+#include "core/dense/image_pyramid.hpp"
 #include "core/dense/propagation.hpp"
 #include "core/dense/subpixel_refine.hpp"
 #include "core/dense/window_texture.hpp"
@@ -199,6 +200,108 @@ TEST(DensifyPair, WarpedRefinementReducesTheErrorOfSlantedForeshortenedWindows) 
   ASSERT_TRUE(c.reason.empty()) << c.reason;
   const double full_mm = median_plane_error(c.cloud_first, T1);
   EXPECT_LT(full_mm, 0.85 * plain_mm) << "median error: plain " << plain_mm << " mm, 19 px every row " << full_mm << " mm";
+}
+
+// Coarse to fine (match_level 1): the search and propagation run on the half-size images, each
+// match is refined at full size. The samples index the half-size image and a quarter as many
+// pixels as at full size are matched; the refinement at full size keeps the median error at
+// full-size matching's (here slightly below it), where matching the half-size images alone
+// (image_scale 0.5's pairs, refined there) loses about half the precision.
+TEST(DensifyPair, CoarseToFineMatchesAQuarterOfThePixelsAtFullSizePrecision) {
+  const CameraIntrinsics k = test::test_intrinsics();
+  const PlaneScene scene(k, 120.0, 8.0, 1.5);
+  const SE3d T1 = test::looking_down({0.0, 0.0, 100.0}, 20.0);
+  const SE3d T2 = test::looking_down({7.0, 0.0, 100.0}, 20.0);
+  const PinholeCamera cam(k);
+  PairInput in{.gray_first = scene.render(T1, 1.0, 1),
+               .valid_first = {},
+               .color_first = {},
+               .gray_second = scene.render(T2, 1.0, 2),
+               .valid_second = {},
+               .cam_first = cam,
+               .cam_second = cam,
+               .T_second_first = T2.inverse() * T1,
+               .features_first = test::grid_keypoints(k.width, k.height, 16),
+               .known_points_first = {},
+               .median_depth = scene.depth(T1, k.cx, k.cy),
+               .rays_first = nullptr,
+               .rays_second = nullptr};
+  DensifyConfig coarse;
+  coarse.match_level = 1;
+  coarse.window = 9;
+  const PairResult full = densify_pair(in, DensifyConfig{}, ncc());
+  const PairResult c = densify_pair(in, coarse, ncc());
+  ASSERT_TRUE(full.reason.empty()) << full.reason;
+  ASSERT_TRUE(c.reason.empty()) << c.reason;
+  const PinholeCamera half = cam.pyramid_level(1);
+  for (const DepthSample& d : c.samples) ASSERT_LT(d.pixel, static_cast<std::uint32_t>(half.width() * half.height()));
+  EXPECT_GT(c.samples.size(), full.samples.size() / 6);
+  EXPECT_LT(c.samples.size(), full.samples.size() / 3);
+  EXPECT_NE(c.summary.find("refinement:"), std::string::npos) << c.summary;
+  // The cloud is built on the half-size grid: each point lies on its half-size pixel's ray.
+  ASSERT_EQ(c.cloud_first.size(), c.samples.size());
+  for (std::size_t i = 0; i < c.samples.size(); i += 97) {
+    const int x = static_cast<int>(c.samples[i].pixel) % half.width(),
+              y = static_cast<int>(c.samples[i].pixel) / half.width();
+    const auto px = half.project(c.cloud_first.points[i].cast<double>());
+    ASSERT_TRUE(px);
+    EXPECT_NEAR(px->x(), x, 1e-3);
+    EXPECT_NEAR(px->y(), y, 1e-3);
+  }
+  const double full_mm = median_plane_error(full.cloud_first, T1), coarse_mm = median_plane_error(c.cloud_first, T1);
+  // The same pair matched on the half-size images alone (their own refinement).
+  PairInput small = in;
+  small.gray_first = pyramid_image(in.gray_first, 1);
+  small.gray_second = pyramid_image(in.gray_second, 1);
+  small.cam_first = small.cam_second = half;
+  for (cv::KeyPoint& kp : small.features_first) kp.pt *= 0.5f;
+  DensifyConfig small_config = coarse;
+  small_config.match_level = 0;
+  const PairResult h = densify_pair(small, small_config, ncc());
+  ASSERT_TRUE(h.reason.empty()) << h.reason;
+  const double half_mm = median_plane_error(h.cloud_first, T1);
+  EXPECT_LT(coarse_mm, 1.1 * full_mm) << "median error: full size " << full_mm << " mm, coarse to fine " << coarse_mm;
+  EXPECT_LT(coarse_mm, 0.7 * half_mm) << "median error: half size alone " << half_mm << " mm, coarse to fine "
+                                      << coarse_mm;
+  DensifyConfig bad;
+  bad.match_level = 4;
+  EXPECT_THROW(densify_pair(in, bad, ncc()), ConfigError);
+}
+
+// match_level -1 (the default): the coarsest level at least 640 px wide.
+TEST(DensifyPair, AutomaticMatchLevelKeepsTheLevelAtLeast640PxWide) {
+  const DensifyConfig c;
+  ASSERT_EQ(c.match_level, kAutoMatchLevel);
+  EXPECT_EQ(resolved_match_level(c, 320), 0);
+  EXPECT_EQ(resolved_match_level(c, 640), 0);
+  EXPECT_EQ(resolved_match_level(c, 1278), 0);
+  EXPECT_EQ(resolved_match_level(c, 1279), 1);  // cv::pyrDown rounds up: 640
+  EXPECT_EQ(resolved_match_level(c, 1280), 1);
+  EXPECT_EQ(resolved_match_level(c, 1920), 1);
+  EXPECT_EQ(resolved_match_level(c, 2560), 2);
+  EXPECT_EQ(resolved_match_level(c, 3840), 2);
+  DensifyConfig fixed;
+  fixed.match_level = 2;
+  EXPECT_EQ(resolved_match_level(fixed, 640), 2);
+}
+
+// The pyramid's valid mask: a level pixel is usable only when no masked pixel lies under its
+// pyrDown kernel (5 x 5 around pixel 2x).
+TEST(DensifyPair, PyramidMaskLeavesOutEveryPixelAMaskedPixelReaches) {
+  cv::Mat valid(40, 41, CV_8UC1, cv::Scalar(255));
+  valid.at<std::uint8_t>(10, 20) = 0;
+  const cv::Mat l1 = pyramid_mask(valid, 1);
+  ASSERT_EQ(l1.cols, 21);
+  ASSERT_EQ(l1.rows, 20);
+  for (int y = 0; y < l1.rows; ++y)
+    for (int x = 0; x < l1.cols; ++x) {
+      const bool reached = std::abs(2 * x - 20) <= 2 && std::abs(2 * y - 10) <= 2;
+      EXPECT_EQ(l1.at<std::uint8_t>(y, x), reached ? 0 : 255) << x << " " << y;
+    }
+  // Level 2: level 1's masked x 9..11, y 4..6 reach x 4..6 (2x within 2 of them), y 1..4.
+  EXPECT_EQ(cv::countNonZero(pyramid_mask(valid, 2) == 0), 12);
+  EXPECT_TRUE(pyramid_mask(cv::Mat(), 2).empty());
+  EXPECT_EQ(pyramid_image(valid, 0).data, valid.data);
 }
 
 // The refinement's vector kernel (AVX2 gathers where the CPU has them) and the portable code

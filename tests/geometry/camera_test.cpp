@@ -7,6 +7,7 @@
 #include <Eigen/LU>
 #include <cmath>
 #include <limits>
+#include <opencv2/imgproc.hpp>
 #include <string>
 #include <vector>
 
@@ -194,6 +195,36 @@ TEST(Camera, ResizedCameraFollowsTheResizedImage) {
     EXPECT_NEAR(b->y(), (a->y() + 0.5) * sy - 0.5, 1e-9);
   }
   EXPECT_THROW(cam.resized(0, 10), InputError);
+}
+
+// A pyramid level's camera projects every point where cv::pyrDown puts its pixel: pixel x' of a
+// level is centred on pixel 2x' of the level below, so x' = x / 2^level; the size is halved
+// rounding up, as cv::pyrDown's default.
+TEST(Camera, PyramidLevelCameraFollowsPyrDown) {
+  const PinholeCamera cam(laparoscope({-0.3, 0.1, 0.001, -0.002, 0.0}));
+  EXPECT_EQ(cam.pyramid_level(0).intrinsics().fx, cam.intrinsics().fx);
+  for (int level : {1, 2}) {
+    const PinholeCamera l = cam.pyramid_level(level);
+    cv::Mat img(cam.height(), cam.width(), CV_8UC1, cv::Scalar(0)), down = img;
+    for (int i = 0; i < level; ++i) cv::pyrDown(down, down);
+    EXPECT_EQ(l.width(), down.cols);
+    EXPECT_EQ(l.height(), down.rows);
+    const double f = 1 << level;
+    for (const Eigen::Vector3d& p :
+         {Eigen::Vector3d(0.0, 0.0, 2.0), Eigen::Vector3d(0.4, -0.3, 1.5), Eigen::Vector3d(-0.5, 0.2, 1.0)}) {
+      const auto a = cam.project(p), b = l.project(p);
+      ASSERT_TRUE(a && b);
+      EXPECT_NEAR(b->x(), a->x() / f, 1e-9);
+      EXPECT_NEAR(b->y(), a->y() / f, 1e-9);
+    }
+  }
+  // An odd size rounds up, as cv::pyrDown does.
+  CameraIntrinsics k = cam.intrinsics();
+  k.width = 641;
+  k.height = 481;
+  EXPECT_EQ(PinholeCamera(k).pyramid_level(1).width(), 321);
+  EXPECT_EQ(PinholeCamera(k).pyramid_level(1).height(), 241);
+  EXPECT_THROW(cam.pyramid_level(-1), InputError);
 }
 
 TEST(Camera, HasDistortion) {
