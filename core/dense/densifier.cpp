@@ -261,8 +261,10 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
       st.stable = moved(it->second.last_pose, k.T_w_c, depth) ? 1 : std::min(it->second.stable + 1, 1 << 20);
       if (st.stable == 1) d.fusion_needed = true;
       if (st.stable > 1) st.last_pose = it->second.last_pose;  // compare against where it settled
+      st.arrived = it->second.arrived;
     } else {
       st.stable = 1;
+      st.arrived = std::chrono::steady_clock::now();
     }
     next[k.id] = st;
   }

@@ -86,6 +86,11 @@ struct DensifyStats {
   // Near 1-2 on clean images; larger on noisy, compressed or miscalibrated video, where the
   // agreement bound widened by that factor.
   double noise_scale_median = 1.0, noise_scale_max = 1.0;
+  // Per keyframe whose points reached the fused cloud, in that order: the time (ms) from the first
+  // snapshot that held it (after local mapping took it) to the fusion update that first put its
+  // points into the cloud — how far the cloud lags the camera. Keyframes fused only by finish()
+  // count with finish()'s update.
+  std::vector<double> cloud_lag_ms;
   // The last finish(), step by step (wall time).
   std::size_t finish_pairs = 0;      // pairs finish() densified itself
   std::size_t finish_keyframes = 0;  // keyframes whose fusion finish() redid

@@ -221,6 +221,7 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
     binned[i] = voxels->contribution(surf);
     has[i] = 1;
   });
+  std::vector<KeyframeId> arrived;  // keyframes whose points are in the cloud (for the lag)
   for (std::size_t i = 0; i < ready.size(); ++i) {
     const auto fit = fused.find(ready[i]);
     if (fit == fused.end()) continue;
@@ -240,6 +241,7 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
     }
     f.contributed = true;
     f.T_w_c = views.at(ready[i]).first;
+    if (f.points && !f.points->empty()) arrived.push_back(ready[i]);
   }
   cache_valid = false;
   points = voxels->size();
@@ -253,6 +255,12 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
     std::nth_element(fused_scales.begin(), mid, fused_scales.end());
     stats.noise_scale_median = *mid;
     stats.noise_scale_max = *std::max_element(fused_scales.begin(), fused_scales.end());
+  }
+  const auto now = std::chrono::steady_clock::now();
+  for (KeyframeId id : arrived) {
+    const auto st = keyframes.find(id);
+    if (st == keyframes.end() || !in_cloud.insert(id).second) continue;
+    stats.cloud_lag_ms.push_back(std::chrono::duration<double, std::milli>(now - st->second.arrived).count());
   }
   stats.fusion_ms += ms;
   ++stats.fusion_updates;

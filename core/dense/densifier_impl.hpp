@@ -55,6 +55,7 @@ struct KeyframeState {
   SE3d last_pose = SE3d::Identity();
   int stable = 0;  // consecutive snapshots without a significant pose change
   double median_depth = 0.0;
+  std::chrono::steady_clock::time_point arrived{};  // first snapshot that held it
 };
 
 struct FusedKeyframe {
@@ -139,6 +140,8 @@ struct Densifier::Impl {
   // percent): only their own check is redone, not their neighbours' (whose consistency tolerance
   // is several times larger); otherwise local BA's nudges re-fused whole neighbourhoods.
   std::set<KeyframeId> depth_only;
+  // Keyframes whose points have reached the fused cloud once (their lag is in stats.cloud_lag_ms).
+  std::set<KeyframeId> in_cloud;
   bool fusion_reset = false;
   bool fusion_needed = false;  // poses or keyframes changed: the background refreshes the cloud
   DensifyStats stats;
@@ -217,6 +220,7 @@ struct Densifier::Impl {
     queued.clear();
     dirty.clear();
     depth_only.clear();
+    in_cloud.clear();
     fusion_reset = true;
     stats = {};
   }

@@ -181,6 +181,78 @@ struct PlaneGrids {
   }
 };
 
+// Least-squares plane of inverse depth over the pair's matches around (x, y) (within R px, the
+// grids' depths) that lie within kPlaneDepthGate of depth z; `ok` false (and the fronto-parallel plane) without enough
+// spread.
+Plane fit_plane(const PlaneGrids& grids, int R, int x, int y, double z, bool& ok) {
+  // Sums over the samples within the gate, branch-free (a sample outside it has weight 0):
+  // count, dx, dy, dx^2, dx dy, dy^2, and inverse depth relative to the match's (r = 1/d - 1/z,
+  // small, so that float sums keep its slope) times 1, dx, dy. The samples of one window row
+  // are contiguous in the parity grid of the row's first sample (PlaneGrids), four per vector.
+  const float zf = static_cast<float>(z), gate = static_cast<float>(kPlaneDepthGate * z), rz = 1.0f / zf;
+  const int x0 = x - R, y0 = y - R;
+  const PlaneGrids::Grid& g = grids.of(x0 & 1, y0 & 1);
+  const int i0 = x0 >> 1, j0 = y0 >> 1;          // arithmetic shifts: floor, also left of the image
+  const int per_row = 2 * R / kPlaneStride + 1;  // samples per window row (and rows)
+  const int vectors = (per_row + 3) / 4;
+  const int j_begin = std::max(j0, 0), j_end = std::min(j0 + per_row, g.height);
+  const F4 one = {1.0f, 1.0f, 1.0f, 1.0f};
+  F4 sw = {0, 0, 0, 0}, swx = sw, swxx = sw, sr = sw, srx = sw, swy = sw, swxy = sw, swyy = sw, sry = sw;
+  for (int j = j_begin; j < j_end; ++j) {
+    const float fy = static_cast<float>(kPlaneStride * (j - j0) - R);
+    const float* drow = g.depth_at(i0, j);
+    const float* irow = g.inverse_at(i0, j);
+    F4 rw = {0, 0, 0, 0}, rwx = rw, rwxx = rw, rr = rw, rrx = rw;
+    for (int v = 0; v < vectors; ++v) {
+      F4 d, inv;
+      std::memcpy(&d, drow + 4 * v, sizeof(F4));
+      std::memcpy(&inv, irow + 4 * v, sizeof(F4));
+      const F4 fx = kLanes * static_cast<float>(kPlaneStride) + static_cast<float>(kPlaneStride * 4 * v - R);
+      const F4 diff = d - zf;
+      const I4 lane = {0, 1, 2, 3};
+      const I4 in = (d > 0.0f) & (diff <= gate) & (diff >= -gate) & ((lane + 4 * v) < per_row);
+      const F4 w = std::bit_cast<F4>(std::bit_cast<I4>(one) & in);
+      const F4 r = std::bit_cast<F4>(std::bit_cast<I4>(inv - rz) & in);
+      rw += w;
+      rwx += w * fx;
+      rwxx += w * fx * fx;
+      rr += r;
+      rrx += r * fx;
+    }
+    sw += rw;
+    swx += rwx;
+    swxx += rwxx;
+    sr += rr;
+    srx += rrx;
+    swy += rw * fy;
+    swxy += rwx * fy;
+    swyy += rw * (fy * fy);
+    sry += rr * fy;
+  }
+  auto total = [](F4 v) { return (v[0] + v[1]) + (v[2] + v[3]); };
+  const float m1 = total(sw), mx = total(swx), my = total(swy), mxx = total(swxx), mxy = total(swxy), myy = total(swyy),
+              t0 = total(sr), tx = total(srx), ty = total(sry);
+  const int count = static_cast<int>(m1);
+  Plane p{0.0, 0.0, 1.0 / z};
+  ok = false;
+  if (count < kMinPlaneSamples) return p;
+  Eigen::Matrix3d A;
+  A << m1, mx, my, mx, mxx, mxy, my, mxy, myy;
+  const Eigen::Vector3d bvec(t0, tx, ty);
+  // Spread: the offsets' covariance must not be degenerate (a line of samples).
+  const double sxx = A(1, 1) / count - (A(0, 1) / count) * (A(0, 1) / count);
+  const double syy = A(2, 2) / count - (A(0, 2) / count) * (A(0, 2) / count);
+  const double sxy = A(1, 2) / count - (A(0, 1) / count) * (A(0, 2) / count);
+  if (sxx * syy - sxy * sxy < 0.1 * R * R * 0.1 * R * R) return p;
+  const Eigen::Vector3d sol = A.ldlt().solve(bvec);
+  if (!sol.allFinite()) return p;
+  // The plane through the match itself: keep its slope, anchor it at the match's depth.
+  p.a = sol(1);
+  p.b = sol(2);
+  ok = true;
+  return p;
+}
+
 class Refiner {
  public:
   // `grids`: the unrefined depth of every first pixel (0 = no match), by parity.
@@ -213,7 +285,7 @@ class Refiner {
     if (x - r_ < 0 || y - r_ < 0 || x + r_ >= w_ || y + r_ >= h_) return Outcome::kKept;
     if (masked_first_.in(x - r_, y - r_, x + r_, y + r_) > 0) return Outcome::kMasked;
     bool fitted = true;
-    const Plane plane = fit_plane(x, y, m.depth, fitted);
+    const Plane plane = fit_plane(grids_, fit_radius_, x, y, m.depth, fitted);
     Eigen::Matrix2d J;
     if (!jacobian(x, y, plane, J)) {
       const Plane flat{0.0, 0.0, 1.0 / m.depth};
@@ -305,78 +377,6 @@ class Refiner {
   }
 
  private:
-  // Least-squares plane of inverse depth over the pair's matches around (x, y) that lie within
-  // kPlaneDepthGate of depth z; `ok` false (and the fronto-parallel plane) without enough spread.
-  Plane fit_plane(int x, int y, double z, bool& ok) const {
-    const int R = fit_radius_;
-    // Sums over the samples within the gate, branch-free (a sample outside it has weight 0):
-    // count, dx, dy, dx^2, dx dy, dy^2, and inverse depth relative to the match's (r = 1/d - 1/z,
-    // small, so that float sums keep its slope) times 1, dx, dy. The samples of one window row
-    // are contiguous in the parity grid of the row's first sample (PlaneGrids), four per vector.
-    const float zf = static_cast<float>(z), gate = static_cast<float>(kPlaneDepthGate * z), rz = 1.0f / zf;
-    const int x0 = x - R, y0 = y - R;
-    const PlaneGrids::Grid& g = grids_.of(x0 & 1, y0 & 1);
-    const int i0 = x0 >> 1, j0 = y0 >> 1;  // arithmetic shifts: floor, also left of the image
-    const int per_row = 2 * R / kPlaneStride + 1;  // samples per window row (and rows)
-    const int vectors = (per_row + 3) / 4;
-    const int j_begin = std::max(j0, 0), j_end = std::min(j0 + per_row, g.height);
-    const F4 one = {1.0f, 1.0f, 1.0f, 1.0f};
-    F4 sw = {0, 0, 0, 0}, swx = sw, swxx = sw, sr = sw, srx = sw, swy = sw, swxy = sw, swyy = sw, sry = sw;
-    for (int j = j_begin; j < j_end; ++j) {
-      const float fy = static_cast<float>(kPlaneStride * (j - j0) - R);
-      const float* drow = g.depth_at(i0, j);
-      const float* irow = g.inverse_at(i0, j);
-      F4 rw = {0, 0, 0, 0}, rwx = rw, rwxx = rw, rr = rw, rrx = rw;
-      for (int v = 0; v < vectors; ++v) {
-        F4 d, inv;
-        std::memcpy(&d, drow + 4 * v, sizeof(F4));
-        std::memcpy(&inv, irow + 4 * v, sizeof(F4));
-        const F4 fx = kLanes * static_cast<float>(kPlaneStride) + static_cast<float>(kPlaneStride * 4 * v - R);
-        const F4 diff = d - zf;
-        const I4 lane = {0, 1, 2, 3};
-        const I4 in = (d > 0.0f) & (diff <= gate) & (diff >= -gate) & ((lane + 4 * v) < per_row);
-        const F4 w = std::bit_cast<F4>(std::bit_cast<I4>(one) & in);
-        const F4 r = std::bit_cast<F4>(std::bit_cast<I4>(inv - rz) & in);
-        rw += w;
-        rwx += w * fx;
-        rwxx += w * fx * fx;
-        rr += r;
-        rrx += r * fx;
-      }
-      sw += rw;
-      swx += rwx;
-      swxx += rwxx;
-      sr += rr;
-      srx += rrx;
-      swy += rw * fy;
-      swxy += rwx * fy;
-      swyy += rw * (fy * fy);
-      sry += rr * fy;
-    }
-    auto total = [](F4 v) { return (v[0] + v[1]) + (v[2] + v[3]); };
-    const float m1 = total(sw), mx = total(swx), my = total(swy), mxx = total(swxx), mxy = total(swxy),
-                myy = total(swyy), t0 = total(sr), tx = total(srx), ty = total(sry);
-    const int count = static_cast<int>(m1);
-    Plane p{0.0, 0.0, 1.0 / z};
-    ok = false;
-    if (count < kMinPlaneSamples) return p;
-    Eigen::Matrix3d A;
-    A << m1, mx, my, mx, mxx, mxy, my, mxy, myy;
-    const Eigen::Vector3d bvec(t0, tx, ty);
-    // Spread: the offsets' covariance must not be degenerate (a line of samples).
-    const double sxx = A(1, 1) / count - (A(0, 1) / count) * (A(0, 1) / count);
-    const double syy = A(2, 2) / count - (A(0, 2) / count) * (A(0, 2) / count);
-    const double sxy = A(1, 2) / count - (A(0, 1) / count) * (A(0, 2) / count);
-    if (sxx * syy - sxy * sxy < 0.1 * R * R * 0.1 * R * R) return p;
-    const Eigen::Vector3d sol = A.ldlt().solve(bvec);
-    if (!sol.allFinite()) return p;
-    // The plane through the match itself: keep its slope, anchor it at the match's depth.
-    p.a = sol(1);
-    p.b = sol(2);
-    ok = true;
-    return p;
-  }
-
   // Affine map of first-window offsets to the second image induced by `plane` at (x, y).
   bool jacobian(int x, int y, const Plane& plane, Eigen::Matrix2d& J) const {
     const int s = std::min({kJacobianStep, x, y, w_ - 1 - x, h_ - 1 - y});

@@ -146,6 +146,7 @@ nlohmann::json stats_json(const DensifyStats& s, double wall_ms) {
           {"wall_ms", wall_ms},
           {"background", tools::densify_background_json(s)},
           {"quality", tools::densify_quality_json(s)},
+          {"cloud_lag_ms", tools::cloud_lag_json(s)},
           {"last_reason", s.last_reason}};
 }
 

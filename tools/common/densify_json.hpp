@@ -2,8 +2,11 @@
 // Header-only; the tools share it.
 #pragma once
 
+#include <algorithm>
 #include <nlohmann/json.hpp>
+#include <vector>
 
+#include "core/base/stage_stats.hpp"
 #include "core/dense/densifier.hpp"
 
 namespace qdslam::tools {
@@ -25,6 +28,15 @@ inline nlohmann::json densify_background_json(const DensifyStats& s) {
 // keyframes' consistency checks (1 = the depths agree as their geometry predicts).
 inline nlohmann::json densify_quality_json(const DensifyStats& s) {
   return {{"noise_scale_median", s.noise_scale_median}, {"noise_scale_max", s.noise_scale_max}};
+}
+
+// How far the fused cloud lagged the camera (DensifyStats::cloud_lag_ms): p50, p99 and max over
+// the keyframes whose points reached it, and how many.
+inline nlohmann::json cloud_lag_json(const DensifyStats& s) {
+  std::vector<double> lag = s.cloud_lag_ms;
+  const double mx = lag.empty() ? 0.0 : *std::max_element(lag.begin(), lag.end());
+  const double p50 = percentile(lag, 0.5), p99 = percentile(lag, 0.99);
+  return {{"p50", p50}, {"p99", p99}, {"max", mx}, {"keyframes", s.cloud_lag_ms.size()}};
 }
 
 // The held-out-view check (core/dense/held_out.hpp): the totals, then one row per keyframe.
