@@ -37,6 +37,7 @@ transport:
   profile: qdslam_or_network
   loopback_only: false
   status_period_ms: 1000
+  dense_update_period_ms: 1000  # the growing dense cloud while exploring (0 = only the final one)
 
 output:
   directory: /var/lib/qdslam  # exit saves; relative save_map / save_cloud paths resolve here

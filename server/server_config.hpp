@@ -87,6 +87,7 @@ struct TransportConfig {
   std::string initial_peers;
   bool loopback_only = false;
   int status_period_ms = 1000;
+  int dense_update_period_ms = 1000;
   int wait_for_subscribers = 0;
   int wait_for_subscribers_ms = 10000;
 
@@ -100,6 +101,10 @@ struct TransportConfig {
     v("initial_peers", initial_peers, "built-in setup: comma-separated unicast discovery peers");
     v("loopback_only", loopback_only, "force the loopback-only transport (tests, single-host setups)");
     v("status_period_ms", status_period_ms, "period of rt/<namespace>/status", in_range(50, 60000));
+    v("dense_update_period_ms", dense_update_period_ms,
+      "while exploring, publish the growing dense cloud on rt/<namespace>/dense_cloud at most this often, when it "
+      "changed (0 = only finish_exploration's final cloud)",
+      in_range(0, 600000));
     v("wait_for_subscribers", wait_for_subscribers,
       "before capture starts, wait for this many subscribers of camera_pose and dense_cloud (0 = start at once; for "
       "replays a recorder must see whole)",

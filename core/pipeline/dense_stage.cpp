@@ -55,7 +55,11 @@ void DenseStage::background_postprocess(const std::atomic<bool>& interrupt) {
   try {
     PostprocessStats stats;
     const auto t0 = std::chrono::steady_clock::now();
-    t->update(fused, &stats, &interrupt);
+    auto out = std::make_shared<const PointCloud>(t->update(fused, &stats, &interrupt));
+    if (!interrupt) {
+      std::lock_guard lock(mutex_);
+      if (tiled_ == t) progress_ = {std::move(out), progress_.version + 1};  // not a tiler a reset dropped
+    }
     log().debug("background post-processing: {} of {} tiles redone ({} points) in {:.0f} ms{}", stats.tiles_processed,
                 stats.tiles, fused.size(), ms_since(t0), interrupt ? " (interrupted)" : "");
   } catch (const Error& e) {
@@ -70,6 +74,11 @@ void DenseStage::add_snapshot(MapSnapshotPtr snapshot) {
 }
 
 PointCloud DenseStage::current() const { return densifier_ ? densifier_->cloud() : PointCloud{}; }
+
+DenseStage::Progress DenseStage::progress() const {
+  std::lock_guard lock(mutex_);
+  return progress_;
+}
 
 PointCloud DenseStage::finish(const MapSnapshotPtr& final_map, DenseStageReport* report, PointCloud* fused) {
   DenseStageReport r;
@@ -151,6 +160,7 @@ void DenseStage::reset() {
   densifier_->reset();  // waits for its background thread
   std::lock_guard lock(mutex_);
   tiled_.reset();  // the next map fixes its own voxel size
+  progress_ = {nullptr, progress_.version + 1};
 }
 
 DensifyStats DenseStage::stats() const { return densifier_ ? densifier_->stats() : DensifyStats{}; }

@@ -7,6 +7,7 @@
 // waiting, so that finish() only redoes the tiles around what the last pairs changed.
 #pragma once
 
+#include <cstdint>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -56,6 +57,15 @@ class DenseStage {
   void add_snapshot(MapSnapshotPtr snapshot);
   // The fused cloud so far (not post-processed).
   PointCloud current() const;
+  // The cloud as the background's last complete post-processing update left it (tiled
+  // post-processing, postprocess.tile_voxels > 0), with a number that grows with each such update;
+  // null before the first one and after reset() (the number still grows). Costs nothing: the background made it
+  // anyway (for finish()), so a server can publish it while the sweep goes on.
+  struct Progress {
+    std::shared_ptr<const PointCloud> cloud;
+    std::uint64_t version = 0;
+  };
+  Progress progress() const;
   // Densifies what is still pending (after `final_map`, if given), fuses and post-processes.
   // A post-processing plugin that throws leaves the fused cloud unprocessed (logged, and in
   // report->postprocess_error): the reconstruction is not lost to a broken denoiser.
@@ -85,12 +95,13 @@ class DenseStage {
   bool enabled_;
   DenseSettings config_;
   PluginRegistry& registry_;
-  mutable std::mutex mutex_;  // guards matcher_name_ and tiled_
+  mutable std::mutex mutex_;  // guards matcher_name_, tiled_ and progress_
   std::string matcher_name_;
   // Declared before the densifier: its background thread (which uses them) stops first.
   std::unique_ptr<PostProcessor> post_;
   std::shared_ptr<TiledPostProcessor> tiled_;
   double tiled_voxel_ = 0.0;  // the voxel size its tiles were cut for
+  Progress progress_;         // guarded by mutex_
   std::unique_ptr<Densifier> densifier_;
 };
 

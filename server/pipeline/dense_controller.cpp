@@ -62,6 +62,21 @@ std::shared_ptr<const PointCloud> DenseController::final_cloud() const {
 
 PointCloud DenseController::current_cloud() const { return stage()->current(); }
 
+bool DenseController::publish_progress(std::uint64_t& version,
+                                       const std::function<void(std::shared_ptr<const PointCloud>)>& publish) {
+  std::unique_lock finish_lock(finish_mutex_, std::try_to_lock);
+  if (!finish_lock.owns_lock()) return false;  // finish() or reset() in progress
+  {
+    std::lock_guard lock(mutex_);
+    if (final_) return false;
+  }
+  const DenseStage::Progress p = stage()->progress();
+  if (!p.cloud || p.version == version) return false;
+  version = p.version;
+  publish(p.cloud);
+  return true;
+}
+
 DensifyStats DenseController::stats() const { return stage()->stats(); }
 
 PostprocessStats DenseController::last_postprocess() const {

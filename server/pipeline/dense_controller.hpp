@@ -7,6 +7,8 @@
 #pragma once
 
 #include <atomic>
+#include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -49,6 +51,12 @@ class DenseController {
   std::shared_ptr<const PointCloud> final_cloud() const;
   // The densifier's current fused cloud (not post-processed).
   PointCloud current_cloud() const;
+  // A progressive cloud while the sweep goes on: when the background's post-processed cloud
+  // (DenseStage::progress) is newer than `version`, calls `publish` with it and moves `version`
+  // on; returns whether it did. Never during or after finish() (until reset()): a progressive
+  // cloud published after the final one would replace it at subscribers that keep the latest.
+  // `publish` runs under the lock finish() takes, so it must not block (the sinks' lanes do not).
+  bool publish_progress(std::uint64_t& version, const std::function<void(std::shared_ptr<const PointCloud>)>& publish);
   DensifyStats stats() const;
   // The latest post-processing measurements (zeros before the first finish()).
   PostprocessStats last_postprocess() const;

@@ -194,8 +194,12 @@ std::string ServerCommands::reload(const ServerConfig& fresh) {
   if (fresh.transport.status_period_ms != current.transport.status_period_ms) {
     applied.push_back("transport.status_period_ms");
   }
+  if (fresh.transport.dense_update_period_ms != current.transport.dense_update_period_ms) {
+    applied.push_back("transport.dense_update_period_ms");
+  }
   TransportConfig t1 = fresh.transport, t0 = current.transport;
   t1.status_period_ms = t0.status_period_ms;
+  t1.dense_update_period_ms = t0.dense_update_period_ms;
   if (!same_yaml(t1, t0)) restart.push_back("transport");
   if (!same_yaml(fresh.source, current.source)) restart.push_back("source");
   if (!same_yaml(fresh.pipeline, current.pipeline)) restart.push_back("pipeline");
@@ -210,6 +214,7 @@ std::string ServerCommands::reload(const ServerConfig& fresh) {
     c.slam.densify.enabled = current.slam.densify.enabled;
     c.output = fresh.output;
     c.transport.status_period_ms = fresh.transport.status_period_ms;
+    c.transport.dense_update_period_ms = fresh.transport.dense_update_period_ms;
   });
   std::string msg = applied.empty() ? "nothing to apply" : "applied:";
   for (std::size_t i = 0; i < applied.size(); ++i) msg += (i ? "; " : " ") + applied[i];

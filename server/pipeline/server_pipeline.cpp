@@ -100,6 +100,7 @@ ServerPipeline::~ServerPipeline() {
     status_cv_.notify_all();
   }
   if (status_thread_.joinable()) status_thread_.join();
+  if (dense_update_thread_.joinable()) dense_update_thread_.join();
   {
     // Joins the mapping thread, whose callback uses the members below.
     std::lock_guard lock(slam_mutex_);
@@ -129,6 +130,7 @@ void ServerPipeline::start() {
   capture_thread_ = std::thread([this] { capture_loop(); });
   feed_thread_ = std::thread([this] { feed_loop(); });
   status_thread_ = std::thread([this] { status_loop(); });
+  dense_update_thread_ = std::thread([this] { dense_update_loop(); });
 }
 
 void ServerPipeline::request_stop() {
@@ -452,6 +454,43 @@ void ServerPipeline::status_loop() {
       sink_.status(status());
     } catch (const std::exception& e) {
       log().warn("status: {}", e.what());
+    }
+  }
+}
+
+// The growing cloud during the sweep: the densifier's background post-processes the fused cloud
+// whenever it has no pair waiting (for finish()); that cloud is published when it is newer than
+// the last one, at most once per period. Nothing is computed here, so a subscriber costs the
+// pipeline only the publication (latest-wins: a slow subscriber never holds it up).
+void ServerPipeline::dense_update_loop() {
+  std::uint64_t version = 0;
+  for (;;) {
+    int period_ms;
+    {
+      std::lock_guard lock(config_mutex_);
+      period_ms = config_.transport.dense_update_period_ms;
+    }
+    {
+      std::unique_lock lock(status_mutex_);
+      // Off (0): look again now and then, a SIGHUP may turn it on.
+      if (status_cv_.wait_for(lock, std::chrono::milliseconds(period_ms > 0 ? period_ms : 1000),
+                              [&] { return shutdown_; }))
+        return;
+    }
+    if (period_ms <= 0 || !dense_) continue;
+    {
+      std::lock_guard lock(state_mutex_);
+      if (exploration_finished_) continue;
+    }
+    try {
+      const double stamp = last_stamp();
+      if (dense_->publish_progress(version, [&](std::shared_ptr<const PointCloud> c) {
+            log().debug("dense update: {} points", c->size());
+            sink_.dense_cloud(stamp, std::move(c));
+          }))
+        continue;
+    } catch (const std::exception& e) {
+      log().warn("dense update: {}", e.what());
     }
   }
 }

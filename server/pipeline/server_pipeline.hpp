@@ -145,6 +145,7 @@ class ServerPipeline {
   void capture_loop();
   void feed_loop();
   void status_loop();
+  void dense_update_loop();  // progressive dense clouds (transport.dense_update_period_ms)
   Prepared decode(const Job& job);
   void track(const Prepared& p);
   void on_mapping_output(const MappingOutput& out, std::uint64_t generation);
@@ -205,7 +206,7 @@ class ServerPipeline {
   bool shutdown_ = false;  // guarded by status_mutex_: ends the status thread
   int done_fd_ = -1;
   std::unique_ptr<ServerCommands> commands_;
-  std::thread capture_thread_, feed_thread_, status_thread_;
+  std::thread capture_thread_, feed_thread_, status_thread_, dense_update_thread_;
 };
 
 }  // namespace qdslam::server

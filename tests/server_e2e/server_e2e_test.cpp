@@ -5,6 +5,7 @@
 // within a bound, a finite run exits 0 by itself, and the exit codes of bad configs and missing devices.
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
 #include <condition_variable>
 #include <csignal>
@@ -74,16 +75,18 @@ class ServerE2e : public ::testing::Test {
 
   // A config on the shared sequence. `fast`: read as fast as tracking goes, with sequential
   // mapping (deterministic: every frame tracked); otherwise replayed at 30 fps like a camera, with
-  // threaded mapping. `output_extra` goes into the output section.
+  // threaded mapping. `output_extra` goes into the output section. Progressive dense clouds are
+  // off unless `dense_update_ms` is given: the other tests count the final cloud alone.
   std::string write_config(const std::string& name, bool fast, const std::string& output_extra = "",
-                           const std::string& slam_log_level = "info") const {
+                           const std::string& slam_log_level = "info", int dense_update_ms = 0) const {
     const std::string path = out_->str(name);
     std::ofstream f(path);
     f << "source:\n  kind: dataset\n  path: " << sequence_ << "\n  pace: " << (fast ? "fast" : "realtime")
       << "\n  max_frames: 60\n"
       << "pipeline:\n  mapping: " << (fast ? "sequential" : "threaded") << "\n"
       << "transport:\n  domain_id: " << options_.domain_id << "\n  namespace: e2e\n  loopback_only: true\n"
-      << "  status_period_ms: 200\n  wait_for_subscribers: 1\n  wait_for_subscribers_ms: 20000\n"
+      << "  status_period_ms: 200\n  dense_update_period_ms: " << dense_update_ms
+      << "\n  wait_for_subscribers: 1\n  wait_for_subscribers_ms: 20000\n"
       << "output:\n  directory: " << out_->str("out") << "\n"
       << output_extra << "slam:\n  log_level: " << slam_log_level << "\n  features: {num_features: 1000}\n"
       << "  postprocess: {outlier_filter: fast_sor, denoiser: fast_mls}\n";
@@ -187,6 +190,43 @@ TEST_F(ServerE2e, PosesCloudCommandsReloadAndSigterm) {
 
   server.send_signal(SIGTERM);
   EXPECT_EQ(server.wait(bound(30s)), std::optional<int>(0)) << "SIGTERM stops the server within the bound";
+}
+
+// transport.dense_update_period_ms: while the camera-paced sweep goes on, the growing cloud reaches
+// the subscriber on dense_cloud; the last cloud it gets is finish_exploration's final one (the size
+// the finished status reports), and no progressive cloud follows it.
+TEST_F(ServerE2e, GrowingCloudDuringTheSweepThenTheFinalOne) {
+  Collector<PointCloud> dense;
+  Collector<transport::Status> status;
+  std::atomic<int> before_finished{0};
+  std::atomic<bool> finished_seen{false};
+  transport::SlamSubscriber sub(options_, "e2e-progress");
+  sub.on_status([&](const transport::Status& s) {
+    if (s.exploration_finished) finished_seen = true;
+    status.push(s);
+  });
+  sub.on_dense_cloud([&](double, const PointCloud& c) {
+    if (!finished_seen && !c.empty()) ++before_finished;
+    dense.push(c);
+  });
+  ChildProcess server(
+      {QDSLAM_SERVER_EXE, "--config", write_config("progress.yaml", false, "", "info", 200), "--keep-running"});
+  ASSERT_TRUE(sub.wait_for_server(bound(30s)));
+  auto finished = [](const std::vector<transport::Status>& v) { return !v.empty() && v.back().exploration_finished; };
+  ASSERT_TRUE(status.wait(finished, bound(90s))) << "no status with exploration_finished";
+  const std::uint64_t final_points = status.items().back().dense_points;
+  ASSERT_GT(final_points, 0u);
+  ASSERT_TRUE(dense.wait([&](const auto& v) { return !v.empty() && v.back().size() == final_points; }, bound(30s)))
+      << "the final cloud";
+  // Two more status periods and one update period: nothing replaces the final cloud.
+  const std::size_t seen = status.items().size();
+  ASSERT_TRUE(status.wait([&](const auto& v) { return v.size() >= seen + 3; }, bound(10s)));
+  const auto clouds = dense.items();
+  EXPECT_GE(clouds.size(), 2u) << "a growing cloud before the final one";
+  EXPECT_GE(before_finished.load(), 1);
+  EXPECT_EQ(clouds.back().size(), final_points);
+  server.send_signal(SIGTERM);
+  EXPECT_EQ(server.wait(bound(30s)), std::optional<int>(0));
 }
 
 TEST_F(ServerE2e, FiniteRunPublishesTheCloudAndExitsZeroByItself) {
