@@ -89,7 +89,7 @@ densify:
   background_nice: 10  # nice increment of the background threads (0 = tracking's priority) — allowed [0, 19]
   voxel_footprints: 2  # fused voxel edge in pixel footprints at the median depth — allowed [0.25, 20]
   image_scale: 1  # densify the keyframe images resized by this factor (1 = full size; 0.5: pairs ~4x faster, ~1/4 the points; the pixel parameters above apply to the resized images) — allowed [0.1, 1]
-  match_level: -1  # coarse to fine: feature search and propagation on this level of the image pyramid (each level halves the size; window, band, beta and propagation_window are pixels of the level), the sub-pixel refinement at full size (refine_window, fill_radius_px: full-size pixels); depth maps and fusion on the level (0 = all at full size; -1 = the coarsest level at least 640 px wide: 640x480 at full size, 1280x720 and 1920x1080 on level 1) — allowed [-1, 3]
+  match_level: -1  # coarse to fine: feature search and propagation on this level of the image pyramid (each level halves the size; window, band, beta and propagation_window are pixels of the level), the sub-pixel refinement at full size (refine_window, fill_radius_px: full-size pixels); depth maps and fusion on the level (0 = all at full size; -1 = by the frame width: up to 640 px at full size, wider frames on the coarsest level at least 320 px wide, e.g. 1280x720 and 1920x1080 on level 2) — allowed [-1, 3]
   speculative: true  # with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move) — allowed true/false
   subpixel_refine: true  # refine every match with a window warped to the local surface plane — allowed true/false
   refine_window: 13  # window side of that refinement (px, odd) — allowed [3, 51]

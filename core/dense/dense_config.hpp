@@ -23,14 +23,17 @@ inline constexpr int kMinAgreeingViews = 3;
 // 0 = the fixed relative bound above.
 inline constexpr double kConsistencySigmas = 0.35;
 
-// DensifyConfig::match_level's automatic choice (-1): match on the coarsest pyramid level that is
-// still at least this wide. Why 640: a 19 px window on a level narrower than that spans too much
-// of the view (on the 640x480 synthetic sweep, matched on its 320x240 level, 1 % of the points are
-// gross outliers), while on 1280x720 and 1920x1080 frames matching on the 640 and 960 px levels
-// is as accurate as full size or more (the noise and compression of real video average out) for a
-// third of the cost (docs/benchmarks.md, 2026-12-24, session 18).
+// DensifyConfig::match_level's automatic choice (-1): frames at most kAutoFullSizeMaxWidth wide
+// match at full size, wider ones on the coarsest pyramid level at least kAutoMatchMinWidth wide
+// (1280x720 and 1920x1080: level 2). Why: on the 640x480 synthetic sweep, matched on its 320x240
+// level with the 19 px window, 1 % of the points are gross outliers (RMSE 1.9 against 0.41 mm);
+// on the clinical 1280x720 preset and the real 1920x1080 sinus video the 320 and 480 px levels
+// were both the most accurate and the cheapest of levels 0-2 (the noise and compression of the
+// video average out, the refinement restores the precision), for fewer points
+// (docs/benchmarks.md, 2026-12-24, session 18).
 inline constexpr int kAutoMatchLevel = -1;
-inline constexpr int kAutoMatchMinWidth = 640;
+inline constexpr int kAutoFullSizeMaxWidth = 640;
+inline constexpr int kAutoMatchMinWidth = 320;
 
 // Keyframe neighbourhood graph (§II-C) and the pair matching (§II-D, §II-E).
 struct DensifyConfig {
@@ -54,7 +57,7 @@ struct DensifyConfig {
   int background_nice = 10;         // nice increment of those threads: below tracking's priority
   double voxel_footprints = 2.0;    // fused voxel edge in pixel footprints: ~ the paper's point count
   // Match on this level of the image pyramid, refine at full size (0 = match at full size;
-  // kAutoMatchLevel: the coarsest level at least kAutoMatchMinWidth wide, resolved_match_level()).
+  // kAutoMatchLevel: chosen by the frame width, resolved_match_level()).
   int match_level = -1;
   double image_scale = 1.0;         // densify the keyframe images resized by this factor (pixel parameters apply there)
   bool speculative = true;          // idle background: densify nearly settled pairs ahead of time
@@ -103,7 +106,8 @@ struct DensifyConfig {
       "size; window, band, beta and propagation_window are pixels of the level), the sub-pixel refinement at full "
       "size (refine_window, fill_radius_px: full-size pixels); depth maps and fusion on the level (0 = all at full "
       "size; "
-      "-1 = the coarsest level at least 640 px wide: 640x480 at full size, 1280x720 and 1920x1080 on level 1)",
+      "-1 = by the frame width: up to 640 px at full size, wider frames on the coarsest level at least 320 px wide, "
+      "e.g. 1280x720 and 1920x1080 on level 2)",
       in_range(-1, 3));
     v("speculative", speculative,
       "with nothing settled to do, densify pairs whose keyframes held still for one snapshot (redone if they move)");
@@ -158,6 +162,7 @@ struct DensifyConfig {
 // The level a pair whose images (after image_scale) are `width` px wide matches on.
 inline int resolved_match_level(const DensifyConfig& c, int width) {
   if (c.match_level != kAutoMatchLevel) return c.match_level;
+  if (width <= kAutoFullSizeMaxWidth) return 0;
   int level = 0;
   while (level < 3 && (width + 1) / 2 >= kAutoMatchMinWidth) {
     width = (width + 1) / 2;

@@ -83,8 +83,11 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
       if (poses && f.contributed && moved(f.T_w_c, kf->T_w_c, st == keyframes.end() ? 0.0 : st->second.median_depth))
         rebin.insert(id);
     }
-    for (const auto& [id, kf] : latest->keyframes) views[id] = {kf.T_w_c, depth_frame(kf.frame)};
+    for (const auto& [id, kf] : latest->keyframes) views[id] = {kf.T_w_c, kf.frame};
   }
+  // Outside the lock: a keyframe's first pyramid frame is computed here, and the mapping thread's
+  // add_snapshot() must not wait for this (niced) thread meanwhile.
+  for (auto& [id, v] : views) v.second = depth_frame(v.second);
   // Two hops in the graph: the keyframes whose depth maps a keyframe is checked against.
   auto neighbourhood = [&](KeyframeId id) {
     std::set<KeyframeId> n;

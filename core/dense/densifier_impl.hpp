@@ -190,18 +190,29 @@ struct Densifier::Impl {
     if (!f || f->gray.empty() || (!resize && (!level || config.match_level == 0)) ||
         f->gray.cols != frame_camera.width() || f->gray.rows != frame_camera.height())
       return f;
+    // Computed outside frames_mutex (two threads may both compute one; the first stored wins), so
+    // that the mapping thread's keep_frames_of() never waits for a niced thread's image work.
+    FrameDataPtr working, lev;
+    {
+      std::lock_guard lock(frames_mutex);
+      const auto it = derived_frames.find(f.get());
+      if (it != derived_frames.end()) {
+        working = it->second.working;
+        lev = it->second.level;
+      }
+    }
+    if (!working)
+      working =
+          resize ? std::make_shared<const FrameData>(resized_frame(*f, pair_camera.width(), pair_camera.height())) : f;
+    if (level && !lev)
+      lev = config.match_level > 0 ? std::make_shared<const FrameData>(pyramid_frame(*working, config.match_level))
+                                   : working;
     std::lock_guard lock(frames_mutex);
     DerivedFrames& d = derived_frames[f.get()];
     d.source = f;
-    if (!d.working)
-      d.working =
-          resize ? std::make_shared<const FrameData>(resized_frame(*f, pair_camera.width(), pair_camera.height())) : f;
-    if (!level) return d.working;
-    if (!d.level)
-      d.level = config.match_level > 0
-                    ? std::make_shared<const FrameData>(pyramid_frame(*d.working, config.match_level))
-                    : d.working;
-    return d.level;
+    if (!d.working) d.working = working;
+    if (lev && !d.level) d.level = lev;
+    return level ? d.level : d.working;
   }
   void keep_frames_of(const MapSnapshot& s) {
     std::set<const FrameData*> live;

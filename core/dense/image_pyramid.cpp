@@ -1,35 +1,101 @@
-// cv::pyrDown levels of images and valid masks (see image_pyramid.hpp).
+// Pyramid levels of images and valid masks (see image_pyramid.hpp).
+//
+// Our own loops rather than cv::pyrDown and cv::erode: those run through OpenCV's parallel_for_,
+// whose "inside a parallel region" flag is process-wide — while the densifier's background thread
+// (niced) is inside one, every other thread's OpenCV calls run serially, tracking's image
+// pyramid included, and the region lasts as long as its slowest (niced) participant. Called for
+// every pair, that slowed tracking enough to lose it in a clinical sweep's smoke. These loops
+// compute the same filter (5-tap binomial, reflect-101 border, rounded) on the calling thread.
 #include "core/dense/image_pyramid.hpp"
 
+#include <algorithm>
 #include <cstdint>
-#include <opencv2/imgproc.hpp>
+#include <vector>
+
+#include "core/base/error.hpp"
 
 namespace qdslam {
+namespace {
+
+// Reflect-101 index (cv::BORDER_DEFAULT): -1 -> 1, n -> n - 2.
+inline int reflect(int i, int n) {
+  if (n == 1) return 0;
+  while (i < 0 || i >= n) i = i < 0 ? -i : 2 * n - 2 - i;
+  return i;
+}
+
+// One cv::pyrDown step of an 8-bit image with `ch` channels: dst(x, y) = the [1 4 6 4 1]^2 / 256
+// weighted sum around src(2x, 2y), rounded.
+cv::Mat pyr_down_once(const cv::Mat& src) {
+  const int w = src.cols, h = src.rows, ch = src.channels();
+  const int dw = (w + 1) / 2, dh = (h + 1) / 2;
+  cv::Mat dst(dh, dw, src.type());
+  // Horizontal pass at the even columns, every row (at most 16 * 255: fits 16 bits).
+  std::vector<std::uint16_t> hrow(static_cast<std::size_t>(h) * dw * ch);
+  std::vector<int> cols(static_cast<std::size_t>(dw) * 5);
+  for (int x = 0; x < dw; ++x)
+    for (int k = -2; k <= 2; ++k) cols[static_cast<std::size_t>(x) * 5 + (k + 2)] = reflect(2 * x + k, w);
+  for (int y = 0; y < h; ++y) {
+    const std::uint8_t* s = src.ptr<std::uint8_t>(y);
+    std::uint16_t* o = &hrow[static_cast<std::size_t>(y) * dw * ch];
+    for (int x = 0; x < dw; ++x) {
+      const int* c = &cols[static_cast<std::size_t>(x) * 5];
+      for (int q = 0; q < ch; ++q)
+        o[x * ch + q] = static_cast<std::uint16_t>(s[c[0] * ch + q] + 4 * s[c[1] * ch + q] + 6 * s[c[2] * ch + q] +
+                                                   4 * s[c[3] * ch + q] + s[c[4] * ch + q]);
+    }
+  }
+  const std::size_t n = static_cast<std::size_t>(dw) * ch;
+  for (int y = 0; y < dh; ++y) {
+    const std::uint16_t* r[5];
+    for (int k = -2; k <= 2; ++k) r[k + 2] = &hrow[static_cast<std::size_t>(reflect(2 * y + k, h)) * n];
+    std::uint8_t* d = dst.ptr<std::uint8_t>(y);
+    for (std::size_t i = 0; i < n; ++i)
+      d[i] = static_cast<std::uint8_t>((r[0][i] + 4 * r[1][i] + 6 * r[2][i] + 4 * r[3][i] + r[4][i] + 128) >> 8);
+  }
+  return dst;
+}
+
+// Minimum over the 5 x 5 square around each pixel (cv::erode with a 5 x 5 rectangle, replicated
+// border), subsampled at the even pixels, as 0 / 255.
+cv::Mat erode_and_subsample(const cv::Mat& m) {
+  const int w = m.cols, h = m.rows, dw = (w + 1) / 2, dh = (h + 1) / 2;
+  // Horizontal minimum at the even columns.
+  std::vector<std::uint8_t> hmin(static_cast<std::size_t>(h) * dw);
+  for (int y = 0; y < h; ++y) {
+    const std::uint8_t* s = m.ptr<std::uint8_t>(y);
+    for (int x = 0; x < dw; ++x) {
+      std::uint8_t v = 255;
+      for (int k = std::max(0, 2 * x - 2); k <= std::min(w - 1, 2 * x + 2); ++k) v = std::min(v, s[k]);
+      hmin[static_cast<std::size_t>(y) * dw + x] = v;
+    }
+  }
+  cv::Mat d(dh, dw, CV_8UC1);
+  for (int y = 0; y < dh; ++y) {
+    std::uint8_t* o = d.ptr<std::uint8_t>(y);
+    for (int x = 0; x < dw; ++x) {
+      std::uint8_t v = 255;
+      for (int k = std::max(0, 2 * y - 2); k <= std::min(h - 1, 2 * y + 2); ++k)
+        v = std::min(v, hmin[static_cast<std::size_t>(k) * dw + x]);
+      o[x] = v == 0 ? 0 : 255;
+    }
+  }
+  return d;
+}
+
+}  // namespace
 
 cv::Mat pyramid_image(const cv::Mat& image, int level) {
+  if (!image.empty() && level > 0 && image.depth() != CV_8U)
+    throw InputError("pyramid_image: the image must be 8-bit (got OpenCV depth " + std::to_string(image.depth()) + ")");
   cv::Mat r = image;
-  for (int i = 0; i < level && !r.empty(); ++i) {
-    cv::Mat d;
-    cv::pyrDown(r, d);
-    r = d;
-  }
+  for (int i = 0; i < level && !r.empty(); ++i) r = pyr_down_once(r);
   return r;
 }
 
 cv::Mat pyramid_mask(const cv::Mat& valid, int level) {
   cv::Mat m = valid;
-  const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5));
-  for (int i = 0; i < level && !m.empty(); ++i) {
-    cv::Mat eroded;
-    cv::erode(m, eroded, kernel, cv::Point(-1, -1), 1, cv::BORDER_REPLICATE);
-    cv::Mat d((m.rows + 1) / 2, (m.cols + 1) / 2, CV_8UC1);
-    for (int y = 0; y < d.rows; ++y) {
-      const std::uint8_t* src = eroded.ptr<std::uint8_t>(2 * y);
-      std::uint8_t* dst = d.ptr<std::uint8_t>(y);
-      for (int x = 0; x < d.cols; ++x) dst[x] = src[2 * x] == 0 ? 0 : 255;
-    }
-    m = d;
-  }
+  for (int i = 0; i < level && !m.empty(); ++i) m = erode_and_subsample(m);
   return m;
 }
 

@@ -1,13 +1,15 @@
 // The image pyramid the coarse-to-fine densification matches on (DensifyConfig::match_level):
-// cv::pyrDown levels, whose pixel x' is centred on pixel 2x' of the level below
-// (PinholeCamera::pyramid_level gives the camera that goes with them).
+// cv::pyrDown's levels (the same filter and rounding, computed on the calling thread: see
+// image_pyramid.cpp for why not cv::pyrDown itself), whose pixel x' is centred on pixel 2x' of the
+// level below (PinholeCamera::pyramid_level gives the camera that goes with them).
 #pragma once
 
 #include <opencv2/core.hpp>
 
 namespace qdslam {
 
-// `image` halved `level` times by cv::pyrDown (empty stays empty; level 0 returns it as it is).
+// 8-bit `image` (any channels) halved `level` times as cv::pyrDown does (empty stays empty;
+// level 0 returns it as it is).
 cv::Mat pyramid_image(const cv::Mat& image, int level);
 
 // Valid mask `valid` (8-bit, 255 = usable) on pyramid level `level`: a level pixel is usable only

@@ -268,18 +268,21 @@ TEST(DensifyPair, CoarseToFineMatchesAQuarterOfThePixelsAtFullSizePrecision) {
   EXPECT_THROW(densify_pair(in, bad, ncc()), ConfigError);
 }
 
-// match_level -1 (the default): the coarsest level at least 640 px wide.
-TEST(DensifyPair, AutomaticMatchLevelKeepsTheLevelAtLeast640PxWide) {
+// match_level -1 (the default): frames up to 640 px wide at full size, wider ones on the coarsest
+// level at least 320 px wide.
+TEST(DensifyPair, AutomaticMatchLevelFollowsTheFrameWidth) {
   const DensifyConfig c;
   ASSERT_EQ(c.match_level, kAutoMatchLevel);
   EXPECT_EQ(resolved_match_level(c, 320), 0);
   EXPECT_EQ(resolved_match_level(c, 640), 0);
-  EXPECT_EQ(resolved_match_level(c, 1278), 0);
-  EXPECT_EQ(resolved_match_level(c, 1279), 1);  // cv::pyrDown rounds up: 640
-  EXPECT_EQ(resolved_match_level(c, 1280), 1);
-  EXPECT_EQ(resolved_match_level(c, 1920), 1);
-  EXPECT_EQ(resolved_match_level(c, 2560), 2);
-  EXPECT_EQ(resolved_match_level(c, 3840), 2);
+  EXPECT_EQ(resolved_match_level(c, 642), 1);  // 321 wide; 161 would be too narrow
+  EXPECT_EQ(resolved_match_level(c, 1024), 1);
+  EXPECT_EQ(resolved_match_level(c, 1270), 1);  // 635, then 318
+  EXPECT_EQ(resolved_match_level(c, 1278), 2);  // 639, then 320 (cv::pyrDown rounds up)
+  EXPECT_EQ(resolved_match_level(c, 1280), 2);
+  EXPECT_EQ(resolved_match_level(c, 1920), 2);
+  EXPECT_EQ(resolved_match_level(c, 2560), 3);
+  EXPECT_EQ(resolved_match_level(c, 3840), 3);
   DensifyConfig fixed;
   fixed.match_level = 2;
   EXPECT_EQ(resolved_match_level(fixed, 640), 2);
@@ -302,6 +305,23 @@ TEST(DensifyPair, PyramidMaskLeavesOutEveryPixelAMaskedPixelReaches) {
   EXPECT_EQ(cv::countNonZero(pyramid_mask(valid, 2) == 0), 12);
   EXPECT_TRUE(pyramid_mask(cv::Mat(), 2).empty());
   EXPECT_EQ(pyramid_image(valid, 0).data, valid.data);
+}
+
+// pyramid_image() computes cv::pyrDown's levels exactly (grey and colour, odd and even sizes).
+TEST(DensifyPair, PyramidImageEqualsPyrDown) {
+  for (const cv::Size size : {cv::Size(64, 48), cv::Size(67, 45), cv::Size(5, 3)})
+    for (int type : {CV_8UC1, CV_8UC3}) {
+      cv::Mat img(size, type);
+      cv::randu(img, 0, 256);
+      cv::Mat expected = img;
+      for (int level = 1; level <= 2; ++level) {
+        cv::pyrDown(expected, expected);
+        const cv::Mat got = pyramid_image(img, level);
+        ASSERT_EQ(got.size(), expected.size()) << size << " level " << level;
+        ASSERT_EQ(got.type(), expected.type());
+        EXPECT_EQ(cv::norm(got, expected, cv::NORM_INF), 0.0) << size << " type " << type << " level " << level;
+      }
+    }
 }
 
 // The refinement's vector kernel (AVX2 gathers where the CPU has them) and the portable code
