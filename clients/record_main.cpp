@@ -6,9 +6,11 @@
 // With --mcap FILE, everything (poses, /tf, keyframe path, both clouds, status) also goes into one
 // MCAP file of ROS 2 messages (core/io/mcap_recording.hpp) that ros2 bag, Foxglove and Lichtblick
 // open; --output is then optional. Files are written on writer threads, never in a DDS callback.
-// Runs until Ctrl-C, --duration or --max-clouds dense clouds. Exit 0 on a normal end, 1 on bad
-// usage or a write error.
+// Runs until Ctrl-C, --duration, --max-clouds dense clouds (the growing clouds of the sweep count)
+// or, with --until-final, the exploration's final cloud. Exit 0 on a normal end, 1 on bad usage or
+// a write error.
 #include <atomic>
+#include <cstdint>
 #include <deque>
 #include <filesystem>
 #include <functional>
@@ -218,13 +220,19 @@ int main(int argc, char** argv) {
   std::string output, format = "ply", mcap;
   double duration_s = 0;
   int max_clouds = 0;
+  bool until_final = false;
   app.add_option("--output,-o", output, "directory to write TUM and PLY/PCD files into (created if missing)");
   app.add_option("--mcap", mcap,
                  "also (or only) write one MCAP file of ROS 2 messages: poses, /tf, keyframe path, sparse and dense "
                  "clouds, status (for ros2 bag, Foxglove, Lichtblick)");
   app.add_option("--format", format, "cloud file format")->check(CLI::IsMember({"ply", "pcd"}));
   app.add_option("--duration", duration_s, "stop after this many seconds (0 = until Ctrl-C)")->check(CLI::NonNegativeNumber);
-  app.add_option("--max-clouds", max_clouds, "stop after this many dense clouds (0 = no limit)")->check(CLI::NonNegativeNumber);
+  app.add_option(
+         "--max-clouds", max_clouds,
+         "stop after this many dense clouds, the growing clouds published while exploring included (0 = no limit)")
+      ->check(CLI::NonNegativeNumber);
+  app.add_flag("--until-final", until_final,
+               "stop once the exploration's final dense cloud is in (the status says finished, of that cloud's size)");
   CLI11_PARSE(app, argc, argv);
   if (output.empty() && mcap.empty()) {
     std::cerr << "qdslam-record: give --output DIR, --mcap FILE or both\n";
@@ -245,6 +253,14 @@ int main(int argc, char** argv) {
     transport::SlamSubscriber sub(dds.options, "qdslam-record");
     std::atomic<int> dense_clouds{0};
     std::atomic<std::size_t> poses{0};
+    // --until-final: the size of the last dense cloud and of the finished status' cloud (the final
+    // cloud and the finished status may arrive in either order).
+    std::atomic<std::uint64_t> last_cloud{0}, finished_points{0};
+    std::atomic<bool> final_in{false};
+    auto check_final = [&] {
+      const std::uint64_t f = finished_points.load();
+      if (f > 0 && last_cloud.load() == f) final_in = true;
+    };
     sub.on_pose([&](const StampedPose& p) {
       ++poses;
       if (recorder) recorder->add_pose(p);
@@ -256,6 +272,8 @@ int main(int argc, char** argv) {
     });
     sub.on_dense_cloud([&](double t, const PointCloud& c) {
       ++dense_clouds;
+      last_cloud = c.size();
+      check_final();
       if (recorder) recorder->add_cloud("dense_cloud", c);
       if (sink) sink->post([t, c](McapRecording& r) { r.dense_cloud(t, c); });
       stop.notify();
@@ -264,13 +282,17 @@ int main(int argc, char** argv) {
       if (recorder) recorder->add_cloud("sparse_map", c);
       if (sink) sink->post([t, c](McapRecording& r) { r.sparse_map(t, c); });
     });
-    if (sink)
-      sub.on_status(
-          [&](const transport::Status& s) { sink->post([f = status_fields(s)](McapRecording& r) { r.status(f); }); });
+    sub.on_status([&](const transport::Status& s) {
+      if (sink) sink->post([f = status_fields(s)](McapRecording& r) { r.status(f); });
+      finished_points = s.exploration_finished ? s.dense_points : 0;
+      check_final();
+      if (final_in) stop.notify();
+    });
     std::cerr << "qdslam-record: recording into " << (output.empty() ? mcap : output)
               << (!output.empty() && !mcap.empty() ? " and " + mcap : "") << "\n";
-    stop.wait_until(client::deadline_after(duration_s),
-                    [&] { return max_clouds > 0 && dense_clouds.load() >= max_clouds; });
+    stop.wait_until(client::deadline_after(duration_s), [&] {
+      return (max_clouds > 0 && dense_clouds.load() >= max_clouds) || (until_final && final_in.load());
+    });
     sub.on_pose({});
     sub.on_keyframes({});
     sub.on_dense_cloud({});

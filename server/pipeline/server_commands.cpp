@@ -67,6 +67,9 @@ std::string ServerCommands::finish_exploration() {
   // Checked once the cloud is on its way: subscribers do not wait for the check.
   const DenseStageReport q = dense->check_quality(*r.cloud);
   p_.set_exploration_finished(true, r.cloud->size(), q.quality_error.empty() ? &q.quality : nullptr);
+  // At once rather than at the next status period: a subscriber that tells the final cloud from
+  // the growing ones by the status (qdslam-record --until-final) learns it before a finite run exits.
+  p_.sink().status(p_.status());
   // The noise scale tells the OR engineer how far the recording's depths disagreed beyond what
   // their geometry predicts (compression, calibration, motion): the fusion widened its bound so much.
   // The held-out-view check, how well the cloud agrees with keyframes that did not create its points.

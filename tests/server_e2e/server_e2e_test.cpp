@@ -295,7 +295,7 @@ TEST_F(ServerE2e, McapRecordingHoldsWhatTheServerPublished) {
   std::ofstream(config) << config_text;
   const std::string file = out_->str("demo.mcap");
   ChildProcess rec({QDSLAM_RECORD_EXE, "--mcap", file, "--loopback", "--namespace", "e2e", "--domain",
-                    std::to_string(options_.domain_id), "--max-clouds", "1", "--duration", "150"});
+                    std::to_string(options_.domain_id), "--until-final", "--duration", "150"});
   Collector<StampedPose> poses;
   Collector<PointCloud> dense;
   transport::SlamSubscriber sub(options_, "e2e-mcap");
@@ -304,7 +304,7 @@ TEST_F(ServerE2e, McapRecordingHoldsWhatTheServerPublished) {
   ChildProcess server({QDSLAM_SERVER_EXE, "--config", config});
   EXPECT_EQ(server.wait(bound(120s)), std::optional<int>(0));
   ASSERT_TRUE(dense.wait([](const auto& v) { return !v.empty() && !v.back().empty(); }, bound(10s)));
-  EXPECT_EQ(rec.wait(bound(30s)), std::optional<int>(0)) << "the recorder stops after the dense cloud";
+  EXPECT_EQ(rec.wait(bound(30s)), std::optional<int>(0)) << "the recorder stops after the final dense cloud";
 
   const auto r = testing::run_program(
       "node", testing::quote(std::string(QDSLAM_SOURCE_DIR) + "/tests/mcap/validate.mjs") + " " + testing::quote(file));
