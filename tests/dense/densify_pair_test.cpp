@@ -30,25 +30,32 @@ struct PlanePair {
   PairInput input;
 };
 
+// The stereo input of `scene` seen from T1 and T2 (`noise` grey levels, seeds 1 and 2), with a
+// 16 px grid of keypoints to densify and the depth at the first image's centre as median depth.
+PairInput scene_pair(const PlaneScene& scene, const SE3d& T1, const SE3d& T2, double noise = 1.0) {
+  const CameraIntrinsics k = scene.intrinsics();
+  const PinholeCamera cam(k);
+  return {.gray_first = scene.render(T1, noise, 1),
+          .valid_first = {},
+          .color_first = {},
+          .gray_second = scene.render(T2, noise, 2),
+          .valid_second = {},
+          .cam_first = cam,
+          .cam_second = cam,
+          .T_second_first = T2.inverse() * T1,
+          .features_first = test::grid_keypoints(k.width, k.height, 16),
+          .known_points_first = {},
+          .median_depth = scene.depth(T1, k.cx, k.cy),
+          .rays_first = nullptr,
+          .rays_second = nullptr};
+}
+
 PlanePair make_pair(double tilt_deg, double baseline, double noise = 1.0, bool flat = false) {
   const CameraIntrinsics k = test::test_intrinsics();
   PlaneScene scene(k, 120.0, 8.0, 2.5, flat);
   const SE3d T1 = test::looking_down({0.0, 0.0, 100.0}, tilt_deg);
   const SE3d T2 = test::looking_down({baseline, 0.0, 100.0}, tilt_deg);
-  const PinholeCamera cam(k);
-  PairInput in{.gray_first = scene.render(T1, noise, 1),
-               .valid_first = {},
-               .color_first = {},
-               .gray_second = scene.render(T2, noise, 2),
-               .valid_second = {},
-               .cam_first = cam,
-               .cam_second = cam,
-               .T_second_first = T2.inverse() * T1,
-               .features_first = test::grid_keypoints(k.width, k.height, 16),
-               .known_points_first = {},
-               .median_depth = scene.depth(T1, k.cx, k.cy),
-               .rays_first = nullptr,
-               .rays_second = nullptr};
+  PairInput in = scene_pair(scene, T1, T2, noise);
   return {std::move(scene), T1, T2, std::move(in)};
 }
 
@@ -166,20 +173,7 @@ TEST(DensifyPair, WarpedRefinementReducesTheErrorOfSlantedForeshortenedWindows) 
   const SE3d T1 = test::looking_down({0.0, 0.0, 100.0}, 35.0);
   SE3d T2 = T1;
   T2.translation() += T1.linear() * Eigen::Vector3d(6.0, 1.0, 4.0);  // 4 mm towards the scene
-  const PinholeCamera cam(k);
-  PairInput in{.gray_first = scene.render(T1, 1.0, 1),
-               .valid_first = {},
-               .color_first = {},
-               .gray_second = scene.render(T2, 1.0, 2),
-               .valid_second = {},
-               .cam_first = cam,
-               .cam_second = cam,
-               .T_second_first = T2.inverse() * T1,
-               .features_first = test::grid_keypoints(k.width, k.height, 16),
-               .known_points_first = {},
-               .median_depth = scene.depth(T1, k.cx, k.cy),
-               .rays_first = nullptr,
-               .rays_second = nullptr};
+  const PairInput in = scene_pair(scene, T1, T2);
   DensifyConfig plain;
   plain.subpixel_refine = false;
   const PairResult a = densify_pair(in, plain, ncc());
@@ -213,19 +207,7 @@ TEST(DensifyPair, CoarseToFineMatchesAQuarterOfThePixelsAtFullSizePrecision) {
   const SE3d T1 = test::looking_down({0.0, 0.0, 100.0}, 20.0);
   const SE3d T2 = test::looking_down({7.0, 0.0, 100.0}, 20.0);
   const PinholeCamera cam(k);
-  PairInput in{.gray_first = scene.render(T1, 1.0, 1),
-               .valid_first = {},
-               .color_first = {},
-               .gray_second = scene.render(T2, 1.0, 2),
-               .valid_second = {},
-               .cam_first = cam,
-               .cam_second = cam,
-               .T_second_first = T2.inverse() * T1,
-               .features_first = test::grid_keypoints(k.width, k.height, 16),
-               .known_points_first = {},
-               .median_depth = scene.depth(T1, k.cx, k.cy),
-               .rays_first = nullptr,
-               .rays_second = nullptr};
+  PairInput in = scene_pair(scene, T1, T2);
   DensifyConfig coarse;
   coarse.match_level = 1;
   coarse.window = 9;
