@@ -26,11 +26,11 @@ inline constexpr double kConsistencySigmas = 0.35;
 // DensifyConfig::match_level's automatic choice (-1): frames at most kAutoFullSizeMaxWidth wide
 // match at full size, wider ones on the coarsest pyramid level at least kAutoMatchMinWidth wide
 // (1280x720 and 1920x1080: level 2). Why: on the 640x480 synthetic sweep, matched on its 320x240
-// level with the 19 px window, 1 % of the points are gross outliers (RMSE 1.9 against 0.41 mm);
-// on the clinical 1280x720 preset and the real 1920x1080 sinus video the 320 and 480 px levels
-// were both the most accurate and the cheapest of levels 0-2 (the noise and compression of the
-// video average out, the refinement restores the precision), for fewer points
-// (docs/benchmarks.md, 2026-12-24, session 18).
+// level with the 19 px window, about 1 % of the points are gross outliers; on HD video (the
+// clinical preset, the real sinus recording) the 320 and 480 px levels are both the most accurate
+// and the cheapest of levels 0-2 (the noise and compression of the video average out, the
+// refinement restores the precision), for fewer points and a little less coverage (the figures:
+// docs/dense.md, "Coarse to fine").
 inline constexpr int kAutoMatchLevel = -1;
 inline constexpr int kAutoFullSizeMaxWidth = 640;
 inline constexpr int kAutoMatchMinWidth = 320;
