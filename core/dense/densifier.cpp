@@ -51,8 +51,9 @@ FrameData resized_frame(const FrameData& f, int w, int h) {
   return r;
 }
 
-// What fusion reads of a keyframe's frame on pyramid level `level` (image_pyramid.hpp): grey and
-// colour by cv::pyrDown, the valid mask eroded by the kernel, keypoints at x / 2^level.
+// A keyframe's frame on pyramid level `level` (image_pyramid.hpp), what fusion and the pairs' search
+// read: grey and colour halved as cv::pyrDown does, the valid mask eroded by its kernel, keypoints
+// at x / 2^level.
 FrameData pyramid_frame(const FrameData& f, int level) {
   FrameData r;
   r.frame_index = f.frame_index;
@@ -62,12 +63,8 @@ FrameData pyramid_frame(const FrameData& f, int level) {
   r.valid_mask = pyramid_mask(f.valid_mask, level);
   r.width = r.gray.cols;
   r.height = r.gray.rows;
-  const float s = 1.0f / static_cast<float>(1 << level);
   r.keypoints = f.keypoints;
-  for (cv::KeyPoint& k : r.keypoints) {
-    k.pt *= s;
-    k.size *= s;
-  }
+  pyramid_keypoints(r.keypoints, level);
   return r;
 }
 
@@ -154,6 +151,14 @@ PairRecordPtr Densifier::Impl::run_pair(const PairKey& k, const MapSnapshot& s, 
   second.frame = working_frame(b->frame);
   PairInput in = keyframe_pair_input(s, first, second, pair_camera, pair_rays);
   in.level_rays_first = in.level_rays_second = rays;
+  if (config.match_level > 0) {
+    // The keyframes' level frames, made once for their fusion: the pair's search reads them too.
+    const FrameDataPtr la = depth_frame(a->frame), lb = depth_frame(b->frame);
+    in.level_gray_first = la->gray;
+    in.level_valid_first = la->valid_mask;
+    in.level_gray_second = lb->gray;
+    in.level_valid_second = lb->valid_mask;
+  }
   PairResult r = densify_pair(in, config, m);
   rec->samples = std::move(r.samples);
   rec->second_px = std::move(r.second_px);

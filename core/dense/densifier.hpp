@@ -114,6 +114,9 @@ struct PairInput {
   // With DensifyConfig::match_level > 0: the same for the cameras on that pyramid level
   // (PinholeCamera::pyramid_level); built here when null.
   std::shared_ptr<const RayTable> level_rays_first = nullptr, level_rays_second = nullptr;
+  // Optional: the grey images and valid masks already on that level (the Densifier's cached
+  // keyframe frames); taken down the pyramid here when the grey images are empty or of another size.
+  cv::Mat level_gray_first = {}, level_valid_first = {}, level_gray_second = {}, level_valid_second = {};
   bool build_cloud = true;  // false: only `samples` (the Densifier fuses those)
 };
 

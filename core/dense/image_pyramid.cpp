@@ -93,6 +93,15 @@ cv::Mat pyramid_image(const cv::Mat& image, int level) {
   return r;
 }
 
+void pyramid_keypoints(std::vector<cv::KeyPoint>& keypoints, int level) {
+  if (level <= 0) return;
+  const float s = 1.0f / static_cast<float>(1 << level);
+  for (cv::KeyPoint& k : keypoints) {
+    k.pt *= s;
+    k.size *= s;
+  }
+}
+
 cv::Mat pyramid_mask(const cv::Mat& valid, int level) {
   cv::Mat m = valid;
   for (int i = 0; i < level && !m.empty(); ++i) m = erode_and_subsample(m);

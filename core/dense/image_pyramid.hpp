@@ -5,6 +5,7 @@
 #pragma once
 
 #include <opencv2/core.hpp>
+#include <vector>
 
 namespace qdslam {
 
@@ -16,5 +17,8 @@ cv::Mat pyramid_image(const cv::Mat& image, int level);
 // when every pixel under its pyrDown kernel (5 x 5 around pixel 2x of the level below) is, so that
 // a highlight or the rim of the view does not leak into the coarse windows. Empty stays empty.
 cv::Mat pyramid_mask(const cv::Mat& valid, int level);
+
+// Keypoints of an image moved to its pyramid level `level` (position and size / 2^level).
+void pyramid_keypoints(std::vector<cv::KeyPoint>& keypoints, int level);
 
 }  // namespace qdslam

@@ -207,14 +207,22 @@ PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const 
     const auto t0 = std::chrono::steady_clock::now();
     // The level the search and propagation run on (the input itself when match_level is 0).
     const int level = resolved_match_level(config, in.cam_first.width());
-    const cv::Mat lg1 = pyramid_image(g1, level), lg2 = pyramid_image(g2, level);
-    const cv::Mat lv1 = pyramid_mask(in.valid_first, level), lv2 = pyramid_mask(in.valid_second, level);
     const PinholeCamera lcam1 = in.cam_first.pyramid_level(level), lcam2 = in.cam_second.pyramid_level(level);
-    std::vector<cv::KeyPoint> features = in.features_first;
-    for (cv::KeyPoint& k : features) {
-      k.pt *= 1.0f / static_cast<float>(1 << level);
-      k.size /= static_cast<float>(1 << level);
+    auto given = [](const cv::Mat& g, const PinholeCamera& c) {
+      return !g.empty() && g.type() == CV_8UC1 && g.cols == c.width() && g.rows == c.height();
+    };
+    const bool given1 = level > 0 && given(in.level_gray_first, lcam1);
+    const bool given2 = level > 0 && given(in.level_gray_second, lcam2);
+    const cv::Mat lg1 = given1 ? in.level_gray_first : pyramid_image(g1, level);
+    const cv::Mat lg2 = given2 ? in.level_gray_second : pyramid_image(g2, level);
+    const cv::Mat lv1 = given1 ? in.level_valid_first : pyramid_mask(in.valid_first, level);
+    const cv::Mat lv2 = given2 ? in.level_valid_second : pyramid_mask(in.valid_second, level);
+    if (!mask_ok(lv1, lg1) || !mask_ok(lv2, lg2)) {
+      r.reason = "a level valid mask is not an 8-bit single-channel image of its level image's size";
+      return r;
     }
+    std::vector<cv::KeyPoint> features = in.features_first;
+    pyramid_keypoints(features, level);
     const PairGeometry geo(lcam1, lcam2, in.T_second_first,
                            rays_for(level > 0 ? in.level_rays_first : in.rays_first, lcam1),
                            rays_for(level > 0 ? in.level_rays_second : in.rays_second, lcam2));
@@ -269,7 +277,8 @@ PairResult densify_pair(const PairInput& in, const DensifyConfig& config, const 
       return r;
     }
     r.median_depth = *median;
-    fill_result(r, prop.matches, geo, pyramid_image(in.color_first, level), lg1, in.build_cloud);
+    fill_result(r, prop.matches, geo, in.build_cloud ? pyramid_image(in.color_first, level) : cv::Mat(), lg1,
+                in.build_cloud);
   } catch (const std::exception& e) {
     r = PairResult{};
     r.reason = std::string("pair failed: ") + e.what();

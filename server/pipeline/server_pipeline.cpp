@@ -484,11 +484,10 @@ void ServerPipeline::dense_update_loop() {
     }
     try {
       const double stamp = last_stamp();
-      if (dense_->publish_progress(version, [&](std::shared_ptr<const PointCloud> c) {
-            log().debug("dense update: {} points", c->size());
-            sink_.dense_cloud(stamp, std::move(c));
-          }))
-        continue;
+      dense_->publish_progress(version, [&](std::shared_ptr<const PointCloud> c) {
+        log().debug("dense update: {} points", c->size());
+        sink_.dense_cloud(stamp, std::move(c));
+      });
     } catch (const std::exception& e) {
       log().warn("dense update: {}", e.what());
     }
