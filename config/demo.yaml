@@ -13,6 +13,10 @@ integrations:
   openigtlink:               # 3D Slicer: OpenIGTLinkIF, client to localhost:18944 (docs/integrations.md)
     enabled: true
     bind: 127.0.0.1
+  viewer:                    # the browser view: open http://127.0.0.1:8088/ (docs/integrations.md)
+    enabled: true
+    bind: 127.0.0.1
+    port: 8088
 output:
   directory: out/demo/server
   save_map_on_exit: true

@@ -26,6 +26,11 @@ integrations:
     bind: 127.0.0.1          # the navigation workstation's side of the OR network to serve it there
     port: 18944
     image_scale: 0.5         # the frames sent as IMAGE, resized
+  viewer:                    # the browser view, http://<bind>:8088/ (docs/integrations.md)
+    enabled: false
+    bind: 127.0.0.1          # 0.0.0.0 to let the OR's other screens open it (no authentication: a closed network only)
+    port: 8088
+    max_cloud_points: 500000 # the dense cloud sent to browsers is thinned to this
 
 transport:
   domain_id: 0               # ROS_DOMAIN_ID of the OR network's ROS 2 / DDS applications

@@ -20,6 +20,7 @@
 #include "server/daemon/sd_notify.hpp"
 #include "server/daemon/signals.hpp"
 #include "server/integrations/igtl_sink.hpp"
+#include "server/integrations/viewer_sink.hpp"
 #include "server/pipeline/server_commands.hpp"
 #include "server/pipeline/server_pipeline.hpp"
 #include "server/preflight.hpp"
@@ -116,8 +117,22 @@ int serve(const Options& opt, SignalFd& signals) {
     }
     igtl_sink = std::make_unique<IgtlSink>(*igtl);
   }
+  // The browser view likewise (integrations.viewer).
+  std::unique_ptr<ViewerServer> viewer;
+  std::unique_ptr<ViewerSink> viewer_sink;
+  if (config.integrations.viewer.enabled) {
+    try {
+      viewer = std::make_unique<ViewerServer>(config.integrations.viewer, "live",
+                                              "qdslam-server: " + opened.source->description());
+    } catch (const std::exception& e) {
+      std::cerr << "qdslam-server: " << e.what() << "\n";
+      return kExitTransport;
+    }
+    viewer_sink = std::make_unique<ViewerSink>(*viewer);
+  }
   std::vector<PublishSink*> sinks{&dds_sink};
   if (igtl_sink) sinks.push_back(igtl_sink.get());
+  if (viewer_sink) sinks.push_back(viewer_sink.get());
   FanOutSink sink(sinks);
   std::unique_ptr<ServerPipeline> pipeline;
   try {
@@ -127,7 +142,7 @@ int serve(const Options& opt, SignalFd& signals) {
     return kExitConfig;
   }
   gate.pipeline = pipeline.get();
-  publisher->on_command([&gate](const transport::Command& c) {
+  const auto run_command = [&gate](const transport::Command& c) {
     std::lock_guard lock(gate.mutex);
     if (gate.pipeline) return dispatch_command(gate.pipeline->commands(), c);
     transport::CommandReply r;
@@ -135,7 +150,13 @@ int serve(const Options& opt, SignalFd& signals) {
     r.client_id = c.client_id;
     r.message = "the server is shutting down";
     return r;
-  });
+  };
+  publisher->on_command(run_command);
+  if (viewer) {
+    std::vector<viewer_wire::CommandInfo> buttons;
+    for (const auto& spec : command_specs()) buttons.push_back({spec.name, spec.argument, spec.doc});
+    viewer->set_commands(std::move(buttons), run_command);
+  }
   if (const int n = config.transport.wait_for_subscribers; n > 0) {
     log().info("waiting up to {} ms for {} subscriber(s) before capture starts",
                config.transport.wait_for_subscribers_ms, n);

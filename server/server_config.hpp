@@ -11,6 +11,7 @@
 
 #include "core/base/config.hpp"
 #include "core/pipeline/system_config.hpp"
+#include "server/integrations/viewer/viewer_config.hpp"
 
 namespace qdslam::server {
 
@@ -185,9 +186,11 @@ struct OpenIgtlinkConfig {
 
 struct IntegrationsConfig {
   OpenIgtlinkConfig openigtlink;
+  ViewerConfig viewer;  // the browser view (server/integrations/viewer/viewer_server.hpp)
   template <class V>
   void visit(V& v) {
     v.section("openigtlink", openigtlink);
+    v.section("viewer", viewer);
   }
 };
 

@@ -174,8 +174,12 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
   if (last_) velocity_ = orthonormalized(T_c_w * last_->T_c_w.inverse());
   out.T_w_c = T_c_w.inverse();
 
+  out.tracked_points.reserve(static_cast<std::size_t>(out.tracked));
   for (size_t k = 0; k < matches.size(); ++k)
-    if (matches[k] != kNoId) ++visibility_[matches[k]].second;
+    if (matches[k] != kNoId) {
+      ++visibility_[matches[k]].second;
+      out.tracked_points.push_back(frame->keypoints[k].pt);
+    }
 
   const bool keyframe = need_keyframe(out.tracked, reference, mapping_accepts, frame->frame_index, T_c_w);
   log().trace("frame {}: {} landmarks tracked, reference keyframe {}{}", frame->frame_index, out.tracked, reference,

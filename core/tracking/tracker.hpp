@@ -4,6 +4,7 @@
 #pragma once
 
 #include <memory>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <string>
 #include <unordered_map>
@@ -44,6 +45,8 @@ struct TrackingOutput {
   SE3d T_c_ref = SE3d::Identity();
   int features = 0;
   int tracked = 0;                 // inlier landmark matches
+  // With T_w_c: where the tracked landmarks' features are (pixels of the distorted image), for viewers.
+  std::vector<cv::Point2f> tracked_points;
   std::optional<MappingRequest> request;
   MapSnapshotPtr map;              // the snapshot the tracker now works on (new after initialisation)
   TrackingProfile cpu;             // thread CPU time of this call, per step

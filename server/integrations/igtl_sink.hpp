@@ -28,7 +28,9 @@ class IgtlSink final : public PublishSink {
     server_.publish_state(s.stamp, s.tracking_state, text);
   }
   bool wants_frames() const override { return server_.wants_frames(); }
-  void frame(double stamp, const cv::Mat& image) override { server_.publish_frame(stamp, image); }
+  void frame(double stamp, const cv::Mat& image, const std::vector<cv::Point2f>&) override {
+    server_.publish_frame(stamp, image);
+  }
   bool flush(std::chrono::milliseconds timeout) override { return server_.flush(timeout); }
   void add_stages(std::vector<transport::StageStatus>& stages) const override { stages.push_back(server_.status()); }
 

@@ -23,10 +23,11 @@ class PublishSink {
   virtual void sparse_map(double stamp, std::shared_ptr<const PointCloud> cloud) = 0;
   virtual void dense_cloud(double stamp, std::shared_ptr<const PointCloud> cloud) = 0;
   virtual void status(const transport::Status& status) = 0;
-  // Tracked frames (the decoded image, shared: not to be written to), for sinks that show them;
-  // the pipeline calls frame() only when wants_frames() is true.
+  // Tracked frames (the decoded image, shared: not to be written to) and where the tracked
+  // landmarks' features are in it (empty when not tracked), for sinks that show them; the
+  // pipeline calls frame() only when wants_frames() is true.
   virtual bool wants_frames() const { return false; }
-  virtual void frame(double /*stamp*/, const cv::Mat& /*image*/) {}
+  virtual void frame(double /*stamp*/, const cv::Mat& /*image*/, const std::vector<cv::Point2f>& /*features*/) {}
   // Rows of the sink's own stages for the status topic (the OpenIGTLink endpoint has one).
   virtual void add_stages(std::vector<transport::StageStatus>& /*stages*/) const {}
   // Waits until what was published reached the matched subscribers (before the process exits);
@@ -58,9 +59,9 @@ class FanOutSink final : public PublishSink {
       if (s->wants_frames()) return true;
     return false;
   }
-  void frame(double stamp, const cv::Mat& image) override {
+  void frame(double stamp, const cv::Mat& image, const std::vector<cv::Point2f>& features) override {
     for (auto* s : sinks_)
-      if (s->wants_frames()) s->frame(stamp, image);
+      if (s->wants_frames()) s->frame(stamp, image, features);
   }
   void add_stages(std::vector<transport::StageStatus>& stages) const override {
     for (auto* s : sinks_) s->add_stages(stages);

@@ -315,7 +315,7 @@ void ServerPipeline::track(const Prepared& p) {
     pose_stats_.add_processed();
     ++poses_published_;
   }
-  if (frames_wanted_) sink_.frame(p.frame->timestamp, p.image);
+  if (frames_wanted_) sink_.frame(p.frame->timestamp, p.image, out.tracked_points);
   latency_stats_.add_latency(ms_since(p.frame->captured_at));
   latency_stats_.add_processed();
   if (timed) {
