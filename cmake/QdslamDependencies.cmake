@@ -20,4 +20,6 @@ if(QDSLAM_BUILD_SERVER)
   add_library(qdslam_openigtlink INTERFACE)
   target_include_directories(qdslam_openigtlink SYSTEM INTERFACE ${OpenIGTLink_INCLUDE_DIRS})
   target_link_libraries(qdslam_openigtlink INTERFACE ${QDSLAM_OPENIGTLINK_LIBRARY})
+  # Boost.Beast and Boost.Asio (header-only, libboost-dev) for the browser view's HTTP + WebSocket server.
+  find_package(Boost 1.74 REQUIRED)
 endif()

@@ -18,7 +18,6 @@ list(REMOVE_ITEM _server_sources
 # page in integrations/viewer/web, three.js from libjs-three at run time): its own library, so that
 # qdslam-view serves an offline run without the capture sources, and Beast's compile cost stays in
 # viewer_server.cpp.
-find_package(Boost 1.74 REQUIRED)
 file(GLOB _viewer_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integrations/viewer/*.cpp)
 add_library(qdslam_viewer STATIC ${_viewer_sources})
 target_include_directories(qdslam_viewer PUBLIC ${PROJECT_SOURCE_DIR})

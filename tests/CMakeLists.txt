@@ -70,6 +70,14 @@ if(QDSLAM_BUILD_SERVER AND QDSLAM_BUILD_TOOLS)
   add_dependencies(qdslam_igtl_tests ${_qdslam_server_plugins})
   set_target_properties(qdslam_igtl_tests PROPERTIES CROSSCOMPILING_EMULATOR ${QDSLAM_NETNS_LAUNCHER})
   gtest_discover_tests(qdslam_igtl_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${QDSLAM_TEST_TIMEOUT} LABELS server)
+  # The browser view's server, read by a Beast WebSocket client of the test's own (loopback TCP, in a
+  # private network namespace too). The headless-browser check is in server_e2e (tests/viewer/*.mjs).
+  add_executable(qdslam_viewer_tests viewer/viewer_server_test.cpp)
+  target_link_libraries(qdslam_viewer_tests PRIVATE qdslam::options qdslam_viewer Boost::headers
+    nlohmann_json::nlohmann_json opencv_imgcodecs GTest::gtest_main)
+  target_include_directories(qdslam_viewer_tests PRIVATE ${PROJECT_SOURCE_DIR})
+  set_target_properties(qdslam_viewer_tests PROPERTIES CROSSCOMPILING_EMULATOR ${QDSLAM_NETNS_LAUNCHER})
+  gtest_discover_tests(qdslam_viewer_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${QDSLAM_TEST_TIMEOUT} LABELS server)
 endif()
 
 # ThreadSanitizer builds: proof that the run uses the TSan-instrumented libtbb (see the file).

@@ -58,7 +58,7 @@ try {
       const v = window.qdslamView;
       return { drawn_pixels: drawn, state: document.getElementById('state').textContent,
                finished: v.exploration_finished, connected: v.connected, dense_points_drawn: v.dense_points_drawn,
-               messages: v.messages, poses: v.poses, frames: v.frames,
+               messages: v.messages, poses: v.poses, frames: v.frames, features: v.features, keyframes: v.keyframes,
                commands: v.hello ? v.hello.commands.map((x) => x.name) : [] };
     });
     s.t_ms = Date.now() - t0;

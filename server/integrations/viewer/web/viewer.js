@@ -18,6 +18,7 @@ const view = {
   sparse_points_drawn: 0,
   keyframes: 0,
   frames: 0,
+  features: 0,
   poses: 0,
 };
 window.qdslamView = view;
@@ -185,6 +186,7 @@ function showCloud(target, buf, h) {
 let frameUrl = null;
 function showFrame(buf, h) {
   ++view.frames;
+  view.features = h.count;
   const uv = new Float32Array(buf, 24, h.count * 2);
   const jpeg = new Blob([new Uint8Array(buf, 24 + h.count * 8)], {type: 'image/jpeg'});
   if (frameUrl) URL.revokeObjectURL(frameUrl);
