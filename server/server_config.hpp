@@ -21,6 +21,7 @@ struct SourceConfig {
   std::string path;
   std::string format = "auto";
   std::string pace = "realtime";
+  double speed = 1.0;
   int max_frames = 0;
   // v4l2
   std::string device = "/dev/video0";
@@ -50,6 +51,9 @@ struct SourceConfig {
     v("format", format, "dataset layout", OneOf{"auto", "synth", "tum", "kitti", "video"});
     v("pace", pace, "dataset/video: realtime = at the recorded frame rate, fast = as fast as tracking goes",
       OneOf{"realtime", "fast"});
+    v("speed", speed,
+      "dataset/video with pace realtime: replay at this multiple of the recorded rate (0.5 = half speed)",
+      in_range(0.05, 20.0));
     v("max_frames", max_frames, "dataset/video: stop after N frames (0 = all)", at_least(0));
     v("device", device, "v4l2: device node");
     v("buffers", buffers, "v4l2: mmap buffers queued to the driver", in_range(2, 32));

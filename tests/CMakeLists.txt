@@ -5,6 +5,8 @@ set(QDSLAM_TEST_TIMEOUT 120)
 if(QDSLAM_SANITIZE STREQUAL "thread")
   set(QDSLAM_TEST_TIMEOUT 1200)
 endif()
+# Node.js runs the MCAP validator (tests/mcap) and the headless-browser check (tests/viewer).
+find_program(QDSLAM_NODE node)
 
 function(qdslam_test module)
   cmake_parse_arguments(T "" "" "LIBS" ${ARGN})
@@ -101,7 +103,6 @@ set_tests_properties(include_order include_order_fixture PROPERTIES TIMEOUT 60 L
 # class_rules: no class over ~300 lines of members and logic without a reason above it, no two
 # classes with the same name (scripts/check-classes); class_rules_fixture shows it fails on both.
 # The MCAP validator itself (tests/mcap): it accepts good files and rejects corrupted ones.
-find_program(QDSLAM_NODE node)
 if(QDSLAM_NODE)
   add_test(NAME mcap_validator_selftest COMMAND ${QDSLAM_NODE} ${PROJECT_SOURCE_DIR}/tests/mcap/selftest.mjs)
   set_tests_properties(mcap_validator_selftest PROPERTIES TIMEOUT 120 LABELS io)

@@ -1,10 +1,15 @@
 // DatasetCapture (see dataset_capture.hpp).
 #include "server/sources/dataset_capture.hpp"
 
+#include "core/base/error.hpp"
+
 namespace qdslam::server {
 
-DatasetCapture::DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames)
-    : path_(std::move(path)), dataset_format_(format), realtime_(realtime), max_frames_(max_frames) {}
+DatasetCapture::DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames,
+                               double speed)
+    : path_(std::move(path)), dataset_format_(format), realtime_(realtime), max_frames_(max_frames), speed_(speed) {
+  if (!(speed_ > 0)) throw ConfigError("source.speed must be > 0 (got " + std::to_string(speed_) + ")");
+}
 
 void DatasetCapture::open() {
   source_ = open_dataset(path_, dataset_format_);
@@ -27,8 +32,10 @@ void DatasetCapture::interrupt() {
 }
 
 std::string DatasetCapture::description() const {
-  return source_ ? source_->description() + (realtime_ ? " (paced at the recorded rate)" : " (as fast as possible)")
-                 : path_;
+  if (!source_) return path_;
+  if (!realtime_) return source_->description() + " (as fast as possible)";
+  if (speed_ == 1.0) return source_->description() + " (paced at the recorded rate)";
+  return source_->description() + " (paced at " + std::to_string(speed_).substr(0, 4) + "x the recorded rate)";
 }
 
 std::optional<CameraIntrinsics> DatasetCapture::calibration() const {
@@ -49,7 +56,7 @@ CaptureSource::Result DatasetCapture::next(std::chrono::milliseconds timeout) {
     double offset = pending_->timestamp - first_timestamp_;
     if (!(offset >= 0.0) && source_->fps() > 0) offset = static_cast<double>(delivered_) / source_->fps();
     const auto due = start_ + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-                                  std::chrono::duration<double>(std::max(offset, 0.0)));
+                                  std::chrono::duration<double>(std::max(offset, 0.0) / speed_));
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     std::unique_lock lock(mutex_);
     wake_.wait_until(lock, std::min(due, deadline), [&] { return interrupted_; });

@@ -14,8 +14,9 @@ namespace qdslam::server {
 
 class DatasetCapture final : public CaptureSource {
  public:
-  // `max_frames` 0 = all. Nothing is read before open().
-  DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames = 0);
+  // `max_frames` 0 = all. `speed`: with `realtime`, the multiple of the recorded rate frames are
+  // delivered at. Nothing is read before open().
+  DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames = 0, double speed = 1.0);
 
   void open() override;
   Result next(std::chrono::milliseconds timeout) override;
@@ -31,6 +32,7 @@ class DatasetCapture final : public CaptureSource {
   DatasetFormat dataset_format_;
   bool realtime_;
   std::size_t max_frames_;
+  double speed_ = 1.0;
   std::unique_ptr<FrameSource> source_;
   std::optional<Frame> pending_;  // read ahead: the next frame, waiting for its time
   std::size_t delivered_ = 0;

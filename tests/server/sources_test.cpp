@@ -117,6 +117,17 @@ TEST(DatasetCapture, MaxFramesAndInterruptiblePacing) {
   EXPECT_EQ(src.next(10s).status, CaptureSource::Status::kEnd);
 }
 
+TEST(DatasetCapture, SpeedScalesThePacing) {
+  // At half speed, frame k is due k / 15 s after frame 0: four frames take at least 0.2 s.
+  DatasetCapture src(test::synth_sequence(), DatasetFormat::kAuto, true, 4, 0.5);
+  src.open();
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int i = 0; i < 4; ++i) ASSERT_EQ(src.next(10s).status, CaptureSource::Status::kFrame);
+  EXPECT_GE(std::chrono::steady_clock::now() - t0, 190ms);
+  EXPECT_NE(src.description().find("0.50x"), std::string::npos) << src.description();
+  EXPECT_THROW(DatasetCapture(test::synth_sequence(), DatasetFormat::kAuto, true, 0, 0.0), ConfigError);
+}
+
 TEST(DatasetCapture, MissingDataSetIsAnIoErrorNamingIt) {
   DatasetCapture src("/nonexistent/sequence", DatasetFormat::kAuto, false);
   EXPECT_NE(error_of<IoError>([&] { src.open(); }).find("/nonexistent/sequence"), std::string::npos);

@@ -9,9 +9,11 @@ target_compile_definitions(qdslam_server_e2e_tests PRIVATE
   QDSLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   QDSLAM_BINARY_DIR="${PROJECT_BINARY_DIR}"
   QDSLAM_SERVER_EXE="$<TARGET_FILE:qdslam-server>"
-  QDSLAM_RECORD_EXE="$<TARGET_FILE:qdslam-record>")
+  QDSLAM_RECORD_EXE="$<TARGET_FILE:qdslam-record>"
+  QDSLAM_VIEW_EXE="$<TARGET_FILE:qdslam-view>"
+  QDSLAM_NODE_EXE="${QDSLAM_NODE}")
 get_property(_qdslam_e2e_plugins GLOBAL PROPERTY QDSLAM_PLUGIN_TARGETS)
-add_dependencies(qdslam_server_e2e_tests qdslam-server qdslam-record ${_qdslam_e2e_plugins})
+add_dependencies(qdslam_server_e2e_tests qdslam-server qdslam-record qdslam-view ${_qdslam_e2e_plugins})
 set_target_properties(qdslam_server_e2e_tests PROPERTIES CROSSCOMPILING_EMULATOR ${QDSLAM_NETNS_LAUNCHER})
 # Under ThreadSanitizer the server runs about ten times slower; the test's own bounds grow with it.
 set(_qdslam_e2e_timeout 180)

@@ -15,9 +15,11 @@
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "core/io/calibration.hpp"
 #include "core/io/ply.hpp"
+#include "core/io/tum.hpp"
 #include "core/map/map_file.hpp"
 #include "integration/run_program.hpp"
 #include "sanitizers/bounds.hpp"
@@ -326,6 +328,113 @@ TEST_F(ServerE2e, McapRecordingHoldsWhatTheServerPublished) {
   EXPECT_EQ(channels["/e2e/sparse_map"].first, "sensor_msgs/msg/PointCloud2");
   EXPECT_EQ(channels["/e2e/status"].first, "qdslam_msgs/msg/Status");
   EXPECT_EQ(j["first"]["/e2e/dense_cloud"]["width"].get<std::size_t>(), dense.items().back().size());
+}
+
+// The browser view in Debian's headless Chromium (tests/viewer/browser_check.mjs, puppeteer-core)
+// during a replay at 30 fps: the server listens before it waits for the DDS subscriber, so the
+// page connects first and the sweep starts after. The drawn pixels of the canvas grow as the
+// cloud grows, the state text follows the server's status to "exploration finished", the frame
+// view shows tracked features, and a command button round-trips.
+TEST_F(ServerE2e, BrowserViewDrawsTheGrowingCloudAndFollowsTheState) {
+  // The whole sequence (90 frames) at half speed (6 s): the densifier, niced, shares the two cores
+  // with Chromium's software WebGL, and growing clouds must come before the final one.
+  std::string text;
+  {
+    std::ifstream in(write_config("viewer0.yaml", false, "", "info", 200));
+    text.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const auto at = text.find("max_frames: 60");
+  ASSERT_NE(at, std::string::npos);
+  text.replace(at, std::string("max_frames: 60").size(), "max_frames: 0\n  speed: 0.5");
+  const std::string config = out_->str("viewer.yaml");
+  std::ofstream(config) << text << "integrations:\n  viewer:\n    enabled: true\n    port: 18088\n";
+  ChildProcess server({QDSLAM_SERVER_EXE, "--config", config, "--keep-running"});
+  const std::string shot = out_->str("viewer.png");
+  ChildProcess browser({QDSLAM_NODE_EXE, std::string(QDSLAM_SOURCE_DIR) + "/tests/viewer/browser_check.mjs", "--url",
+                        "http://127.0.0.1:18088/", "--duration", std::to_string(bound(120s).count() / 1000), "--period",
+                        "250", "--after-finished", "3", "--click", "get_config", "--screenshot", shot});
+  const auto connected = browser.read_line(bound(60s));
+  ASSERT_TRUE(connected) << "the page did not connect (is chromium installed? scripts/install-deps)";
+  ASSERT_NE(connected->find("\"connected\""), std::string::npos) << *connected;
+  Collector<transport::Status> status;
+  transport::SlamSubscriber sub(options_, "e2e-viewer");  // the server starts the sweep now
+  sub.on_status([&](const transport::Status& s) { status.push(s); });
+  const auto last = browser.read_line(bound(150s));
+  ASSERT_TRUE(last) << "no result from the browser";
+  EXPECT_EQ(browser.wait(bound(30s)), std::optional<int>(0)) << *last;
+  const auto r = nlohmann::json::parse(*last);
+  EXPECT_TRUE(r["errors"].empty()) << r["errors"].dump();
+  const auto& samples = r["samples"];
+  ASSERT_GE(samples.size(), 4u);
+
+  // Drawn pixels grow with the cloud: a later sample with more dense points has more pixels drawn.
+  int first_cloud = -1;
+  bool grew = false;
+  std::set<int> dense_sizes;
+  for (std::size_t i = 0; i < samples.size(); ++i) {
+    const int n = samples[i]["dense_points_drawn"].get<int>();
+    if (n > 0) dense_sizes.insert(n);
+    if (n > 0 && first_cloud < 0) first_cloud = static_cast<int>(i);
+    if (first_cloud >= 0 && n > samples[first_cloud]["dense_points_drawn"].get<int>() &&
+        samples[i]["drawn_pixels"].get<int>() > samples[first_cloud]["drawn_pixels"].get<int>())
+      grew = true;
+  }
+  ASSERT_GE(first_cloud, 0) << "no dense cloud drawn";
+  EXPECT_GE(dense_sizes.size(), 2u) << "a growing cloud, then the final one";
+  EXPECT_TRUE(grew) << samples.dump();
+  EXPECT_GT(samples.back()["drawn_pixels"].get<int>(), 5 * samples.front()["drawn_pixels"].get<int>() + 1000);
+
+  // The state text follows the server: tracking OK during the sweep, and at the end the state of
+  // the server's last status, with the exploration finished.
+  bool ok_seen = false, frames_with_features = false;
+  for (const auto& s : samples) {
+    ok_seen = ok_seen || s["state"] == "OK";
+    frames_with_features = frames_with_features || (s["frames"].get<int>() > 0 && s["features"].get<int>() > 0);
+  }
+  EXPECT_TRUE(ok_seen);
+  EXPECT_TRUE(frames_with_features) << "the current frame with its tracked features";
+  EXPECT_TRUE(samples.back()["finished"].get<bool>());
+  ASSERT_TRUE(status.wait([](const auto& v) { return !v.empty() && v.back().exploration_finished; }, bound(30s)));
+  EXPECT_EQ(samples.back()["state"].get<std::string>(), status.items().back().tracking_state);
+  EXPECT_EQ(samples.back()["dense_points_drawn"].get<std::uint64_t>(), status.items().back().dense_points)
+      << "the final cloud, whole (it is under max_cloud_points)";
+  ASSERT_TRUE(r["clicked"].is_object()) << "the get_config button";
+  EXPECT_NE(r["clicked"]["reply"].get<std::string>().find("effective configuration"), std::string::npos)
+      << r["clicked"].dump();
+  EXPECT_TRUE(fs::file_size(shot) > 10000) << "a screenshot";
+  server.send_signal(SIGTERM);
+  EXPECT_EQ(server.wait(bound(30s)), std::optional<int>(0));
+}
+
+// qdslam-view on a folder the server wrote (the saved cloud) and on a missing folder.
+TEST_F(ServerE2e, ViewerOfAnOfflineRunServesItsCloud) {
+  ChildProcess missing({QDSLAM_VIEW_EXE, out_->str("nothing-here"), "--port", "18089", "--duration", "5"});
+  EXPECT_EQ(missing.wait(bound(30s)), std::optional<int>(1));
+  const std::string run = out_->str("run");
+  fs::create_directories(run);
+  PointCloud c;
+  for (int i = 0; i < 5000; ++i)
+    c.points.emplace_back(0.001f * static_cast<float>(i % 100), 0.001f * static_cast<float>(i / 100), 0.1f);
+  write_ply(run + "/dense.ply", c);
+  write_tum(run + "/keyframes.tum", {{0.0, SE3d::Identity()}, {1.0, SE3d::Identity()}});
+  ChildProcess view({QDSLAM_VIEW_EXE, run, "--port", "18089", "--duration", std::to_string(bound(60s).count() / 1000)});
+  const auto line = view.read_line(bound(30s));
+  ASSERT_TRUE(line);
+  EXPECT_NE(line->find("5000 dense points"), std::string::npos) << *line;
+  const auto r = testing::run_program(
+      QDSLAM_NODE_EXE, testing::quote(std::string(QDSLAM_SOURCE_DIR) + "/tests/viewer/browser_check.mjs") +
+                           " --url http://127.0.0.1:18089/ --duration 20 --period 250 --after-finished 1");
+  const auto brace = r.output.rfind("{\"samples\"");
+  ASSERT_NE(brace, std::string::npos) << r.output;
+  const auto j = nlohmann::json::parse(r.output.substr(brace));
+  EXPECT_EQ(r.exit_code, 0) << j["errors"].dump();
+  const auto& last = j["samples"].back();
+  EXPECT_EQ(last["state"], "OFFLINE");
+  EXPECT_EQ(last["dense_points_drawn"], 5000);
+  EXPECT_EQ(last["keyframes"], 2);
+  EXPECT_GT(last["drawn_pixels"].get<int>(), 100);
+  view.send_signal(SIGTERM);
+  EXPECT_EQ(view.wait(bound(30s)), std::optional<int>(0));
 }
 
 TEST_F(ServerE2e, SigtermMidRunStopsWithinABoundAndSaves) {

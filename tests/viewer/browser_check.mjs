@@ -1,6 +1,7 @@
 // Opens qdslam's browser view in Debian's headless Chromium (puppeteer-core) and samples, every
 // --period ms, what the page shows: the number of non-background pixels of the 3D canvas, the
-// state text, and what the page counted (window.qdslamView). Prints one JSON object on stdout:
+// state text, and what the page counted (window.qdslamView). Prints {"event":"connected"} on a line
+// of its own once the page's WebSocket is open, and at the end one JSON object on a line:
 //   {samples: [{t_ms, drawn_pixels, state, finished, dense_points_drawn, messages, poses, frames}],
 //    errors: [page errors], clicked: {command, reply}}
 // Exit 0 when the page loaded and was sampled; 1 on a page error or when the page never connected;
@@ -41,7 +42,7 @@ try {
   await page.setViewport({ width: 1280, height: 800 });
   await page.goto(args.url, { waitUntil: 'load', timeout: 30000 });
   const t0 = Date.now();
-  let finishedSamples = 0;
+  let finishedSamples = 0, announced = false;
   while (Date.now() < stopAt) {
     const s = await page.evaluate(() => {
       const gl = document.querySelector('#scene canvas');
@@ -63,8 +64,15 @@ try {
     });
     s.t_ms = Date.now() - t0;
     result.samples.push(s);
+    // A line of its own as soon as the page is connected: the caller may start the sweep then.
+    if (s.connected && !announced) {
+      announced = true;
+      console.log(JSON.stringify({ event: 'connected', t_ms: s.t_ms }));
+    }
     if (args.click && !result.clicked && s.commands.includes(args.click)) {
-      await page.click(`button[data-command="${args.click}"]`);
+      // The button's own click handler, not a click at its coordinates: the panel's layout moves
+      // while frames and status arrive, and a mouse click could land on another button.
+      await page.$eval(`button[data-command="${args.click}"]`, (b) => b.click());
       const reply = await page.waitForFunction(
         () => document.querySelector('#replies li')?.textContent, { timeout: 30000 }).then((h) => h.jsonValue());
       result.clicked = { command: args.click, reply };
