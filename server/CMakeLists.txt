@@ -54,3 +54,8 @@ qdslam_program(qdslam-bench-igtl SOURCES bench/bench_igtl.cpp
 # qdslam-view: the browser view of an offline run (qdslam-run's output folder).
 qdslam_program(qdslam-view SOURCES view/view_main.cpp
   LIBS qdslam_viewer qdslam::io qdslam::map CLI11::CLI11 nlohmann_json::nlohmann_json)
+
+# qdslam-bench-viewer: pose latency, 1M-point cloud delivery and tracking with a stalled browser,
+# for the browser view's server (a WebSocket client on Beast).
+qdslam_program(qdslam-bench-viewer SOURCES bench/bench_viewer.cpp
+  LIBS qdslam::server_core qdslam_viewer Boost::headers CLI11::CLI11 nlohmann_json::nlohmann_json)

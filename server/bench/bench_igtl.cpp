@@ -23,6 +23,7 @@
 #include "core/base/stage_clock.hpp"
 #include "core/base/stage_stats.hpp"
 #include "core/dense/plugin_registry.hpp"
+#include "server/bench/bench_common.hpp"
 #include "server/bench/igtl_library_client.hpp"
 #include "server/integrations/igtl_server.hpp"
 #include "server/integrations/igtl_sink.hpp"
@@ -37,16 +38,6 @@ using namespace qdslam::server;
 namespace {
 
 double now_s() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-
-json summary(std::vector<double> ms) {
-  json j;
-  j["n"] = ms.size();
-  if (ms.empty()) return j;
-  j["p50_ms"] = percentile(ms, 0.5);
-  j["p99_ms"] = percentile(ms, 0.99);
-  j["max_ms"] = *std::max_element(ms.begin(), ms.end());
-  return j;
-}
 
 OpenIgtlinkConfig endpoint() {
   OpenIgtlinkConfig c;
@@ -74,7 +65,7 @@ json latency(int poses, double rate) {
   std::vector<double> ms;
   for (std::size_t i = 0; i < r.transforms.size(); ++i)
     ms.push_back(1e3 * (r.transform_received[i] - r.transform_stamps[i]));
-  json j = summary(ms);
+  json j = bench::summary(ms);
   j["sent"] = poses;
   j["received"] = r.transforms.size();
   return j;
@@ -101,7 +92,7 @@ json clouds(int count, std::size_t points) {
     ms.push_back(1e3 * (client.copy().cloud_received - t0));
     std::cerr << "cloud " << k + 1 << "/" << count << ": " << ms.back() << " ms\n";
   }
-  json j = summary(ms);
+  json j = bench::summary(ms);
   j["points"] = points;
   j["each_ms"] = ms;
   // The server's own share: packing (thinning, byte order, CRC-64) of the same cloud.
@@ -112,19 +103,9 @@ json clouds(int count, std::size_t points) {
     pack.push_back(ms_since(t0));
     j["message_bytes"] = b->size();
   }
-  j["server_pack"] = summary(pack);
+  j["server_pack"] = bench::summary(pack);
   return j;
 }
-
-// A sink that takes everything and keeps nothing: DDS's place in the stall runs.
-class NullSink final : public PublishSink {
- public:
-  void pose(const StampedPose&) override {}
-  void keyframes(double, const Trajectory&) override {}
-  void sparse_map(double, std::shared_ptr<const PointCloud>) override {}
-  void dense_cloud(double, std::shared_ptr<const PointCloud>) override {}
-  void status(const transport::Status&) override {}
-};
 
 std::vector<double> pipeline_run(const std::string& sequence, const std::string& who) {
   ServerConfig cfg;
@@ -147,7 +128,7 @@ std::vector<double> pipeline_run(const std::string& sequence, const std::string&
     if (stalled < 0) throw Error("the stalled client could not connect");
   }
   poll_until([&] { return igtl.clients() == (who == "none" ? 0u : 1u); }, 10s);
-  NullSink dds;
+  bench::NullSink dds;
   IgtlSink igtl_sink(igtl);
   FanOutSink sink({&dds, &igtl_sink});
   OpenedSource opened = open_source(cfg);
@@ -161,27 +142,8 @@ std::vector<double> pipeline_run(const std::string& sequence, const std::string&
 }
 
 json stall(const std::string& sequence, int rounds) {
-  const std::vector<std::string> cases = {"none", "normal", "stalled"};
-  std::map<std::string, std::vector<double>> cpu;
-  for (int r = 0; r < rounds; ++r) {
-    for (std::size_t k = 0; k < cases.size(); ++k) {
-      const std::string& c = cases[(k + static_cast<std::size_t>(r)) % cases.size()];  // rotated order
-      const auto v = pipeline_run(sequence, c);
-      cpu[c].insert(cpu[c].end(), v.begin(), v.end());
-      std::cerr << "round " << r + 1 << "/" << rounds << " " << c << ": " << v.size() << " frames\n";
-    }
-  }
-  json j;
-  const json none = summary(cpu["none"]);
-  for (const auto& c : cases) {
-    json s = summary(cpu[c]);
-    if (c != "none") {
-      s["p50_change"] = s["p50_ms"].get<double>() / none["p50_ms"].get<double>() - 1.0;
-      s["p99_change"] = s["p99_ms"].get<double>() / none["p99_ms"].get<double>() - 1.0;
-    }
-    j[c] = s;
-  }
-  return j;
+  return bench::compare_cases({"none", "normal", "stalled"}, rounds,
+                              [&](const std::string& c) { return pipeline_run(sequence, c); });
 }
 
 }  // namespace

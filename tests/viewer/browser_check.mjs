@@ -60,6 +60,7 @@ try {
       return { drawn_pixels: drawn, state: document.getElementById('state').textContent,
                finished: v.exploration_finished, connected: v.connected, dense_points_drawn: v.dense_points_drawn,
                messages: v.messages, poses: v.poses, frames: v.frames, features: v.features, keyframes: v.keyframes,
+               dense_ms: v.dense_ms, dense_drawn_ms: v.dense_drawn_ms,
                commands: v.hello ? v.hello.commands.map((x) => x.name) : [] };
     });
     s.t_ms = Date.now() - t0;

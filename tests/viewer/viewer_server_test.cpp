@@ -19,6 +19,7 @@
 #include <thread>
 
 #include "core/base/error.hpp"
+#include "server/bench/viewer_ws_client.hpp"
 #include "server/integrations/viewer/viewer_protocol.hpp"
 
 namespace qdslam::server {
@@ -156,85 +157,6 @@ HttpResult http_get(int port, const std::string& target, http::verb verb = http:
   return {static_cast<int>(res.result_int()), std::string(res[http::field::content_type]), res.body()};
 }
 
-// A browser stand-in: a WebSocket on /ws whose I/O thread collects what arrives (asynchronous
-// reads; writes are posted to that thread, so the stream is only ever used there).
-class WsClient {
- public:
-  explicit WsClient(int port, bool read = true) : ws_(io_) {
-    beast::get_lowest_layer(ws_).connect(
-        tcp::endpoint(net::ip::make_address("127.0.0.1"), static_cast<unsigned short>(port)));
-    ws_.handshake("127.0.0.1", "/ws");
-    ws_.read_message_max(0);  // no limit (Beast's default is 16 MB; browsers take large clouds)
-    if (read) {
-      read_next();
-      thread_ = std::thread([this] { io_.run(); });
-    }
-  }
-  ~WsClient() {
-    if (!thread_.joinable()) return;
-    net::post(io_, [this] {
-      beast::error_code ec;
-      beast::get_lowest_layer(ws_).close(ec);
-    });
-    thread_.join();
-  }
-  void send(const std::string& text, bool binary = false) {
-    std::promise<void> done;
-    net::post(io_, [&] {
-      ws_.binary(binary);
-      ws_.async_write(net::buffer(text), [&](beast::error_code, std::size_t) { done.set_value(); });
-    });
-    done.get_future().wait();
-  }
-  // Waits until `pred(texts, binaries, closed)` holds; false after the timeout.
-  template <class Pred>
-  bool wait(Pred pred, std::chrono::milliseconds timeout = 10s) {
-    std::unique_lock lock(mutex_);
-    return cv_.wait_for(lock, timeout, [&] { return pred(texts_, binaries_, closed_); });
-  }
-  std::vector<json> texts_of(const std::string& type) {
-    std::lock_guard lock(mutex_);
-    std::vector<json> out;
-    for (const auto& t : texts_)
-      if (t.value("type", "") == type) out.push_back(t);
-    return out;
-  }
-  std::vector<std::string> binaries() {
-    std::lock_guard lock(mutex_);
-    return binaries_;
-  }
-
- private:
-  void read_next() {
-    ws_.async_read(in_, [this](beast::error_code ec, std::size_t) {
-      std::lock_guard lock(mutex_);
-      if (ec) {
-        closed_ = true;
-        cv_.notify_all();
-        return;
-      }
-      const std::string m = beast::buffers_to_string(in_.data());
-      in_.consume(in_.size());
-      if (ws_.got_text()) {
-        texts_.push_back(json::parse(m));
-      } else {
-        binaries_.push_back(m);
-      }
-      cv_.notify_all();
-      read_next();
-    });
-  }
-  net::io_context io_;
-  websocket::stream<tcp::socket> ws_;
-  beast::flat_buffer in_;
-  std::thread thread_;
-  std::mutex mutex_;
-  std::condition_variable cv_;
-  std::vector<json> texts_;
-  std::vector<std::string> binaries_;
-  bool closed_ = false;
-};
-
 const auto has_type = [](const std::string& type) {
   return [type](const std::vector<json>& t, const std::vector<std::string>&, bool) {
     for (const auto& j : t)
@@ -279,7 +201,7 @@ TEST(ViewerServer, BrowserGetsHelloTheNewestStateAndTheThinnedCloud) {
   v.publish_dense_cloud(3.0, std::make_shared<const PointCloud>(grid_cloud(1000)));
   ASSERT_TRUE(v.flush(5s));
   // Published before the browser came: it gets the newest of each, after hello.
-  WsClient b(v.port());
+  ViewerWsClient b(v.port());
   ASSERT_TRUE(b.wait([](const auto& t, const auto& bin, bool) { return t.size() >= 2 && bin.size() >= 1; }));
   const auto hello = b.texts_of("hello");
   ASSERT_EQ(hello.size(), 1u);
@@ -324,7 +246,7 @@ TEST(ViewerServer, FramesCarryTheTrackedFeaturesAndAreRateLimited) {
   ViewerServer v(cfg, "live", "t");
   cv::Mat image(240, 320, CV_8UC3, cv::Scalar(30, 60, 90));
   v.publish_frame(1.0, image, {{100, 50}});  // no browser: not encoded
-  WsClient b(v.port());
+  ViewerWsClient b(v.port());
   ASSERT_TRUE(b.wait(has_type("hello")));
   for (int i = 0; i < 5; ++i) v.publish_frame(2.0 + i, image, {{100, 50}, {10, 20}});
   ASSERT_TRUE(v.flush(5s));
@@ -364,7 +286,7 @@ TEST(ViewerServer, CommandsRoundTripAndBadMessagesGetErrorReplies) {
                    if (c.command == "boom") throw std::runtime_error("the handler failed");
                    return r;
                  });
-  WsClient b(v.port());
+  ViewerWsClient b(v.port());
   ASSERT_TRUE(b.wait(has_type("hello")));
   EXPECT_EQ(b.texts_of("hello")[0]["commands"].size(), 2u);
   EXPECT_EQ(b.texts_of("hello")[0]["commands"][0]["argument"], "path");
@@ -395,9 +317,9 @@ TEST(ViewerServer, CommandsRoundTripAndBadMessagesGetErrorReplies) {
 
 TEST(ViewerServer, BinaryOrOversizedInputDisconnectsThatBrowserOnly) {
   ViewerServer v(test_config(), "live", "t");
-  WsClient good(v.port());
-  WsClient bad(v.port());
-  WsClient big(v.port());
+  ViewerWsClient good(v.port());
+  ViewerWsClient bad(v.port());
+  ViewerWsClient big(v.port());
   ASSERT_TRUE(bad.wait(has_type("hello")));
   ASSERT_TRUE(big.wait(has_type("hello")));
   bad.send("\x01\x02garbage", true);
@@ -414,8 +336,8 @@ TEST(ViewerServer, BrowserThatStopsReadingIsDroppedAndTheOtherGoesOn) {
   ViewerConfig cfg = test_config();
   cfg.max_cloud_points = 0;
   ViewerServer v(cfg, "live", "t");
-  WsClient good(v.port());
-  WsClient stalled(v.port(), /*read=*/false);
+  ViewerWsClient good(v.port());
+  ViewerWsClient stalled(v.port(), /*read=*/false);
   ASSERT_TRUE(good.wait(has_type("hello")));
   // 2M points = 30 MB a message: far more than the socket buffers of a browser that never reads.
   auto cloud = std::make_shared<const PointCloud>(grid_cloud(2000000));
@@ -439,9 +361,9 @@ TEST(ViewerServer, MaxClientsIsKept) {
   ViewerConfig cfg = test_config();
   cfg.max_clients = 1;
   ViewerServer v(cfg, "live", "t");
-  WsClient first(v.port());
+  ViewerWsClient first(v.port());
   ASSERT_TRUE(first.wait(has_type("hello")));
-  EXPECT_THROW(WsClient second(v.port()), beast::system_error) << "HTTP 503 instead of the upgrade";
+  EXPECT_THROW(ViewerWsClient second(v.port()), beast::system_error) << "HTTP 503 instead of the upgrade";
   EXPECT_EQ(v.clients(), 1u);
 }
 

@@ -19,6 +19,10 @@ const view = {
   keyframes: 0,
   frames: 0,
   features: 0,
+  // Milliseconds from the WebSocket's opening to the newest dense cloud being in the scene, and
+  // to the first frame drawn with it.
+  dense_ms: null,
+  dense_drawn_ms: null,
   poses: 0,
 };
 window.qdslamView = view;
@@ -209,11 +213,13 @@ function showFrame(buf, h) {
   $('frame_info').textContent = `${h.a}×${h.b}, ${h.count} tracked features, t = ${h.stamp.toFixed(2)} s`;
 }
 
-let fitted = false;
+let fitted = false, openedAt = 0, denseToDraw = false;
 function onBinary(buf) {
   const h = readHeader(buf);
   if (h.kind === 1) {
     showCloud(dense, buf, h);
+    view.dense_ms = performance.now() - openedAt;
+    denseToDraw = true;
     view.dense_points_drawn = h.count;
     view.dense_points_total = h.a;
     $('dense_drawn').textContent = h.count < h.a ? `(${h.count.toLocaleString()} drawn)` : '';
@@ -324,6 +330,7 @@ function connect() {
   socket = new WebSocket(`ws://${location.host}/ws`);
   socket.binaryType = 'arraybuffer';
   socket.onopen = () => {
+    openedAt = performance.now();
     view.connected = true;
     $('connection').textContent = 'connected';
     $('connection').className = 'good';
@@ -347,5 +354,9 @@ connect();
 function animate() {
   requestAnimationFrame(animate);
   renderer.render(scene, camera);
+  if (denseToDraw) {
+    denseToDraw = false;
+    view.dense_drawn_ms = performance.now() - openedAt;
+  }
 }
 animate();
