@@ -13,34 +13,58 @@
 import puppeteer from 'puppeteer-core';
 
 function parseArgs(argv) {
-  const a = { url: '', duration: 60, period: 500, afterFinished: 4, click: '', screenshot: '', chromium: '/usr/bin/chromium' };
+  const a =
+      {url: '', duration: 60, period: 500, afterFinished: 4, click: '', screenshot: '', chromium: '/usr/bin/chromium'};
   for (let i = 2; i < argv.length; ++i) {
     const k = argv[i], v = argv[i + 1];
-    if (k === '--url') a.url = v; else if (k === '--duration') a.duration = Number(v);
-    else if (k === '--period') a.period = Number(v); else if (k === '--after-finished') a.afterFinished = Number(v);
-    else if (k === '--click') a.click = v; else if (k === '--screenshot') a.screenshot = v;
-    else if (k === '--chromium') a.chromium = v;
-    else { console.error(`browser_check: unknown argument ${k}`); process.exit(2); }
+    if (k === '--url')
+      a.url = v;
+    else if (k === '--duration')
+      a.duration = Number(v);
+    else if (k === '--period')
+      a.period = Number(v);
+    else if (k === '--after-finished')
+      a.afterFinished = Number(v);
+    else if (k === '--click')
+      a.click = v;
+    else if (k === '--screenshot')
+      a.screenshot = v;
+    else if (k === '--chromium')
+      a.chromium = v;
+    else {
+      console.error(`browser_check: unknown argument ${k}`);
+      process.exit(2);
+    }
     ++i;
   }
-  if (!a.url) { console.error('browser_check: --url is required'); process.exit(2); }
+  if (!a.url) {
+    console.error('browser_check: --url is required');
+    process.exit(2);
+  }
   return a;
 }
 
 const args = parseArgs(process.argv);
-const result = { samples: [], errors: [], clicked: null };
+const result = {
+  samples: [],
+  errors: [],
+  clicked: null
+};
 const browser = await puppeteer.launch({
-  executablePath: args.chromium, headless: true,
+  executablePath: args.chromium,
+  headless: true,
   // WebGL without a GPU: SwiftShader. --no-sandbox: the tests run as root in a network namespace.
-  args: ['--no-sandbox', '--disable-gpu', '--enable-unsafe-swiftshader', '--use-angle=swiftshader', '--window-size=1280,800'],
+  args: [
+    '--no-sandbox', '--disable-gpu', '--enable-unsafe-swiftshader', '--use-angle=swiftshader', '--window-size=1280,800'
+  ],
 });
 const stopAt = Date.now() + args.duration * 1000;
 let status = 0;
 try {
   const page = await browser.newPage();
   page.on('pageerror', (e) => result.errors.push(e.message));
-  await page.setViewport({ width: 1280, height: 800 });
-  await page.goto(args.url, { waitUntil: 'load', timeout: 30000 });
+  await page.setViewport({width: 1280, height: 800});
+  await page.goto(args.url, {waitUntil: 'load', timeout: 30000});
   const t0 = Date.now();
   let finishedSamples = 0, announced = false;
   while (Date.now() < stopAt) {
@@ -57,32 +81,46 @@ try {
       for (let i = 0; i < d.length; i += 4)
         if (Math.abs(d[i] - 0x10) + Math.abs(d[i + 1] - 0x14) + Math.abs(d[i + 2] - 0x18) > 24) ++drawn;
       const v = window.qdslamView;
-      return { drawn_pixels: drawn, state: document.getElementById('state').textContent,
-               finished: v.exploration_finished, connected: v.connected, dense_points_drawn: v.dense_points_drawn,
-               messages: v.messages, poses: v.poses, frames: v.frames, features: v.features, keyframes: v.keyframes,
-               dense_ms: v.dense_ms, dense_drawn_ms: v.dense_drawn_ms,
-               commands: v.hello ? v.hello.commands.map((x) => x.name) : [] };
+      return {
+        drawn_pixels: drawn,
+        state: document.getElementById('state').textContent,
+        finished: v.exploration_finished,
+        connected: v.connected,
+        dense_points_drawn: v.dense_points_drawn,
+        messages: v.messages,
+        poses: v.poses,
+        frames: v.frames,
+        features: v.features,
+        keyframes: v.keyframes,
+        dense_ms: v.dense_ms,
+        dense_drawn_ms: v.dense_drawn_ms,
+        sparse_points_drawn: v.sparse_points_drawn,
+        commands: v.hello ? v.hello.commands.map((x) => x.name) : []
+      };
     });
     s.t_ms = Date.now() - t0;
     result.samples.push(s);
     // A line of its own as soon as the page is connected: the caller may start the sweep then.
     if (s.connected && !announced) {
       announced = true;
-      console.log(JSON.stringify({ event: 'connected', t_ms: s.t_ms }));
+      console.log(JSON.stringify({event: 'connected', t_ms: s.t_ms}));
     }
     if (args.click && !result.clicked && s.commands.includes(args.click)) {
       // The button's own click handler, not a click at its coordinates: the panel's layout moves
       // while frames and status arrive, and a mouse click could land on another button.
       await page.$eval(`button[data-command="${args.click}"]`, (b) => b.click());
-      const reply = await page.waitForFunction(
-        () => document.querySelector('#replies li')?.textContent, { timeout: 30000 }).then((h) => h.jsonValue());
-      result.clicked = { command: args.click, reply };
+      const reply =
+          await page.waitForFunction(() => document.querySelector('#replies li')?.textContent, {timeout: 30000})
+              .then((h) => h.jsonValue());
+      result.clicked = {command: args.click, reply};
     }
     if (s.finished && ++finishedSamples > args.afterFinished) break;
     await new Promise((r) => setTimeout(r, args.period));
   }
-  if (args.screenshot) await page.screenshot({ path: args.screenshot });
-  if (!result.samples.some((s) => s.connected)) { result.errors.push('the page never connected to /ws'); }
+  if (args.screenshot) await page.screenshot({path: args.screenshot});
+  if (!result.samples.some((s) => s.connected)) {
+    result.errors.push('the page never connected to /ws');
+  }
   if (result.errors.length) status = 1;
 } catch (e) {
   result.errors.push(String(e));

@@ -39,6 +39,12 @@ camera.position.set(0, 0, 5);
 const controls = new OrbitControls(camera, renderer.domElement);
 controls.enableDamping = false;
 let userMoved = false;
+// Drawn only when something changed (a message, the mouse, the window): a browser on the server's
+// own machine, with software WebGL, would otherwise take a core from tracking and densification.
+let dirty = true;
+const redraw = () => {
+  dirty = true;
+};
 controls.addEventListener('start', () => {
   userMoved = true;
 });
@@ -75,10 +81,18 @@ function resize() {
 window.addEventListener('resize', resize);
 resize();
 
+const pointCount = (o) => {
+  const p = o.geometry.getAttribute('position');
+  return p ? p.count : 0;
+};
+
+// Frames the dense cloud (or the sparse map while there is none); false when both are empty (the
+// server sends an empty dense cloud after a reset).
 function fitView() {
-  const target = dense.geometry.getAttribute('position') ? dense : sparse;
-  if (!target.geometry.getAttribute('position')) return;
+  const target = pointCount(dense) > 0 ? dense : sparse;
+  if (pointCount(target) === 0) return false;
   target.geometry.computeBoundingSphere();
+  root.updateMatrixWorld(true);  // before the first render it is not set yet
   const sphere = target.geometry.boundingSphere.clone().applyMatrix4(root.matrixWorld);
   const r = Math.max(sphere.radius, 1e-6);
   controls.target.copy(sphere.center);
@@ -87,6 +101,7 @@ function fitView() {
   camera.far = r * 100;
   camera.updateProjectionMatrix();
   controls.update();
+  return true;
 }
 $('fit').addEventListener('click', () => {
   userMoved = false;
@@ -230,10 +245,9 @@ function onBinary(buf) {
     showFrame(buf, h);
     return;
   }
-  if (!userMoved && (!fitted || h.kind === 1)) {
-    fitView();
-    fitted = fitted || h.kind === 1;
-  }
+  // Framed automatically until the user moves the camera: on every sparse map until the first
+  // dense cloud, then on every dense cloud.
+  if (!userMoved && (!fitted || h.kind === 1) && fitView()) fitted = fitted || (h.kind === 1 && h.count > 0);
 }
 
 // --- text messages -----------------------------------------------------------------------------
@@ -337,6 +351,7 @@ function connect() {
   };
   socket.onmessage = (e) => {
     ++view.messages;
+    dirty = true;
     if (typeof e.data === 'string')
       onText(e.data);
     else
@@ -351,8 +366,17 @@ function connect() {
 }
 connect();
 
+controls.addEventListener('change', redraw);
+window.addEventListener('resize', redraw);
+for (const id of ['show_dense', 'show_sparse', 'show_keyframes', 'point_size', 'fit']) {
+  $(id).addEventListener(id === 'fit' ? 'click' : 'input', redraw);
+  $(id).addEventListener('change', redraw);
+}
+
 function animate() {
   requestAnimationFrame(animate);
+  if (!dirty) return;
+  dirty = false;
   renderer.render(scene, camera);
   if (denseToDraw) {
     denseToDraw = false;
