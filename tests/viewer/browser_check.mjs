@@ -64,7 +64,16 @@ try {
   const page = await browser.newPage();
   page.on('pageerror', (e) => result.errors.push(e.message));
   await page.setViewport({width: 1280, height: 800});
-  await page.goto(args.url, {waitUntil: 'load', timeout: 30000});
+  // The server may still be starting (a sanitizer build starts slowly): retry until it listens.
+  for (;;) {
+    try {
+      await page.goto(args.url, {waitUntil: 'load', timeout: 30000});
+      break;
+    } catch (e) {
+      if (!String(e).includes('ERR_CONNECTION_REFUSED') || Date.now() > stopAt) throw e;
+      await new Promise((r) => setTimeout(r, 250));
+    }
+  }
   const t0 = Date.now();
   let finishedSamples = 0, announced = false;
   while (Date.now() < stopAt) {
