@@ -87,6 +87,7 @@ densify:
   matcher_params: {}  # matcher plugin parameters, key: value (qdslam-plugins lists them)
   threads: 1  # background densification threads (a TBB arena of their own) — allowed [1, 64]
   background_nice: 10  # nice increment of the background threads (0 = tracking's priority) — allowed [0, 19]
+  update_max_age_ms: 2000  # while pairs wait, the growing cloud is still post-processed (and published) once its last update is this old (ms; 0 = only when no pair waits) — allowed [0, 600000]
   voxel_footprints: 2  # fused voxel edge in pixel footprints at the median depth — allowed [0.25, 20]
   image_scale: 1  # densify the keyframe images resized by this factor (1 = full size; 0.5: pairs ~4x faster, ~1/4 the points; the pixel parameters above apply to the resized images) — allowed [0.1, 1]
   match_level: -1  # coarse to fine: feature search and propagation on this level of the image pyramid (each level halves the size; window, band, beta and propagation_window are pixels of the level), the sub-pixel refinement at full size (refine_window, fill_radius_px: full-size pixels); depth maps and fusion on the level (0 = all at full size; -1 = by the frame width: up to 640 px at full size, wider frames on the coarsest level at least 320 px wide, e.g. 1280x720 and 1920x1080 on level 2) — allowed [-1, 3]

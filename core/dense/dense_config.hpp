@@ -55,6 +55,9 @@ struct DensifyConfig {
   StringMap matcher_params;         // the matcher plugin's own parameters (qdslam-plugins lists them)
   int threads = 1;                  // background densification threads (own TBB arena)
   int background_nice = 10;         // nice increment of those threads: below tracking's priority
+  // While pairs wait, the update hook (the growing cloud's post-processing) still runs once its
+  // last run ended this long ago (0 = only when no pair waits).
+  int update_max_age_ms = 2000;
   double voxel_footprints = 2.0;    // fused voxel edge in pixel footprints: ~ the paper's point count
   // Match on this level of the image pyramid, refine at full size (0 = match at full size;
   // kAutoMatchLevel: chosen by the frame width, resolved_match_level()).
@@ -95,6 +98,10 @@ struct DensifyConfig {
     v("threads", threads, "background densification threads (a TBB arena of their own)", in_range(1, 64));
     v("background_nice", background_nice, "nice increment of the background threads (0 = tracking's priority)",
       in_range(0, 19));
+    v("update_max_age_ms", update_max_age_ms,
+      "while pairs wait, the growing cloud is still post-processed (and published) once its last update is this "
+      "old (ms; 0 = only when no pair waits)",
+      in_range(0, 600000));
     v("voxel_footprints", voxel_footprints, "fused voxel edge in pixel footprints at the median depth",
       in_range(0.25, 20.0));
     v("image_scale", image_scale,

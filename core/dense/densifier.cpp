@@ -117,7 +117,13 @@ void Densifier::Impl::background_loop() {
     if (hook_ready_locked() && hold == 0 && !finished && !stop) {
       hook_due = false;
       in_hook = true;
-      interrupt = false;  // set again by new pairs, finish(), reset() or the destructor
+      // Started while pairs wait (its cloud too old): new pairs must not interrupt it, or a sweep
+      // that outpaces the pairs would never see its cloud grow.
+      hook_forced = !pending.empty();
+      interrupt = false;  // set again by new pairs (unless forced), finish(), reset() or the destructor
+      std::vector<KeyframeId> to_publish;
+      for (KeyframeId id : in_cloud)
+        if (!published.count(id)) to_publish.push_back(id);
       const UpdateHook h = hook;
       lock.unlock();
       const auto t0 = std::chrono::steady_clock::now();
@@ -129,7 +135,12 @@ void Densifier::Impl::background_loop() {
       const double ms = ms_since(t0);
       lock.lock();
       stats.background_hook_ms += ms;
+      ++stats.hook_runs;
+      if (hook_forced) ++stats.hook_runs_forced;
       in_hook = false;
+      hook_forced = false;
+      last_hook_end = std::chrono::steady_clock::now();
+      if (!interrupt) record_published_locked(to_publish);
     }
     --busy;
     idle.notify_all();
@@ -298,7 +309,8 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
   }
   if (!d.dirty.empty()) d.fusion_needed = true;
   d.schedule_locked(false);
-  if (!d.pending.empty()) d.interrupt = true;  // pairs come before the hook
+  if (!d.pending.empty() && !d.hook_forced)
+    d.interrupt = true;  // pairs come before the hook (unless its cloud is too old)
   d.wake_locked();
 }
 
@@ -374,6 +386,10 @@ PointCloud Densifier::finish() {
   d.stats.finish_wait_ms = wait_ms;
   d.stats.finish_fusion_ms = fusion_ms;
   d.stats.finish_cloud_ms = cloud_ms;
+  if (d.hook) {
+    std::vector<KeyframeId> rest(d.in_cloud.begin(), d.in_cloud.end());
+    d.record_published_locked(rest);
+  }
   d.finished = true;  // nothing left for the background until the next snapshot
   d.fusion_needed = false;
   d.hook_due = false;

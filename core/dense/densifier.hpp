@@ -91,6 +91,11 @@ struct DensifyStats {
   // points into the cloud — how far the cloud lags the camera. Keyframes fused only by finish()
   // count with finish()'s update.
   std::vector<double> cloud_lag_ms;
+  // The same to the end of the first update hook (the post-processing of the growing cloud, which
+  // the server publishes) whose cloud held its points — how far the published cloud lags. Only
+  // with a hook; keyframes no hook run published count with the end of finish().
+  std::vector<double> published_lag_ms;
+  std::size_t hook_runs = 0, hook_runs_forced = 0;  // hook runs, and of those run while pairs waited
   // The last finish(), step by step (wall time).
   std::size_t finish_pairs = 0;      // pairs finish() densified itself
   std::size_t finish_keyframes = 0;  // keyframes whose fusion finish() redid
@@ -178,7 +183,8 @@ class Densifier {
   double voxel_size() const;
 
   // `hook` runs on a background thread (at background priority, in the densifier's arena) after
-  // the fused cloud changed and no pair is waiting; `interrupt` turns true when finish(), reset()
+  // the fused cloud changed and no pair is waiting, or while pairs wait once its last run ended
+  // update_max_age_ms ago; `interrupt` turns true when finish(), reset()
   // or the destructor wants the thread back: the hook should then return soon. Never runs during
   // finish(). Set it before the first snapshot; the hook must not call add_snapshot / finish / reset.
   using UpdateHook = std::function<void(const std::atomic<bool>& interrupt)>;

@@ -140,8 +140,12 @@ struct Densifier::Impl {
   // percent): only their own check is redone, not their neighbours' (whose consistency tolerance
   // is several times larger); otherwise local BA's nudges re-fused whole neighbourhoods.
   std::set<KeyframeId> depth_only;
-  // Keyframes whose points have reached the fused cloud once (their lag is in stats.cloud_lag_ms).
-  std::set<KeyframeId> in_cloud;
+  // Keyframes whose points have reached the fused cloud once (their lag is in stats.cloud_lag_ms),
+  // and of those, the ones a finished hook run has post-processed (stats.published_lag_ms).
+  std::set<KeyframeId> in_cloud, published;
+  // When the hook last ended (or the densifier started, or was reset): its cloud's age.
+  std::chrono::steady_clock::time_point last_hook_end = std::chrono::steady_clock::now();
+  bool hook_forced = false;  // the running hook started while pairs waited: new pairs do not interrupt it
   bool fusion_reset = false;
   bool fusion_needed = false;  // poses or keyframes changed: the background refreshes the cloud
   DensifyStats stats;
@@ -232,6 +236,8 @@ struct Densifier::Impl {
     dirty.clear();
     depth_only.clear();
     in_cloud.clear();
+    published.clear();
+    last_hook_end = std::chrono::steady_clock::now();
     fusion_reset = true;
     stats = {};
   }
@@ -341,10 +347,27 @@ struct Densifier::Impl {
   // thread: its cloud is superseded by the next pair anyway, and started beside a pair it takes one
   // of the two cores for a whole update, so that in a real-time sweep the pairs fall behind
   // (docs/dense.md, "Incremental post-processing").
-  bool hook_ready_locked() const { return hook_waiting_locked() && pending.empty() && in_pair == 0; }
+  // Except when its cloud is older than update_max_age_ms: a sweep that outpaces the pairs would
+  // otherwise see no growing cloud at all until finish().
+  bool hook_ready_locked() const {
+    return hook_waiting_locked() && in_pair == 0 && (pending.empty() || hook_stale_locked());
+  }
+  bool hook_stale_locked() const {
+    return config.update_max_age_ms > 0 &&
+           std::chrono::steady_clock::now() - last_hook_end >= std::chrono::milliseconds(config.update_max_age_ms);
+  }
 
   // One background thread: a pair, then the fusion update; the hook once nothing is waiting.
   void background_loop();
+  // The published lag (stats.published_lag_ms) of those of `ids` not published yet, now.
+  void record_published_locked(const std::vector<KeyframeId>& ids) {
+    const auto now = std::chrono::steady_clock::now();
+    for (KeyframeId id : ids) {
+      const auto st = keyframes.find(id);
+      if (st == keyframes.end() || !published.insert(id).second) continue;
+      stats.published_lag_ms.push_back(std::chrono::duration<double, std::milli>(now - st->second.arrived).count());
+    }
+  }
 
   void wake_locked() {
     if (background_work_locked()) wake.notify_all();

@@ -510,6 +510,41 @@ TEST(Densifier, BackgroundThreadIsNicedInAOneThreadArenaAndCallsTheHook) {
   EXPECT_EQ(d.stats().pairs_pending, 0u);
 }
 
+// A sweep that outpaces the pairs keeps pairs waiting; the hook (which post-processes the growing
+// cloud the server publishes) then still runs once its cloud is update_max_age_ms old, and new
+// pairs do not interrupt it. With 0 it runs only when no pair waits. Every keyframe in the cloud
+// gets a published lag, by a hook run or by finish().
+TEST(Densifier, GrowingCloudIsPostProcessedWhilePairsWaitOnceItIsOld) {
+  const Scene s;
+  for (const int max_age : {1, 0}) {
+    DensifyConfig c;
+    c.update_max_age_ms = max_age;
+    Densifier d(c, s.cam, std::make_shared<NccMatcher>(NccOptions{}));
+    std::atomic<int> calls{0};
+    d.set_update_hook([&](const std::atomic<bool>&) {
+      ++calls;
+      // Long enough for add_snapshot() to schedule more pairs meanwhile.
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    });
+    for (std::size_t n = 1; n <= s.full->keyframe_order.size(); ++n) d.add_snapshot(s.first(n));
+    for (int i = 0; i < kSettleSnapshots; ++i) d.add_snapshot(s.full);
+    const auto deadline = std::chrono::steady_clock::now() + test::bound(std::chrono::seconds(60));
+    while (calls.load() == 0 && std::chrono::steady_clock::now() < deadline)
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    ASSERT_GT(calls.load(), 0) << "max age " << max_age << ": the hook never ran";
+    EXPECT_FALSE(d.finish().empty());
+    const DensifyStats st = d.stats();
+    if (max_age > 0) {
+      EXPECT_GE(st.hook_runs_forced, 1u) << "the hook ran while pairs waited";
+    } else {
+      EXPECT_EQ(st.hook_runs_forced, 0u);
+    }
+    EXPECT_EQ(st.hook_runs, static_cast<std::size_t>(calls.load()));
+    EXPECT_FALSE(st.cloud_lag_ms.empty());
+    EXPECT_EQ(st.published_lag_ms.size(), st.cloud_lag_ms.size()) << "every fused keyframe published once";
+  }
+}
+
 // With two background threads the hook starts only when no pair waits or runs. A keyframe that
 // arrives while it runs is densified by the other thread, whose fusion makes the hook due again,
 // and it must then wait for the running hook rather than run a second one beside it (which would

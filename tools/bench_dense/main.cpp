@@ -146,7 +146,8 @@ nlohmann::json stats_json(const DensifyStats& s, double wall_ms) {
           {"wall_ms", wall_ms},
           {"background", tools::densify_background_json(s)},
           {"quality", tools::densify_quality_json(s)},
-          {"cloud_lag_ms", tools::cloud_lag_json(s)},
+          {"cloud_lag_ms", tools::lag_json(s.cloud_lag_ms)},
+          {"published_lag_ms", tools::lag_json(s.published_lag_ms)},
           {"last_reason", s.last_reason}};
 }
 

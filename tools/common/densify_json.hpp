@@ -30,13 +30,14 @@ inline nlohmann::json densify_quality_json(const DensifyStats& s) {
   return {{"noise_scale_median", s.noise_scale_median}, {"noise_scale_max", s.noise_scale_max}};
 }
 
-// How far the fused cloud lagged the camera (DensifyStats::cloud_lag_ms): p50, p99 and max over
-// the keyframes whose points reached it, and how many.
-inline nlohmann::json cloud_lag_json(const DensifyStats& s) {
-  std::vector<double> lag = s.cloud_lag_ms;
+// How far the cloud lagged the camera (DensifyStats::cloud_lag_ms for the fused cloud,
+// published_lag_ms for the post-processed one the server publishes): p50, p99 and max over the
+// keyframes, in ms.
+inline nlohmann::json lag_json(std::vector<double> lag) {
+  const std::size_t n = lag.size();
   const double mx = lag.empty() ? 0.0 : *std::max_element(lag.begin(), lag.end());
   const double p50 = percentile(lag, 0.5), p99 = percentile(lag, 0.99);
-  return {{"p50", p50}, {"p99", p99}, {"max", mx}, {"keyframes", s.cloud_lag_ms.size()}};
+  return {{"p50", p50}, {"p99", p99}, {"max", mx}, {"keyframes", n}};
 }
 
 // The held-out-view check (core/dense/held_out.hpp): the totals, then one row per keyframe.

@@ -119,7 +119,9 @@ nlohmann::json dense_report_json(const DenseStageReport& r) {
   j["finish_ms"] = r.finish_ms;
   j["postprocess_ms"] = r.postprocess_ms;
   j["last_keyframe_to_final_cloud_ms"] = r.finish_ms + r.postprocess_ms;
-  j["cloud_lag_ms"] = tools::cloud_lag_json(r.densify);
+  j["cloud_lag_ms"] = tools::lag_json(r.densify.cloud_lag_ms);
+  j["published_lag_ms"] = tools::lag_json(r.densify.published_lag_ms);
+  j["updates"] = {{"runs", r.densify.hook_runs}, {"while_pairs_waited", r.densify.hook_runs_forced}};
   // Where that time went: the pairs still to do when the sweep ended, the fusion of the keyframes
   // they touched, the cloud, and the post-processing of the tiles that changed.
   j["finish"] = {{"pairs", r.densify.finish_pairs},
