@@ -1,16 +1,16 @@
 // qdslam-echo: prints what a qdslam server publishes (poses, status, keyframes, cloud summaries),
 // one line per message, as text or JSON lines. Exit 0 when --count messages arrived (or, without
 // --count, at --timeout / Ctrl-C), 2 when --count was not reached before --timeout, 1 on errors.
-#include <nlohmann/json.hpp>
-
 #include <atomic>
 #include <cstdio>
 #include <iostream>
 #include <mutex>
+#include <nlohmann/json.hpp>
 
 #include "clients/dds_cli.hpp"
 #include "core/base/error.hpp"
 #include "transport/hugepage_malloc.hpp"
+#include "transport/status_json.hpp"
 
 using namespace qdslam;
 using nlohmann::json;
@@ -33,27 +33,10 @@ std::string pose_text(const StampedPose& p) {
   return buf;
 }
 
-json status_json(const transport::Status& s) {
-  json stages = json::array();
-  for (const auto& st : s.stages)
-    stages.push_back({{"name", st.name}, {"latency_p50_ms", st.latency_p50_ms}, {"latency_p99_ms", st.latency_p99_ms},
-                      {"queue_depth", st.queue_depth}, {"queue_capacity", st.queue_capacity},
-                      {"processed", st.processed}, {"dropped", st.dropped}});
-  return {{"topic", "status"},
-          {"stamp", s.stamp},
-          {"tracking_state", s.tracking_state},
-          {"tracking_reason", s.tracking_reason},
-          {"fps", s.fps},
-          {"stages", stages},
-          {"keyframes", s.keyframes},
-          {"sparse_points", s.sparse_points},
-          {"dense_points", s.dense_points},
-          {"source_state", s.source_state},
-          {"source_message", s.source_message},
-          {"exploration_finished", s.exploration_finished},
-          {"dense_agreement", s.dense_agreement},
-          {"dense_median_relative", s.dense_median_relative},
-          {"dense_coverage", s.dense_coverage}};
+json status_topic_json(const transport::Status& s) {
+  json j = transport::status_json(s);
+  j["topic"] = "status";
+  return j;
 }
 
 std::string status_text(const transport::Status& s) {
@@ -142,7 +125,7 @@ int main(int argc, char** argv) {
     const bool all = topic == "all";
     if (all || topic == "pose") sub.on_pose([&](const StampedPose& p) { emit(pose_json(p), pose_text(p)); });
     if (all || topic == "status")
-      sub.on_status([&](const transport::Status& s) { emit(status_json(s), status_text(s)); });
+      sub.on_status([&](const transport::Status& s) { emit(status_topic_json(s), status_text(s)); });
     if (all || topic == "keyframes")
       sub.on_keyframes([&](double stamp, const Trajectory& k) {
         char buf[64];

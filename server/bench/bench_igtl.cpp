@@ -76,11 +76,7 @@ json clouds(int count, std::size_t points) {
   IgtlLibraryClient client;
   if (!client.connect(server.port()) || !poll_until([&] { return server.clients() == 1; }, 10s))
     throw Error("the client could not connect");
-  auto cloud = std::make_shared<PointCloud>();
-  for (std::size_t i = 0; i < points; ++i) {
-    cloud->points.emplace_back(static_cast<float>(i % 1000), static_cast<float>(i / 1000), 100.0f);
-    cloud->colors.push_back(Rgb{static_cast<std::uint8_t>(i), 100, 200});
-  }
+  const auto cloud = bench::grid_cloud(points);
   std::vector<double> ms;
   for (int k = 0; k < count; ++k) {
     const int before = client.copy().count["POLYDATA"];
@@ -108,13 +104,7 @@ json clouds(int count, std::size_t points) {
 }
 
 std::vector<double> pipeline_run(const std::string& sequence, const std::string& who) {
-  ServerConfig cfg;
-  cfg.source.kind = "dataset";
-  cfg.source.path = sequence;
-  cfg.source.pace = "fast";
-  cfg.pipeline.mapping = "sequential";
-  cfg.slam.postprocess.outlier_filter = "none";
-  cfg.slam.postprocess.denoiser = "none";
+  ServerConfig cfg = bench::stall_run_config(sequence);
   cfg.integrations.openigtlink = endpoint();
   cfg.integrations.openigtlink.send_timeout_ms = 600000;  // the stalled client stays connected
   IgtlServer igtl(cfg.integrations.openigtlink);
@@ -131,56 +121,16 @@ std::vector<double> pipeline_run(const std::string& sequence, const std::string&
   bench::NullSink dds;
   IgtlSink igtl_sink(igtl);
   FanOutSink sink({&dds, &igtl_sink});
-  OpenedSource opened = open_source(cfg);
-  ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
-  std::vector<double> cpu;
-  p.on_frame_timing([&cpu](const FrameTiming& t) { cpu.push_back(t.track_cpu_ms); });
-  p.start();
-  if (p.wait() != RunOutcome::kFinished) throw Error("the pipeline run failed: " + p.failure());
+  const std::vector<double> cpu = bench::tracking_cpu_of_run(cfg, sink);
   if (stalled >= 0) ::close(stalled);
   return cpu;
-}
-
-json stall(const std::string& sequence, int rounds) {
-  return bench::compare_cases({"none", "normal", "stalled"}, rounds,
-                              [&](const std::string& c) { return pipeline_run(sequence, c); });
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{
-      "qdslam-bench-igtl: pose latency, 1M-point cloud delivery and tracking with a stalled client, "
-      "for the OpenIGTLink endpoint (loopback; run inside tests/transport/run_in_netns.sh)"};
-  int poses = 2000, cloud_count = 5, rounds = 3;
-  double rate = 100.0;
-  std::size_t cloud_points = 1000000;
-  std::string sequence;
-  std::vector<std::string> parts = {"latency", "cloud", "stall"};
-  app.add_option("--poses", poses, "poses for the latency part")->check(CLI::Range(1, 1000000));
-  app.add_option("--rate", rate, "pose rate (Hz)")->check(CLI::Range(1.0, 10000.0));
-  app.add_option("--clouds", cloud_count, "clouds for the cloud part")->check(CLI::Range(1, 100));
-  app.add_option("--cloud-points", cloud_points, "points per cloud")->check(CLI::Range(1, 50000000));
-  app.add_option("--sequence", sequence, "recorded sequence for the stall part (e.g. a qdslam-synth folder)");
-  app.add_option("--rounds", rounds, "stall part: runs per case")->check(CLI::Range(1, 100));
-  app.add_option("--parts", parts, "which parts to run")->check(CLI::IsMember({"latency", "cloud", "stall"}));
-  CLI11_PARSE(app, argc, argv);
-  set_log_level("warn");
-  try {
-    json out;
-    for (const auto& part : parts) {
-      std::cerr << "== " << part << "\n";
-      if (part == "latency") out["pose_latency"] = latency(poses, rate);
-      if (part == "cloud") out["cloud_delivery"] = clouds(cloud_count, cloud_points);
-      if (part == "stall") {
-        if (sequence.empty()) throw Error("the stall part needs --sequence");
-        out["stall_tracking_cpu"] = stall(sequence, rounds);
-      }
-    }
-    std::cout << out.dump(2) << "\n";
-  } catch (const std::exception& e) {
-    std::cerr << "qdslam-bench-igtl: " << e.what() << "\n";
-    return 1;
-  }
-  return 0;
+  return bench::endpoint_bench_main(argc, argv, "qdslam-bench-igtl",
+                                    "pose latency, 1M-point cloud delivery and tracking with a stalled client, for the "
+                                    "OpenIGTLink endpoint (loopback; run inside tests/transport/run_in_netns.sh)",
+                                    {latency, clouds, pipeline_run});
 }

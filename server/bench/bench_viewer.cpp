@@ -87,11 +87,7 @@ json clouds(int count, std::size_t points) {
   ViewerServer server(cfg, "live", "bench");
   ViewerWsClient client(server.port());
   if (!wait_for_clients(server, 1)) throw Error("the client could not connect");
-  auto cloud = std::make_shared<PointCloud>();
-  for (std::size_t i = 0; i < points; ++i) {
-    cloud->points.emplace_back(static_cast<float>(i % 1000), static_cast<float>(i / 1000), 100.0f);
-    cloud->colors.push_back(Rgb{static_cast<std::uint8_t>(i), 100, 200});
-  }
+  const auto cloud = bench::grid_cloud(points);
   std::vector<double> ms;
   for (int k = 0; k < count; ++k) {
     const std::size_t before = client.binaries().size();
@@ -117,13 +113,7 @@ json clouds(int count, std::size_t points) {
 }
 
 std::vector<double> pipeline_run(const std::string& sequence, const std::string& who) {
-  ServerConfig cfg;
-  cfg.source.kind = "dataset";
-  cfg.source.path = sequence;
-  cfg.source.pace = "fast";
-  cfg.pipeline.mapping = "sequential";
-  cfg.slam.postprocess.outlier_filter = "none";
-  cfg.slam.postprocess.denoiser = "none";
+  ServerConfig cfg = bench::stall_run_config(sequence);
   cfg.integrations.viewer = endpoint();
   cfg.integrations.viewer.send_timeout_ms = 600000;  // the stalled client stays connected
   ViewerServer viewer(cfg.integrations.viewer, "live", "bench");
@@ -133,55 +123,14 @@ std::vector<double> pipeline_run(const std::string& sequence, const std::string&
   bench::NullSink dds;
   ViewerSink viewer_sink(viewer);
   FanOutSink sink({&dds, &viewer_sink});
-  OpenedSource opened = open_source(cfg);
-  ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
-  std::vector<double> cpu;
-  p.on_frame_timing([&cpu](const FrameTiming& t) { cpu.push_back(t.track_cpu_ms); });
-  p.start();
-  if (p.wait() != RunOutcome::kFinished) throw Error("the pipeline run failed: " + p.failure());
-  return cpu;
-}
-
-json stall(const std::string& sequence, int rounds) {
-  return bench::compare_cases({"none", "normal", "stalled"}, rounds,
-                              [&](const std::string& c) { return pipeline_run(sequence, c); });
+  return bench::tracking_cpu_of_run(cfg, sink);
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{
-      "qdslam-bench-viewer: pose latency, 1M-point cloud delivery and tracking with a stalled browser, for the "
-      "browser view's server (loopback; run inside tests/transport/run_in_netns.sh)"};
-  int poses = 2000, cloud_count = 5, rounds = 3;
-  double rate = 100.0;
-  std::size_t cloud_points = 1000000;
-  std::string sequence;
-  std::vector<std::string> parts = {"latency", "cloud", "stall"};
-  app.add_option("--poses", poses, "poses for the latency part")->check(CLI::Range(1, 1000000));
-  app.add_option("--rate", rate, "pose rate (Hz)")->check(CLI::Range(1.0, 10000.0));
-  app.add_option("--clouds", cloud_count, "clouds for the cloud part")->check(CLI::Range(1, 100));
-  app.add_option("--cloud-points", cloud_points, "points per cloud")->check(CLI::Range(1, 50000000));
-  app.add_option("--sequence", sequence, "recorded sequence for the stall part (e.g. a qdslam-synth folder)");
-  app.add_option("--rounds", rounds, "stall part: runs per case")->check(CLI::Range(1, 100));
-  app.add_option("--parts", parts, "which parts to run")->check(CLI::IsMember({"latency", "cloud", "stall"}));
-  CLI11_PARSE(app, argc, argv);
-  set_log_level("warn");
-  try {
-    json out;
-    for (const auto& part : parts) {
-      std::cerr << "== " << part << "\n";
-      if (part == "latency") out["pose_latency"] = latency(poses, rate);
-      if (part == "cloud") out["cloud_delivery"] = clouds(cloud_count, cloud_points);
-      if (part == "stall") {
-        if (sequence.empty()) throw Error("the stall part needs --sequence");
-        out["stall_tracking_cpu"] = stall(sequence, rounds);
-      }
-    }
-    std::cout << out.dump(2) << "\n";
-  } catch (const std::exception& e) {
-    std::cerr << "qdslam-bench-viewer: " << e.what() << "\n";
-    return 1;
-  }
-  return 0;
+  return bench::endpoint_bench_main(argc, argv, "qdslam-bench-viewer",
+                                    "pose latency, 1M-point cloud delivery and tracking with a stalled browser, for "
+                                    "the browser view's server (loopback; run inside tests/transport/run_in_netns.sh)",
+                                    {latency, clouds, pipeline_run});
 }

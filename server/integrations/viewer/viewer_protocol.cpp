@@ -4,6 +4,8 @@
 #include <cstring>
 #include <nlohmann/json.hpp>
 
+#include "transport/status_json.hpp"
+
 namespace qdslam::server::viewer_wire {
 namespace {
 
@@ -41,31 +43,9 @@ std::string hello(const std::string& mode, const std::string& title, const std::
 }
 
 std::string status(const transport::Status& s) {
-  json stages = json::array();
-  for (const auto& st : s.stages)
-    stages.push_back({{"name", st.name},
-                      {"p50_ms", st.latency_p50_ms},
-                      {"p99_ms", st.latency_p99_ms},
-                      {"queue", st.queue_depth},
-                      {"capacity", st.queue_capacity},
-                      {"processed", st.processed},
-                      {"dropped", st.dropped}});
-  return json{{"type", "status"},
-              {"stamp", s.stamp},
-              {"tracking_state", s.tracking_state},
-              {"tracking_reason", s.tracking_reason},
-              {"fps", s.fps},
-              {"keyframes", s.keyframes},
-              {"sparse_points", s.sparse_points},
-              {"dense_points", s.dense_points},
-              {"source_state", s.source_state},
-              {"source_message", s.source_message},
-              {"exploration_finished", s.exploration_finished},
-              {"dense_agreement", s.dense_agreement},
-              {"dense_median_relative", s.dense_median_relative},
-              {"dense_coverage", s.dense_coverage},
-              {"stages", std::move(stages)}}
-      .dump();
+  json j = transport::status_json(s);
+  j["type"] = "status";
+  return j.dump();
 }
 
 std::string pose(double stamp, const SE3d& T) {

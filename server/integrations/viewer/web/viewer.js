@@ -276,8 +276,8 @@ function showStatus(s) {
   body.replaceChildren(...s.stages.map((r) => {
     const tr = document.createElement('tr');
     for (const v
-             of [r.name, fmt(r.p50_ms, 2), fmt(r.p99_ms, 2), r.capacity ? `${r.queue}/${r.capacity}` : r.queue,
-                 r.processed, r.dropped]) {
+             of [r.name, fmt(r.latency_p50_ms, 2), fmt(r.latency_p99_ms, 2),
+                 r.queue_capacity ? `${r.queue_depth}/${r.queue_capacity}` : r.queue_depth, r.processed, r.dropped]) {
       const td = document.createElement('td');
       td.textContent = v;
       tr.appendChild(td);
