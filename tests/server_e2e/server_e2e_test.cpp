@@ -5,6 +5,7 @@
 // within a bound, a finite run exits 0 by itself, and the exit codes of bad configs and missing devices.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <condition_variable>
@@ -345,7 +346,9 @@ TEST_F(ServerE2e, BrowserViewDrawsTheGrowingCloudAndFollowsTheState) {
   }
   const auto at = text.find("max_frames: 60");
   ASSERT_NE(at, std::string::npos);
-  text.replace(at, std::string("max_frames: 60").size(), "max_frames: 0\n  speed: 0.5");
+  // Slower still under ThreadSanitizer, where tracking and densification run ten times slower.
+  const double speed = std::max(0.05, 0.5 / static_cast<double>(test::kSanitizerSlowdown));
+  text.replace(at, std::string("max_frames: 60").size(), "max_frames: 0\n  speed: " + std::to_string(speed));
   const std::string config = out_->str("viewer.yaml");
   std::ofstream(config) << text << "integrations:\n  viewer:\n    enabled: true\n    port: 18088\n";
   ChildProcess server({QDSLAM_SERVER_EXE, "--config", config, "--keep-running"});

@@ -137,5 +137,6 @@ try {
 } finally {
   await browser.close();
 }
-console.log(JSON.stringify(result));
-process.exit(status);
+// Exit only once the line is written: stdout on a pipe is asynchronous, and process.exit() right
+// after a large write cuts it short.
+process.stdout.write(JSON.stringify(result) + '\n', () => process.exit(status));
