@@ -10,6 +10,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "core/base/error.hpp"
@@ -43,6 +44,20 @@ class NullSink final : public PublishSink {
   void dense_cloud(double, std::shared_ptr<const PointCloud>) override {}
   void status(const transport::Status&) override {}
 };
+
+// `count` poses at `rate` Hz, each stamped with the steady clock's seconds at its sending (the
+// clients subtract it from their arrival time), moving along x.
+inline void publish_poses(int count, double rate, const std::function<void(double, const SE3d&)>& publish) {
+  const auto period = std::chrono::duration<double>(1.0 / rate);
+  auto next = std::chrono::steady_clock::now();
+  for (int i = 0; i < count; ++i) {
+    SE3d T = SE3d::Identity();
+    T.translation() = Eigen::Vector3d(i, 0, 0);
+    publish(std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(), T);
+    next += std::chrono::duration_cast<std::chrono::steady_clock::duration>(period);
+    std::this_thread::sleep_until(next);
+  }
+}
 
 // A coloured cloud of `points` points on a grid (the cloud-delivery parts).
 inline std::shared_ptr<PointCloud> grid_cloud(std::size_t points) {

@@ -51,15 +51,7 @@ json latency(int poses, double rate) {
   IgtlLibraryClient client;
   if (!client.connect(server.port()) || !poll_until([&] { return server.clients() == 1; }, 10s))
     throw Error("the client could not connect");
-  const auto period = std::chrono::duration<double>(1.0 / rate);
-  auto next = std::chrono::steady_clock::now();
-  for (int i = 0; i < poses; ++i) {
-    SE3d T = SE3d::Identity();
-    T.translation() = Eigen::Vector3d(i, 0, 0);
-    server.publish_pose(now_s(), T);  // the stamp is the send time: the client subtracts it
-    next += std::chrono::duration_cast<std::chrono::steady_clock::duration>(period);
-    std::this_thread::sleep_until(next);
-  }
+  bench::publish_poses(poses, rate, [&](double stamp, const SE3d& T) { server.publish_pose(stamp, T); });
   client.wait_for([&](const Received& r) { return static_cast<int>(r.transforms.size()) >= poses; }, 10s);
   const Received r = client.copy();
   std::vector<double> ms;

@@ -56,15 +56,7 @@ json latency(int poses, double rate) {
   ViewerServer server(endpoint(), "live", "bench");
   ViewerWsClient client(server.port());
   if (!wait_for_clients(server, 1)) throw Error("the client could not connect");
-  const auto period = std::chrono::duration<double>(1.0 / rate);
-  auto next = std::chrono::steady_clock::now();
-  for (int i = 0; i < poses; ++i) {
-    SE3d T = SE3d::Identity();
-    T.translation() = Eigen::Vector3d(i, 0, 0);
-    server.publish_pose(now_s(), T);  // the stamp is the send time: the client subtracts it
-    next += std::chrono::duration_cast<std::chrono::steady_clock::duration>(period);
-    std::this_thread::sleep_until(next);
-  }
+  bench::publish_poses(poses, rate, [&](double stamp, const SE3d& T) { server.publish_pose(stamp, T); });
   client.wait(
       [&](const auto& texts, const auto&, bool) {
         return std::count_if(texts.begin(), texts.end(), [](const json& t) { return t["type"] == "pose"; }) >= poses;
