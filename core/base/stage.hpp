@@ -113,6 +113,8 @@ class Stage {
   std::size_t replaced() const { return lane_.dropped(); }
   std::size_t capacity() const { return lane_.capacity(); }
   const StageStats& stats() const { return stats_; }
+  // CPU time of the stage's own thread so far (ms); 0 in sequential mode (it runs on the caller's).
+  double cpu_ms() const { return threads_ ? threads_->cpu_ms() : 0.0; }
   const StageOptions& options() const { return options_; }
 
  private:

@@ -19,6 +19,13 @@ inline double thread_cpu_ms() {
   return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
 }
 
+// CPU time consumed by the whole process so far (every thread), in milliseconds.
+inline double process_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
+
 // Splits a stage's thread CPU time into consecutive steps: each call adds the time since the
 // previous call (or construction) to `into`.
 class CpuLap {

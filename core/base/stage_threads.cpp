@@ -1,6 +1,7 @@
 // StageThreads (see stage_threads.hpp).
 #include "core/base/stage_threads.hpp"
 
+#include <pthread.h>
 #include <sys/resource.h>
 #include <tbb/task_arena.h>
 #include <unistd.h>
@@ -10,6 +11,7 @@
 #include <cstring>
 
 #include "core/base/log.hpp"
+#include "core/base/stage_clock.hpp"
 
 namespace qdslam {
 
@@ -23,19 +25,40 @@ StageThreads::StageThreads(std::string name, StageThreadOptions options, std::fu
   const int n = std::max(1, options.threads);
   if (options.own_arena) arena_ = std::make_unique<Arena>(n);
   threads_.reserve(static_cast<std::size_t>(n));
+  clocks_.assign(static_cast<std::size_t>(n), clockid_t{});
+  running_.assign(static_cast<std::size_t>(n), false);
   for (int i = 0; i < n; ++i) {
-    threads_.emplace_back([this, options, loop] {
+    threads_.emplace_back([this, options, loop, i] {
+      {
+        std::lock_guard lock(cpu_mutex_);
+        running_[static_cast<std::size_t>(i)] =
+            pthread_getcpuclockid(pthread_self(), &clocks_[static_cast<std::size_t>(i)]) == 0;
+      }
       lower_thread_priority(options.nice, name_);
       if (arena_) {
         arena_->arena.execute([&] { loop(); });
       } else {
         loop();
       }
+      std::lock_guard lock(cpu_mutex_);
+      ended_cpu_ms_ += thread_cpu_ms();
+      running_[static_cast<std::size_t>(i)] = false;
     });
   }
 }
 
 StageThreads::~StageThreads() { join(); }
+
+double StageThreads::cpu_ms() const {
+  std::lock_guard lock(cpu_mutex_);
+  double ms = ended_cpu_ms_;
+  for (std::size_t i = 0; i < clocks_.size(); ++i) {
+    timespec ts{};
+    if (running_[i] && clock_gettime(clocks_[i], &ts) == 0)
+      ms += static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+  }
+  return ms;
+}
 
 void StageThreads::join() {
   for (std::thread& t : threads_)

@@ -8,8 +8,10 @@
 // one core and gets the other first whenever it wants it.
 #pragma once
 
+#include <ctime>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -33,11 +35,19 @@ class StageThreads {
 
   void join();
   int count() const { return static_cast<int>(threads_.size()); }
+  // CPU time the threads have used so far (those still running and those that ended), in ms:
+  // the stage's share of the process's CPU.
+  double cpu_ms() const;
 
  private:
   struct Arena;
   std::string name_;
   std::unique_ptr<Arena> arena_;
+  // Per thread its CPU clock while it runs; an ended thread's total is in ended_cpu_ms_.
+  mutable std::mutex cpu_mutex_;
+  std::vector<clockid_t> clocks_;
+  std::vector<bool> running_;
+  double ended_cpu_ms_ = 0;
   std::vector<std::thread> threads_;
 };
 

@@ -426,6 +426,7 @@ void Densifier::reset() {
 DensifyStats Densifier::stats() const {
   std::lock_guard lock(impl_->mutex);
   DensifyStats s = impl_->stats;
+  if (impl_->threads) s.background_cpu_ms = impl_->threads->cpu_ms();
   s.pairs_done = impl_->done.size();
   s.pairs_pending = impl_->pending.size() + impl_->running.size() - impl_->superseded.size();
   s.pairs_failed = 0;

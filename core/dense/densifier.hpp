@@ -82,6 +82,7 @@ struct DensifyStats {
   std::size_t pairs_retriangulated = 0;
   double retriangulation_ms = 0;
   double background_pair_ms = 0, background_fusion_ms = 0, background_hook_ms = 0;
+  double background_cpu_ms = 0;  // CPU time of the background threads so far (pairs, fusion, hook)
   // The noise scale of the fused keyframes' consistency checks (fusion.hpp): median and largest.
   // Near 1-2 on clean images; larger on noisy, compressed or miscalibrated video, where the
   // agreement bound widened by that factor.

@@ -49,7 +49,14 @@ MapSnapshotPtr SlamSystem::map() const {
 
 StageTimings SlamSystem::timings() const {
   std::lock_guard lock(mutex_);
-  return timings_;
+  StageTimings t = timings_;
+  if (mode_ == RunMode::kThreaded) {
+    t.mapping_thread_cpu_ms = mapping_.cpu_ms();
+  } else {
+    for (std::size_t i = 0; i < t.mapping_cpu.size(); ++i) t.mapping_thread_cpu_ms += t.mapping_cpu[i].total_ms;
+    for (double ms : t.loop_ms) t.mapping_thread_cpu_ms += ms;
+  }
+  return t;
 }
 
 void SlamSystem::load_map(std::shared_ptr<Map> map) {
@@ -107,13 +114,16 @@ TrackingOutput SlamSystem::track(const cv::Mat& image, std::size_t index, double
   // off the edge of a map that is about to grow.
   if (mode_ == RunMode::kThreaded && replay_ && weak_) flush();
   const auto t0 = std::chrono::steady_clock::now();
+  const double cpu0 = thread_cpu_ms();
   const bool accepts = mode_ == RunMode::kSequential || replay_ || !mapping_.full();
   TrackingOutput out = tracker_.process(image, index, timestamp, map(), accepts, mask);
   weak_ = !out.T_w_c || out.tracked < 2 * config_.tracking.min_tracked;
   const double ms = ms_since(t0);
+  const double cpu = thread_cpu_ms() - cpu0;
   {
     std::lock_guard lock(mutex_);
     timings_.tracking_ms.push_back(ms);
+    timings_.tracking_cpu_ms += cpu;
   }
   if (out.request) {
     if (std::holds_alternative<KeyframeRequest>(*out.request)) ++keyframes_requested_;

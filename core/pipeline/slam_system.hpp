@@ -33,6 +33,10 @@ struct StageTimings {
   // thread CPU of local mapping per step, and the views its snapshot rebuilt.
   std::vector<std::size_t> map_keyframes, map_landmarks, snapshot_changes;
   std::vector<MappingProfile> mapping_cpu;
+  // CPU time (ms) of every track() call together, and of local mapping: its stage thread's in
+  // threaded mode (loop closing and the snapshot's hand-over included), the requests' own
+  // (mapping_cpu and loop_ms) in sequential mode.
+  double tracking_cpu_ms = 0, mapping_thread_cpu_ms = 0;
 };
 
 class SlamSystem {

@@ -239,6 +239,39 @@ TEST(StageThreads, OwnArenaHasOnlyTheStagesThreadsAndNiceIsApplied) {
   EXPECT_LE(workers.size(), 2u);
 }
 
+// A stage's CPU: its threads' own, while they run and after they end; a sequential stage has none
+// of its own (its body runs on the caller's thread).
+TEST(StageThreads, CpuTimeCountsRunningAndEndedThreads) {
+  std::atomic<bool> stop{false};
+  const auto burn = [](double ms) {
+    const double until = thread_cpu_ms() + ms;
+    volatile double x = 0;
+    while (thread_cpu_ms() < until) x = x + 1.0;
+  };
+  {
+    StageThreads t("cpu", StageThreadOptions{2, 0, false}, [&] {
+      burn(60);
+      while (!stop) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    });
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (t.cpu_ms() < 120 && std::chrono::steady_clock::now() < deadline)
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    EXPECT_GE(t.cpu_ms(), 120.0) << "both running threads' CPU";
+    stop = true;
+    t.join();
+    const double ended = t.cpu_ms();
+    EXPECT_GE(ended, 120.0) << "kept after the threads ended";
+    EXPECT_EQ(t.cpu_ms(), ended);
+  }
+  Stage<int> seq(StageOptions{"seq", LanePolicy::kBlocking, 1, RunMode::kSequential}, [&](int&) { burn(5); });
+  seq.post(1);
+  EXPECT_EQ(seq.cpu_ms(), 0.0);
+  Stage<int> threaded(StageOptions{"thr", LanePolicy::kBlocking, 1, RunMode::kThreaded}, [&](int&) { burn(20); });
+  threaded.post(1);
+  threaded.flush();
+  EXPECT_GE(threaded.cpu_ms(), 20.0);
+}
+
 TEST(StageStats, PercentilesOverTheWindow) {
   StageStats s("t", 100);
   EXPECT_EQ(s.latency().samples, 0u);

@@ -23,6 +23,7 @@
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
+#include "core/base/stage_clock.hpp"
 #include "core/dense/densifier.hpp"
 #include "core/dense/neighbourhood_graph.hpp"
 #include "core/dense/plugin_registry.hpp"
@@ -67,12 +68,6 @@ struct Options {
   bool no_postprocess = false;
   bool compare_whole = false;
 };
-
-double process_cpu_ms() {
-  timespec t{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
-  return 1e3 * static_cast<double>(t.tv_sec) + 1e-6 * static_cast<double>(t.tv_nsec);
-}
 
 nlohmann::json postprocess_json(const PostprocessStats& p) {
   return {{"outlier_filter", p.outlier_filter},

@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -16,6 +17,7 @@
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
 #include "core/base/malloc_tuning.hpp"
+#include "core/base/stage_clock.hpp"
 #include "core/eval/trajectory_eval.hpp"
 #include "core/io/calibration.hpp"
 #include "core/io/frame_source.hpp"
@@ -299,6 +301,25 @@ int run(const Options& opt) {
   summary["timing"] = {{"tracking", timing_summary(t.tracking_ms)},
                        {"local_mapping", timing_summary(t.mapping_ms)},
                        {"loop_closing", timing_summary(t.loop_ms)}};
+  {
+    // The stages' shares of the process's CPU over the sweep (before the dense finish): tracking's
+    // calls, local mapping's thread, the densifier's background threads; `other` is the rest
+    // (reading and decoding frames, OpenCV's and TBB's workers, the main thread's bookkeeping).
+    const double process = process_cpu_ms();
+    const double densify = dense.enabled() ? dense.stats().background_cpu_ms : 0.0;
+    const double other = std::max(0.0, process - t.tracking_cpu_ms - t.mapping_thread_cpu_ms - densify);
+    const auto share = [&](double ms) { return process > 0 ? ms / process : 0.0; };
+    summary["cpu"] = {{"sweep_s", process / 1e3},
+                      {"tracking_s", t.tracking_cpu_ms / 1e3},
+                      {"local_mapping_s", t.mapping_thread_cpu_ms / 1e3},
+                      {"densify_background_s", densify / 1e3},
+                      {"other_s", other / 1e3},
+                      {"shares",
+                       {{"tracking", share(t.tracking_cpu_ms)},
+                        {"local_mapping", share(t.mapping_thread_cpu_ms)},
+                        {"densify_background", share(densify)},
+                        {"other", share(other)}}}};
+  }
   summary["keyframes_requested"] = slam.keyframes_requested();
   {
     // How local mapping's cost grows with the map, one line per keyframe request.
@@ -402,6 +423,7 @@ int run(const Options& opt) {
       }
     }
   }
+  summary["cpu"]["run_s"] = process_cpu_ms() / 1e3;  // the whole run, the dense finish and the evaluation included
   std::ofstream((out_dir / "summary.json").string()) << summary.dump(2) << "\n";
   if (!opt.mcap.empty()) {
     write_mcap(opt.mcap, trajectory, slam.map(), dense_cloud, summary);
