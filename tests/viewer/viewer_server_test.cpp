@@ -237,6 +237,18 @@ TEST(ViewerServer, BrowserGetsHelloTheNewestStateAndTheThinnedCloud) {
   const json last = b.texts_of("status").back();
   for (const auto& r : last["stages"]) row = row || r["name"] == "viewer";
   EXPECT_TRUE(row) << last.dump();
+  // The server's status has the row already (ViewerSink::add_stages): not a second one.
+  s.stages.push_back(v.status());
+  v.publish_status(s);
+  ASSERT_TRUE(b.wait([](const auto& t, const auto&, bool) {
+    int n = 0;
+    for (const auto& j : t) n += j.value("type", "") == "status";
+    return n >= 3;
+  }));
+  int rows = 0;
+  const json again = b.texts_of("status").back();
+  for (const auto& r : again["stages"]) rows += r["name"] == "viewer";
+  EXPECT_EQ(rows, 1);
 }
 
 TEST(ViewerServer, FramesCarryTheTrackedFeaturesAndAreRateLimited) {

@@ -3,6 +3,7 @@
 #include <arpa/inet.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <boost/asio.hpp>
 #include <boost/beast/core.hpp>
@@ -606,6 +607,13 @@ void ViewerServer::publish_dense_cloud(double stamp, std::shared_ptr<const Point
 }
 
 void ViewerServer::publish_status(const transport::Status& s) {
+  // The server's status has the viewer's row already (ViewerSink::add_stages); qdslam-view's not.
+  const bool has_row =
+      std::any_of(s.stages.begin(), s.stages.end(), [](const auto& st) { return st.name == "viewer"; });
+  if (has_row) {
+    impl_->broadcast(kStatus, text_message(viewer_wire::status(s)));
+    return;
+  }
   transport::Status with_self = s;
   with_self.stages.push_back(status());
   impl_->broadcast(kStatus, text_message(viewer_wire::status(with_self)));
