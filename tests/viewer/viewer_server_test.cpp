@@ -157,6 +157,17 @@ HttpResult http_get(int port, const std::string& target, http::verb verb = http:
   return {static_cast<int>(res.result_int()), std::string(res[http::field::content_type]), res.body()};
 }
 
+// Polls `done` until it holds; false after 10 s.
+template <class Pred>
+bool eventually(Pred done) {
+  const auto deadline = std::chrono::steady_clock::now() + 10s;
+  while (!done()) {
+    if (std::chrono::steady_clock::now() > deadline) return false;
+    std::this_thread::sleep_for(5ms);
+  }
+  return true;
+}
+
 const auto has_type = [](const std::string& type) {
   return [type](const std::vector<json>& t, const std::vector<std::string>&, bool) {
     for (const auto& j : t)
@@ -340,32 +351,35 @@ TEST(ViewerServer, BinaryOrOversizedInputDisconnectsThatBrowserOnly) {
   EXPECT_TRUE(big.wait([](const auto&, const auto&, bool closed) { return closed; }));
   v.publish_pose(1.0, SE3d::Identity());
   EXPECT_TRUE(good.wait(has_type("pose"))) << "the other browser goes on";
-  EXPECT_EQ(v.clients_dropped(), 2u);
-  EXPECT_EQ(v.clients(), 1u);
+  // A browser may see its connection close before the server's I/O thread has counted it (Beast
+  // answers an oversized message with a close frame of its own first).
+  EXPECT_TRUE(eventually([&] { return v.clients_dropped() == 2u && v.clients() == 1u; }))
+      << v.clients_dropped() << " dropped, " << v.clients() << " connected";
 }
 
 TEST(ViewerServer, BrowserThatStopsReadingIsDroppedAndTheOtherGoesOn) {
   ViewerConfig cfg = test_config();
   cfg.max_cloud_points = 0;
+  cfg.send_timeout_ms = 2000;
   ViewerServer v(cfg, "live", "t");
   ViewerWsClient good(v.port());
   ViewerWsClient stalled(v.port(), /*read=*/false);
   ASSERT_TRUE(good.wait(has_type("hello")));
+  ASSERT_TRUE(eventually([&] { return v.clients() == 2u; }));
   // 2M points = 30 MB a message: far more than the socket buffers of a browser that never reads.
   auto cloud = std::make_shared<const PointCloud>(grid_cloud(2000000));
-  const auto t0 = std::chrono::steady_clock::now();
   for (int i = 0; i < 3; ++i) {
     v.publish_dense_cloud(i, cloud);
     v.publish_pose(i, SE3d::Identity());
   }
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, 1s) << "publishing never waits for a browser";
+  // Publishing only posts: it returned long before the stalled browser's send timeout.
+  EXPECT_EQ(v.clients(), 2u) << "publishing waited for the stalled browser";
   ASSERT_TRUE(good.wait([](const auto&, const auto& bin,
                            bool) { return !bin.empty() && viewer_wire::read_header(bin.back())->stamp == 2.0; },
                         30s))
       << "the reading browser gets the newest cloud";
-  const auto deadline = std::chrono::steady_clock::now() + 10s;
-  while (v.clients_dropped() == 0 && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(20ms);
-  EXPECT_EQ(v.clients_dropped(), 1u) << "the stalled browser is dropped after send_timeout_ms";
+  EXPECT_TRUE(eventually([&] { return v.clients_dropped() == 1u; }))
+      << "the stalled browser is dropped after send_timeout_ms";
   EXPECT_TRUE(v.flush(10s));
 }
 
