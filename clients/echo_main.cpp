@@ -54,9 +54,9 @@ std::string status_text(const transport::Status& s) {
     line += buf;
   }
   for (const auto& st : s.stages) {
-    std::snprintf(buf, sizeof buf, " | %s p50=%.1fms p99=%.1fms q=%u/%u dropped=%llu", st.name.c_str(),
+    std::snprintf(buf, sizeof buf, " | %s p50=%.1fms p99=%.1fms q=%u/%u dropped=%llu cpu=%.2fs", st.name.c_str(),
                   st.latency_p50_ms, st.latency_p99_ms, st.queue_depth, st.queue_capacity,
-                  static_cast<unsigned long long>(st.dropped));
+                  static_cast<unsigned long long>(st.dropped), st.cpu_s);
     line += buf;
   }
   return line;

@@ -195,8 +195,8 @@ ros2::StatusFields status_fields(const transport::Status& s) {
   f.tracking_reason = s.tracking_reason;
   f.fps = s.fps;
   for (const auto& st : s.stages)
-    f.stages.push_back(
-        {st.name, st.latency_p50_ms, st.latency_p99_ms, st.queue_depth, st.queue_capacity, st.processed, st.dropped});
+    f.stages.push_back({st.name, st.latency_p50_ms, st.latency_p99_ms, st.queue_depth, st.queue_capacity, st.processed,
+                        st.dropped, st.cpu_s});
   f.keyframes = s.keyframes;
   f.sparse_points = s.sparse_points;
   f.dense_points = s.dense_points;

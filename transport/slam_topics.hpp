@@ -51,6 +51,9 @@ struct StageStatus {
   double latency_p50_ms = 0, latency_p99_ms = 0;
   std::uint32_t queue_depth = 0, queue_capacity = 0;
   std::uint64_t processed = 0, dropped = 0;
+  // CPU time the stage has used so far (s): its own threads', or its calls' thread CPU; 0 where it
+  // is not measured. The row "process" holds the whole process's, for the stages' shares.
+  double cpu_s = 0;
 };
 struct Status {
   double stamp = 0;                   // seconds

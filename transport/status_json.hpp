@@ -17,7 +17,8 @@ inline nlohmann::json status_json(const Status& s) {
                       {"queue_depth", st.queue_depth},
                       {"queue_capacity", st.queue_capacity},
                       {"processed", st.processed},
-                      {"dropped", st.dropped}});
+                      {"dropped", st.dropped},
+                      {"cpu_s", st.cpu_s}});
   return {{"stamp", s.stamp},
           {"tracking_state", s.tracking_state},
           {"tracking_reason", s.tracking_reason},

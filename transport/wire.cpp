@@ -159,6 +159,7 @@ StatusMsg to_status(const Status& s) {
     m.queue_capacity(st.queue_capacity);
     m.processed(st.processed);
     m.dropped(st.dropped);
+    m.cpu_s(st.cpu_s);
     msg.stages().push_back(std::move(m));
   }
   msg.keyframes(s.keyframes);
@@ -181,7 +182,7 @@ Status from_status(const StatusMsg& msg) {
   s.fps = msg.fps();
   for (const auto& m : msg.stages())
     s.stages.push_back({m.name(), m.latency_p50_ms(), m.latency_p99_ms(), m.queue_depth(), m.queue_capacity(),
-                        m.processed(), m.dropped()});
+                        m.processed(), m.dropped(), m.cpu_s()});
   s.keyframes = msg.keyframes();
   s.sparse_points = msg.sparse_points();
   s.dense_points = msg.dense_points();

@@ -129,7 +129,7 @@ MessageType status_type() {
               header_deps() +
               dependency("qdslam_msgs/StageStatus",
                          "string name\nfloat64 latency_p50_ms\nfloat64 latency_p99_ms\nuint32 queue_depth\n"
-                         "uint32 queue_capacity\nuint64 processed\nuint64 dropped\n")};
+                         "uint32 queue_capacity\nuint64 processed\nuint64 dropped\nfloat64 cpu_s\n")};
 }
 
 Bytes pose_stamped(double stamp, const std::string& frame, const SE3d& T) {
@@ -197,6 +197,7 @@ Bytes status(const StatusFields& s) {
     c.u32(st.queue_capacity);
     c.u64(st.processed);
     c.u64(st.dropped);
+    c.f64(st.cpu_s);
   }
   c.u32(s.keyframes);
   c.u64(s.sparse_points);

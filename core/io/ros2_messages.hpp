@@ -45,6 +45,7 @@ struct StageStatusFields {
   double latency_p50_ms = 0, latency_p99_ms = 0;
   std::uint32_t queue_depth = 0, queue_capacity = 0;
   std::uint64_t processed = 0, dropped = 0;
+  double cpu_s = 0;
 };
 struct StatusFields {
   double stamp = 0;

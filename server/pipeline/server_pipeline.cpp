@@ -281,7 +281,7 @@ void ServerPipeline::track(const Prepared& p) {
   }
   decode_stats_.add_processed();
   const bool timed = static_cast<bool>(frame_timing_);
-  const double cpu0 = timed ? thread_cpu_ms() : 0.0;
+  const double cpu0 = thread_cpu_ms();
   const auto t0 = std::chrono::steady_clock::now();
   TrackingOutput out;
   try {
@@ -294,7 +294,8 @@ void ServerPipeline::track(const Prepared& p) {
   }
   FrameTiming timing;
   timing.track_ms = ms_since(t0);
-  if (timed) timing.track_cpu_ms = thread_cpu_ms() - cpu0;
+  timing.track_cpu_ms = thread_cpu_ms() - cpu0;
+  tracking_cpu_us_ += static_cast<std::uint64_t>(timing.track_cpu_ms * 1e3);
   tracking_stats_.add_latency(timing.track_ms);
   tracking_stats_.add_processed();
   if (out.skipped) tracking_stats_.add_dropped();
@@ -508,6 +509,7 @@ transport::Status ServerPipeline::status() const {
     st.stages.push_back(stage_status(decode_stats_, depth, static_cast<std::size_t>(max_in_flight_)));
   }
   st.stages.push_back(stage_status(tracking_stats_));
+  st.stages.back().cpu_s = static_cast<double>(tracking_cpu_us_.load()) / 1e6;
   {
     // Every mapping request (initial map, keyframes, reset), its wall time, and the requests waiting.
     std::lock_guard lock(slam_mutex_);
@@ -522,6 +524,7 @@ transport::Status ServerPipeline::status() const {
     s.latency_p50_ms = s.latency_p99_ms = per_pair;
     s.processed = d.pairs_done;
     s.queue_depth = static_cast<std::uint32_t>(d.pairs_pending);
+    s.cpu_s = d.background_cpu_ms / 1e3;  // the background threads'; finish() runs on the caller's and TBB's
     st.stages.push_back(s);
     st.stages.push_back(stage_status(postprocess_stats_));
   }
@@ -529,6 +532,13 @@ transport::Status ServerPipeline::status() const {
   st.stages.push_back(stage_status(*publish_));
   st.stages.push_back(stage_status(latency_stats_));
   sink_.add_stages(st.stages);  // the sinks' own (the OpenIGTLink endpoint)
+  {
+    // The whole process's CPU time, so that subscribers can tell the stages' shares.
+    transport::StageStatus process;
+    process.name = "process";
+    process.cpu_s = process_cpu_ms() / 1e3;
+    st.stages.push_back(process);
+  }
 
   const std::uint64_t incremental_points = dense_ ? dense_->stats().points : 0;
   const SourceHealth health = source_->health();

@@ -179,6 +179,7 @@ class ServerPipeline {
   StageStats capture_stats_{"capture"};
   StageStats decode_stats_{"preprocess"};
   StageStats tracking_stats_{"tracking"};
+  std::atomic<std::uint64_t> tracking_cpu_us_{0};  // thread CPU of every track() call (status: tracking cpu_s)
   StageStats pose_stats_{"publish_pose"};
   StageStats latency_stats_{"capture_to_pose"};
   StageStats postprocess_stats_{"postprocess"};

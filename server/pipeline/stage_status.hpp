@@ -25,10 +25,12 @@ inline transport::StageStatus stage_status(const StageStats& s, std::size_t dept
   return st;
 }
 
-// A Stage's own: what is in flight of its lane's capacity.
+// A Stage's own: what is in flight of its lane's capacity, and its thread's CPU time.
 template <class T>
 transport::StageStatus stage_status(const Stage<T>& s) {
-  return stage_status(s.stats(), s.in_flight(), s.capacity());
+  transport::StageStatus st = stage_status(s.stats(), s.in_flight(), s.capacity());
+  st.cpu_s = s.cpu_ms() / 1e3;
+  return st;
 }
 
 }  // namespace qdslam::server

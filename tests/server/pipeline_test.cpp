@@ -74,14 +74,18 @@ TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
   EXPECT_LT(st.dense_median_relative, 0.05);
   EXPECT_GT(st.dense_coverage, 0.05);
   EXPECT_LE(st.dense_coverage, 1.0);
-  EXPECT_EQ(stage_names(st), (std::set<std::string>{"capture", "preprocess", "tracking", "local_mapping", "densify",
-                                                    "postprocess", "publish_pose", "publish_map", "capture_to_pose"}));
+  EXPECT_EQ(stage_names(st),
+            (std::set<std::string>{"capture", "preprocess", "tracking", "local_mapping", "densify", "postprocess",
+                                   "publish_pose", "publish_map", "capture_to_pose", "process"}));
+  double tracking_cpu = 0, process_cpu = 0;
   for (const auto& s : st.stages) {
     if (s.name == "tracking") {
       EXPECT_EQ(s.processed, static_cast<std::uint64_t>(kFrames));
       EXPECT_GT(s.latency_p50_ms, 0.0);
       EXPECT_GE(s.latency_p99_ms, s.latency_p50_ms);
+      tracking_cpu = s.cpu_s;
     }
+    if (s.name == "process") process_cpu = s.cpu_s;
     if (s.name == "local_mapping") {
       EXPECT_GT(s.processed, 0u);
     }
@@ -89,6 +93,9 @@ TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
       EXPECT_GT(s.processed, 0u);
     }
   }
+  // CPU times for the stages' shares: tracking's calls, within the whole process's.
+  EXPECT_GT(tracking_cpu, 0.0);
+  EXPECT_GT(process_cpu, tracking_cpu);
 
   // The commands, on the finished server.
   auto cmd = [&](const std::string& c, const std::string& a = "") {

@@ -273,11 +273,16 @@ function showStatus(s) {
           `${fmt(100 * s.dense_coverage)} % of the view covered` :
       '—';
   const body = $('stages').tBodies[0];
+  // CPU shares of the whole process's time (the row "process"), where a stage reports its CPU.
+  const process = s.stages.find((r) => r.name === 'process');
+  const share = (r) =>
+      (process && process.cpu_s > 0 && r.cpu_s > 0) ? `${fmt(100 * r.cpu_s / process.cpu_s, 0)} %` : '';
   body.replaceChildren(...s.stages.map((r) => {
     const tr = document.createElement('tr');
     for (const v
              of [r.name, fmt(r.latency_p50_ms, 2), fmt(r.latency_p99_ms, 2),
-                 r.queue_capacity ? `${r.queue_depth}/${r.queue_capacity}` : r.queue_depth, r.processed, r.dropped]) {
+                 r.queue_capacity ? `${r.queue_depth}/${r.queue_capacity}` : r.queue_depth, r.processed, r.dropped,
+                 share(r)]) {
       const td = document.createElement('td');
       td.textContent = v;
       tr.appendChild(td);
