@@ -12,6 +12,12 @@ inline double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
+// The steady clock as seconds since its epoch: a stamp that another thread of this process can
+// subtract from its own reading (the latency benchmarks stamp messages with it).
+inline double steady_seconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
 // CPU time consumed by the calling thread so far, in milliseconds.
 inline double thread_cpu_ms() {
   timespec ts{};

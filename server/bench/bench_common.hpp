@@ -15,6 +15,7 @@
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
+#include "core/base/stage_clock.hpp"
 #include "core/base/stage_stats.hpp"
 #include "core/dense/plugin_registry.hpp"
 #include "server/pipeline/publish_sink.hpp"
@@ -53,7 +54,7 @@ inline void publish_poses(int count, double rate, const std::function<void(doubl
   for (int i = 0; i < count; ++i) {
     SE3d T = SE3d::Identity();
     T.translation() = Eigen::Vector3d(i, 0, 0);
-    publish(std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(), T);
+    publish(steady_seconds(), T);
     next += std::chrono::duration_cast<std::chrono::steady_clock::duration>(period);
     std::this_thread::sleep_until(next);
   }

@@ -37,8 +37,6 @@ using namespace qdslam::server;
 
 namespace {
 
-double now_s() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-
 OpenIgtlinkConfig endpoint() {
   OpenIgtlinkConfig c;
   c.enabled = true;
@@ -72,7 +70,7 @@ json clouds(int count, std::size_t points) {
   std::vector<double> ms;
   for (int k = 0; k < count; ++k) {
     const int before = client.copy().count["POLYDATA"];
-    const double t0 = now_s();
+    const double t0 = steady_seconds();
     server.publish_dense_cloud(k, cloud);
     if (!client.wait_for(
             [&](const Received& r) { return r.count.count("POLYDATA") && r.count.at("POLYDATA") > before; }, 60s))

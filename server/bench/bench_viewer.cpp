@@ -83,7 +83,7 @@ json clouds(int count, std::size_t points) {
   std::vector<double> ms;
   for (int k = 0; k < count; ++k) {
     const std::size_t before = client.binaries().size();
-    const double t0 = now_s();
+    const double t0 = steady_seconds();
     server.publish_dense_cloud(k, cloud);
     if (!client.wait([&](const auto&, const auto& bin, bool) { return bin.size() > before; }, 60s))
       throw Error("a cloud did not arrive within 60 s");

@@ -26,6 +26,8 @@
 #include <thread>
 #include <vector>
 
+#include "core/base/stage_clock.hpp"
+
 namespace qdslam::server {
 
 struct ReceivedCloud {
@@ -120,10 +122,6 @@ class IgtlLibraryClient {
   }
 
  private:
-  static double now() {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-  }
-
   template <class M>
   typename M::Pointer body(const igtl::MessageHeader::Pointer& header) {
     auto m = M::New();
@@ -158,7 +156,7 @@ class IgtlLibraryClient {
         std::lock_guard lock(mutex_);
         r_.transforms.push_back(a);
         r_.transform_stamps.push_back(ts->GetTimeStamp());
-        r_.transform_received.push_back(now());
+        r_.transform_received.push_back(steady_seconds());
         ++r_.count[type];
       } else if (type == "POLYDATA") {
         auto m = body<igtl::PolyDataMessage>(header);
@@ -188,7 +186,7 @@ class IgtlLibraryClient {
         }
         std::lock_guard lock(mutex_);
         r_.clouds[c.device] = c;
-        r_.cloud_received = now();
+        r_.cloud_received = steady_seconds();
         ++r_.count[type];
       } else if (type == "IMAGE") {
         auto m = body<igtl::ImageMessage>(header);

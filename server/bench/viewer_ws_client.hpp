@@ -16,12 +16,9 @@
 #include <thread>
 #include <vector>
 
-namespace qdslam::server {
+#include "core/base/stage_clock.hpp"
 
-// Seconds on the steady clock: the unit of the poses' stamps in qdslam-bench-viewer.
-inline double now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+namespace qdslam::server {
 
 class ViewerWsClient {
  public:
@@ -68,7 +65,7 @@ class ViewerWsClient {
     std::lock_guard lock(mutex_);
     return binaries_;
   }
-  // When each message arrived (now_s()), in the order of texts_of("") / binaries().
+  // When each message arrived (steady_seconds()), in the order of texts_of("") / binaries().
   std::vector<double> text_times() {
     std::lock_guard lock(mutex_);
     return text_times_;
@@ -89,7 +86,7 @@ class ViewerWsClient {
       }
       const std::string m = boost::beast::buffers_to_string(in_.data());
       in_.consume(in_.size());
-      const double t = now_s();
+      const double t = steady_seconds();
       if (ws_.got_text()) {
         texts_.push_back(nlohmann::json::parse(m));
         text_times_.push_back(t);
