@@ -155,7 +155,7 @@ int serve(const Options& opt, SignalFd& signals) {
   if (viewer) {
     std::vector<viewer_wire::CommandInfo> buttons;
     for (const auto& spec : command_specs()) buttons.push_back({spec.name, spec.argument, spec.doc});
-    viewer->set_commands(std::move(buttons), run_command);
+    viewer->set_commands(buttons, run_command);
   }
   if (const int n = config.transport.wait_for_subscribers; n > 0) {
     log().info("waiting up to {} ms for {} subscriber(s) before capture starts",

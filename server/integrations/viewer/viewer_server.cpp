@@ -146,7 +146,6 @@ struct ViewerServer::Impl {
   StageStats writes{"viewer"};
   std::atomic<std::int64_t> last_frame_ns{0};
 
-  std::vector<viewer_wire::CommandInfo> commands;
   CommandHandler handler;
   std::string hello;
 
@@ -400,7 +399,7 @@ class ViewerServer::Impl::HttpSession : public std::enable_shared_from_this<Http
 
 ViewerServer::Impl::Impl(const ViewerConfig& config, std::string mode_in, std::string title_in)
     : cfg(config), web_root(find_web_root(config.web_root)), mode(std::move(mode_in)), title(std::move(title_in)) {
-  hello = viewer_wire::hello(mode, title, commands, cfg.max_cloud_points);
+  hello = viewer_wire::hello(mode, title, {}, cfg.max_cloud_points);  // no buttons until set_commands()
   beast::error_code ec;
   net::ip::address_v4 address = net::ip::make_address_v4(cfg.bind, ec);
   if (ec) throw IoError("viewer: '" + cfg.bind + "' is not an IPv4 address (integrations.viewer.bind)");
@@ -576,13 +575,12 @@ transport::StageStatus ViewerServer::status() const {
   return stage_status(impl_->writes, clients(), static_cast<std::size_t>(config_.max_clients));
 }
 
-void ViewerServer::set_commands(std::vector<viewer_wire::CommandInfo> commands, CommandHandler handler) {
+void ViewerServer::set_commands(const std::vector<viewer_wire::CommandInfo>& commands, CommandHandler handler) {
   std::string hello =
       viewer_wire::hello(impl_->mode, impl_->title, handler ? commands : std::vector<viewer_wire::CommandInfo>{},
                          config_.max_cloud_points);
   std::promise<void> done;
   net::post(impl_->io, [&] {
-    impl_->commands = std::move(commands);
     impl_->handler = std::move(handler);
     impl_->hello = std::move(hello);
     done.set_value();

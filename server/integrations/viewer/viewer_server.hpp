@@ -62,7 +62,7 @@ class ViewerServer {
 
   // The commands offered as buttons, and who runs them (no handler: no buttons). Before any browser
   // connects.
-  void set_commands(std::vector<viewer_wire::CommandInfo> commands, CommandHandler handler);
+  void set_commands(const std::vector<viewer_wire::CommandInfo>& commands, CommandHandler handler);
 
   // Thread-safe; none of them waits for a browser.
   void publish_pose(double stamp, const SE3d& T_map_camera);
