@@ -18,19 +18,18 @@ inline double steady_seconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
-// CPU time consumed by the calling thread so far, in milliseconds.
-inline double thread_cpu_ms() {
+// A CPU clock's reading in milliseconds (0 when the clock cannot be read, e.g. its thread ended).
+inline double clock_ms(clockid_t clock) {
   timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  if (clock_gettime(clock, &ts) != 0) return 0.0;
   return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
 }
 
+// CPU time consumed by the calling thread so far, in milliseconds.
+inline double thread_cpu_ms() { return clock_ms(CLOCK_THREAD_CPUTIME_ID); }
+
 // CPU time consumed by the whole process so far (every thread), in milliseconds.
-inline double process_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
+inline double process_cpu_ms() { return clock_ms(CLOCK_PROCESS_CPUTIME_ID); }
 
 // Splits a stage's thread CPU time into consecutive steps: each call adds the time since the
 // previous call (or construction) to `into`.

@@ -52,11 +52,8 @@ StageThreads::~StageThreads() { join(); }
 double StageThreads::cpu_ms() const {
   std::lock_guard lock(cpu_mutex_);
   double ms = ended_cpu_ms_;
-  for (std::size_t i = 0; i < clocks_.size(); ++i) {
-    timespec ts{};
-    if (running_[i] && clock_gettime(clocks_[i], &ts) == 0)
-      ms += static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-  }
+  for (std::size_t i = 0; i < clocks_.size(); ++i)
+    if (running_[i]) ms += clock_ms(clocks_[i]);
   return ms;
 }
 
