@@ -150,12 +150,9 @@ void Map::update_landmark_appearance(LandmarkId lm_id) {
   if (!lm || lm->observations.empty()) return;
   changed_landmark(lm_id);
   std::vector<cv::Mat> descs;
-  Eigen::Vector3d normal = Eigen::Vector3d::Zero();
   for (const auto& [kf_id, kp] : lm->observations) {
     const Keyframe* kf = find_keyframe(kf_id);
-    if (!kf || !kf->frame) continue;
-    descs.push_back(kf->frame->descriptors.row(kp));
-    normal += (lm->p_w - kf->center()).normalized();
+    if (kf && kf->frame) descs.push_back(kf->frame->descriptors.row(kp));
   }
   if (descs.empty()) return;
   // The most central descriptor: least median Hamming distance to the others.
@@ -172,10 +169,23 @@ void Map::update_landmark_appearance(LandmarkId lm_id) {
     }
   }
   lm->descriptor = descs[best].clone();  // a new buffer: snapshots may share the old one
+  update_landmark_geometry(lm_id);
+}
+
+void Map::update_landmark_geometry(LandmarkId lm_id) {
+  Landmark* lm = find_landmark(lm_id);
+  if (!lm || lm->observations.empty()) return;
+  changed_landmark(lm_id);
+  Eigen::Vector3d normal = Eigen::Vector3d::Zero();
+  for (const auto& [kf_id, kp] : lm->observations) {
+    const Keyframe* kf = find_keyframe(kf_id);
+    if (kf && kf->frame) normal += (lm->p_w - kf->center()).normalized();
+  }
   if (normal.norm() > 0) lm->normal = normal.normalized();
 
   const Keyframe* ref = find_keyframe(lm->reference);
   if (!ref) ref = find_keyframe(lm->observations.begin()->first);
+  if (!ref || !ref->frame) return;
   const auto& fr = *ref->frame;
   const int kp = lm->observations.count(ref->id) ? lm->observations.at(ref->id) : -1;
   if (kp < 0) return;

@@ -14,6 +14,7 @@
 
 #include "core/base/error.hpp"
 #include "core/geometry/pose.hpp"
+#include "core/map/flat_map.hpp"
 #include "core/map/frame_data.hpp"
 #include "core/map/shared_table.hpp"
 
@@ -34,7 +35,7 @@ struct Landmark {
   LandmarkId id = kNoId;
   Eigen::Vector3d p_w = Eigen::Vector3d::Zero();
   cv::Mat descriptor;                        // 1 x 32, the observation with the least median distance
-  std::map<KeyframeId, int> observations;    // keyframe -> keypoint index
+  FlatMap<KeyframeId, int> observations;     // keyframe -> keypoint index
   KeyframeId reference = kNoId;              // keyframe that created it
   Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  // mean viewing direction
   double min_distance = 0.0, max_distance = 0.0;      // scale-invariance range of the descriptor
@@ -110,6 +111,9 @@ class Map {
 
   // Recomputes the descriptor, normal and distance range of a landmark from its observations.
   void update_landmark_appearance(LandmarkId lm);
+  // Only the normal and distance range: what moving the landmark or its observers changes (the
+  // descriptor depends on the observations alone).
+  void update_landmark_geometry(LandmarkId lm);
   // Recounts the covisibility weights of kf with every keyframe sharing landmarks; sets its parent.
   void update_covisibility(KeyframeId kf);
   // Neighbours of kf by decreasing shared-landmark count; at most n (0 = all) with weight >= min_weight.

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <map>
 #include <memory>
@@ -14,6 +15,7 @@
 
 #include "core/base/log.hpp"
 #include "core/geometry/so3.hpp"
+#include "core/mapping/schur_solver.hpp"
 
 namespace qdslam {
 namespace detail {
@@ -149,6 +151,9 @@ struct Observation {
 // The reduced camera system of a local window (tens of poses, 6 parameters each) is small and
 // dense: DENSE_SCHUR solves it faster than the sparse path; large (global) problems go sparse.
 constexpr int kDenseSchurMaxPoses = 40;
+// Our solver factors the reduced camera system densely too: up to this many free poses (a local
+// window is ~20); beyond, Ceres' sparse Schur (global BA of a grown map).
+constexpr int kSchurMaxPoses = 64;
 
 void configure_linear_solver(ceres::Solver::Options& o, int free_poses) {
   static std::once_flag logged;
@@ -186,6 +191,102 @@ SE3d from_params(const std::array<double, 6>& p) {
 }
 
 double rms(double sum2, int n) { return n > 0 ? std::sqrt(sum2 / n) : 0.0; }
+
+struct SolveResult {
+  bool usable = false, stopped = false;
+  std::string message;
+};
+
+using PoseIndex = std::map<KeyframeId, std::size_t>;
+
+// Our Levenberg-Marquardt with the points eliminated (schur_solver.hpp): the local BA windows.
+SolveResult solve_with_schur(const std::vector<Observation>& obs, const PoseIndex& pose_index,
+                             const std::set<KeyframeId>& constant, std::vector<std::array<double, 6>>& poses,
+                             std::vector<std::array<double, 3>>& points, double fx, double fy,
+                             const BundleAdjustmentOptions& options, const std::atomic<bool>* stop) {
+  detail::SchurProblem p;
+  p.R.resize(poses.size());
+  p.t.resize(poses.size());
+  p.constant.assign(poses.size(), 1);
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    p.R[i] = so3_exp(Eigen::Vector3d(poses[i][0], poses[i][1], poses[i][2]));
+    p.t[i] = Eigen::Vector3d(poses[i][3], poses[i][4], poses[i][5]);
+  }
+  // A pose without observations stays where it is (it is not in Ceres' problem either).
+  std::vector<char> observed(poses.size(), 0);
+  for (const Observation& o : obs) observed[o.pose] = 1;
+  for (const auto& [id, idx] : pose_index) p.constant[idx] = constant.count(id) || !observed[idx] ? 1 : 0;
+  p.points.reserve(points.size());
+  for (const auto& x : points) p.points.emplace_back(x[0], x[1], x[2]);
+  p.observations.reserve(obs.size());
+  for (const Observation& o : obs)
+    p.observations.push_back(
+        {static_cast<std::uint32_t>(o.pose), static_cast<std::uint32_t>(o.point), o.xn, fx / o.sigma, fy / o.sigma});
+  p.huber_delta = std::sqrt(options.huber_chi2);
+  const detail::SchurSummary s = detail::solve_schur(p, std::max(0, options.iterations), stop);
+  SolveResult out{s.usable, s.stopped, {}};
+  if (!s.usable) {
+    out.message = s.message;
+    return out;
+  }
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    if (p.constant[i]) continue;
+    SE3d T = SE3d::Identity();
+    T.linear() = p.R[i];
+    T.translation() = p.t[i];
+    poses[i] = to_params(T);
+  }
+  for (std::size_t j = 0; j < points.size(); ++j) points[j] = {p.points[j].x(), p.points[j].y(), p.points[j].z()};
+  char brief[160];
+  std::snprintf(brief, sizeof brief, "Schur LM, %d iterations (%d accepted), cost %.6g -> %.6g: ", s.iterations,
+                s.accepted, s.initial_cost, s.final_cost);
+  out.message = brief + s.message;
+  return out;
+}
+
+// Ceres (sparse Schur for the large problems of global BA).
+SolveResult solve_with_ceres(const std::vector<Observation>& obs, const PoseIndex& pose_index,
+                             const std::set<KeyframeId>& constant, std::vector<std::array<double, 6>>& poses,
+                             std::vector<std::array<double, 3>>& points, double fx, double fy, int free_poses,
+                             const BundleAdjustmentOptions& options, const std::atomic<bool>* stop) {
+  // One loss shared by every residual; it must outlive the problem.
+  const auto huber = std::make_unique<ceres::HuberLoss>(std::sqrt(options.huber_chi2));
+  ceres::Problem::Options po;
+  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  ceres::Problem problem(po);
+  const bool cached = std::max(1, options.num_threads) == 1;
+  std::vector<PoseRotationCache> rotations(cached ? poses.size() : 0);
+  for (const Observation& o : obs) {
+    problem.AddResidualBlock(new ReprojectionCost(o.xn, fx, fy, o.sigma, cached ? &rotations[o.pose] : nullptr),
+                             huber.get(), poses[o.pose].data(), points[o.point].data());
+  }
+  auto ordering = std::make_shared<ceres::ParameterBlockOrdering>();
+  for (auto& p : points) ordering->AddElementToGroup(p.data(), 0);
+  for (const auto& [id, idx] : pose_index) {
+    if (!problem.HasParameterBlock(poses[idx].data())) continue;
+    ordering->AddElementToGroup(poses[idx].data(), 1);
+    if (constant.count(id)) problem.SetParameterBlockConstant(poses[idx].data());
+  }
+  ceres::Solver::Options so;
+  configure_linear_solver(so, free_poses);
+  so.linear_solver_ordering = ordering;
+  so.max_num_iterations = std::max(0, options.iterations);
+  so.num_threads = std::max(1, options.num_threads);
+  so.logging_type = ceres::SILENT;
+  so.minimizer_progress_to_stdout = false;
+  std::unique_ptr<StopCallback> callback;
+  if (stop) {
+    callback = std::make_unique<StopCallback>(stop);
+    so.callbacks.push_back(callback.get());
+  }
+  ceres::Solver::Summary summary;
+  ceres::Solve(so, &problem, &summary);
+  SolveResult out;
+  out.usable = summary.IsSolutionUsable();
+  out.stopped = callback && callback->stopped();
+  out.message = out.usable ? summary.BriefReport() : summary.message;
+  return out;
+}
 
 BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, const PinholeCamera& camera,
                                              const BundleAdjustmentOptions& options, const std::atomic<bool>* stop) {
@@ -248,21 +349,12 @@ BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, cons
     return rep;
   }
 
-  // One loss shared by every residual; it must outlive the problem.
-  const auto huber = std::make_unique<ceres::HuberLoss>(std::sqrt(options.huber_chi2));
-  ceres::Problem::Options po;
-  po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  ceres::Problem problem(po);
-  const bool cached = std::max(1, options.num_threads) == 1;
-  std::vector<PoseRotationCache> rotations(cached ? poses.size() : 0);
-  for (const Observation& o : obs) {
-    problem.AddResidualBlock(new ReprojectionCost(o.xn, fx, fy, o.sigma, cached ? &rotations[o.pose] : nullptr),
-                             huber.get(), poses[o.pose].data(), points[o.point].data());
-  }
   // The gauge: without a constant keyframe seen by the window, the oldest optimised one is held.
+  std::vector<char> used(poses.size(), 0);
+  for (const Observation& o : obs) used[o.pose] = 1;
   auto in_problem = [&](KeyframeId id) {
     auto it = pose_index.find(id);
-    return it != pose_index.end() && problem.HasParameterBlock(poses[it->second].data());
+    return it != pose_index.end() && used[it->second];
   };
   std::set<KeyframeId> constant;
   for (KeyframeId id : win.fixed)
@@ -272,37 +364,19 @@ BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, cons
       if (in_problem(id) && (constant.empty() || id < *constant.begin())) constant = {id};
     }
   }
-  auto ordering = std::make_shared<ceres::ParameterBlockOrdering>();
-  for (auto& p : points) ordering->AddElementToGroup(p.data(), 0);
   for (const auto& [id, idx] : pose_index) {
     if (!in_problem(id)) continue;
-    ordering->AddElementToGroup(poses[idx].data(), 1);
-    if (constant.count(id)) {
-      problem.SetParameterBlockConstant(poses[idx].data());
-      ++rep.keyframes_fixed;
-    } else {
-      ++rep.keyframes_optimised;
-    }
+    ++(constant.count(id) ? rep.keyframes_fixed : rep.keyframes_optimised);
   }
   rep.landmarks = static_cast<int>(points.size());
   rep.observations = static_cast<int>(obs.size());
 
-  ceres::Solver::Options so;
-  configure_linear_solver(so, rep.keyframes_optimised);
-  so.linear_solver_ordering = ordering;
-  so.max_num_iterations = std::max(0, options.iterations);
-  so.num_threads = std::max(1, options.num_threads);
-  so.logging_type = ceres::SILENT;
-  so.minimizer_progress_to_stdout = false;
-  std::unique_ptr<StopCallback> callback;
-  if (stop) {
-    callback = std::make_unique<StopCallback>(stop);
-    so.callbacks.push_back(callback.get());
-  }
-  ceres::Solver::Summary summary;
-  ceres::Solve(so, &problem, &summary);
-  if (!summary.IsSolutionUsable()) {
-    rep.message = "solver failed: " + summary.message;
+  const bool own = options.solver == BaSolver::kSchur && rep.keyframes_optimised <= kSchurMaxPoses;
+  const SolveResult solved =
+      own ? solve_with_schur(obs, pose_index, constant, poses, points, fx, fy, options, stop)
+          : solve_with_ceres(obs, pose_index, constant, poses, points, fx, fy, rep.keyframes_optimised, options, stop);
+  if (!solved.usable) {
+    rep.message = "solver failed: " + solved.message;
     return rep;
   }
 
@@ -352,11 +426,19 @@ BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, cons
       map.erase_landmark(l);
     }
   }
-  for (LandmarkId l : point_ids) map.update_landmark_appearance(l);
+  // A landmark that lost an observation needs its descriptor chosen again; one that only moved, its
+  // normal and distance range (choosing descriptors again for every landmark of the window was
+  // most of what refreshing them cost).
+  for (LandmarkId l : point_ids) {
+    if (thinned.count(l))
+      map.update_landmark_appearance(l);
+    else
+      map.update_landmark_geometry(l);
+  }
   for (KeyframeId k : touched_keyframes) map.update_covisibility(k);
 
   rep.ok = true;
-  rep.message = (callback && callback->stopped() ? "interrupted: " : "") + summary.BriefReport();
+  rep.message = (solved.stopped ? "interrupted: " : "") + solved.message;
   return rep;
 }
 

@@ -12,11 +12,16 @@
 
 namespace qdslam {
 
+// kSchur: our Levenberg-Marquardt (schur_solver.hpp) for problems of up to 64 free poses, Ceres
+// beyond; kCeres: Ceres always (DENSE_SCHUR up to 40 free poses, sparse Schur beyond).
+enum class BaSolver { kSchur, kCeres };
+
 struct BundleAdjustmentOptions {
   int iterations = 10;        // solver iterations (Levenberg-Marquardt)
   double huber_chi2 = 5.991;  // Huber delta = sqrt(huber_chi2); also the outlier threshold on chi2
   bool remove_outliers = true;
-  int num_threads = 1;        // 1 keeps the result bit-for-bit deterministic
+  int num_threads = 1;  // Ceres only; 1 keeps the result bit-for-bit deterministic
+  BaSolver solver = BaSolver::kSchur;
   // Local BA window: at most this many covisible keyframes (0 = all) sharing at least
   // `window_min_weight` landmarks with the new one are optimised.
   int window_keyframes = 0;

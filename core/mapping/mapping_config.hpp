@@ -1,6 +1,8 @@
 // Local mapping parameters (ORB-SLAM's monocular choices unless noted).
 #pragma once
 
+#include <string>
+
 #include "core/base/config.hpp"
 
 namespace qdslam {
@@ -15,6 +17,9 @@ struct MappingConfig {
   int ba_iterations = 10;                // local bundle adjustment
   int ba_window_keyframes = 20;          // covisible keyframes optimised with a new one (0 = all)
   int ba_window_min_weight = 15;         // shared landmarks for a keyframe to join the window (ORB-SLAM's 15)
+  // "schur": our Levenberg-Marquardt with the points eliminated (core/mapping/schur_solver.hpp);
+  // "ceres": Ceres' DENSE_SCHUR, the reference it replaced (docs/slam.md, "Local mapping").
+  std::string ba_solver = "schur";
   double culling_min_found_ratio = 0.25; // recent landmarks found less often than this are dropped
   double redundant_keyframe_ratio = 0.9; // a keyframe whose landmarks are this often seen elsewhere is culled
   // Keyframe requests waiting for local mapping (threaded mode). 1: tracking asks for a keyframe
@@ -41,6 +46,7 @@ struct MappingConfig {
       in_range(0, 1000));
     v("ba_window_min_weight", ba_window_min_weight, "shared landmarks for a keyframe to join the local BA window",
       in_range(1, 10000));
+    v("ba_solver", ba_solver, "local bundle adjustment solver", OneOf{"schur", "ceres"});
     v("culling_min_found_ratio", culling_min_found_ratio, "found / visible ratio below which recent landmarks go",
       in_range(0.0, 1.0));
     v("redundant_keyframe_ratio", redundant_keyframe_ratio,

@@ -1,6 +1,8 @@
 // Bundle adjustment on synthetic scenes with known truth: analytic Jacobians, convergence to the
 // noise level, outlier pruning, the local window / fixed split, the gauge, the stop flag,
 // degenerate input and determinism.
+#include "core/mapping/bundle_adjustment.hpp"
+
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
@@ -9,7 +11,7 @@
 #include <random>
 #include <set>
 
-#include "core/mapping/bundle_adjustment.hpp"
+#include "core/mapping/schur_solver.hpp"
 
 namespace qdslam {
 namespace {
@@ -483,7 +485,8 @@ TEST(BundleAdjustment, CachedRotationsGiveTheSameOptimisationAsPerResidualOnes) 
   Built a, b;
   build_map(a, s, {1, 2, 3, 4, 5}, true, 82);
   build_map(b, s, {1, 2, 3, 4, 5}, true, 82);
-  BundleAdjustmentOptions one, two;
+  BundleAdjustmentOptions one, two;  // the rotation cache is the Ceres path's
+  one.solver = two.solver = BaSolver::kCeres;
   one.num_threads = 1;
   two.num_threads = 2;
   const BundleAdjustmentReport ra = local_bundle_adjustment(a.map, 4, PinholeCamera(intrinsics()), one);
@@ -498,6 +501,74 @@ TEST(BundleAdjustment, CachedRotationsGiveTheSameOptimisationAsPerResidualOnes) 
     ASSERT_NE(b.map.landmark(id), nullptr);
     EXPECT_LT((lm.p_w - b.map.landmark(id)->p_w).norm(), 1e-9) << id;
   }
+}
+
+// Our solver replaces Ceres for local windows: on the same window (noise and gross outliers) it
+// must reach Ceres' minimum, not merely lower the error.
+TEST(BundleAdjustment, SchurSolverReachesTheMinimumCeresReaches) {
+  const Scene s = arc_scene(300, 0.8, 0.03, 91);
+  Built a, b;
+  build_map(a, s, {1, 2, 3, 4, 5}, true, 92);
+  build_map(b, s, {1, 2, 3, 4, 5}, true, 92);
+  BundleAdjustmentOptions ours, ceres;
+  ours.iterations = ceres.iterations = 30;
+  ceres.solver = BaSolver::kCeres;
+  const BundleAdjustmentReport ra = local_bundle_adjustment(a.map, 4, PinholeCamera(intrinsics()), ours);
+  const BundleAdjustmentReport rb = local_bundle_adjustment(b.map, 4, PinholeCamera(intrinsics()), ceres);
+  ASSERT_TRUE(ra.ok) << ra.message;
+  ASSERT_TRUE(rb.ok) << rb.message;
+  EXPECT_NE(ra.message.find("Schur LM"), std::string::npos) << ra.message;
+  EXPECT_NE(rb.message.find("Ceres"), std::string::npos) << rb.message;
+  ASSERT_GT(ra.initial_rms_px, 2.0 * ra.final_rms_px);
+  EXPECT_NEAR(ra.final_rms_px, rb.final_rms_px, 1e-3 * rb.final_rms_px);
+  EXPECT_EQ(ra.outliers_removed, rb.outliers_removed);
+  for (const auto& [id, kf] : a.map.keyframes()) {
+    const SE3d& other = b.map.keyframe(id)->T_w_c;
+    EXPECT_LT((kf.center() - other.translation()).norm(), 1e-4) << id;
+    EXPECT_LT(rotation_error(kf.T_w_c, other), 1e-5) << id;
+  }
+}
+
+// Noise-free observations of a perturbed two-camera scene: the solver must return to a zero cost,
+// leave the constant pose alone, and refuse observations that are not grouped by point.
+TEST(SchurSolver, ReachesZeroCostOnExactDataAndKeepsConstantPoses) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  detail::SchurProblem p;
+  const Eigen::Matrix3d R1 = Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  p.R = {Eigen::Matrix3d::Identity(), R1, Eigen::AngleAxisd(-0.1, Eigen::Vector3d::UnitY()).toRotationMatrix()};
+  p.t = {Eigen::Vector3d::Zero(), Eigen::Vector3d(-0.3, 0, 0), Eigen::Vector3d(0.3, 0.05, 0)};
+  p.constant = {1, 1, 0};  // two constant cameras fix the gauge and the scale
+  const std::vector<Eigen::Matrix3d> R_true = p.R;
+  const std::vector<Eigen::Vector3d> t_true = p.t;
+  std::vector<Eigen::Vector3d> truth;
+  for (int j = 0; j < 60; ++j) truth.emplace_back(u(rng), u(rng), 4 + u(rng));
+  for (std::uint32_t j = 0; j < truth.size(); ++j) {
+    for (std::uint32_t c = 0; c < 3; ++c) {
+      const Eigen::Vector3d pc = p.R[c] * truth[j] + p.t[c];
+      p.observations.push_back({c, j, pc.hnormalized(), 500, 500});
+    }
+    p.points.push_back(truth[j] + 0.05 * Eigen::Vector3d(u(rng), u(rng), u(rng)));
+  }
+  p.R[2] = p.R[2] * Eigen::AngleAxisd(0.01, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  p.t[2] += Eigen::Vector3d(0.02, -0.01, 0.03);
+  p.huber_delta = std::sqrt(5.991);
+  const detail::SchurSummary sum = detail::solve_schur(p, 50);
+  ASSERT_TRUE(sum.usable) << sum.message;
+  EXPECT_TRUE(sum.converged) << sum.message;
+  EXPECT_GT(sum.initial_cost, 100.0);
+  EXPECT_LT(sum.final_cost, 1e-12);
+  EXPECT_TRUE(p.R[0] == R_true[0] && p.t[0] == t_true[0]);
+  EXPECT_TRUE(p.R[1] == R_true[1] && p.t[1] == t_true[1]);
+  EXPECT_LT((p.t[2] - t_true[2]).norm(), 1e-8);
+  EXPECT_LT((p.R[2] - R_true[2]).norm(), 1e-8);
+  for (std::size_t j = 0; j < truth.size(); ++j) EXPECT_LT((p.points[j] - truth[j]).norm(), 1e-8) << j;
+
+  detail::SchurProblem scattered = p;
+  std::swap(scattered.observations[1], scattered.observations[3]);  // point 0, point 1, point 0
+  const detail::SchurSummary bad = detail::solve_schur(scattered, 5);
+  EXPECT_FALSE(bad.usable);
+  EXPECT_NE(bad.message.find("not contiguous"), std::string::npos) << bad.message;
 }
 
 }  // namespace
