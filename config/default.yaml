@@ -36,6 +36,8 @@ tracking:
   keyframe_max_baseline_ratio: 0.02  # insert a keyframe once the baseline to the reference keyframe exceeds this x its median depth (0 = off) — allowed [0, 1]
   keyframe_min_gap: 2  # frames between keyframes at least — allowed [0, 1000]
   keyframe_tracked_ratio: 0.9  # insert a keyframe when tracked landmarks fall below this fraction of the reference keyframe's — allowed [0.1, 1]
+  keyframe_comfort_tracked: 400  # tracked landmarks at which keyframes follow keyframe_lost_ratio instead of the reference's ratio and the baseline (0 = never) — allowed [0, 100000]
+  keyframe_lost_ratio: 0.7  # while comfortable, insert a keyframe when tracked landmarks fall below this fraction of the most tracked since the last one — allowed [0.1, 1]
   keyframe_min_tracked: 15  # tracked landmarks a new keyframe needs — allowed [6, 1000]
   reloc_candidates: 5  # keyframes tried by relocalisation per frame — allowed [1, 100]
   reloc_min_inliers: 30  # PnP inliers needed to relocalise — allowed [6, 1000]

@@ -71,6 +71,7 @@ void Tracker::reset(const std::string& reason) {
   last_.reset();
   velocity_.reset();
   visibility_.clear();
+  tracked_peak_ = 0;
   lost_frames_ = 0;
   bow_.clear();
   pending_bow_.clear();
@@ -181,6 +182,7 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
       out.tracked_points.push_back(frame->keypoints[k].pt);
     }
 
+  tracked_peak_ = std::max(tracked_peak_, out.tracked);
   const bool keyframe = need_keyframe(out.tracked, reference, mapping_accepts, frame->frame_index, T_c_w);
   log().trace("frame {}: {} landmarks tracked, reference keyframe {}{}", frame->frame_index, out.tracked, reference,
               keyframe ? ", keyframe requested" : "");
@@ -194,6 +196,7 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
     visibility_.clear();
     out.request = std::move(req);
     last_keyframe_frame_ = frame->frame_index;
+    tracked_peak_ = 0;
     if (vocabulary_) pending_bow_[frame->frame_index] = {frame->timestamp, vocabulary_->transform(frame->descriptors)};
   }
   LastFrame lf;
@@ -321,6 +324,7 @@ void Tracker::try_initialize(const FrameDataPtr& frame, TrackingOutput& out) {
   last_ = std::move(lf);
   velocity_.reset();
   last_keyframe_frame_ = frame->frame_index;
+  tracked_peak_ = 0;
   init_ref_.reset();
   out.tracked = static_cast<int>(map->landmark_count());
   out.T_w_c = map->keyframe(k1)->T_w_c;
@@ -578,16 +582,25 @@ bool Tracker::need_keyframe(int tracked, KeyframeId reference, bool mapping_acce
     if (l == kNoId) continue;
     if (const auto* lm = map_->landmark(l); lm && lm->observations >= min_obs) ++ref_tracked;
   }
-  const bool weak = tracked < cfg_.keyframe_tracked_ratio * ref_tracked;
+  // Keyframes by need. A frame tracking few landmarks (real low-texture video: 80-250) asks early,
+  // on the reference keyframe's ratio and the baseline. One tracking plenty asks only once it
+  // lost keyframe_lost_ratio of the most a frame tracked since the last request (the view moved
+  // on) or keyframe_max_gap passed: there the ratio rule fires two frames after every keyframe
+  // (a frame re-finds ~80 % of its reference's landmarks even without motion), and the keyframes
+  // it made were culled as redundant or took CPU from densification.
+  const bool comfortable = cfg_.keyframe_comfort_tracked > 0 && tracked >= cfg_.keyframe_comfort_tracked;
+  const bool weak = comfortable ? tracked < cfg_.keyframe_lost_ratio * tracked_peak_
+                                : tracked < cfg_.keyframe_tracked_ratio * ref_tracked;
+  const double baseline_ratio = comfortable ? 0.0 : cfg_.keyframe_max_baseline_ratio;
   // The minimum gap throttles keyframes while tracking is comfortable; a frame that already lost
   // half of the reference's landmarks (fast motion: KITTI, the sparse sinus frames) does not wait.
   const bool urgent = tracked < kUrgentKeyframeRatio * ref_tracked;
   if (since < static_cast<std::size_t>(cfg_.keyframe_min_gap) && !urgent) return false;
   bool overdue = since >= static_cast<std::size_t>(cfg_.keyframe_max_gap);
-  if (!overdue && cfg_.keyframe_max_baseline_ratio > 0) {
+  if (!overdue && baseline_ratio > 0) {
     if (const auto depth = keyframe_median_depth(*map_, *ref)) {
       const double baseline = (T_c_w.inverse().translation() - ref->T_w_c.translation()).norm();
-      overdue = baseline > cfg_.keyframe_max_baseline_ratio * *depth;
+      overdue = baseline > baseline_ratio * *depth;
     }
   }
   return tracked > cfg_.keyframe_min_tracked && (weak || overdue);

@@ -109,6 +109,7 @@ class Tracker {
   std::optional<LastFrame> last_;
   std::optional<SE3d> velocity_;  // T_cur_last of the last tracked step
   std::size_t last_keyframe_frame_ = 0;
+  int tracked_peak_ = 0;  // the most landmarks a frame tracked since the last keyframe request
   double last_timestamp_ = -1e300;
   bool have_timestamp_ = false;
   std::size_t lost_frames_ = 0;

@@ -28,6 +28,11 @@ struct TrackingConfig {
   int keyframe_min_gap = 2;             // frames since the last keyframe before another may be inserted:
                                         // ORB-SLAM's "mapping is idle" as a rate, deterministic in sequential mode
   double keyframe_tracked_ratio = 0.9;  // insert when tracked < ratio x landmarks of the reference keyframe
+  // At this many tracked landmarks tracking is comfortable (0 = never): a keyframe is then asked
+  // for only when tracked < keyframe_lost_ratio x the most a frame tracked since the last request,
+  // or every keyframe_max_gap frames (docs/slam.md, "Keyframes").
+  int keyframe_comfort_tracked = 400;
+  double keyframe_lost_ratio = 0.7;
   int keyframe_min_tracked = 15;
   // Relocalisation.
   int reloc_candidates = 5;             // keyframes tried per lost frame
@@ -58,6 +63,14 @@ struct TrackingConfig {
     v("keyframe_min_gap", keyframe_min_gap, "frames between keyframes at least", in_range(0, 1000));
     v("keyframe_tracked_ratio", keyframe_tracked_ratio,
       "insert a keyframe when tracked landmarks fall below this fraction of the reference keyframe's",
+      in_range(0.1, 1.0));
+    v("keyframe_comfort_tracked", keyframe_comfort_tracked,
+      "tracked landmarks at which keyframes follow keyframe_lost_ratio instead of the reference's ratio and the "
+      "baseline (0 = never)",
+      in_range(0, 100000));
+    v("keyframe_lost_ratio", keyframe_lost_ratio,
+      "while comfortable, insert a keyframe when tracked landmarks fall below this fraction of the most tracked "
+      "since the last one",
       in_range(0.1, 1.0));
     v("keyframe_min_tracked", keyframe_min_tracked, "tracked landmarks a new keyframe needs", in_range(6, 1000));
     v("reloc_candidates", reloc_candidates, "keyframes tried by relocalisation per frame", in_range(1, 100));

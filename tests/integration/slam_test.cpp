@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -32,6 +33,7 @@ struct RunResult {
   std::optional<std::size_t> first_tracked;
   MapSnapshotPtr map;
   std::vector<std::string> reasons;
+  std::size_t keyframes_requested = 0;
 };
 
 // paced: frames arrive at the recorded rate (as from a camera) instead of as fast as possible.
@@ -61,6 +63,7 @@ RunResult run_slam(const std::string& dataset, RunMode mode, SystemConfig config
   }
   slam.flush();
   r.map = slam.map();
+  r.keyframes_requested = slam.keyframes_requested();
   return r;
 }
 
@@ -122,6 +125,7 @@ TEST_F(SynthSlam, KeyframesFollowTheBaselineOverDepth) {
   auto run_with = [&](double ratio) {
     SystemConfig c = small_config();
     c.tracking.keyframe_tracked_ratio = 0.1;  // "weak" only after losing 90 % of the landmarks
+    c.tracking.keyframe_comfort_tracked = 0;  // the ratio and the baseline at every frame
     c.tracking.keyframe_max_gap = 1000;       // never "overdue" by frame count
     c.tracking.keyframe_max_baseline_ratio = ratio;
     return run_slam(dir_->str("seq"), RunMode::kSequential, c, 60);
@@ -133,6 +137,36 @@ TEST_F(SynthSlam, KeyframesFollowTheBaselineOverDepth) {
   EXPECT_GT(fine.map->keyframes.size(), coarse.map->keyframes.size());
   ASSERT_TRUE(fine.first_tracked.has_value());
   EXPECT_EQ(fine.estimate.size(), fine.frames - *fine.first_tracked) << join(fine.reasons);
+}
+
+// Keyframes by need: while tracking is comfortable a keyframe comes when the frame lost
+// keyframe_lost_ratio of what frames tracked since the last one, not two frames after every keyframe
+// as the reference's ratio has it. On a 640x480 sweep (frames track 250-700 landmarks) that asks for
+// fewer keyframes, tracks every frame and keeps the accuracy; a stricter lost ratio asks for more.
+TEST(KeyframesByNeed, ComfortableTrackingAsksForKeyframesByLostLandmarks) {
+  testing::TempDir dir;
+  synth::SynthConfig sweep = testing::small_sweep(dir.str("seq"), 90, "slam_test");
+  sweep.width = 640;
+  sweep.height = 480;
+  synth::generate_sequence(sweep, nullptr);
+  auto run_with = [&](int comfort, double lost) {
+    SystemConfig c;
+    c.tracking.keyframe_comfort_tracked = comfort;
+    c.tracking.keyframe_lost_ratio = lost;
+    return run_slam(dir.str("seq"), RunMode::kSequential, c);
+  };
+  const RunResult ratio_rule = run_with(0, 0.7), by_need = run_with(250, 0.7), strict = run_with(250, 0.9);
+  ASSERT_TRUE(ratio_rule.map && by_need.map && strict.map);
+  const auto a = evaluate_trajectory(ratio_rule.estimate, ratio_rule.groundtruth);
+  const auto b = evaluate_trajectory(by_need.estimate, by_need.groundtruth);
+  std::printf("keyframe requests: ratio rule %zu (ATE %.3f %%), by need %zu (%.3f %%), lost ratio 0.9: %zu\n",
+              ratio_rule.keyframes_requested, a.ate_rmse_percent, by_need.keyframes_requested, b.ate_rmse_percent,
+              strict.keyframes_requested);
+  EXPECT_LT(by_need.keyframes_requested, 0.8 * static_cast<double>(ratio_rule.keyframes_requested));
+  EXPECT_GT(strict.keyframes_requested, by_need.keyframes_requested);
+  ASSERT_TRUE(by_need.first_tracked.has_value());
+  EXPECT_EQ(by_need.estimate.size(), by_need.frames - *by_need.first_tracked) << join(by_need.reasons);
+  EXPECT_LT(b.ate_rmse_percent, std::max(0.5, 1.5 * a.ate_rmse_percent));
 }
 
 // Threaded mode with frames arriving at 30 fps: mapping runs on its own thread and tracking must not
