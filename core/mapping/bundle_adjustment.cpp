@@ -1,4 +1,5 @@
-// Local and global bundle adjustment with Ceres (see bundle_adjustment.hpp).
+// Local and global bundle adjustment: the window, the solver (ours or Ceres), the outlier pruning
+// (see bundle_adjustment.hpp).
 #include "core/mapping/bundle_adjustment.hpp"
 
 #include <ceres/ceres.h>

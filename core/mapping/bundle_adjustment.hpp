@@ -1,4 +1,5 @@
-// Bundle adjustment of the map (Ceres, Huber loss on the sigma-normalised pixel residual):
+// Bundle adjustment of the map (Huber loss on the sigma-normalised pixel residual; our Schur-complement
+// Levenberg-Marquardt for up to 64 free poses, Ceres beyond or on request):
 // local BA around a new keyframe for local mapping, global BA after two-view initialisation.
 // Both write the optimised poses and points back into the Map and prune outlier observations.
 #pragma once
