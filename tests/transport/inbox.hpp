@@ -2,11 +2,16 @@
 // condition variable) until enough have arrived.
 #pragma once
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
 #include <chrono>
 #include <condition_variable>
 #include <cstdlib>
+#include <filesystem>
 #include <mutex>
-#include <unistd.h>
+#include <string>
 #include <vector>
 
 namespace qdslam::testing {
@@ -42,7 +47,26 @@ class Inbox {
 };
 
 // A domain id per test process (tests also run in their own network namespace; distinct
-// domains keep shared-memory ports of parallel tests apart as well).
-inline int test_domain() { return 1 + static_cast<int>(getpid() % 200); }
+// domains keep shared-memory ports of parallel tests apart as well, /dev/shm being shared by
+// every namespace). The pid alone (pid % 200) can give two tests running at once the same
+// domain, so each domain is claimed with a lock file in the temp directory, held until the
+// process exits; the pid only chooses where the search starts.
+inline int test_domain() {
+  static const int domain = [] {
+    constexpr int kDomains = 200;
+    const auto dir = std::filesystem::temp_directory_path();
+    const int start = static_cast<int>(getpid() % kDomains);
+    for (int k = 0; k < kDomains; ++k) {
+      const int d = 1 + (start + k) % kDomains;
+      const std::string path = (dir / ("qdslam_test_dds_domain_" + std::to_string(d) + ".lock")).string();
+      const int fd = ::open(path.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0666);
+      if (fd < 0) continue;
+      if (::flock(fd, LOCK_EX | LOCK_NB) == 0) return d;  // fd stays open: the claim lasts the process
+      ::close(fd);
+    }
+    return 1 + start;  // every domain claimed: share one, as before
+  }();
+  return domain;
+}
 
 }  // namespace qdslam::testing
