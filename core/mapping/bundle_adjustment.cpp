@@ -202,9 +202,10 @@ using PoseIndex = std::map<KeyframeId, std::size_t>;
 
 // Our Levenberg-Marquardt with the points eliminated (schur_solver.hpp): the local BA windows.
 SolveResult solve_with_schur(const std::vector<Observation>& obs, const PoseIndex& pose_index,
-                             const std::set<KeyframeId>& constant, std::vector<std::array<double, 6>>& poses,
-                             std::vector<std::array<double, 3>>& points, double fx, double fy,
-                             const BundleAdjustmentOptions& options, const std::atomic<bool>* stop) {
+                             const std::set<KeyframeId>& constant, const std::vector<char>& used,
+                             std::vector<std::array<double, 6>>& poses, std::vector<std::array<double, 3>>& points,
+                             double fx, double fy, const BundleAdjustmentOptions& options,
+                             const std::atomic<bool>* stop) {
   detail::SchurProblem p;
   p.R.resize(poses.size());
   p.t.resize(poses.size());
@@ -214,9 +215,7 @@ SolveResult solve_with_schur(const std::vector<Observation>& obs, const PoseInde
     p.t[i] = Eigen::Vector3d(poses[i][3], poses[i][4], poses[i][5]);
   }
   // A pose without observations stays where it is (it is not in Ceres' problem either).
-  std::vector<char> observed(poses.size(), 0);
-  for (const Observation& o : obs) observed[o.pose] = 1;
-  for (const auto& [id, idx] : pose_index) p.constant[idx] = constant.count(id) || !observed[idx] ? 1 : 0;
+  for (const auto& [id, idx] : pose_index) p.constant[idx] = constant.count(id) || !used[idx] ? 1 : 0;
   p.points.reserve(points.size());
   for (const auto& x : points) p.points.emplace_back(x[0], x[1], x[2]);
   p.observations.reserve(obs.size());
@@ -374,7 +373,7 @@ BundleAdjustmentReport run_bundle_adjustment(Map& map, const BaWindow& win, cons
 
   const bool own = options.solver == BaSolver::kSchur && rep.keyframes_optimised <= kSchurMaxPoses;
   const SolveResult solved =
-      own ? solve_with_schur(obs, pose_index, constant, poses, points, fx, fy, options, stop)
+      own ? solve_with_schur(obs, pose_index, constant, used, poses, points, fx, fy, options, stop)
           : solve_with_ceres(obs, pose_index, constant, poses, points, fx, fy, rep.keyframes_optimised, options, stop);
   if (!solved.usable) {
     rep.message = "solver failed: " + solved.message;

@@ -136,8 +136,9 @@ bool solve_step(const SchurProblem& p, const Linearization& L, const std::vector
     b.segment<6>(o) = -L.gc[k];
   }
   std::vector<Eigen::Matrix3d> V_inv(L.Hll.size());
-  std::vector<Mat63> Y;
-  std::vector<Eigen::Index> at;
+  std::vector<Mat63> Y;          // per free observation of the point: Hcl V^-1
+  std::vector<Eigen::Index> at;  // its pose's row in S
+  std::vector<std::size_t> obs;  // its index into the observations
   for (const PointRange& pr : ranges) {
     Eigen::Matrix3d V = L.Hll[pr.point];
     V.diagonal() += lambda * marquardt_diagonal<3>(V);
@@ -148,27 +149,23 @@ bool solve_step(const SchurProblem& p, const Linearization& L, const std::vector
     if (!invertible || !Vi.allFinite()) return false;
     Y.clear();
     at.clear();
+    obs.clear();
     for (std::size_t i = pr.begin; i < pr.end; ++i) {
       const int k = free_index[p.observations[i].pose];
       if (k < 0) continue;
       Y.push_back(L.Hcl[i] * Vi);
       at.push_back(static_cast<Eigen::Index>(6 * k));
+      obs.push_back(i);
       b.segment<6>(at.back()).noalias() += Y.back() * L.gl[pr.point];
     }
-    std::size_t a = 0;
-    for (std::size_t i = pr.begin; i < pr.end; ++i) {
-      if (free_index[p.observations[i].pose] < 0) continue;
-      std::size_t c = 0;
-      for (std::size_t j = pr.begin; j < pr.end && c <= a; ++j) {
-        if (free_index[p.observations[j].pose] < 0) continue;
+    for (std::size_t a = 0; a < Y.size(); ++a) {
+      for (std::size_t c = 0; c <= a; ++c) {
         // Only the lower triangle is filled: the Cholesky factorisation reads no other.
         if (at[a] >= at[c])
-          S.block<6, 6>(at[a], at[c]).noalias() -= Y[a] * L.Hcl[j].transpose();
+          S.block<6, 6>(at[a], at[c]).noalias() -= Y[a] * L.Hcl[obs[c]].transpose();
         else
-          S.block<6, 6>(at[c], at[a]).noalias() -= L.Hcl[j] * Y[a].transpose();
-        ++c;
+          S.block<6, 6>(at[c], at[a]).noalias() -= L.Hcl[obs[c]] * Y[a].transpose();
       }
-      ++a;
     }
   }
   Eigen::VectorXd dc(n);
