@@ -16,7 +16,8 @@ namespace {
 
 constexpr double kTwoPi = 2.0 * std::numbers::pi;
 
-// Nominal lengths (s) of the events inside the sweep, in the order of event_names().
+// Nominal lengths (s) of the events inside the sweep, in the order of event_names(); the
+// blackout's is SynthConfig::blackout_seconds.
 constexpr std::array<double, 4> kInteriorSeconds = {1.0, 2.0, 3.0, 0.5};  // blackout, occlusion, smoke, swing
 // They are placed in [5 %, 85 %] of the sweep; the loop takes the rest, at most kLoopMaxS.
 constexpr double kWindowBegin = 0.05, kWindowEnd = 0.85;
@@ -112,7 +113,8 @@ EventSchedule::EventSchedule(const SynthConfig& config, const SweepTrajectory& s
   std::array<int, 4> len{};
   int total = 0;
   for (std::size_t e = 0; e < len.size(); ++e) {
-    len[e] = std::max(1, static_cast<int>(std::lround(kInteriorSeconds[e] * fps)));
+    const double seconds = e == 0 ? config.blackout_seconds : kInteriorSeconds[e];
+    len[e] = std::max(1, static_cast<int>(std::lround(seconds * fps)));
     total += len[e];
   }
   // A short sequence shrinks them in proportion, keeping 15 % of the room for the gaps.

@@ -102,7 +102,7 @@ int main(int argc, char** argv) {
   app.add_option("--events", events,
                  "Procedure events, comma-separated, or 'all'; each placed from the seed inside the sweep and listed "
                  "in events.txt (kind, first frame, last frame, parameter) and README.txt:\n"
-                 "  blackout:  1 s of nearly black frames, the scope pulled out (poses go on)\n"
+                 "  blackout:  1 s (--blackout-seconds) of nearly black frames, the scope pulled out (poses go on)\n"
                  "  occlusion: 2 s of a thick grey instrument right in front of the lens covering 40 % of the view, "
                  "moving slightly; marked in masks/ (which it turns on)\n"
                  "  smoke:     a 3 s dense smoke episode\n"
@@ -110,6 +110,10 @@ int main(int argc, char** argv) {
                  "  loop:      the last 15 % of the frames (at most 5 s) return smoothly to the first frame's pose\n"
                  "Events in [5 %, 85 %] of the sweep shrink in proportion when the sequence is shorter than 10 s; "
                  "at least 30 frames");
+  app.add_option("--blackout-seconds", c.blackout_seconds,
+                 "Length of the blackout event in seconds [0.1, 60]; with --long-sweep a few seconds bring the "
+                 "scope back at another place of the cavity")
+      ->capture_default_str();
   app.add_flag("--long-sweep", c.long_sweep,
                "Figure of eight over the cavity, one crossing per --pass-seconds, back and forth for all the frames "
                "(revisits the tissue; e.g. --duration 300 for 5 minutes); default: one crossing over all frames");

@@ -57,6 +57,7 @@ void SynthConfig::validate() const {
   check_range("--sparkles", sparkles, 0.0, 400.0, " glint sites per cm^2");
   check_range("--instruments", instruments, 0, 3);
   check_range("--pass-seconds", pass_seconds, 2.0, 600.0, " s");
+  check_range("--blackout-seconds", blackout_seconds, 0.1, 60.0, " s");
   for (std::size_t i = 0; i < events.size(); ++i) {
     const auto& names = event_names();
     std::string allowed;

@@ -48,6 +48,9 @@ struct SynthConfig {
   // Procedure events (events.hpp): the names, each at most once, in event_names() order; empty =
   // none, and then nothing in the output changes.
   std::vector<std::string> events;
+  // Length of the blackout event: 1 s is the scope pulled out and put back at the same place; a
+  // few seconds on a long sweep bring it back elsewhere (a new map, merged on a later revisit).
+  double blackout_seconds = 1.0;  // [0.1, 60] s
   // The long sweep: a figure of eight over the cavity, one crossing per pass_seconds, for as many
   // frames as asked, instead of one crossing spread over all of them.
   bool long_sweep = false;
