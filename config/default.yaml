@@ -41,6 +41,7 @@ tracking:
   keyframe_min_tracked: 15  # tracked landmarks a new keyframe needs — allowed [6, 1000]
   reloc_candidates: 5  # keyframes tried by relocalisation per frame — allowed [1, 100]
   reloc_min_inliers: 30  # PnP inliers needed to relocalise — allowed [6, 1000]
+  new_map_after_s: 1  # seconds lost before a new map is started (the lost one is kept and merged when recognised); -1 = never — allowed [-1, 1e+06]
   vocabulary: shipped  # bag-of-words vocabulary relocalisation ranks keyframes with: shipped, a .qdvoc file, or empty (thumbnail similarity) — allowed any
   ransac_seed: 42  # seed of every RANSAC in tracking (determinism) — allowed any
   localization_only: false  # track a loaded map without adding keyframes — allowed true/false
@@ -58,6 +59,7 @@ mapping:
   culling_min_found_ratio: 0.25  # found / visible ratio below which recent landmarks go — allowed [0, 1]
   redundant_keyframe_ratio: 0.9  # fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull) — allowed [0.5, 1]
   queue_capacity: 1  # keyframe requests queued for local mapping — allowed [1, 64]
+  atlas_maps: 8  # inactive maps kept for merging when tracking starts a new one — allowed [0, 1000]
 loop:
   enabled: true  # detect and close loops (place recognition with tracking.vocabulary) — allowed true/false
   min_keyframe_gap: 20  # keyframe ids between a keyframe and a loop candidate at least — allowed [1, 100000]
@@ -72,6 +74,7 @@ loop:
   pose_graph_covisibility: 100  # shared landmarks for a covisibility edge to join the essential graph — allowed [1, 100000]
   global_ba_iterations: 30  # global bundle adjustment iterations after a loop (0 = off) — allowed [0, 1000]
   ransac_seed: 7  # seed of the Sim3 RANSAC (determinism) — allowed any
+  merge_maps: true  # merge an inactive map of the atlas into the active one when its place is recognised — allowed true/false
 densify:
   enabled: true  # densify keyframe pairs — allowed true/false
   alpha_min: 0.05  # alpha_0: minimum baseline / median depth of a pair — allowed [0, 10]

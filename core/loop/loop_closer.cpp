@@ -7,20 +7,10 @@
 
 #include "core/base/error.hpp"
 #include "core/base/stage_clock.hpp"
-#include "core/features/matching.hpp"
-#include "core/loop/sim3_solver.hpp"
 #include "core/mapping/landmark_creation.hpp"
 
 namespace qdslam {
 namespace {
-
-// Features are compared only under the same vocabulary node this many levels above the words:
-// on a 5-level tree level 3 holds 512 nodes, a handful of features of a frame each.
-constexpr int kDirectLevelsAboveWords = 2;
-constexpr int kMaxDescriptorDistance = 50;  // Hamming, as local mapping's fusion
-constexpr double kMatchRatio = 0.75;        // best / second best among the features of a node
-constexpr int kLoopNeighbours = 10;         // covisible keyframes of the candidate searched for more matches
-constexpr double kGuidedChi2 = 9.21;
 
 Sim3 to_sim3(const SE3d& T) { return {1.0, T.linear(), T.translation()}; }
 
@@ -31,16 +21,6 @@ SE3d to_se3(const Sim3& S) {
   T.linear() = S.R;
   T.translation() = S.t / S.s;
   return T;
-}
-
-std::vector<LandmarkId> landmarks_of(const Map& map, const std::vector<KeyframeId>& keyframes) {
-  std::vector<LandmarkId> out;
-  std::set<LandmarkId> seen;
-  for (KeyframeId id : keyframes)
-    if (const Keyframe* k = map.keyframe(id))
-      for (LandmarkId l : k->landmarks)
-        if (l != kNoId && map.landmark(l) && seen.insert(l).second) out.push_back(l);
-  return out;
 }
 
 }  // namespace
@@ -57,13 +37,10 @@ LoopCloser::LoopCloser(const LoopConfig& config, const PinholeCamera& camera,
                       "loop.enabled: false or name a vocabulary");
 }
 
-const LoopCloser::Words& LoopCloser::words(const Keyframe& kf) {
+const PlaceWords& LoopCloser::words(const Keyframe& kf) {
   auto it = words_.find(kf.id);
   if (it != words_.end()) return it->second;
-  Words w;
-  const int level = std::max(1, vocabulary_->levels() - kDirectLevelsAboveWords);
-  w.bow = vocabulary_->transform(kf.frame->descriptors, level, w.direct);
-  return words_.emplace(kf.id, std::move(w)).first->second;
+  return words_.emplace(kf.id, place_words(*vocabulary_, *kf.frame)).first->second;
 }
 
 void LoopCloser::sync(const Map& map) {
@@ -96,7 +73,7 @@ LoopReport LoopCloser::process(Map& map, KeyframeId kf, const std::atomic<bool>*
   for (const auto& [id, k] : map.keyframes())
     if (id != kf && !db_.contains(id)) db_.add(id, words(k).bow);
   const Keyframe& K = *map.keyframe(kf);
-  const Words& wk = words(K);
+  const PlaceWords& wk = words(K);
 
   const bool cooling = last_loop_ != kNoId && kf < last_loop_ + static_cast<KeyframeId>(config_.min_keyframe_gap);
   if (static_cast<int>(map.keyframe_count()) >= config_.min_map_keyframes && !cooling && !wk.bow.empty()) {
@@ -117,8 +94,12 @@ LoopReport LoopCloser::process(Map& map, KeyframeId kf, const std::atomic<bool>*
     }
     for (KeyframeId c : candidates) {
       ++report.candidates;
-      Verified v;
-      if (!verify(map, kf, c, v, report)) continue;
+      PlaceMatch v;
+      const bool ok = match_place(map, kf, words_.at(kf), map, c, words_.at(c), config_, camera_, v);
+      report.bow_matches = std::max(report.bow_matches, v.bow_matches);
+      report.sim3_inliers = std::max(report.sim3_inliers, v.inliers);
+      report.loop_matches = std::max(report.loop_matches, v.loop_matches);
+      if (!ok) continue;
       report.detect_ms = thread_cpu_ms() - t0;
       close(map, kf, c, v, report, stop);
       break;
@@ -139,143 +120,7 @@ LoopReport LoopCloser::process(Map& map, KeyframeId kf, const std::atomic<bool>*
   return report;
 }
 
-bool LoopCloser::verify(const Map& map, KeyframeId kf, KeyframeId cand, Verified& out, LoopReport& report) const {
-  const Keyframe* K = map.keyframe(kf);
-  const Keyframe* C = map.keyframe(cand);
-  if (!K || !C) return false;
-  const Words& wk = words_.at(kf);
-  const Words& wc = words_.at(cand);
-  const FrameData& fk = *K->frame;
-  const FrameData& fc = *C->frame;
-
-  // Descriptor matches between landmark-bearing keypoints under the same vocabulary node.
-  std::vector<FeatureMatch> matches;
-  std::vector<int> best_for_train(fc.size(), -1);
-  for (auto ik = wk.direct.begin(), ic = wc.direct.begin(); ik != wk.direct.end() && ic != wc.direct.end();) {
-    if (ik->first < ic->first) {
-      ++ik;
-      continue;
-    }
-    if (ic->first < ik->first) {
-      ++ic;
-      continue;
-    }
-    for (int i : ik->second) {
-      const LandmarkId li = K->landmarks[static_cast<std::size_t>(i)];
-      if (li == kNoId || !map.landmark(li)) continue;
-      BestTwo b;
-      for (int j : ic->second) {
-        const LandmarkId lj = C->landmarks[static_cast<std::size_t>(j)];
-        if (lj == kNoId || !map.landmark(lj)) continue;
-        b.add(orb_distance(fk.descriptors, i, fc.descriptors, j), j);
-      }
-      const int best = b.best, best_j = b.index;
-      if (!b.found() || best > kMaxDescriptorDistance || best >= kMatchRatio * b.second) continue;
-      int& slot = best_for_train[static_cast<std::size_t>(best_j)];
-      if (slot >= 0 && matches[static_cast<std::size_t>(slot)].distance <= best) continue;
-      if (slot >= 0) {
-        matches[static_cast<std::size_t>(slot)] = {i, best_j, best};
-      } else {
-        slot = static_cast<int>(matches.size());
-        matches.push_back({i, best_j, best});
-      }
-    }
-    ++ik;
-    ++ic;
-  }
-  filter_by_orientation(matches, fk.keypoints, fc.keypoints);
-
-  const SE3d T_kw = K->T_c_w(), T_cw = C->T_c_w();
-  std::vector<Sim3Pair> pairs;
-  std::vector<FeatureMatch> used;
-  for (const FeatureMatch& m : matches) {
-    const LandmarkId li = K->landmarks[static_cast<std::size_t>(m.query)];
-    const LandmarkId lj = C->landmarks[static_cast<std::size_t>(m.train)];
-    if (li == lj) continue;  // already one landmark: no evidence about the drift
-    Sim3Pair p;
-    p.p1 = T_kw * map.landmark(li)->p_w;
-    p.p2 = T_cw * map.landmark(lj)->p_w;
-    p.xn1 = fk.normalized[static_cast<std::size_t>(m.query)];
-    p.xn2 = fc.normalized[static_cast<std::size_t>(m.train)];
-    if (!p.xn1.allFinite() || !p.xn2.allFinite()) continue;
-    p.sigma2_1 = fk.sigma2(static_cast<std::size_t>(m.query));
-    p.sigma2_2 = fc.sigma2(static_cast<std::size_t>(m.train));
-    pairs.push_back(p);
-    used.push_back(m);
-  }
-  out.bow_matches = static_cast<int>(pairs.size());
-  report.bow_matches = std::max(report.bow_matches, out.bow_matches);
-  if (out.bow_matches < config_.min_bow_matches) return false;
-
-  Sim3Options so;
-  so.iterations = config_.ransac_iterations;
-  so.min_inliers = config_.min_sim3_inliers;
-  so.fx = camera_.intrinsics().fx;
-  so.fy = camera_.intrinsics().fy;
-  so.seed = config_.ransac_seed + kf;
-  const Sim3Result sim3 = estimate_sim3(pairs, so);
-  out.inliers = static_cast<int>(sim3.inliers.size());
-  report.sim3_inliers = std::max(report.sim3_inliers, out.inliers);
-  if (!sim3.ok) return false;
-  out.S12 = sim3.S12;
-
-  // Guided search: the candidate's neighbourhood's landmarks, carried into the new keyframe by
-  // the Sim3, matched by projection. Many matches there mean a whole place agrees, not a few points.
-  out.matches.assign(fk.size(), kNoId);
-  std::vector<int> best_dist(fk.size(), std::numeric_limits<int>::max());
-  for (int i : sim3.inliers) {
-    const FeatureMatch& m = used[static_cast<std::size_t>(i)];
-    out.matches[static_cast<std::size_t>(m.query)] = C->landmarks[static_cast<std::size_t>(m.train)];
-    best_dist[static_cast<std::size_t>(m.query)] = -1;  // a verified inlier is never replaced
-  }
-  std::vector<KeyframeId> loop_side = map.covisible(cand, kLoopNeighbours);
-  loop_side.push_back(cand);
-  const auto& Kin = camera_.intrinsics();
-  const int levels = static_cast<int>(fk.level_scales.size());
-  const double log_scale = std::log(fk.level_ratio());
-  std::vector<int> near;
-  for (LandmarkId l : landmarks_of(map, loop_side)) {
-    const Landmark* lm = map.landmark(l);
-    if (lm->descriptor.empty()) continue;
-    const Eigen::Vector3d p1 = out.S12 * (T_cw * lm->p_w);
-    if (!(p1.z() > 0)) continue;
-    const auto px = camera_.project(p1);
-    if (!px || !camera_.in_image(*px)) continue;
-    // The landmark's distance range is in the old place's scale; so is p1 / s.
-    const double dist = p1.norm() / out.S12.s;
-    if (lm->max_distance > 0 && (dist < 0.8 * lm->min_distance || dist > 1.2 * lm->max_distance)) continue;
-    int level = lm->max_distance > 0 ? static_cast<int>(std::ceil(std::log(lm->max_distance / dist) / log_scale)) : 0;
-    level = std::clamp(level, 0, levels - 1);
-    const double radius = 3.0 * fk.level_scales[static_cast<std::size_t>(level)];
-    fk.grid.query({static_cast<float>(px->x()), static_cast<float>(px->y())}, static_cast<float>(radius),
-                  std::max(0, level - 1), std::min(levels - 1, level + 1), near);
-    int best = kMaxDescriptorDistance + 1, best_k = -1;
-    for (int k : near) {
-      const auto uk = static_cast<std::size_t>(k);
-      const Eigen::Vector2d& xn = fk.normalized[uk];
-      if (!xn.allFinite()) continue;
-      const double ex = (p1.x() / p1.z() - xn.x()) * Kin.fx, ey = (p1.y() / p1.z() - xn.y()) * Kin.fy;
-      if (ex * ex + ey * ey > kGuidedChi2 * fk.sigma2(uk)) continue;
-      const int d = orb_distance(lm->descriptor.ptr<std::uint8_t>(), fk.descriptors.ptr<std::uint8_t>(k));
-      if (d < best) {
-        best = d;
-        best_k = k;
-      }
-    }
-    if (best_k < 0) continue;
-    const auto uk = static_cast<std::size_t>(best_k);
-    if (best < best_dist[uk]) {
-      best_dist[uk] = best;
-      out.matches[uk] = l;
-    }
-  }
-  out.loop_matches = static_cast<int>(
-      std::count_if(out.matches.begin(), out.matches.end(), [](LandmarkId l) { return l != kNoId; }));
-  report.loop_matches = std::max(report.loop_matches, out.loop_matches);
-  return out.loop_matches >= config_.min_loop_matches;
-}
-
-void LoopCloser::close(Map& map, KeyframeId kf, KeyframeId cand, const Verified& v, LoopReport& report,
+void LoopCloser::close(Map& map, KeyframeId kf, KeyframeId cand, const PlaceMatch& v, LoopReport& report,
                        const std::atomic<bool>* stop) {
   const double t0 = thread_cpu_ms();
   report.loop_keyframe = cand;
@@ -293,7 +138,7 @@ void LoopCloser::close(Map& map, KeyframeId kf, KeyframeId cand, const Verified&
 
   // 1. Move the new keyframe's neighbourhood (not the old place's keyframes it already shares
   //    landmarks with) onto the old place by the loop's similarity.
-  std::vector<KeyframeId> loop_side = map.covisible(cand, kLoopNeighbours);
+  std::vector<KeyframeId> loop_side = map.covisible(cand, kPlaceNeighbours);
   loop_side.push_back(cand);
   const std::set<KeyframeId> loop_set(loop_side.begin(), loop_side.end());
   // Keyframes of the old place that tracking had already reconnected to are not moved either:

@@ -22,6 +22,7 @@
 
 #include "core/geometry/camera.hpp"
 #include "core/loop/loop_config.hpp"
+#include "core/loop/place_match.hpp"
 #include "core/loop/pose_graph.hpp"
 #include "core/map/map.hpp"
 #include "core/mapping/bundle_adjustment.hpp"
@@ -63,27 +64,16 @@ class LoopCloser {
   std::size_t indexed_keyframes() const { return db_.size(); }
 
  private:
-  struct Words {
-    BowVector bow;
-    DirectIndex direct;
-  };
-  struct Verified {
-    Sim3 S12;                                // candidate camera into the new keyframe's camera
-    std::vector<LandmarkId> matches;         // per keypoint of the new keyframe: the old place's landmark
-    int bow_matches = 0, inliers = 0, loop_matches = 0;
-  };
-
   void sync(const Map& map);
-  const Words& words(const Keyframe& kf);
-  bool verify(const Map& map, KeyframeId kf, KeyframeId candidate, Verified& out, LoopReport& report) const;
-  void close(Map& map, KeyframeId kf, KeyframeId candidate, const Verified& v, LoopReport& report,
+  const PlaceWords& words(const Keyframe& kf);
+  void close(Map& map, KeyframeId kf, KeyframeId candidate, const PlaceMatch& v, LoopReport& report,
              const std::atomic<bool>* stop);
 
   LoopConfig config_;
   PinholeCamera camera_;
   std::shared_ptr<const Vocabulary> vocabulary_;
   KeyframeDatabase db_;
-  std::unordered_map<KeyframeId, Words> words_;
+  std::unordered_map<KeyframeId, PlaceWords> words_;
   std::uint64_t map_id_ = 0;
   bool have_map_ = false;
   std::set<std::pair<KeyframeId, KeyframeId>> loop_edges_;  // of loops closed before, kept in the graph

@@ -1,5 +1,6 @@
 // Loop closing parameters: place-recognition candidates, their geometric verification (Sim3),
-// the pose-graph optimisation and the global bundle adjustment that follow a closed loop.
+// the pose-graph optimisation and the global bundle adjustment that follow a closed loop; merging
+// the atlas's maps, which recognises and verifies places the same way.
 #pragma once
 
 #include "core/base/config.hpp"
@@ -22,6 +23,9 @@ struct LoopConfig {
   int pose_graph_covisibility = 100;      // covisibility edges in the essential graph need this weight
   int global_ba_iterations = 30;          // after the pose graph (0 = off); cut short live (docs/slam.md)
   unsigned ransac_seed = 7;               // deterministic RANSAC
+  // Search the atlas's inactive maps for each new keyframe's place and merge the one that holds
+  // it into the active map (core/loop/map_merger.hpp); the verification uses the thresholds above.
+  bool merge_maps = true;
 
   template <class V>
   void visit(V& v) {
@@ -44,6 +48,7 @@ struct LoopConfig {
     v("global_ba_iterations", global_ba_iterations, "global bundle adjustment iterations after a loop (0 = off)",
       in_range(0, 1000));
     v("ransac_seed", ransac_seed, "seed of the Sim3 RANSAC (determinism)");
+    v("merge_maps", merge_maps, "merge an inactive map of the atlas into the active one when its place is recognised");
   }
 };
 

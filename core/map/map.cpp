@@ -386,7 +386,20 @@ MapSnapshotPtr Map::snapshot() const {
   s->landmarks = landmark_views_;
   s->keyframe_order.reserve(keyframes_.size());
   for (const auto& [id, kf] : keyframes_) s->keyframe_order.push_back(id);
+  s->merges = merges_;
   return s;
+}
+
+void Map::record_merge(MapMerge merge) {
+  auto all = merges_ ? std::make_shared<std::vector<MapMerge>>(*merges_) : std::make_shared<std::vector<MapMerge>>();
+  all->push_back(std::move(merge));
+  merges_ = std::move(all);
+  ++version_;
+}
+
+const std::vector<MapMerge>& Map::merges() const {
+  static const std::vector<MapMerge> none;
+  return merges_ ? *merges_ : none;
 }
 
 void Map::clear() {
@@ -397,6 +410,7 @@ void Map::clear() {
   landmark_views_.clear();
   changed_kf_.reset();
   changed_lm_.reset();
+  merges_.reset();
   ++version_;
 }
 

@@ -46,6 +46,14 @@ struct Landmark {
   double found_ratio() const { return static_cast<double>(found) / std::max(1, visible); }
 };
 
+// A map merged into another: its id and where each of its keyframes went (so that what referred
+// to them, such as a frame's reference keyframe, can follow).
+struct MapMerge {
+  std::uint64_t from_map = 0;
+  std::vector<std::pair<KeyframeId, KeyframeId>> keyframes;  // (id in the merged map, id in this one)
+  double scale = 1.0;  // this map's units per unit of the merged map (monocular maps differ in scale)
+};
+
 // Immutable copy of what tracking and the publishers need. Its tables share every view that did
 // not change with the previous snapshot of the same map (SharedTable), so taking one after each
 // update costs what the update changed, not the size of the map.
@@ -78,6 +86,8 @@ struct MapSnapshot {
   SharedTable<KeyframeView> keyframes;    // iterated in id order
   SharedTable<LandmarkView> landmarks;
   std::vector<KeyframeId> keyframe_order;  // by id (creation order)
+  // The maps merged into this one so far, in order (null: none).
+  std::shared_ptr<const std::vector<MapMerge>> merges;
 
   const KeyframeView* keyframe(KeyframeId id) const { return keyframes.get(id); }
   const LandmarkView* landmark(LandmarkId id) const { return landmarks.get(id); }
@@ -140,6 +150,9 @@ class Map {
   // Keyframe and landmark views rebuilt by the last snapshot() (what it cost beyond a pointer copy).
   std::size_t last_snapshot_changes() const { return last_snapshot_changes_; }
   void clear();
+  // Notes that another map was merged into this one (after its keyframes were added here).
+  void record_merge(MapMerge merge);
+  const std::vector<MapMerge>& merges() const;
 
   // Ids continue across erase; exposed for map files.
   KeyframeId next_keyframe_id() const { return next_kf_; }
@@ -161,6 +174,7 @@ class Map {
   KeyframeId next_kf_ = 0;
   LandmarkId next_lm_ = 0;
   std::uint64_t version_ = 0;
+  std::shared_ptr<const std::vector<MapMerge>> merges_;
 
   // Ids whose views changed since the last snapshot (a flag per id plus the list of flagged ids).
   struct ChangeSet {

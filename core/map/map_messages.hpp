@@ -1,6 +1,7 @@
 // Messages from tracking to local mapping (immutable once sent, DESIGN.md rule 3).
 #pragma once
 
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <variant>
@@ -10,8 +11,13 @@
 
 namespace qdslam {
 
+// A map of at most this many keyframes is young: losing it starts over (it is not kept in the
+// atlas, and tracking does not relocalise against it).
+inline constexpr std::size_t kYoungMapKeyframes = 5;
+
 // A new keyframe: the frame, its tracked pose and the landmark matched at each keypoint.
 struct KeyframeRequest {
+  std::uint64_t map_id = 0;  // the map the landmark ids belong to (a request for another is dropped)
   FrameDataPtr frame;
   SE3d T_w_c = SE3d::Identity();
   std::vector<LandmarkId> landmarks;
@@ -20,7 +26,8 @@ struct KeyframeRequest {
 };
 
 // Two-view initialisation built a fresh map (two keyframes, their landmarks, bundle adjusted);
-// ownership passes to local mapping, which replaces whatever map it had.
+// ownership passes to local mapping, which makes it the active map (the one it had joins the atlas
+// unless it is young).
 struct InitialMapRequest {
   std::shared_ptr<Map> map;
 };
@@ -30,6 +37,12 @@ struct ResetRequest {
   std::string reason;
 };
 
-using MappingRequest = std::variant<InitialMapRequest, KeyframeRequest, ResetRequest>;
+// Tracking relocalised in a map of the atlas that is not the active one (it had started a new map
+// that did not initialise yet): that map becomes the active one again.
+struct SwitchMapRequest {
+  std::uint64_t map_id = 0;
+};
+
+using MappingRequest = std::variant<InitialMapRequest, KeyframeRequest, ResetRequest, SwitchMapRequest>;
 
 }  // namespace qdslam

@@ -17,6 +17,7 @@ LocalMapper::LocalMapper(const MappingConfig& config, const PinholeCamera& camer
 void LocalMapper::set_map(std::shared_ptr<Map> map) {
   map_ = std::move(map);
   recent_.clear();
+  if (map_) ++maps_started_;
 }
 
 MappingOutput LocalMapper::process(MappingRequest request, const std::atomic<bool>* abort_ba) {
@@ -29,6 +30,7 @@ MappingOutput LocalMapper::process(MappingRequest request, const std::atomic<boo
 MappingOutput LocalMapper::process_request(MappingRequest request, const std::atomic<bool>* abort_ba) {
   MappingOutput out;
   if (auto* init = std::get_if<InitialMapRequest>(&request)) {
+    retire_active();
     set_map(init->map);
     for (const auto& [id, lm] : map_->landmarks()) recent_.push_back(id);
     out.snapshot = map_->snapshot();
@@ -42,12 +44,50 @@ MappingOutput LocalMapper::process_request(MappingRequest request, const std::at
     out.message = "map reset: " + reset->reason;
     return out;
   }
+  if (auto* sw = std::get_if<SwitchMapRequest>(&request)) {
+    if (map_ && map_->id() == sw->map_id) {
+      out.snapshot = map_->snapshot();
+      out.message = "map " + std::to_string(sw->map_id) + " is the active map already";
+      return out;
+    }
+    const auto it = std::find_if(atlas_.begin(), atlas_.end(), [&](const auto& m) { return m->id() == sw->map_id; });
+    if (it == atlas_.end()) {
+      out.message = "map switch ignored: map " + std::to_string(sw->map_id) + " is not in the atlas";
+      return out;
+    }
+    std::shared_ptr<Map> back = *it;
+    atlas_.erase(it);
+    retire_active();
+    map_ = std::move(back);
+    out.snapshot = map_->snapshot();
+    out.message = "map " + std::to_string(sw->map_id) + " active again (" + std::to_string(map_->keyframe_count()) +
+                  " keyframes)";
+    return out;
+  }
   auto& kreq = std::get<KeyframeRequest>(request);
   if (!map_) {
     out.message = "keyframe dropped: there is no map (tracking reset before it arrived)";
     return out;
   }
+  if (kreq.map_id != map_->id()) {
+    out.message = "keyframe dropped: it was tracked in map " + std::to_string(kreq.map_id) + ", the active map is " +
+                  std::to_string(map_->id());
+    return out;
+  }
   return insert_keyframe(kreq, abort_ba);
+}
+
+void LocalMapper::retire_active() {
+  if (map_ && map_->keyframe_count() > kYoungMapKeyframes && config_.atlas_maps > 0) {
+    atlas_.push_back(map_);
+    if (atlas_.size() > static_cast<std::size_t>(config_.atlas_maps)) atlas_.erase(atlas_.begin());
+  }
+  map_.reset();
+  recent_.clear();
+}
+
+bool LocalMapper::remove_from_atlas(std::uint64_t map_id) {
+  return std::erase_if(atlas_, [&](const auto& m) { return m->id() == map_id; }) > 0;
 }
 
 MappingOutput LocalMapper::insert_keyframe(KeyframeRequest& req, const std::atomic<bool>* abort_ba) {

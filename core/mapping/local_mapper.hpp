@@ -54,16 +54,28 @@ class LocalMapper {
   // requests; never from another thread. Null when there is no map.
   Map* mutable_map() { return map_.get(); }
 
+  // The atlas: the inactive maps, oldest first (mapping thread only, between requests). A map
+  // joins when tracking starts a new one or switches back to another; merging removes it.
+  const std::vector<std::shared_ptr<Map>>& atlas() const { return atlas_; }
+  // Removes a map from the atlas (it was merged into the active one); false if it is not there.
+  bool remove_from_atlas(std::uint64_t map_id);
+  // Maps made active by set_map() (initial maps, a loaded one); a switch back to an atlas map is not one.
+  std::size_t maps_started() const { return maps_started_; }
+
  private:
   MappingOutput process_request(MappingRequest request, const std::atomic<bool>* abort_ba);
   MappingOutput insert_keyframe(KeyframeRequest& req, const std::atomic<bool>* abort_ba);
   int cull_recent_landmarks();
   int triangulate_new_landmarks(KeyframeId kf);
   int fuse_duplicates(KeyframeId kf);
+  // The active map joins the atlas (unless it is young or the atlas keeps no maps); none is active then.
+  void retire_active();
 
   MappingConfig config_;
   PinholeCamera camera_;
   std::shared_ptr<Map> map_;
+  std::vector<std::shared_ptr<Map>> atlas_;
+  std::size_t maps_started_ = 0;
   std::vector<LandmarkId> recent_;
 };
 

@@ -27,6 +27,9 @@ struct MappingConfig {
   // a longer queue fills at 30 fps, queued keyframes are inserted against a map without the
   // previous one's landmarks and the backlog cuts BA short (docs/slam.md, "Threaded mode").
   int queue_capacity = 1;
+  // Inactive maps the atlas keeps (maps tracking lost and left, waiting to be recognised and
+  // merged); the oldest goes when one more joins. 0: a new map replaces the lost one.
+  int atlas_maps = 8;
 
   template <class V>
   void visit(V& v) {
@@ -53,6 +56,7 @@ struct MappingConfig {
       "fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull)",
       in_range(0.5, 1.0));
     v("queue_capacity", queue_capacity, "keyframe requests queued for local mapping", in_range(1, 64));
+    v("atlas_maps", atlas_maps, "inactive maps kept for merging when tracking starts a new one", in_range(0, 1000));
   }
 };
 

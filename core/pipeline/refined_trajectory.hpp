@@ -8,7 +8,8 @@
 // frames that referred to it too. A frame that became a keyframe takes that keyframe's pose. So the bundle
 // adjustment that happened after a frame was tracked also corrects that frame, which is how
 // ORB-SLAM and stella_vslam write their frame trajectories. The poses as they were published live
-// are the other view (qdslam-run writes both).
+// are the other view (qdslam-run writes both). A merged map's keyframes follow their new ids in
+// the map they were merged into (MapSnapshot::merges).
 #pragma once
 
 #include <cstdint>
@@ -29,10 +30,16 @@ class RefinedTrajectory {
   // Notes the keyframe poses of a snapshot not seen before (a newer version of a map replaces older
   // poses; the same or an older version is skipped at the cost of one lookup).
   void observe(const MapSnapshot& snapshot);
-  // Every added frame, in order; `final_map` (optional) is observed first.
+  // Every added frame, in order; `final_map` (optional) is observed first, and then only the
+  // frames tracked in it or in a map merged into it are kept: the others (a map tracking left and
+  // the atlas never merged, a young map that was reset) have poses in another world.
   Trajectory compose(const MapSnapshotPtr& final_map = nullptr);
-  // The same frames as tracked, before any later correction.
-  Trajectory live() const;
+  // The frames tracked in `final_map` itself (all without one), as tracked, before any later
+  // correction: a merged map's frames were published in its own world.
+  Trajectory live(const MapSnapshotPtr& final_map = nullptr) const;
+  // The frame indices of those frames, in order.
+  std::vector<std::size_t> frame_indices(const MapSnapshotPtr& final_map = nullptr) const;
+  // Frames added (with a pose) in all maps.
   std::size_t size() const { return frames_.size(); }
 
  private:
@@ -54,6 +61,14 @@ class RefinedTrajectory {
   std::map<Key, std::pair<Key, SE3d>> anchor_;  // culled keyframe -> (keyframe it follows, T_anchor_kf)
   std::map<std::pair<std::uint64_t, std::size_t>, KeyframeId> frame_keyframe_;  // (map, frame index) -> keyframe
   std::map<std::uint64_t, std::uint64_t> version_;  // newest snapshot version observed per map
+  // Merges: map -> the map it was merged into, and per map the merge records applied so far.
+  std::map<std::uint64_t, std::uint64_t> merged_into_;
+  std::map<std::uint64_t, double> merge_scale_;  // map -> units of the map it went into per unit of it
+  std::map<std::uint64_t, std::size_t> merges_seen_;
+  std::uint64_t resolve(std::uint64_t map_id) const;  // the map a map's keyframes are in now
+  double scale_to_now(std::uint64_t map_id) const;    // units of that map per unit of this one
+  void apply_merge(const MapMerge& merge, std::uint64_t into);
+  bool kept(const Frame& f, const MapSnapshotPtr& final_map) const;
 };
 
 }  // namespace qdslam

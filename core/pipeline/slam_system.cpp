@@ -14,13 +14,15 @@ SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, 
       mapper_(config.mapping, camera),
       mapping_({"local_mapping", LanePolicy::kBlocking, static_cast<std::size_t>(config.mapping.queue_capacity), mode},
                [this](MappingRequest& req) { run_mapping(req); }) {
-  if (config_.loop.enabled) {
+  if (config_.loop.enabled || config_.loop.merge_maps) {
     if (config_.tracking.vocabulary.empty()) {
-      log().warn("loop closing is off: it recognises places with tracking.vocabulary, which is empty");
+      log().warn(
+          "loop closing and map merging are off: they recognise places with tracking.vocabulary, which is "
+          "empty");
     } else {
-      loop_ = std::make_unique<LoopCloser>(
-          config_.loop, camera,
-          load_shared_vocabulary(resolve_vocabulary(config_.tracking.vocabulary, "tracking.vocabulary")));
+      auto vocabulary = load_shared_vocabulary(resolve_vocabulary(config_.tracking.vocabulary, "tracking.vocabulary"));
+      if (config_.loop.enabled) loop_ = std::make_unique<LoopCloser>(config_.loop, camera, vocabulary);
+      if (config_.loop.merge_maps) merger_ = std::make_unique<MapMerger>(config_.loop, camera, vocabulary);
     }
   }
 }
@@ -40,6 +42,35 @@ void SlamSystem::publish(const MapSnapshotPtr& s) {
 std::vector<LoopReport> SlamSystem::loops() const {
   std::lock_guard lock(mutex_);
   return loops_;
+}
+
+std::vector<MergeReport> SlamSystem::merges() const {
+  std::lock_guard lock(mutex_);
+  return merges_;
+}
+
+std::size_t SlamSystem::maps_started() const {
+  std::lock_guard lock(mutex_);
+  return maps_started_;
+}
+
+std::size_t SlamSystem::atlas_maps() const {
+  std::lock_guard lock(mutex_);
+  return atlas_maps_;
+}
+
+std::shared_ptr<const Map> SlamSystem::final_map() const {
+  std::shared_ptr<const Map> best = mapper_.shared_map();
+  for (const auto& m : mapper_.atlas())
+    if (!best || m->keyframe_count() > best->keyframe_count()) best = m;
+  return best;
+}
+
+MapSnapshotPtr SlamSystem::final_snapshot() const {
+  const auto best = final_map();
+  if (!best) return nullptr;
+  if (best == mapper_.shared_map()) return map();
+  return best->snapshot();  // an atlas map: nothing mutates it, its snapshot is its last view
 }
 
 MapSnapshotPtr SlamSystem::map() const {
@@ -87,6 +118,21 @@ void SlamSystem::run_mapping(MappingRequest& req) {
       }
     }
   }
+  MergeReport merge;
+  if (merger_ && out.keyframe != kNoId && !loop.closed && !mapper_.atlas().empty()) {
+    if (Map* map = mapper_.mutable_map()) {
+      loop_running_ = true;
+      merge = merger_->process(*map, out.keyframe, mapper_.atlas(), &abort_ba_);
+      loop_running_ = false;
+      if (merge.searched && !merge.merged) log().debug("map merging, keyframe {}: {}", merge.keyframe, merge.message);
+      if (merge.merged) {
+        mapper_.remove_from_atlas(merge.merged_map);
+        out.snapshot = map->snapshot();
+        log().info("mapping: {} ({:.0f} ms detection, {:.0f} ms merging, {:.0f} ms BA)", merge.message, merge.detect_ms,
+                   merge.merge_ms, merge.ba_ms);
+      }
+    }
+  }
   const double ms = ms_since(t0);
   // A reset leaves no map: tracking then starts from nothing, so an empty snapshot is not published.
   if (out.snapshot) publish(out.snapshot);
@@ -96,13 +142,17 @@ void SlamSystem::run_mapping(MappingRequest& req) {
     std::lock_guard lock(mutex_);
     if (is_keyframe) {
       timings_.mapping_ms.push_back(ms);
-      timings_.loop_ms.push_back(loop.detect_ms + loop.correct_ms + loop.ba_ms);
+      timings_.loop_ms.push_back(loop.detect_ms + loop.correct_ms + loop.ba_ms + merge.detect_ms + merge.merge_ms +
+                                 merge.ba_ms);
       timings_.map_keyframes.push_back(out.snapshot ? out.snapshot->keyframes.size() : 0);
       timings_.map_landmarks.push_back(out.snapshot ? out.snapshot->landmarks.size() : 0);
       timings_.mapping_cpu.push_back(out.cpu);
       timings_.snapshot_changes.push_back(out.snapshot_changes);
     }
     if (loop.closed) loops_.push_back(loop);
+    if (merge.merged) merges_.push_back(merge);
+    maps_started_ = mapper_.maps_started();
+    atlas_maps_ = mapper_.atlas().size();
     cb = callback_;
   }
   if (cb) cb(out);

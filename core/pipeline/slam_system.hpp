@@ -6,8 +6,9 @@
 //   blocking lane of mapping.queue_capacity; tracking never waits for it (a keyframe is not
 //   requested while the lane is full; initial-map and reset messages are urgent and always get
 //   through) and reads the newest published snapshot.
-// Loop closing (core/loop) runs after local mapping on the same thread, on the same map: the map
-// keeps one owner, and the snapshot published after a closed loop is the corrected map.
+// Loop closing and map merging (core/loop) run after local mapping on the same thread, on the same
+// map: the map keeps one owner, and the snapshot published after a closed loop or a merge is the
+// corrected map. Local mapping keeps the maps tracking left (the atlas) for the merger.
 #pragma once
 
 #include <atomic>
@@ -19,6 +20,7 @@
 
 #include "core/base/stage.hpp"
 #include "core/loop/loop_closer.hpp"
+#include "core/loop/map_merger.hpp"
 #include "core/mapping/local_mapper.hpp"
 #include "core/pipeline/system_config.hpp"
 #include "core/tracking/tracker.hpp"
@@ -28,7 +30,7 @@ namespace qdslam {
 struct StageTimings {
   std::vector<double> tracking_ms;  // per frame
   std::vector<double> mapping_ms;   // per keyframe request (local mapping and loop closing)
-  std::vector<double> loop_ms;      // per keyframe request: loop closing's share (thread CPU)
+  std::vector<double> loop_ms;      // per keyframe request: loop closing's and map merging's share (thread CPU)
   // Per keyframe request, how the cost grows with the map: its size after the request, the
   // thread CPU of local mapping per step, and the views its snapshot rebuilt.
   std::vector<std::size_t> map_keyframes, map_landmarks, snapshot_changes;
@@ -69,8 +71,17 @@ class SlamSystem {
   // The loops closed so far, in order (after flush(): all of them).
   std::vector<LoopReport> loops() const;
   bool loop_closing() const { return static_cast<bool>(loop_); }
+  // The maps merged so far, in order (after flush(): all of them).
+  std::vector<MergeReport> merges() const;
+  // Maps started (initialised, loaded or kept), and those in the atlas now besides the active one.
+  std::size_t maps_started() const;
+  std::size_t atlas_maps() const;
   // The map itself, for saving: only valid after flush() and while no frame is being tracked.
   std::shared_ptr<const Map> owned_map() const { return mapper_.shared_map(); }
+  // What an offline run reports at its end (valid as owned_map()): the map with the most keyframes,
+  // the active one or one the atlas never merged (null without a map), and its snapshot.
+  std::shared_ptr<const Map> final_map() const;
+  MapSnapshotPtr final_snapshot() const;
   // Replaces the map (loaded from a file) before tracking starts; tracking relocalises in it.
   void load_map(std::shared_ptr<Map> map);
 
@@ -84,6 +95,7 @@ class SlamSystem {
   Tracker tracker_;
   LocalMapper mapper_;
   std::unique_ptr<LoopCloser> loop_;  // null when loop closing is off
+  std::unique_ptr<MapMerger> merger_;  // null when merging is off
   std::atomic<bool> abort_ba_{false};
   std::atomic<bool> loop_running_{false};  // loop closing is working on the map (mapping thread)
 
@@ -93,6 +105,8 @@ class SlamSystem {
   std::function<void(const MappingOutput&)> callback_;
   std::size_t keyframes_requested_ = 0;
   std::vector<LoopReport> loops_;
+  std::vector<MergeReport> merges_;
+  std::size_t maps_started_ = 0, atlas_maps_ = 0;  // copies of local mapping's, under mutex_
 
   Stage<MappingRequest> mapping_;  // last: its thread uses everything above
 };

@@ -33,7 +33,6 @@ const char* to_string(TrackingState s) {
 namespace {
 
 constexpr int kMinMotionMatches = 20;
-constexpr int kYoungMapKeyframes = 5;  // a map this small is rebuilt rather than relocalised against
 constexpr std::size_t kYoungMapLostFrames = 5;
 constexpr double kUrgentKeyframeRatio = 0.5;  // of the reference keyframe's tracked landmarks
 
@@ -67,6 +66,7 @@ void Tracker::reset(const std::string& reason) {
   log().info("tracking reset: {}", reason);
   state_ = TrackingState::kNotInitialized;
   map_.reset();
+  previous_.reset();
   init_ref_.reset();
   last_.reset();
   velocity_.reset();
@@ -121,18 +121,24 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
     adopt_pending_bow();
   }
 
-  if (state_ == TrackingState::kNotInitialized || state_ == TrackingState::kInitializing) {
-    try_initialize(frame, out);
-    out.map = map_;
-    return out;
-  }
-
   SE3d T_c_w = last_ ? last_->T_c_w : SE3d::Identity();
   std::vector<LandmarkId> matches(frame->size(), kNoId);
   KeyframeId reference = last_ ? last_->reference : kNoId;
   bool ok = false;
   std::string why;
-  if (state_ == TrackingState::kOk || state_ == TrackingState::kRelocalized) {
+  if (state_ == TrackingState::kNotInitialized || state_ == TrackingState::kInitializing) {
+    const bool back = previous_ && return_to_previous(*frame, T_c_w, matches, reference, why);
+    lap(out.cpu.local_map_ms);
+    if (!back) {
+      try_initialize(frame, out);
+      if (map_) previous_.reset();  // a new map: the lost one is reachable only by merging now
+      out.map = map_;
+      return out;
+    }
+    out.tracked = static_cast<int>(count_matches(matches));
+    out.request = SwitchMapRequest{map_->map_id};
+    ok = true;
+  } else if (state_ == TrackingState::kOk || state_ == TrackingState::kRelocalized) {
     ok = track_with_motion(*frame, T_c_w, matches);
     if (!ok) {
       T_c_w = last_->T_c_w;
@@ -155,14 +161,31 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
   }
 
   if (!ok) {
-    ++lost_frames_;
+    if (lost_frames_++ == 0) lost_since_ = timestamp;
     velocity_.reset();
-    const bool young = map_ && static_cast<int>(map_->keyframes.size()) <= kYoungMapKeyframes;
+    const bool young = map_ && map_->keyframes.size() <= kYoungMapKeyframes;
     if (young && lost_frames_ >= kYoungMapLostFrames) {
       const std::string reason = "lost with a young map (" + std::to_string(map_->keyframes.size()) +
                                  " keyframes): starting over; " + why;
+      MapSnapshotPtr keep = std::move(previous_);  // the map lost before this young one stays in reach
       reset(reason);
+      previous_ = std::move(keep);
       out.request = ResetRequest{reason};
+      set_state(out, TrackingState::kNotInitialized, reason);
+      out.state_changed = true;
+      return out;
+    }
+    if (!young && map_ && cfg_.new_map_after_s >= 0 && timestamp - lost_since_ >= cfg_.new_map_after_s &&
+        !cfg_.localization_only) {
+      const std::string reason = "lost for " + std::to_string(timestamp - lost_since_) +
+                                 " s: starting a new map (map " + std::to_string(map_->map_id) + " with " +
+                                 std::to_string(map_->keyframes.size()) +
+                                 " keyframes is kept and merged when recognised); " + why;
+      MapSnapshotPtr lost = map_;
+      auto bow = std::move(bow_);  // relocalisation in the lost map goes on with its keyframes' vectors
+      reset(reason);
+      previous_ = std::move(lost);
+      bow_ = std::move(bow);
       set_state(out, TrackingState::kNotInitialized, reason);
       out.state_changed = true;
       return out;
@@ -185,11 +208,14 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
     }
 
   tracked_peak_ = std::max(tracked_peak_, out.tracked);
-  const bool keyframe = need_keyframe(out.tracked, reference, mapping_accepts, frame->frame_index, T_c_w);
+  // A frame that switched maps asks for no keyframe: the request slot carries the switch.
+  const bool keyframe =
+      !out.request && need_keyframe(out.tracked, reference, mapping_accepts, frame->frame_index, T_c_w);
   log().trace("frame {}: {} landmarks tracked, reference keyframe {}{}", frame->frame_index, out.tracked, reference,
               keyframe ? ", keyframe requested" : "");
   if (keyframe) {
     KeyframeRequest req;
+    req.map_id = map_->map_id;
     req.frame = frame;
     req.T_w_c = T_c_w.inverse();
     req.landmarks = matches;
@@ -544,6 +570,22 @@ bool Tracker::relocalize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId
   }
   why = "relocalisation failed (best " + std::to_string(best_inliers) + " inliers of " +
         std::to_string(cfg_.reloc_min_inliers) + " needed)";
+  return false;
+}
+
+bool Tracker::return_to_previous(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches,
+                                 KeyframeId& reference, std::string& why) {
+  map_ = previous_;
+  const TrackingState was = state_;
+  state_ = TrackingState::kLost;  // relocalisation's search radius
+  if (relocalize(f, T_c_w, matches, reference, why)) {
+    why = "back in map " + std::to_string(map_->map_id) + ": " + why;
+    init_ref_.reset();
+    previous_.reset();
+    return true;  // state_ stays LOST: the frame becomes RELOCALIZED
+  }
+  state_ = was;
+  map_.reset();
   return false;
 }
 

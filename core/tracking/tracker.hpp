@@ -114,6 +114,13 @@ class Tracker {
   double last_timestamp_ = -1e300;
   bool have_timestamp_ = false;
   std::size_t lost_frames_ = 0;
+  double lost_since_ = 0;  // timestamp of the first lost frame
+  // The map tracking was lost in when it started a new one: until the new map initialises, each
+  // frame also tries to relocalise there (SwitchMapRequest when it does).
+  MapSnapshotPtr previous_;
+  // Relocalisation in previous_ (tried while initialising a new map).
+  bool return_to_previous(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches, KeyframeId& reference,
+                          std::string& why);
   std::unordered_map<LandmarkId, std::pair<int, int>> visibility_;  // since the last keyframe request
   // Scratch of track_local_map: landmark id -> the call that last listed it.
   std::vector<std::uint32_t> stamps_;

@@ -37,6 +37,10 @@ struct TrackingConfig {
   // Relocalisation.
   int reloc_candidates = 5;             // keyframes tried per lost frame
   int reloc_min_inliers = 30;
+  // Lost this long (s, by frame timestamps): start a new map instead of waiting (the lost map joins
+  // the atlas, docs/slam.md "Multiple maps"); while the new map initialises, every frame still
+  // tries to relocalise in the lost one. -1: stay lost and relocalise only.
+  double new_map_after_s = 1.0;
   // Relocalisation ranks keyframes by bag-of-words similarity with this vocabulary: "shipped" (the
   // project's config/orb_vocabulary.qdvoc, installed or in the source tree) or a .qdvoc file
   // (docs/place_recognition.md); empty: by thumbnail similarity, which a rolled camera defeats.
@@ -75,6 +79,9 @@ struct TrackingConfig {
     v("keyframe_min_tracked", keyframe_min_tracked, "tracked landmarks a new keyframe needs", in_range(6, 1000));
     v("reloc_candidates", reloc_candidates, "keyframes tried by relocalisation per frame", in_range(1, 100));
     v("reloc_min_inliers", reloc_min_inliers, "PnP inliers needed to relocalise", in_range(6, 1000));
+    v("new_map_after_s", new_map_after_s,
+      "seconds lost before a new map is started (the lost one is kept and merged when recognised); -1 = never",
+      in_range(-1.0, 1e6));
     v("vocabulary", vocabulary,
       "bag-of-words vocabulary relocalisation ranks keyframes with: shipped, a .qdvoc file, or empty (thumbnail "
       "similarity)");

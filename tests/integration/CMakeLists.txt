@@ -1,5 +1,5 @@
 # End-to-end tests: the programs as a user runs them, and the SLAM stages on real and synthetic data.
-add_executable(qdslam_integration_tests cli_test.cpp loop_test.cpp quality_test.cpp slam_test.cpp)
+add_executable(qdslam_integration_tests atlas_test.cpp cli_test.cpp loop_test.cpp quality_test.cpp slam_test.cpp)
 target_link_libraries(qdslam_integration_tests PRIVATE qdslam::options qdslam::pipeline qdslam::io qdslam::eval
   qdslam_synth nlohmann_json::nlohmann_json GTest::gtest_main)
 target_include_directories(qdslam_integration_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests)

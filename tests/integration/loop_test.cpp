@@ -1,11 +1,13 @@
 // Loop closing on a real SLAM map: a synthetic sweep that returns to its start is mapped with
 // loop closing off; then the part of the map made on the way back is cut loose from the start
 // (its shared landmarks duplicated) and moved by a similarity, as drift would have moved it. The
-// loop closer must find the start again, close the loop and bring the returning part back.
+// loop closer must find the start again, close the loop and bring the returning part back. The
+// map merger must find the same place between two maps made of the two parts.
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <functional>
 #include <map>
 #include <set>
 
@@ -13,6 +15,7 @@
 #include "core/geometry/alignment.hpp"
 #include "core/io/frame_source.hpp"
 #include "core/loop/loop_closer.hpp"
+#include "core/loop/map_merger.hpp"
 #include "core/pipeline/slam_system.hpp"
 #include "integration/run_program.hpp"
 #include "integration/small_sweep.hpp"
@@ -147,6 +150,81 @@ TEST_F(LoopClosing, AnIntactMapHasNoLoopToClose) {
   for (const auto& [id, k] : map.keyframes()) before[id] = k.center();
   for (const auto& [id, k] : before) EXPECT_FALSE(closer.process(map, id).closed) << id;
   for (const auto& [id, c] : before) EXPECT_EQ((map.keyframe(id)->center() - c).norm(), 0.0);
+}
+
+// A map of the source's keyframes that `keep` accepts (same ids) and the landmarks they see, moved
+// by D: what tracking would have built had it started a new map there.
+std::shared_ptr<Map> split_off(const Map& source, const std::function<bool(const Keyframe&)>& keep, const Sim3& D) {
+  auto map = std::make_shared<Map>();
+  for (const auto& [id, k] : source.keyframes())
+    if (keep(k)) map->restore_keyframe(id, k.frame, D.apply(k.T_w_c));
+  for (const auto& [id, lm] : source.landmarks()) {
+    std::vector<std::pair<KeyframeId, int>> seen;
+    for (const auto& [kf, kp] : lm.observations)
+      if (map->keyframe(kf)) seen.emplace_back(kf, kp);
+    if (seen.size() < 2) continue;
+    map->restore_landmark(id, D * lm.p_w).reference = seen.front().first;
+    for (const auto& [kf, kp] : seen) map->add_observation(id, kf, kp);
+    map->update_landmark_appearance(id);
+  }
+  for (const auto& [id, k] : map->keyframes()) map->update_covisibility(id);
+  return map;
+}
+
+TEST_F(LoopClosing, MergesTheMapOfTheSamePlaceIntoTheActiveOne) {
+  // The sweep before its return is an atlas map; the return (from frame 204) is the active map,
+  // in another world and scale, as a new map after a loss would be. Its first keyframes look at
+  // the place the atlas map ended in.
+  std::map<KeyframeId, Eigen::Vector3d> truth;
+  for (const auto& [id, k] : map_->keyframes()) truth[id] = k.center();
+  Sim3 D;
+  D.s = 0.5;
+  D.R = Eigen::AngleAxisd(30.0 * M_PI / 180.0, Eigen::Vector3d(0.2, 1.0, 0.1).normalized()).toRotationMatrix();
+  D.t = Eigen::Vector3d(3.0, -1.0, 2.0);
+  auto before = split_off(
+      *map_, [](const Keyframe& k) { return k.frame->frame_index < 204; }, Sim3{});
+  auto active = split_off(
+      *map_, [](const Keyframe& k) { return k.frame->frame_index >= 204; }, D);
+  ASSERT_GE(before->keyframe_count(), 20u);
+  ASSERT_GE(active->keyframe_count(), 5u);
+  const std::size_t total = before->keyframe_count() + active->keyframe_count();
+  const std::vector<std::shared_ptr<Map>> atlas = {before};
+
+  MapMerger merger(LoopConfig{}, *camera_, load_shared_vocabulary(resolve_vocabulary("shipped", "test")));
+  EXPECT_FALSE(merger.process(*active, active->keyframes().begin()->first, {}).searched) << "no atlas, no search";
+  MergeReport merged;
+  for (const auto& [id, k] : std::map<KeyframeId, Keyframe>(active->keyframes())) {
+    merged = merger.process(*active, id, atlas);
+    if (merged.merged) break;
+  }
+  ASSERT_TRUE(merged.merged) << merged.message;
+  EXPECT_EQ(merged.merged_map, before->id());
+  EXPECT_EQ(merged.active_map, active->id());
+  EXPECT_EQ(merger.maps_merged(), 1u);
+  EXPECT_NEAR(merged.scale, D.s, 0.05 * D.s) << "the active map is at half the atlas map's scale";
+  EXPECT_EQ(static_cast<std::size_t>(merged.keyframes_added), before->keyframe_count());
+  EXPECT_GT(merged.fused, 20);
+  EXPECT_EQ(active->keyframe_count(), total);
+
+  // Where each keyframe of the atlas map went, and every keyframe against the sweep's truth.
+  ASSERT_EQ(active->merges().size(), 1u);
+  const MapMerge& record = active->merges().front();
+  EXPECT_EQ(record.from_map, before->id());
+  ASSERT_EQ(record.keyframes.size(), before->keyframe_count());
+  std::map<KeyframeId, Eigen::Vector3d> truth_now;
+  for (const auto& [from, to] : record.keyframes) truth_now[to] = truth.at(from);
+  for (const auto& [id, c] : truth)
+    if (map_->keyframe(id)->frame->frame_index >= 204) truth_now[id] = c;
+  double extent = 0;
+  for (const auto& [id, c] : truth) extent = std::max(extent, (c - truth.begin()->second).norm());
+  const double rms = aligned_rms(*active, truth_now);
+  EXPECT_LT(rms, 0.02 * extent) << "one world after the merge: rms " << rms << " of an extent " << extent;
+  // The seam: the active map's keyframes share landmarks with the merged ones.
+  std::set<KeyframeId> imported;
+  for (const auto& [from, to] : record.keyframes) imported.insert(to);
+  const std::vector<KeyframeId> neighbours = active->covisible(merged.keyframe);
+  EXPECT_TRUE(std::any_of(neighbours.begin(), neighbours.end(), [&](KeyframeId n) { return imported.count(n) > 0; }))
+      << "the keyframe that recognised the place is covisible with the merged map's";
 }
 
 TEST(LoopClosingConfig, NeedsAVocabulary) {

@@ -120,15 +120,53 @@ TEST(RefinedTrajectory, AnchorsOfCulledKeyframesChain) {
   expect_near(refined[0].T_w_c, moved * kf2.inverse() * f3);
 }
 
-TEST(RefinedTrajectory, AResetMapDoesNotLendItsKeyframesToOlderFrames) {
+TEST(RefinedTrajectory, FramesOfAnotherMapAreLeftOutAndDoNotBorrowItsKeyframes) {
   const SE3d kf0 = pose(0, 0, 0);
   RefinedTrajectory t;
-  const SE3d f1 = pose(0.2, 0, 2);
+  const SE3d f1 = pose(0.2, 0, 2), f2 = pose(5.1, 5, 51);
   t.add(tracked(1, snapshot(1, 1, {{0, 0, kf0}}), 0, f1));
-  // After a reset, map 2 reuses keyframe id 0 for another place.
-  const Trajectory refined = t.compose(snapshot(2, 1, {{0, 20, pose(5, 5, 50)}}));
-  ASSERT_EQ(refined.size(), 1u);
-  expect_near(refined[0].T_w_c, f1);  // map 1's keyframe 0 never moved
+  // After a reset (or a new map of the atlas), map 2 reuses keyframe id 0 for another place.
+  const auto map2 = snapshot(2, 1, {{0, 20, pose(5, 5, 50)}});
+  t.add(tracked(21, map2, 0, f2));
+  const Trajectory refined = t.compose(map2);
+  ASSERT_EQ(refined.size(), 1u);  // map 1's frame is in another world
+  EXPECT_DOUBLE_EQ(refined[0].timestamp, 2.1);
+  expect_near(refined[0].T_w_c, f2);
+  EXPECT_EQ(t.live(map2).size(), 1u);
+  EXPECT_EQ(t.frame_indices(map2), std::vector<std::size_t>{21});
+  // Without a final map every frame stays, map 1's at its own keyframe's pose.
+  const Trajectory all = t.compose();
+  ASSERT_EQ(all.size(), 2u);
+  expect_near(all[0].T_w_c, f1);
+}
+
+// T with its translation in other units.
+SE3d scaled(SE3d T, double s) {
+  T.translation() *= s;
+  return T;
+}
+
+TEST(RefinedTrajectory, FramesOfAMergedMapFollowTheirKeyframesNewIds) {
+  // Map 1 (keyframes 0 and 1) is merged into map 2 at twice its scale; its keyframe 1 becomes
+  // keyframe 7 there, and keyframe 0, culled before the merge (in a map-1 snapshot the trajectory
+  // never saw), is not in the record. Map 2's later bundle adjustment moves keyframe 7.
+  const SE3d a0 = pose(0, 0, 0), a1 = pose(1, 0, 10);
+  RefinedTrajectory t;
+  const SE3d f3 = pose(0.3, 0.1, 2), f4 = pose(1.2, 0.1, 12);
+  t.add(tracked(3, snapshot(1, 1, {{0, 0, a0}, {1, 2, a1}}), 0, f3));
+  t.add(tracked(4, snapshot(1, 1, {{0, 0, a0}, {1, 2, a1}}), 1, f4));
+  constexpr double kScale = 2.0;
+  auto records = std::make_shared<std::vector<MapMerge>>();
+  records->push_back({1, {{1, 7}}, kScale});
+  const SE3d moved = pose(10.2, -3.1, 41);
+  auto final_map = snapshot(2, 6, {{0, 30, pose(9, 9, 0)}, {7, 2, moved}});
+  std::const_pointer_cast<MapSnapshot>(final_map)->merges = records;
+  const Trajectory refined = t.compose(final_map);
+  ASSERT_EQ(refined.size(), 2u);
+  expect_near(refined[0].T_w_c, moved * scaled(a1.inverse() * f3, kScale));
+  expect_near(refined[1].T_w_c, moved * scaled(a1.inverse() * f4, kScale));
+  EXPECT_EQ(t.frame_indices(final_map), (std::vector<std::size_t>{3, 4}));
+  EXPECT_TRUE(t.live(final_map).empty()) << "their live poses are in map 1's world";
 }
 
 TEST(RefinedTrajectory, WithoutAReferenceTheTrackedPoseIsKept) {

@@ -149,10 +149,12 @@ nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool pac
   j["width"] = camera.width();
   j["height"] = camera.height();
   j["frames"] = frames;
-  j["frames_tracked"] = est.size();
+  const MapSnapshotPtr final_map = slam.final_snapshot();
+  j["frames_tracked"] = est.frame_indices(final_map).size();
+  j["frames_tracked_other_maps"] = est.size() - est.frame_indices(final_map).size();
   j["tracking"] = timing_summary(t.tracking_ms);
   j["local_mapping_per_keyframe"] = timing_summary(t.mapping_ms);
-  if (const auto map = slam.map()) {
+  if (const auto& map = final_map) {
     j["keyframes"] = map->keyframes.size();
     j["landmarks"] = map->landmarks.size();
     try {
@@ -166,10 +168,10 @@ nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool pac
   try {
     // Every frame re-anchored on its keyframe's final pose (qdslam-run's trajectory.tum), and as
     // tracked live.
-    const auto all = evaluate_trajectory(est.compose(slam.map()), gt);
+    const auto all = evaluate_trajectory(est.compose(final_map), gt);
     j["ate_rmse_percent_of_path"] = all.ate_rmse_percent;
     j["ate_rmse"] = all.ate.rmse;
-    j["ate_live_rmse_percent_of_path"] = evaluate_trajectory(est.live(), gt).ate_rmse_percent;
+    j["ate_live_rmse_percent_of_path"] = evaluate_trajectory(est.live(final_map), gt).ate_rmse_percent;
   } catch (const Error& e) {
     j["ate_error"] = e.what();
   }

@@ -281,7 +281,16 @@ int run(const Options& opt) {
   const fs::path out_dir(opt.output);
   // trajectory.tum: every frame re-anchored on its reference keyframe's final pose (as ORB-SLAM and
   // stella_vslam write theirs); trajectory_live.tum: the poses as tracking published them.
-  const Trajectory trajectory = poses.compose(slam.map()), live = poses.live();
+  // Only the frames of the final map (the largest: the active one, or one the atlas never merged;
+  // and the maps merged into it): another map has its own world; its frames count as
+  // frames_tracked_other_maps and are back-filled.
+  const MapSnapshotPtr final_map = slam.final_snapshot();
+  const Trajectory trajectory = poses.compose(final_map), live = poses.live(final_map);
+  const std::size_t tracked_all_maps = tracked;
+  live_frames = poses.frame_indices(final_map);
+  tracked = live_frames.size();
+  std::fill(posed.begin(), posed.end(), false);
+  for (std::size_t index : live_frames) posed[index - opt.start_frame] = true;
   write_tum((out_dir / "trajectory.tum").string(), trajectory);
   write_tum((out_dir / "trajectory_live.tum").string(), live);
   nlohmann::json summary;
@@ -292,6 +301,7 @@ int run(const Options& opt) {
   summary["frames"] = frames;
   summary["frames_skipped"] = skipped;
   summary["frames_tracked"] = tracked;
+  summary["frames_tracked_other_maps"] = tracked_all_maps - tracked;
   summary["tracked_fraction"] = frames ? static_cast<double>(tracked) / static_cast<double>(frames) : 0.0;
   summary["first_tracked_frame"] = first_tracked ? nlohmann::json(*first_tracked) : nlohmann::json(nullptr);
   summary["frames_per_state"] = state_frames;
@@ -333,6 +343,27 @@ int run(const Options& opt) {
           << p.snapshot_ms << ',' << t.snapshot_changes[i] << ',' << t.loop_ms[i] << ',' << t.mapping_ms[i] << '\n';
     }
   }
+  const std::vector<MergeReport> merges = slam.merges();
+  summary["maps"] = slam.maps_started();
+  summary["maps_merged"] = merges.size();
+  summary["maps_in_atlas"] = slam.atlas_maps();  // inactive maps left at the end (not merged)
+  summary["merges"] = nlohmann::json::array();
+  for (const MergeReport& m : merges)
+    summary["merges"].push_back({{"map", m.merged_map},
+                                 {"into_map", m.active_map},
+                                 {"keyframe", m.keyframe},
+                                 {"frame", m.frame_index},
+                                 {"match_frame", m.match_frame_index},
+                                 {"matches", m.place_matches},
+                                 {"sim3_inliers", m.sim3_inliers},
+                                 {"scale", m.scale},
+                                 {"keyframes_added", m.keyframes_added},
+                                 {"landmarks_added", m.landmarks_added},
+                                 {"fused", m.fused},
+                                 {"global_ba_ok", m.global_ba.ok},
+                                 {"detect_ms", m.detect_ms},
+                                 {"merge_ms", m.merge_ms},
+                                 {"ba_ms", m.ba_ms}});
   const std::vector<LoopReport> loops = slam.loops();
   summary["loop_closing"] = slam.loop_closing();
   summary["loops_closed"] = loops.size();
@@ -354,12 +385,12 @@ int run(const Options& opt) {
                                 {"correct_ms", l.correct_ms},
                                 {"global_ba_ms", l.ba_ms}});
   PointCloud dense_cloud;
-  if (const MapSnapshotPtr map = slam.map()) {
+  if (const MapSnapshotPtr& map = final_map) {
     write_tum((out_dir / "keyframes.tum").string(), keyframe_trajectory(*map));
     write_sparse_ply((out_dir / "sparse.ply").string(), *map);
     summary["keyframes"] = map->keyframes.size();
     summary["landmarks"] = map->landmarks.size();
-    if (auto owned = slam.owned_map()) save_map((out_dir / "map.qdmap").string(), *owned, *intrinsics);
+    if (auto owned = slam.final_map()) save_map((out_dir / "map.qdmap").string(), *owned, *intrinsics);
     if (dense.enabled()) {
       if (!opt.quiet) log().info("densifying the remaining keyframe pairs and post-processing ...");
       DenseStageReport report;
@@ -395,7 +426,7 @@ int run(const Options& opt) {
   // trajectory_full.tum: the live poses and the back-filled ones; trajectory_full_sources.txt says
   // which is which.
   Backfilled filled;
-  if (const MapSnapshotPtr map = slam.map(); map && !opt.no_backfill && !map->keyframes.empty())
+  if (const MapSnapshotPtr& map = final_map; map && !opt.no_backfill && !map->keyframes.empty())
     filled = backfill(opt, config, camera, map, posed);
   {
     std::vector<std::tuple<double, std::size_t, bool, SE3d>> all;
@@ -426,13 +457,18 @@ int run(const Options& opt) {
   summary["cpu"]["run_s"] = process_cpu_ms() / 1e3;  // the whole run, the dense finish and the evaluation included
   std::ofstream((out_dir / "summary.json").string()) << summary.dump(2) << "\n";
   if (!opt.mcap.empty()) {
-    write_mcap(opt.mcap, trajectory, slam.map(), dense_cloud, summary);
+    write_mcap(opt.mcap, trajectory, final_map, dense_cloud, summary);
     if (!opt.quiet) log().info("wrote {}", opt.mcap);
   }
 
   std::cout << "frames " << frames << ", tracked " << tracked << " ("
             << (frames ? 100.0 * static_cast<double>(tracked) / static_cast<double>(frames) : 0.0) << "%), keyframes "
             << summary["keyframes"] << ", landmarks " << summary["landmarks"] << "\n";
+  if (slam.maps_started() > 1) {
+    std::cout << "maps " << slam.maps_started() << ", merged " << merges.size() << ":";
+    for (const MergeReport& m : merges) std::cout << " frame " << m.frame_index << " -> " << m.match_frame_index;
+    std::cout << "; " << tracked_all_maps - tracked << " live poses in maps left unmerged\n";
+  }
   if (!loops.empty()) {
     std::cout << "loops closed " << loops.size() << ":";
     for (const LoopReport& l : loops) std::cout << " frame " << l.frame_index << " -> " << l.loop_frame_index;
