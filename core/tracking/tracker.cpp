@@ -67,6 +67,7 @@ void Tracker::reset(const std::string& reason) {
   state_ = TrackingState::kNotInitialized;
   map_.reset();
   previous_.reset();
+  previous_retired_ = false;
   init_ref_.reset();
   last_.reset();
   velocity_.reset();
@@ -75,6 +76,8 @@ void Tracker::reset(const std::string& reason) {
   lost_frames_ = 0;
   bow_.clear();
   pending_bow_.clear();
+  places_.reset();
+  indexed_.clear();
 }
 
 TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, double timestamp,
@@ -131,12 +134,15 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
     lap(out.cpu.local_map_ms);
     if (!back) {
       try_initialize(frame, out);
-      if (map_) previous_.reset();  // a new map: the lost one is reachable only by merging now
+      // The new map's InitialMapRequest sends the lost one to the atlas: going back to it from
+      // now on takes a switch.
+      if (map_ && previous_) previous_retired_ = true;
       out.map = map_;
       return out;
     }
     out.tracked = static_cast<int>(count_matches(matches));
-    out.request = SwitchMapRequest{map_->map_id};
+    if (previous_retired_) out.request = SwitchMapRequest{map_->map_id};
+    previous_retired_ = false;
     ok = true;
   } else if (state_ == TrackingState::kOk || state_ == TrackingState::kRelocalized) {
     ok = track_with_motion(*frame, T_c_w, matches);
@@ -168,8 +174,10 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
       const std::string reason = "lost with a young map (" + std::to_string(map_->keyframes.size()) +
                                  " keyframes): starting over; " + why;
       MapSnapshotPtr keep = std::move(previous_);  // the map lost before this young one stays in reach
+      const bool retired = previous_retired_;
       reset(reason);
       previous_ = std::move(keep);
+      previous_retired_ = retired;
       out.request = ResetRequest{reason};
       set_state(out, TrackingState::kNotInitialized, reason);
       out.state_changed = true;
@@ -185,6 +193,7 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
       auto bow = std::move(bow_);  // relocalisation in the lost map goes on with its keyframes' vectors
       reset(reason);
       previous_ = std::move(lost);
+      previous_retired_ = false;  // local mapping keeps it active until a new map initialises
       bow_ = std::move(bow);
       set_state(out, TrackingState::kNotInitialized, reason);
       out.state_changed = true;
@@ -194,6 +203,8 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
     return out;
   }
 
+  // A new map that is no longer young: the lost one is reachable only by merging now.
+  if (previous_ && map_ != previous_ && map_->keyframes.size() > kYoungMapKeyframes) previous_.reset();
   const TrackingState next = state_ == TrackingState::kLost ? TrackingState::kRelocalized : TrackingState::kOk;
   set_state(out, next, next == TrackingState::kRelocalized ? why : "tracking " + std::to_string(out.tracked) + " landmarks");
   lost_frames_ = 0;
@@ -518,8 +529,25 @@ bool Tracker::relocalize(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId
   if (vocabulary_) {
     adopt_pending_bow();
     std::erase_if(bow_, [&](const auto& e) { return !map_->keyframe(e.first); });  // culled keyframes
+    // The inverted index scores only the keyframes that share a word with the frame.
+    if (!places_ || places_map_ != map_->map_id) {
+      places_ = std::make_unique<KeyframeDatabase>(vocabulary_->num_words());
+      indexed_.clear();
+      places_map_ = map_->map_id;
+    }
+    for (auto it = indexed_.begin(); it != indexed_.end();) {
+      if (map_->keyframe(*it)) {
+        ++it;
+      } else {
+        places_->erase(*it);
+        it = indexed_.erase(it);
+      }
+    }
+    for (const auto& [kid, kv] : map_->keyframes)
+      if (indexed_.insert(kid).second) places_->add(kid, keyframe_bow(kv));
     const BowVector current = vocabulary_->transform(f.descriptors);
-    for (const auto& [kid, kv] : map_->keyframes) scored.push_back({bow_score(current, keyframe_bow(kv)), kid});
+    for (const PlaceCandidate& c : places_->query(current, static_cast<std::size_t>(cfg_.reloc_candidates)))
+      scored.push_back({c.score, c.id});
   } else {
     for (const auto& [kid, kv] : map_->keyframes)
       scored.push_back({thumbnail_similarity(f.thumbnail, kv.frame->thumbnail), kid});

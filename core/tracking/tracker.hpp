@@ -8,8 +8,10 @@
 #include <optional>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "core/map/map_messages.hpp"
+#include "core/place/keyframe_database.hpp"
 #include "core/place/vocabulary.hpp"
 #include "core/tracking/frame_builder.hpp"
 #include "core/tracking/initializer.hpp"
@@ -115,9 +117,10 @@ class Tracker {
   bool have_timestamp_ = false;
   std::size_t lost_frames_ = 0;
   double lost_since_ = 0;  // timestamp of the first lost frame
-  // The map tracking was lost in when it started a new one: until the new map initialises, each
-  // frame also tries to relocalise there (SwitchMapRequest when it does).
+  // The map tracking was lost in when it started a new one: until the new map initialises (and
+  // again if a new map is lost while young), each frame also tries to relocalise there.
   MapSnapshotPtr previous_;
+  bool previous_retired_ = false;  // a new map initialised since: local mapping keeps previous_ in its atlas
   // Relocalisation in previous_ (tried while initialising a new map).
   bool return_to_previous(const FrameData& f, SE3d& T_c_w, std::vector<LandmarkId>& matches, KeyframeId& reference,
                           std::string& why);
@@ -141,6 +144,10 @@ class Tracker {
   std::unordered_map<std::size_t, PendingBow> pending_bow_;  // by frame index
   void adopt_pending_bow();  // moves pending vectors to the keyframes of map_ that now hold those frames
   const BowVector& keyframe_bow(const MapSnapshot::KeyframeView& kf);  // after adopt_pending_bow()
+  // Relocalisation's inverted index over the keyframes of the map with id places_map_.
+  std::unique_ptr<KeyframeDatabase> places_;
+  std::unordered_set<KeyframeId> indexed_;
+  std::uint64_t places_map_ = 0;
 };
 
 }  // namespace qdslam
