@@ -42,10 +42,13 @@ class Atlas : public ::testing::Test {
     delete dir_;
     dir_ = nullptr;
   }
-  static AtlasRun run(const SystemConfig& config) {
+  // threaded: local mapping, loop closing and merging on their own thread, as a free-running
+  // replay (SlamSystem::set_replay), which must give the sequential mode's result.
+  static AtlasRun run(const SystemConfig& config, bool threaded = false) {
     auto source = open_dataset(dir_->str("seq"));
     const PinholeCamera camera(*source->calibration());
-    SlamSystem slam(config, camera, RunMode::kSequential);
+    SlamSystem slam(config, camera, threaded ? RunMode::kThreaded : RunMode::kSequential);
+    slam.set_replay(threaded);
     RefinedTrajectory poses;
     AtlasRun r;
     while (auto f = source->next()) {
@@ -111,6 +114,17 @@ TEST_F(Atlas, WithoutNewMapsTrackingWaitsForRelocalisation) {
   EXPECT_TRUE(r.merges.empty());
   // Lost from the blackout until the camera is back over the first map: far fewer poses.
   EXPECT_LT(r.trajectory.size() + 50, defaults().trajectory.size()) << join(r.reasons);
+}
+
+TEST_F(Atlas, AThreadedReplayStartsAndMergesTheSameMaps) {
+  const AtlasRun r = run(SystemConfig{}, true);
+  const AtlasRun& sequential = defaults();
+  ASSERT_EQ(r.maps, sequential.maps) << join(r.reasons);
+  ASSERT_EQ(r.merges.size(), sequential.merges.size()) << join(r.reasons);
+  EXPECT_EQ(r.merges.front().frame_index, sequential.merges.front().frame_index);
+  ASSERT_EQ(r.trajectory.size(), sequential.trajectory.size());
+  for (std::size_t i = 0; i < r.trajectory.size(); ++i)
+    EXPECT_TRUE(r.trajectory[i].T_w_c.isApprox(sequential.trajectory[i].T_w_c, 1e-9)) << "frame " << i;
 }
 
 }  // namespace
