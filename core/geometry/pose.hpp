@@ -37,6 +37,18 @@ struct Sim3 {
   }
 };
 
+// A rigid transform as a similarity of scale 1.
+inline Sim3 to_sim3(const SE3d& T) { return {1.0, T.linear(), T.translation()}; }
+
+// The rigid camera pose of a similarity world -> camera: the same orientation, the translation in
+// the world's scale.
+inline SE3d to_se3(const Sim3& S) {
+  SE3d T = SE3d::Identity();
+  T.linear() = S.R;
+  T.translation() = S.t / S.s;
+  return T;
+}
+
 struct StampedPose {
   double timestamp = 0.0;  // seconds
   SE3d T_w_c = SE3d::Identity();

@@ -10,20 +10,6 @@
 #include "core/mapping/landmark_creation.hpp"
 
 namespace qdslam {
-namespace {
-
-Sim3 to_sim3(const SE3d& T) { return {1.0, T.linear(), T.translation()}; }
-
-// The rigid camera pose of a similarity world -> camera: same orientation, translation in the
-// world's scale.
-SE3d to_se3(const Sim3& S) {
-  SE3d T = SE3d::Identity();
-  T.linear() = S.R;
-  T.translation() = S.t / S.s;
-  return T;
-}
-
-}  // namespace
 
 LoopCloser::LoopCloser(const LoopConfig& config, const PinholeCamera& camera,
                        std::shared_ptr<const Vocabulary> vocabulary)
@@ -181,21 +167,7 @@ void LoopCloser::close(Map& map, KeyframeId kf, KeyframeId cand, const PlaceMatc
 
   // 2. Fuse: the verified matches first (the old place's landmark is kept), then every landmark
   //    of the old place projected into the moved keyframes.
-  int fused = 0;
-  for (std::size_t i = 0; i < v.matches.size(); ++i) {
-    const LandmarkId old_lm = v.matches[i];
-    if (old_lm == kNoId || !map.landmark(old_lm)) continue;
-    const LandmarkId mine = map.keyframe(kf)->landmarks[i];
-    if (mine == old_lm) continue;
-    if (mine != kNoId && map.landmark(mine)) {
-      corrected_by.erase(mine);
-      map.merge_landmarks(mine, old_lm);
-    } else {
-      map.add_observation(old_lm, kf, static_cast<int>(i));
-      map.update_landmark_appearance(old_lm);
-    }
-    ++fused;
-  }
+  int fused = fuse_place_matches(map, kf, v.matches, [&](LandmarkId mine) { corrected_by.erase(mine); });
   const std::vector<LandmarkId> old_landmarks = landmarks_of(map, loop_side);
   for (KeyframeId n : current) fused += fuse_into_keyframe(map, n, old_landmarks, camera_);
   for (auto it = corrected_by.begin(); it != corrected_by.end();)
@@ -263,13 +235,7 @@ void LoopCloser::close(Map& map, KeyframeId kf, KeyframeId cand, const PlaceMatc
   //    ran, it refreshed every landmark's appearance and the covisibility of the keyframes it
   //    thinned; otherwise the moved landmarks' normals and distance ranges are refreshed here.
   const double t1 = thread_cpu_ms();
-  if (config_.global_ba_iterations > 0) {
-    BundleAdjustmentOptions o;
-    o.iterations = config_.global_ba_iterations;
-    report.ba = global_bundle_adjustment(map, camera_, o, stop);
-  }
-  if (!report.ba.ok)
-    for (const auto& [id, lm] : map.landmarks()) map.update_landmark_appearance(id);
+  report.ba = bounded_global_ba(map, camera_, config_.global_ba_iterations, stop);
   report.ba_ms = thread_cpu_ms() - t1;
   report.closed = true;
   last_loop_ = kf;

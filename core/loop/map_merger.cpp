@@ -11,16 +11,6 @@
 namespace qdslam {
 namespace {
 
-Sim3 to_sim3(const SE3d& T) { return {1.0, T.linear(), T.translation()}; }
-
-// The rigid camera pose of a similarity world -> camera (as loop closing's).
-SE3d to_se3(const Sim3& S) {
-  SE3d T = SE3d::Identity();
-  T.linear() = S.R;
-  T.translation() = S.t / S.s;
-  return T;
-}
-
 // Candidates per atlas map and keyframe taken from its database before verification.
 constexpr std::size_t kQueryResults = 20;
 
@@ -159,22 +149,10 @@ void MapMerger::merge(Map& active, KeyframeId kf, const Map& other, KeyframeId c
 
   // 2. Fuse: the verified matches (the merged map's landmark is kept, as loop closing keeps the old
   //    place's), then the candidate's neighbourhood projected into the new keyframe's.
-  int fused = 0;
-  for (std::size_t i = 0; i < v.matches.size(); ++i) {
-    if (v.matches[i] == kNoId) continue;
-    const auto it = lm_id.find(v.matches[i]);
-    if (it == lm_id.end() || !active.landmark(it->second)) continue;
-    const LandmarkId theirs = it->second;
-    const LandmarkId mine = active.keyframe(kf)->landmarks[i];
-    if (mine == theirs) continue;
-    if (mine != kNoId && active.landmark(mine)) {
-      active.merge_landmarks(mine, theirs);
-    } else {
-      active.add_observation(theirs, kf, static_cast<int>(i));
-      active.update_landmark_appearance(theirs);
-    }
-    ++fused;
-  }
+  std::vector<LandmarkId> theirs(v.matches.size(), kNoId);
+  for (std::size_t i = 0; i < v.matches.size(); ++i)
+    if (const auto it = lm_id.find(v.matches[i]); v.matches[i] != kNoId && it != lm_id.end()) theirs[i] = it->second;
+  int fused = fuse_place_matches(active, kf, theirs);
   std::vector<KeyframeId> their_side = active.covisible(kf_id.at(cand), kPlaceNeighbours);
   their_side.push_back(kf_id.at(cand));
   const std::set<KeyframeId> their_set(their_side.begin(), their_side.end());
@@ -196,13 +174,7 @@ void MapMerger::merge(Map& active, KeyframeId kf, const Map& other, KeyframeId c
   local.iterations = 10;
   local.window_keyframes = 2 * static_cast<int>(kPlaceNeighbours);
   report.welding_ba = local_bundle_adjustment(active, kf, camera_, local, stop);
-  if (config_.global_ba_iterations > 0) {
-    BundleAdjustmentOptions o;
-    o.iterations = config_.global_ba_iterations;
-    report.global_ba = global_bundle_adjustment(active, camera_, o, stop);
-  }
-  if (!report.global_ba.ok)
-    for (const auto& [id, lm] : active.landmarks()) active.update_landmark_appearance(id);
+  report.global_ba = bounded_global_ba(active, camera_, config_.global_ba_iterations, stop);
   report.ba_ms = thread_cpu_ms() - t1;
   ++merged_;
   report.message = "map " + std::to_string(other.id()) + " merged: keyframe " + std::to_string(kf) + " (frame " +

@@ -170,4 +170,37 @@ bool match_place(const Map& map, KeyframeId kf, const PlaceWords& wk, const Map&
   return out.loop_matches >= config.min_loop_matches;
 }
 
+int fuse_place_matches(Map& map, KeyframeId kf, const std::vector<LandmarkId>& matches,
+                       const std::function<void(LandmarkId)>& before_merge) {
+  int fused = 0;
+  for (std::size_t i = 0; i < matches.size(); ++i) {
+    const LandmarkId theirs = matches[i];
+    if (theirs == kNoId || !map.landmark(theirs)) continue;
+    const LandmarkId mine = map.keyframe(kf)->landmarks[i];
+    if (mine == theirs) continue;
+    if (mine != kNoId && map.landmark(mine)) {
+      if (before_merge) before_merge(mine);
+      map.merge_landmarks(mine, theirs);
+    } else {
+      map.add_observation(theirs, kf, static_cast<int>(i));
+      map.update_landmark_appearance(theirs);
+    }
+    ++fused;
+  }
+  return fused;
+}
+
+BundleAdjustmentReport bounded_global_ba(Map& map, const PinholeCamera& camera, int iterations,
+                                         const std::atomic<bool>* stop) {
+  BundleAdjustmentReport report;
+  if (iterations > 0) {
+    BundleAdjustmentOptions o;
+    o.iterations = iterations;
+    report = global_bundle_adjustment(map, camera, o, stop);
+  }
+  if (!report.ok)
+    for (const auto& [id, lm] : map.landmarks()) map.update_landmark_appearance(id);
+  return report;
+}
+
 }  // namespace qdslam
