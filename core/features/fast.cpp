@@ -21,8 +21,10 @@ constexpr int kLanes = 32;  // pixels per vector: one AVX2 register, two SSE2 on
 using Bytes = std::uint8_t __attribute__((vector_size(kLanes)));
 
 // On x86-64 the row functions are compiled twice, for AVX2 and for the baseline, and the loader
-// picks one for the CPU; elsewhere once, for the build's target.
-#if defined(__x86_64__)
+// picks one for the CPU; elsewhere once, for the build's target. Not under the sanitizers: the
+// loader runs the clones' resolver before the sanitizer runtime is up, and the TSan build's
+// test programs crashed there on start.
+#if defined(__x86_64__) && !defined(__SANITIZE_THREAD__) && !defined(__SANITIZE_ADDRESS__)
 #define QDSLAM_FAST_CLONES __attribute__((target_clones("avx2", "default")))
 #else
 #define QDSLAM_FAST_CLONES
