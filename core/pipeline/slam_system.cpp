@@ -27,7 +27,14 @@ SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, 
   }
 }
 
-SlamSystem::~SlamSystem() { mapping_.stop(); }
+SlamSystem::~SlamSystem() {
+  // A loop's or a merge's global BA (seconds on a large map) ends after its current iteration,
+  // and so does every bundle adjustment of the requests still waiting: a reset or a stop does not
+  // wait for them.
+  stopping_ = true;
+  abort_ba_ = true;
+  mapping_.stop();
+}
 
 void SlamSystem::on_mapping_output(std::function<void(const MappingOutput&)> callback) {
   std::lock_guard lock(mutex_);
@@ -102,6 +109,7 @@ void SlamSystem::load_map(std::shared_ptr<Map> map) {
 void SlamSystem::run_mapping(MappingRequest& req) {
   const auto t0 = std::chrono::steady_clock::now();
   abort_ba_ = false;
+  if (stopping_) abort_ba_ = true;  // after the store: a stop that raced it still wins
   const bool is_keyframe = std::holds_alternative<KeyframeRequest>(req);
   MappingOutput out = mapper_.process(std::move(req), &abort_ba_);
   LoopReport loop;
