@@ -208,7 +208,13 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
   const TrackingState next = state_ == TrackingState::kLost ? TrackingState::kRelocalized : TrackingState::kOk;
   set_state(out, next, next == TrackingState::kRelocalized ? why : "tracking " + std::to_string(out.tracked) + " landmarks");
   lost_frames_ = 0;
-  if (last_) velocity_ = orthonormalized(T_c_w * last_->T_c_w.inverse());
+  // After a relocalisation the last tracked frame is from before the loss: the motion since then
+  // is no velocity. The next frame is predicted where this one is.
+  if (next == TrackingState::kRelocalized) {
+    velocity_ = SE3d::Identity();
+  } else if (last_) {
+    velocity_ = orthonormalized(T_c_w * last_->T_c_w.inverse());
+  }
   out.T_w_c = T_c_w.inverse();
 
   out.tracked_points.reserve(static_cast<std::size_t>(out.tracked));
