@@ -98,7 +98,7 @@ class SlamSystem {
   std::unique_ptr<MapMerger> merger_;  // null when merging is off
   std::atomic<bool> abort_ba_{false};
   std::atomic<bool> stopping_{false};  // the destructor runs: every BA is cut short
-  std::atomic<bool> loop_running_{false};  // loop closing is working on the map (mapping thread)
+  std::atomic<bool> loop_running_{false};  // loop closing or map merging is working on the map (mapping thread)
 
   mutable std::mutex mutex_;  // guards the fields below
   MapSnapshotPtr latest_;

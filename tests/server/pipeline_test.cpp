@@ -40,6 +40,9 @@ TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
   cfg.output.directory = out.str("out");
   constexpr int kFrames = 60;
   cfg.source.max_frames = kFrames;
+  // Only the final cloud: a sweep that takes over a second on a loaded machine would otherwise also
+  // publish a growing one (tested in server_e2e).
+  cfg.transport.dense_update_period_ms = 0;
   OpenedSource opened = open_source(cfg);
   RecordingSink sink;
   ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
