@@ -241,6 +241,74 @@ bool Densifier::Impl::process(const PairKey& k) {
   return true;
 }
 
+void Densifier::Impl::switch_map_locked(std::uint64_t map_id) {
+  if (latest && !done.empty()) {
+    std::erase_if(shelf, [&](const ShelvedMap& m) { return m.map_id == latest->map_id; });
+    shelf.push_back({latest->map_id, done, keyframes, in_cloud, published});
+    if (shelf.size() > kShelvedMaps) shelf.pop_front();
+  }
+  forget_locked(true);
+  const auto back = std::find_if(shelf.begin(), shelf.end(), [&](const ShelvedMap& m) { return m.map_id == map_id; });
+  if (back == shelf.end()) return;
+  done = std::move(back->done);
+  keyframes = std::move(back->keyframes);
+  in_cloud = std::move(back->in_cloud);
+  published = std::move(back->published);
+  shelf.erase(back);
+  for (const auto& [k, r] : done) dirty.insert(k.first);
+  fusion_needed = true;
+  log().info("densifier: back in map {}: {} densified pairs kept", map_id, done.size());
+}
+
+void Densifier::Impl::carry_merges_locked(const MapSnapshot& s) {
+  if (!s.merges || shelf.empty()) return;
+  for (const MapMerge& merge : *s.merges) {
+    const auto from =
+        std::find_if(shelf.begin(), shelf.end(), [&](const ShelvedMap& m) { return m.map_id == merge.from_map; });
+    if (from == shelf.end()) continue;
+    std::map<KeyframeId, KeyframeId> to(merge.keyframes.begin(), merge.keyframes.end());
+    const auto new_id = [&](KeyframeId id) {
+      const auto it = to.find(id);
+      return it != to.end() && s.keyframe(it->second) ? it->second : kNoId;
+    };
+    // Keyframe states under their new ids, settled where they were: the merge moved them by the
+    // Sim3 (and its welding BA), which says nothing about whether local BA is done with them.
+    for (const auto& [id, st] : from->keyframes) {
+      const KeyframeId n = new_id(id);
+      if (n == kNoId || keyframes.count(n)) continue;
+      KeyframeState moved_state = st;
+      moved_state.last_pose = s.keyframe(n)->T_w_c;
+      moved_state.median_depth = st.median_depth * merge.scale;
+      keyframes[n] = moved_state;
+      if (from->in_cloud.count(id)) in_cloud.insert(n);
+      if (from->published.count(id)) published.insert(n);
+    }
+    // A pair's samples are depths along the first keyframe's rays: the Sim3's scale is all that
+    // changes them. Its poses only serve the relative-pose checks (update_needed), so scaling
+    // their translations is enough: the welding BA's changes since then are then measured as
+    // any other pose change (kept, triangulated again, or densified again).
+    std::size_t carried = 0;
+    for (const auto& [k, r] : from->done) {
+      const PairKey n{new_id(k.first), new_id(k.second)};
+      if (n.first == kNoId || n.second == kNoId || done.count(n) || queued.count(n) || running.count(n)) continue;
+      auto rec = std::make_shared<PairRecord>(*r);
+      for (DepthSample& d : rec->samples) {
+        d.depth = static_cast<float>(d.depth * merge.scale);
+        d.sigma = static_cast<float>(d.sigma * merge.scale);
+      }
+      rec->median_depth *= merge.scale;
+      for (SE3d* T : {&rec->T_w_first, &rec->T_w_second, &rec->T_w_first_matched, &rec->T_w_second_matched})
+        T->translation() *= merge.scale;
+      done[n] = std::move(rec);
+      dirty.insert(n.first);
+      ++carried;
+    }
+    log().info("densifier: map {} merged into map {}: {} of its {} densified pairs carried over", merge.from_map,
+               s.map_id, carried, from->done.size());
+    shelf.erase(from);
+    fusion_needed = true;
+  }
+}
 
 Densifier::Densifier(const DensifyConfig& config, const PinholeCamera& camera, std::shared_ptr<const Matcher> matcher) {
   config.check();
@@ -262,9 +330,10 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
 
   std::lock_guard lock(impl_->mutex);
   Impl& d = *impl_;
-  if (d.latest && d.latest->map_id != snapshot->map_id) d.forget_locked();
+  if (d.latest && d.latest->map_id != snapshot->map_id) d.switch_map_locked(snapshot->map_id);
   d.latest = snapshot;
   d.keep_frames_of(*snapshot);
+  d.carry_merges_locked(*snapshot);
   d.finished = false;
   std::map<KeyframeId, KeyframeState> next;
   for (const GraphKeyframe& k : kfs) {

@@ -20,8 +20,14 @@
 //    simply follow the keyframe (the fusion re-adds that keyframe at its new pose).
 //  * Results are kept per pair while the pair is an edge of the graph: a pair that leaves it (a
 //    culled keyframe, or poses that moved its baseline ratio out of range) is dropped, so the
-//    cloud is made of the pairs a batch run over the latest snapshot would densify; a map reset
-//    (new map id) drops everything.
+//    cloud is made of the pairs a batch run over the latest snapshot would densify.
+//  * Maps (the atlas): pairs are only formed within a map. A snapshot of another map (a new map
+//    after a loss, or tracking back in an earlier one) puts the current map's pair results on a
+//    shelf (the last kShelvedMaps maps) and takes that map's back from it if it has them; the
+//    fused cloud is then the new map's alone. A snapshot whose MapSnapshot::merges name a
+//    shelved map takes that map's pairs over, renamed to the merged keyframes' ids and scaled by
+//    the merge's scale, so that a merged map's cloud joins the active one without densifying
+//    its pairs again (they are checked against the merged poses as any pose change is).
 //  * Background work: `DensifyConfig::threads` dedicated threads (default 1), each running in a TBB
 //    arena of that many slots all reserved for them, so no TBB worker thread (and no core that
 //    tracking uses) is drawn into densification, and each thread lowered by
@@ -178,7 +184,7 @@ class Densifier {
   PointCloud cloud() const;                    // the current fused cloud (world frame), thread-safe
   PointCloud finish();                         // densifies everything still pending, fuses, returns
   void set_matcher(std::shared_ptr<const Matcher> m);  // used for pairs scheduled afterwards
-  void reset();                                 // new map: forget everything
+  void reset();                                        // forget everything, shelved maps too
   DensifyStats stats() const;
   // Edge of the fusion voxels (scene units); 0 until the first keyframe was fused.
   double voxel_size() const;

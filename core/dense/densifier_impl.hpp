@@ -51,6 +51,10 @@ using PairRecordPtr = std::shared_ptr<const PairRecord>;
 // incremental cloud of a sweep that starts far away would be much sparser than the batch one).
 constexpr double kVoxelRegridRelative = 0.1;
 
+// Maps whose pair results the densifier keeps after the active map replaced them: the atlas's
+// default size (mapping.atlas_maps). A map the atlas dropped leaves the shelf as newer maps come.
+constexpr std::size_t kShelvedMaps = 8;
+
 struct KeyframeState {
   SE3d last_pose = SE3d::Identity();
   int stable = 0;  // consecutive snapshots without a significant pose change
@@ -225,7 +229,28 @@ struct Densifier::Impl {
     std::erase_if(derived_frames, [&](const auto& e) { return !live.count(e.first); });
   }
 
-  void forget_locked() {
+  // The pair results of maps the active map replaced, oldest first (at most kShelvedMaps): the
+  // atlas keeps such maps, tracking may go back to one, and local mapping may merge one into the
+  // active map (MapSnapshot::merges). Either way their pairs come back from here instead of being
+  // densified again; their fusion is redone (a keyframe's fusion costs a fraction of its pairs').
+  struct ShelvedMap {
+    std::uint64_t map_id = 0;
+    std::map<PairKey, PairRecordPtr> done;
+    std::map<KeyframeId, KeyframeState> keyframes;
+    std::set<KeyframeId> in_cloud, published;
+  };
+  std::deque<ShelvedMap> shelf;
+
+  // The snapshots now come from map `map_id`: the current map's results go to the shelf, and
+  // those of `map_id` come back from it if it has them. The run's statistics carry on.
+  void switch_map_locked(std::uint64_t map_id);
+  // The pairs of shelved maps that `s` says were merged into it (MapSnapshot::merges), carried
+  // over to the keyframes' ids in `s` and to its scale, with their keyframes' settled state.
+  void carry_merges_locked(const MapSnapshot& s);
+
+  // The current map's state. `map_switch`: the run's statistics and the shelf stay (reset()
+  // clears them too).
+  void forget_locked(bool map_switch = false) {
     ++generation;
     latest.reset();
     keyframes.clear();
@@ -239,7 +264,10 @@ struct Densifier::Impl {
     published.clear();
     last_hook_end = std::chrono::steady_clock::now();
     fusion_reset = true;
-    stats = {};
+    if (!map_switch) {
+      stats = {};
+      shelf.clear();
+    }
   }
 
   void queue_locked(const PairKey& k) {

@@ -70,7 +70,19 @@ void DenseStage::background_postprocess(const std::atomic<bool>& interrupt) {
 DenseStage::~DenseStage() = default;
 
 void DenseStage::add_snapshot(MapSnapshotPtr snapshot) {
-  if (densifier_ && snapshot) densifier_->add_snapshot(std::move(snapshot));
+  if (!densifier_ || !snapshot) return;
+  {
+    std::lock_guard lock(mutex_);
+    // Another map (the atlas started one, or tracking went back to one): the progress cloud and
+    // the tiles are in the old map's frame. A background update still running on the old tiler
+    // does not store its result (tiled_ is no longer its tiler).
+    if (map_id_ && *map_id_ != snapshot->map_id) {
+      tiled_.reset();
+      progress_ = {nullptr, progress_.version + 1};
+    }
+    map_id_ = snapshot->map_id;
+  }
+  densifier_->add_snapshot(std::move(snapshot));
 }
 
 PointCloud DenseStage::current() const { return densifier_ ? densifier_->cloud() : PointCloud{}; }
@@ -93,7 +105,7 @@ PointCloud DenseStage::finish(const MapSnapshotPtr& final_map, DenseStageReport*
   r.outlier_filter = post_->outlier_filter();
   r.denoiser = post_->denoiser();
   const auto t0 = std::chrono::steady_clock::now();
-  if (final_map) densifier_->add_snapshot(final_map);
+  if (final_map) add_snapshot(final_map);
   PointCloud raw = densifier_->finish();
   r.finish_ms = ms_since(t0);
   r.densify = densifier_->stats();
@@ -161,6 +173,7 @@ void DenseStage::reset() {
   std::lock_guard lock(mutex_);
   tiled_.reset();  // the next map fixes its own voxel size
   progress_ = {nullptr, progress_.version + 1};
+  map_id_.reset();
 }
 
 DensifyStats DenseStage::stats() const { return densifier_ ? densifier_->stats() : DensifyStats{}; }

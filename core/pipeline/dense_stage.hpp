@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 
 #include "core/dense/dense_config.hpp"
@@ -84,7 +85,8 @@ class DenseStage {
   void set_matcher(const std::string& name, const PluginParams& params = {});
   void set_outlier_filter(const std::string& name, const PluginParams& params = {});
   void set_denoiser(const std::string& name, const PluginParams& params = {});
-  // Starts over (a new map).
+  // Starts over: forgets every map's pairs (the densifier keeps those of maps the atlas may
+  // return to or merge, Densifier::add_snapshot()).
   void reset();
   DensifyStats stats() const;
 
@@ -102,6 +104,7 @@ class DenseStage {
   std::shared_ptr<TiledPostProcessor> tiled_;
   double tiled_voxel_ = 0.0;  // the voxel size its tiles were cut for
   Progress progress_;         // guarded by mutex_
+  std::optional<std::uint64_t> map_id_;  // of the last snapshot (guarded by mutex_)
   std::unique_ptr<Densifier> densifier_;
 };
 

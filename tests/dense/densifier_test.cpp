@@ -446,6 +446,116 @@ TEST(Densifier, ResetAndNewMapForgetEverything) {
   EXPECT_LT(d.finish().size(), n);
 }
 
+// The keyframes `ids` of `from` added to `to` under the ids id + `offset`, in a world scaled by
+// `scale` about its origin (the plane z = 0 stays where it is), as a merge into a map of another
+// scale carries them; `from`'s landmarks are all copied, scaled the same way.
+void add_scaled(MapSnapshot& to, const MapSnapshot& from, const std::vector<KeyframeId>& ids, KeyframeId offset,
+                double scale) {
+  for (KeyframeId id : ids) {
+    MapSnapshot::KeyframeView kf = from.keyframes.at(id);
+    kf.id = id + offset;
+    kf.T_w_c.translation() *= scale;
+    to.keyframes.insert_or_assign(kf.id, kf);
+    to.keyframe_order.push_back(kf.id);
+  }
+  std::sort(to.keyframe_order.begin(), to.keyframe_order.end());
+  for (const auto& [id, lm] : from.landmarks) {
+    MapSnapshot::LandmarkView v = lm;
+    v.p_w *= scale;
+    to.landmarks.insert_or_assign(id, v);
+  }
+}
+
+// The atlas: back in an earlier map, its pairs come back from the shelf instead of being
+// densified again; reset() empties the shelf.
+TEST(Densifier, BackInAnEarlierMapItsPairsAreKept) {
+  const Scene s;
+  auto counting = std::make_shared<CountingMatcher>();
+  Densifier d(DensifyConfig{}, s.cam, counting);
+  d.add_snapshot(s.full);
+  const std::size_t n = d.finish().size();
+  const int first = counting->calls;
+  ASSERT_GT(n, 0u);
+  ASSERT_GT(first, 0);
+  auto other = std::make_shared<MapSnapshot>(*s.first(4));
+  other->map_id += 1000;
+  d.add_snapshot(other);
+  const std::size_t m = d.finish().size();
+  EXPECT_GT(m, 0u);
+  EXPECT_LT(m, n);
+  const int second = counting->calls;
+  EXPECT_GT(second, first);
+  d.add_snapshot(s.full);
+  const PointCloud back = d.finish();
+  EXPECT_EQ(counting->calls, second) << "pairs of the earlier map were densified again";
+  EXPECT_EQ(back.size(), n);
+  EXPECT_LT(plane_rmse(back), 0.3);
+  // And the other map's pairs went to the shelf in turn.
+  d.add_snapshot(other);
+  EXPECT_EQ(d.finish().size(), m);
+  EXPECT_EQ(counting->calls, second);
+  d.reset();
+  d.add_snapshot(s.full);
+  EXPECT_EQ(d.finish().size(), n);
+  EXPECT_EQ(counting->calls, second + first) << "reset() kept shelved pairs";
+}
+
+// The atlas merged map A into map B, whose scale is twice A's: A's keyframes are in B under new
+// ids. Their pairs are taken over from the shelf at B's scale: only pairs with B's own keyframes
+// are densified, and the cloud lies on the plane as a cloud densified from scratch does.
+TEST(Densifier, MergedMapBringsItsPairsAtTheMergedScale) {
+  const Scene s;
+  constexpr double kScale = 2.0;
+  constexpr KeyframeId kOwn = 100, kMerged = 200;
+  const std::vector<KeyframeId> all(s.full->keyframe_order.begin(), s.full->keyframe_order.end());
+  const std::vector<KeyframeId> last(all.end() - 4, all.end());
+  auto b = std::make_shared<MapSnapshot>();
+  b->map_id = s.full->map_id + 1000;
+  add_scaled(*b, *s.full, last, kOwn, kScale);
+  auto merged = std::make_shared<MapSnapshot>(*b);
+  merged->version = b->version + 1;
+  add_scaled(*merged, *s.full, all, kMerged, kScale);
+  MapMerge merge;
+  merge.from_map = s.full->map_id;
+  merge.scale = kScale;
+  for (KeyframeId id : all) merge.keyframes.emplace_back(id, id + kMerged);
+  merged->merges = std::make_shared<const std::vector<MapMerge>>(std::vector<MapMerge>{merge});
+
+  auto counting = std::make_shared<CountingMatcher>();
+  Densifier d(DensifyConfig{}, s.cam, counting);
+  d.add_snapshot(s.full);
+  ASSERT_FALSE(d.finish().empty());
+  const std::size_t a_edges = d.graph_edges();
+  d.add_snapshot(b);
+  ASSERT_FALSE(d.finish().empty());
+  const int before = counting->calls;
+  d.add_snapshot(merged);
+  const PointCloud carried = d.finish();
+  const int densified = counting->calls - before;
+  ASSERT_GT(d.graph_edges(), a_edges);
+  EXPECT_LE(densified, static_cast<int>(d.graph_edges() - a_edges)) << "the merged map's pairs were densified again";
+
+  auto fresh_matcher = std::make_shared<CountingMatcher>();
+  Densifier fresh(DensifyConfig{}, s.cam, fresh_matcher);
+  fresh.add_snapshot(merged);
+  const PointCloud scratch = fresh.finish();
+  EXPECT_EQ(fresh_matcher->calls, static_cast<int>(fresh.graph_edges()));
+  ASSERT_FALSE(scratch.empty());
+  EXPECT_NEAR(static_cast<double>(carried.size()), static_cast<double>(scratch.size()), 0.05 * scratch.size());
+  EXPECT_LT(plane_rmse(carried), 0.3 * kScale);
+  EXPECT_NEAR(plane_rmse(carried), plane_rmse(scratch), 0.05 * kScale);
+  // The points span the scaled scene: their x range is that of the scratch cloud.
+  const auto x_range = [](const PointCloud& c) {
+    float lo = std::numeric_limits<float>::max(), hi = -lo;
+    for (const auto& p : c.points) {
+      lo = std::min(lo, p.x());
+      hi = std::max(hi, p.x());
+    }
+    return hi - lo;
+  };
+  EXPECT_NEAR(x_range(carried), x_range(scratch), 0.05 * x_range(scratch));
+}
+
 TEST(Densifier, DegenerateKeyframesAreReportedNotFatal) {
   const Scene s;
   auto bad = std::make_shared<MapSnapshot>(*s.full);
