@@ -46,6 +46,9 @@ std::string status_text(const transport::Status& s) {
   std::snprintf(buf, sizeof buf, " fps=%.1f keyframes=%u sparse=%llu dense=%llu", s.fps, s.keyframes,
                 static_cast<unsigned long long>(s.sparse_points), static_cast<unsigned long long>(s.dense_points));
   line += buf;
+  std::snprintf(buf, sizeof buf, " map=%llu maps=%u atlas=%u merged=%u loops=%u",
+                static_cast<unsigned long long>(s.map_id), s.maps, s.maps_in_atlas, s.maps_merged, s.loops_closed);
+  line += buf;
   line += " source=" + s.source_state + (s.source_message.empty() ? "" : " (" + s.source_message + ")");
   if (s.exploration_finished) line += " exploration_finished";
   if (s.dense_agreement >= 0.0) {

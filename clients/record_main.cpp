@@ -206,6 +206,11 @@ ros2::StatusFields status_fields(const transport::Status& s) {
   f.dense_agreement = s.dense_agreement;
   f.dense_median_relative = s.dense_median_relative;
   f.dense_coverage = s.dense_coverage;
+  f.map_id = s.map_id;
+  f.maps = s.maps;
+  f.maps_in_atlas = s.maps_in_atlas;
+  f.maps_merged = s.maps_merged;
+  f.loops_closed = s.loops_closed;
   return f;
 }
 

@@ -71,6 +71,12 @@ struct Status {
   // the median relative difference, and the fraction of the keyframes' usable view covered.
   // -1 until finish_exploration has measured them.
   double dense_agreement = -1, dense_median_relative = -1, dense_coverage = -1;
+  // The atlas (docs/slam.md "Multiple maps"): the map the poses, the sparse map and the clouds are
+  // in now (a new map after a loss has another frame and scale; tracking back in an earlier map
+  // returns to that map's), the maps started so far, those kept besides the active one, the maps
+  // merged into the active one, and the loops closed.
+  std::uint64_t map_id = 0;
+  std::uint32_t maps = 0, maps_in_atlas = 0, maps_merged = 0, loops_closed = 0;
 };
 
 // rt/<ns>/command and rt/<ns>/command_reply, own types. Commands: reset, finish_exploration,

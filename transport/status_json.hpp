@@ -32,7 +32,12 @@ inline nlohmann::json status_json(const Status& s) {
           {"exploration_finished", s.exploration_finished},
           {"dense_agreement", s.dense_agreement},
           {"dense_median_relative", s.dense_median_relative},
-          {"dense_coverage", s.dense_coverage}};
+          {"dense_coverage", s.dense_coverage},
+          {"map_id", s.map_id},
+          {"maps", s.maps},
+          {"maps_in_atlas", s.maps_in_atlas},
+          {"maps_merged", s.maps_merged},
+          {"loops_closed", s.loops_closed}};
 }
 
 }  // namespace qdslam::transport

@@ -171,6 +171,11 @@ StatusMsg to_status(const Status& s) {
   msg.dense_agreement(s.dense_agreement);
   msg.dense_median_relative(s.dense_median_relative);
   msg.dense_coverage(s.dense_coverage);
+  msg.map_id(s.map_id);
+  msg.maps(s.maps);
+  msg.maps_in_atlas(s.maps_in_atlas);
+  msg.maps_merged(s.maps_merged);
+  msg.loops_closed(s.loops_closed);
   return msg;
 }
 
@@ -192,6 +197,11 @@ Status from_status(const StatusMsg& msg) {
   s.dense_agreement = msg.dense_agreement();
   s.dense_median_relative = msg.dense_median_relative();
   s.dense_coverage = msg.dense_coverage();
+  s.map_id = msg.map_id();
+  s.maps = msg.maps();
+  s.maps_in_atlas = msg.maps_in_atlas();
+  s.maps_merged = msg.maps_merged();
+  s.loops_closed = msg.loops_closed();
   return s;
 }
 

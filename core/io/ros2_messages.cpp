@@ -125,7 +125,8 @@ MessageType status_type() {
           "std_msgs/Header header\nstring tracking_state\nstring tracking_reason\nfloat64 fps\n"
           "qdslam_msgs/StageStatus[] stages\nuint32 keyframes\nuint64 sparse_points\nuint64 dense_points\n"
           "string source_state\nstring source_message\nbool exploration_finished\nfloat64 dense_agreement\n"
-          "float64 dense_median_relative\nfloat64 dense_coverage\n" +
+          "float64 dense_median_relative\nfloat64 dense_coverage\nuint64 map_id\nuint32 maps\nuint32 maps_in_atlas\n"
+          "uint32 maps_merged\nuint32 loops_closed\n" +
               header_deps() +
               dependency("qdslam_msgs/StageStatus",
                          "string name\nfloat64 latency_p50_ms\nfloat64 latency_p99_ms\nuint32 queue_depth\n"
@@ -208,6 +209,11 @@ Bytes status(const StatusFields& s) {
   c.f64(s.dense_agreement);
   c.f64(s.dense_median_relative);
   c.f64(s.dense_coverage);
+  c.u64(s.map_id);
+  c.u32(s.maps);
+  c.u32(s.maps_in_atlas);
+  c.u32(s.maps_merged);
+  c.u32(s.loops_closed);
   return c.take();
 }
 

@@ -58,6 +58,8 @@ struct StatusFields {
   std::string source_state, source_message;
   bool exploration_finished = false;
   double dense_agreement = -1, dense_median_relative = -1, dense_coverage = -1;
+  std::uint64_t map_id = 0;
+  std::uint32_t maps = 0, maps_in_atlas = 0, maps_merged = 0, loops_closed = 0;
 };
 Bytes status(const StatusFields& s);
 

@@ -363,6 +363,7 @@ void ServerPipeline::start_new_map(const std::string& why) {
   {
     std::lock_guard lock(state_mutex_);
     keyframes_ = 0;
+    map_id_ = 0;
     sparse_points_ = 0;
     dense_points_ = 0;
     dense_agreement_ = dense_median_relative_ = dense_coverage_ = -1.0;
@@ -411,6 +412,7 @@ void ServerPipeline::on_mapping_output(const MappingOutput& out, std::uint64_t g
   if (!out.snapshot) {
     std::lock_guard lock(state_mutex_);
     keyframes_ = 0;
+    map_id_ = 0;
     sparse_points_ = 0;
     return;
   }
@@ -418,6 +420,7 @@ void ServerPipeline::on_mapping_output(const MappingOutput& out, std::uint64_t g
     std::lock_guard lock(state_mutex_);
     keyframes_ = static_cast<std::uint32_t>(out.snapshot->keyframes.size());
     sparse_points_ = out.snapshot->landmarks.size();
+    map_id_ = out.snapshot->map_id;
   }
   publish_snapshot(out.snapshot);
   if (dense_) dense_->add_snapshot(out.snapshot);
@@ -513,7 +516,13 @@ transport::Status ServerPipeline::status() const {
   {
     // Every mapping request (initial map, keyframes, reset), its wall time, and the requests waiting.
     std::lock_guard lock(slam_mutex_);
-    if (slam_) st.stages.push_back(stage_status(slam_->mapping_stage()));
+    if (slam_) {
+      st.stages.push_back(stage_status(slam_->mapping_stage()));
+      st.maps = static_cast<std::uint32_t>(slam_->maps_started());
+      st.maps_in_atlas = static_cast<std::uint32_t>(slam_->atlas_maps());
+      st.maps_merged = static_cast<std::uint32_t>(slam_->merges().size());
+      st.loops_closed = static_cast<std::uint32_t>(slam_->loops().size());
+    }
   }
   if (dense_) {
     const DensifyStats d = dense_->stats();
@@ -549,6 +558,7 @@ transport::Status ServerPipeline::status() const {
   st.tracking_reason = tracking_reason_;
   st.fps = fps_;
   st.keyframes = keyframes_;
+  st.map_id = map_id_;
   st.sparse_points = sparse_points_;
   // The published (post-processed) cloud once the exploration is finished, the densifier's fused
   // cloud while it runs.

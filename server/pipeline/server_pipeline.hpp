@@ -190,6 +190,7 @@ class ServerPipeline {
   std::string tracking_state_ = "NOT_INITIALIZED";
   std::string tracking_reason_;
   std::uint32_t keyframes_ = 0;
+  std::uint64_t map_id_ = 0;  // of the last snapshot: the map poses and clouds are in
   std::uint64_t sparse_points_ = 0, dense_points_ = 0;
   double dense_agreement_ = -1, dense_median_relative_ = -1, dense_coverage_ = -1;  // -1: not measured
   bool exploration_finished_ = false;

@@ -76,6 +76,11 @@ transport::Status status_of(const fs::path& summary_file, const RunData& run) {
       st.processed = static_cast<std::uint64_t>(number(t, "count", 0));
       s.stages.push_back(st);
     }
+  s.map_id = static_cast<std::uint64_t>(number(j, "final_map_id", 0));
+  s.maps = static_cast<std::uint32_t>(number(j, "maps", 0));
+  s.maps_in_atlas = static_cast<std::uint32_t>(number(j, "maps_in_atlas", 0));
+  s.maps_merged = static_cast<std::uint32_t>(number(j, "maps_merged", 0));
+  s.loops_closed = static_cast<std::uint32_t>(number(j, "loops_closed", 0));
   if (j.contains("dense") && j["dense"].is_object() && j["dense"].contains("quality")) {
     const auto& q = j["dense"]["quality"];
     s.dense_agreement = number(q, "agreeing_fraction", -1);

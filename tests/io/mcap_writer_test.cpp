@@ -70,6 +70,10 @@ void write_session(const std::string& path, McapWriterOptions options) {
   st.keyframes = 10;
   st.dense_points = 20000;
   st.dense_agreement = 0.875;
+  st.map_id = 4;
+  st.maps = 2;
+  st.maps_merged = 1;
+  st.loops_closed = 3;
   rec.status(st);
   rec.close();
   EXPECT_EQ(rec.messages(), 604u);
@@ -112,6 +116,12 @@ TEST(McapWriter, AnIndependentReaderDecodesEveryMessage) {
   EXPECT_EQ(first["/qdslam/status"]["tracking_state"], "OK");
   EXPECT_EQ(first["/qdslam/status"]["stages"][0]["name"], "tracking");
   EXPECT_DOUBLE_EQ(first["/qdslam/status"]["dense_agreement"].get<double>(), 0.875);
+  // The atlas's fields, after the doubles: decoded at their aligned offsets.
+  EXPECT_EQ(first["/qdslam/status"]["map_id"], "4");  // a uint64: a BigInt, printed as a string
+  EXPECT_EQ(first["/qdslam/status"]["maps"], 2);
+  EXPECT_EQ(first["/qdslam/status"]["maps_in_atlas"], 0);
+  EXPECT_EQ(first["/qdslam/status"]["maps_merged"], 1);
+  EXPECT_EQ(first["/qdslam/status"]["loops_closed"], 3);
 }
 
 TEST(McapWriter, UncompressedChunksAreReadToo) {

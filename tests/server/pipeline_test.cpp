@@ -70,6 +70,11 @@ TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
   EXPECT_EQ(st.source_state, "finished");
   EXPECT_GT(st.keyframes, 2u);
   EXPECT_GT(st.dense_points, 0u);
+  // One map, the one the final snapshot came from.
+  EXPECT_EQ(st.maps, 1u);
+  EXPECT_EQ(st.maps_merged, 0u);
+  EXPECT_EQ(st.maps_in_atlas, 0u);
+  EXPECT_NE(st.map_id, 0u);
   // The held-out-view check of the final cloud: measured, and the synthetic sweep's keyframes agree.
   EXPECT_GT(st.dense_agreement, 0.3);
   EXPECT_LE(st.dense_agreement, 1.0);

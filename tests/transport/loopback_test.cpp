@@ -111,6 +111,11 @@ TEST(TransportLoopback, EveryTopicRoundTrips) {
   st.dense_agreement = 0.875;
   st.dense_median_relative = 0.004;
   st.dense_coverage = 0.625;
+  st.map_id = 5000000000ull;  // beyond 32 bits
+  st.maps = 3;
+  st.maps_in_atlas = 1;
+  st.maps_merged = 1;
+  st.loops_closed = 2;
   pub.publish_status(st);
 
   ASSERT_TRUE(poses.wait_for(1));
@@ -151,6 +156,11 @@ TEST(TransportLoopback, EveryTopicRoundTrips) {
   EXPECT_DOUBLE_EQ(s.dense_agreement, 0.875);
   EXPECT_DOUBLE_EQ(s.dense_median_relative, 0.004);
   EXPECT_DOUBLE_EQ(s.dense_coverage, 0.625);
+  EXPECT_EQ(s.map_id, 5000000000ull);
+  EXPECT_EQ(s.maps, 3u);
+  EXPECT_EQ(s.maps_in_atlas, 1u);
+  EXPECT_EQ(s.maps_merged, 1u);
+  EXPECT_EQ(s.loops_closed, 2u);
 }
 
 TEST(TransportLoopback, NamespacesDoNotMix) {

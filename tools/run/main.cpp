@@ -169,7 +169,13 @@ void write_mcap(const std::string& path, const Trajectory& trajectory, const Map
     rec.sparse_map(end, sparse_cloud(*map));
     st.keyframes = static_cast<std::uint32_t>(map->keyframes.size());
     st.sparse_points = map->landmarks.size();
+    st.map_id = map->map_id;
   }
+  const auto count = [&](const char* key) { return static_cast<std::uint32_t>(summary.value(key, 0)); };
+  st.maps = count("maps");
+  st.maps_in_atlas = count("maps_in_atlas");
+  st.maps_merged = count("maps_merged");
+  st.loops_closed = count("loops_closed");
   if (!dense.empty()) {
     rec.dense_cloud(end, dense);
     st.dense_points = dense.size();
@@ -347,6 +353,7 @@ int run(const Options& opt) {
   summary["maps"] = slam.maps_started();
   summary["maps_merged"] = merges.size();
   summary["maps_in_atlas"] = slam.atlas_maps();  // inactive maps left at the end (not merged)
+  if (final_map) summary["final_map_id"] = final_map->map_id;  // the map of the outputs
   summary["merges"] = nlohmann::json::array();
   for (const MergeReport& m : merges)
     summary["merges"].push_back({{"map", m.merged_map},

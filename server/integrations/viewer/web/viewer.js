@@ -265,6 +265,10 @@ function showStatus(s) {
   $('reason').textContent = s.tracking_reason + (s.exploration_finished ? ' — exploration finished' : '');
   $('source').textContent =
       s.source_state ? `source: ${s.source_state}${s.source_message ? ' — ' + s.source_message : ''}` : '';
+  // The atlas: which map the view is in, and what became of the others.
+  $('maps').textContent = s.maps ? `${s.map_id} (${s.maps} started, ${s.maps_merged} merged, ` +
+          `${s.maps_in_atlas} kept, ${s.loops_closed} loops closed)` :
+                                   '—';
   $('keyframes').textContent = s.keyframes.toLocaleString();
   $('sparse_points').textContent = s.sparse_points.toLocaleString();
   $('dense_points').textContent = s.dense_points.toLocaleString();
