@@ -46,6 +46,11 @@ install(FILES qdslam-server.service DESTINATION ${CMAKE_INSTALL_DATADIR}/qdslam)
 qdslam_program(qdslam-bench-stall SOURCES bench/bench_stall.cpp transport_sink.cpp
   LIBS qdslam::server_core qdslam::transport CLI11::CLI11 nlohmann_json::nlohmann_json)
 
+# qdslam-bench-server: a recording replayed through the pipeline, paced, N runs: the final cloud's
+# delay, the published cloud's lag, CPU per pair and per stage, tracking times, accuracy.
+qdslam_program(qdslam-bench-server SOURCES bench/bench_server.cpp
+  LIBS qdslam::server_core qdslam::eval CLI11::CLI11 nlohmann_json::nlohmann_json)
+
 # qdslam-bench-igtl: pose latency, 1M-point cloud delivery and tracking with a stalled client,
 # for the OpenIGTLink endpoint (a client on the OpenIGTLink library).
 qdslam_program(qdslam-bench-igtl SOURCES bench/bench_igtl.cpp

@@ -2,9 +2,11 @@
 #include "server/pipeline/server_commands.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <filesystem>
 
 #include "core/base/log.hpp"
+#include "core/base/stage_stats.hpp"
 #include "core/io/pcd.hpp"
 #include "core/io/ply.hpp"
 #include "core/map/map_file.hpp"
@@ -64,6 +66,8 @@ std::string ServerCommands::finish_exploration() {
   const DenseResult r = dense->finish();
   p_.add_postprocess_time(r.postprocess_ms);
   p_.sink().dense_cloud(stamp, r.cloud);
+  const double after_last_frame_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - p_.last_frame_time()).count();
   // Checked once the cloud is on its way: subscribers do not wait for the check.
   const DenseStageReport q = dense->check_quality(*r.cloud);
   p_.set_exploration_finished(true, r.cloud->size(), q.quality_error.empty() ? &q.quality : nullptr);
@@ -73,12 +77,19 @@ std::string ServerCommands::finish_exploration() {
   // The noise scale tells the OR engineer how far the recording's depths disagreed beyond what
   // their geometry predicts (compression, calibration, motion): the fusion widened its bound so much.
   // The held-out-view check, how well the cloud agrees with keyframes that did not create its points.
-  char buf[480];
+  // And how long the OR waited for it: since the last tracked frame, and how far the published
+  // cloud lagged the camera meanwhile (docs/server.md, the status row dense_lag).
+  std::vector<double> lag = r.densify.published_lag_ms.empty() ? r.densify.cloud_lag_ms : r.densify.published_lag_ms;
+  const double lag_p50 = percentile(lag, 0.5), lag_p99 = percentile(lag, 0.99);
+  char buf[640];
   std::snprintf(buf, sizeof buf,
-                "exploration finished: dense cloud of %zu points published (%zu pairs; final densification %.0f ms, "
-                "post-processing %.0f ms: %zu outliers removed, denoiser %s; depth noise scale %.1f, max %.1f",
-                r.cloud->size(), r.densify.pairs_done, r.finish_ms, r.postprocess_ms, r.postprocess.outliers_removed,
-                r.postprocess.denoiser.c_str(), r.densify.noise_scale_median, r.densify.noise_scale_max);
+                "exploration finished: dense cloud of %zu points published %.0f ms after the last tracked frame "
+                "(%zu pairs, %zu of them left to the end; final densification %.0f ms, post-processing %.0f ms: "
+                "%zu outliers removed, denoiser %s; cloud lag behind the camera p50 %.0f ms, p99 %.0f ms; depth noise "
+                "scale %.1f, max %.1f",
+                r.cloud->size(), after_last_frame_ms, r.densify.pairs_done, r.densify.finish_pairs, r.finish_ms,
+                r.postprocess_ms, r.postprocess.outliers_removed, r.postprocess.denoiser.c_str(), lag_p50, lag_p99,
+                r.densify.noise_scale_median, r.densify.noise_scale_max);
   std::string reply = buf;
   if (q.quality_error.empty()) {
     std::snprintf(buf, sizeof buf,

@@ -304,6 +304,7 @@ void ServerPipeline::track(const Prepared& p) {
     tracking_state_ = to_string(out.state);
     if (out.state_changed || out.skipped) tracking_reason_ = out.reason;
     last_stamp_ = p.frame->timestamp;
+    last_frame_time_ = std::chrono::steady_clock::now();
   }
   if (out.state_changed || out.skipped)
     log().info("frame {}: {} — {}", out.frame_index, to_string(out.state), out.reason);
@@ -386,6 +387,11 @@ void ServerPipeline::publish_snapshot(const MapSnapshotPtr& snapshot) {
 double ServerPipeline::last_stamp() const {
   std::lock_guard lock(state_mutex_);
   return last_stamp_;
+}
+
+std::chrono::steady_clock::time_point ServerPipeline::last_frame_time() const {
+  std::lock_guard lock(state_mutex_);
+  return last_frame_time_;
 }
 
 void ServerPipeline::set_exploration_finished(bool finished, std::uint64_t dense_points, const HeldOutReport* quality) {
@@ -536,6 +542,17 @@ transport::Status ServerPipeline::status() const {
     s.cpu_s = d.background_cpu_ms / 1e3;  // the background threads'; finish() runs on the caller's and TBB's
     st.stages.push_back(s);
     st.stages.push_back(stage_status(postprocess_stats_));
+    // How far the published cloud lags the camera: per keyframe, from local mapping's snapshot
+    // that first held it to the end of the background post-processing whose cloud first held its
+    // points (the server publishes that cloud at most dense_update_period_ms later); keyframes
+    // only finish_exploration published count with its end.
+    transport::StageStatus lag;
+    lag.name = "dense_lag";
+    std::vector<double> lags = d.published_lag_ms.empty() ? d.cloud_lag_ms : d.published_lag_ms;
+    lag.processed = lags.size();
+    lag.latency_p50_ms = percentile(lags, 0.5);
+    lag.latency_p99_ms = percentile(lags, 0.99);
+    st.stages.push_back(lag);
   }
   st.stages.push_back(stage_status(pose_stats_));
   st.stages.push_back(stage_status(*publish_));

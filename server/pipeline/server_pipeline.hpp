@@ -21,6 +21,7 @@
 #include <sys/types.h>
 
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <functional>
 #include <memory>
@@ -121,6 +122,8 @@ class ServerPipeline {
   void publish_snapshot(const MapSnapshotPtr& snapshot);
   // The newest tracked frame's timestamp (stamps of what the commands publish).
   double last_stamp() const;
+  // When the newest frame was tracked (steady clock; the epoch before the first).
+  std::chrono::steady_clock::time_point last_frame_time() const;
   // finish_exploration's outcome for the status: finished or not, the published dense cloud's size
   // and its held-out-view check (null: not measured).
   void set_exploration_finished(bool finished, std::uint64_t dense_points = 0, const HeldOutReport* quality = nullptr);
@@ -195,6 +198,7 @@ class ServerPipeline {
   double dense_agreement_ = -1, dense_median_relative_ = -1, dense_coverage_ = -1;  // -1: not measured
   bool exploration_finished_ = false;
   double last_stamp_ = 0.0;  // timestamp of the newest tracked frame
+  std::chrono::steady_clock::time_point last_frame_time_{};  // when it was tracked
   double fps_ = 0.0;
   RunOutcome outcome_ = RunOutcome::kRunning;
   std::string failure_;

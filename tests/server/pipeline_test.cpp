@@ -84,7 +84,7 @@ TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
   EXPECT_LE(st.dense_coverage, 1.0);
   EXPECT_EQ(stage_names(st),
             (std::set<std::string>{"capture", "preprocess", "tracking", "local_mapping", "densify", "postprocess",
-                                   "publish_pose", "publish_map", "capture_to_pose", "process"}));
+                                   "dense_lag", "publish_pose", "publish_map", "capture_to_pose", "process"}));
   double tracking_cpu = 0, process_cpu = 0;
   for (const auto& s : st.stages) {
     if (s.name == "tracking") {

@@ -1,0 +1,293 @@
+// qdslam-bench-server: a recording replayed through the server's real pipeline (capture, decode,
+// tracking, local mapping, densification, post-processing; a sink in DDS's place), paced like a
+// camera, several times, with the figures the OR engineer asks of the dense cloud: how long after
+// the last frame the final cloud is published, how far the published cloud lags the camera during
+// the sweep, the CPU per keyframe pair, each stage's share of the CPU, tracking's per-frame time,
+// and the cloud's accuracy (against the data set's surface when it has one, else the held-out-view
+// check). Each figure is reported per run and as median [min, max] over the runs.
+#include <sys/resource.h>
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "core/base/error.hpp"
+#include "core/base/log.hpp"
+#include "core/base/stage_stats.hpp"
+#include "core/dense/plugin_registry.hpp"
+#include "core/eval/cloud_eval.hpp"
+#include "core/eval/trajectory_eval.hpp"
+#include "core/io/ply.hpp"
+#include "core/io/tum.hpp"
+#include "server/pipeline/dense_controller.hpp"
+#include "server/pipeline/publish_sink.hpp"
+#include "server/pipeline/server_pipeline.hpp"
+#include "server/preflight.hpp"
+#include "server/server_config.hpp"
+
+namespace qdslam::server::bench {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+double ms_between(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
+
+// What the subscribers would have received, with the steady-clock time of each cloud.
+class MeasuringSink final : public PublishSink {
+ public:
+  struct Cloud {
+    Clock::time_point at;
+    std::shared_ptr<const PointCloud> cloud;
+  };
+  void pose(const StampedPose& p) override {
+    std::lock_guard lock(mutex_);
+    poses_.push_back(p);
+  }
+  void keyframes(double, const Trajectory&) override {}
+  void sparse_map(double, std::shared_ptr<const PointCloud>) override {}
+  void dense_cloud(double, std::shared_ptr<const PointCloud> cloud) override {
+    std::lock_guard lock(mutex_);
+    clouds_.push_back({Clock::now(), std::move(cloud)});
+  }
+  void status(const transport::Status&) override {}
+  Trajectory poses() const {
+    std::lock_guard lock(mutex_);
+    return poses_;
+  }
+  std::vector<Cloud> clouds() const {
+    std::lock_guard lock(mutex_);
+    return clouds_;
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  Trajectory poses_;
+  std::vector<Cloud> clouds_;
+};
+
+json percentiles(std::vector<double> v) {
+  json j;
+  j["n"] = v.size();
+  if (v.empty()) return j;
+  j["p50_ms"] = percentile(v, 0.5);
+  j["p99_ms"] = percentile(v, 0.99);
+  j["max_ms"] = *std::max_element(v.begin(), v.end());
+  return j;
+}
+
+double peak_rss_mb() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_maxrss) / 1024.0;  // kB on Linux
+}
+
+// The cloud against the data set's surface (synthetic sequences: surface.ply, groundtruth.tum),
+// aligned as qdslam-eval cloud does: the Sim3 of the published poses to the ground truth, then ICP;
+// only surface seen by two views or more counts for the coverage.
+json accuracy(const fs::path& dataset, const Trajectory& poses, const PointCloud& cloud) {
+  json j;
+  const fs::path mesh_file = dataset / "surface.ply", gt_file = dataset / "groundtruth.tum";
+  if (!fs::exists(mesh_file) || !fs::exists(gt_file)) {
+    j["skipped"] = "no surface.ply and groundtruth.tum in the data set";
+    return j;
+  }
+  try {
+    const TrajectoryEvalResult traj = evaluate_trajectory(poses, read_tum(gt_file.string()));
+    j["ate_percent_of_path"] = traj.ate_rmse_percent;
+    CloudEvalOptions o;
+    o.initial = traj.alignment;
+    o.min_views = 2;
+    const CloudEvalResult r = evaluate_cloud(cloud, read_ply_mesh(mesh_file.string()), o);
+    j["rmse"] = r.distance.rmse;
+    j["rmse_below_p85"] = r.rmse_below_p85;
+    j["fraction_within"] = r.fraction_within;
+    j["coverage"] = r.coverage.fraction;
+  } catch (const Error& e) {
+    j["error"] = e.what();
+  }
+  return j;
+}
+
+json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
+  MeasuringSink sink;
+  OpenedSource opened = open_source(cfg);
+  ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
+  std::vector<double> track_ms, track_cpu_ms;
+  Clock::time_point last_frame{}, first_frame{};
+  p.on_frame_timing([&](const FrameTiming& t) {
+    // On the tracking thread only: no lock needed until wait() has returned.
+    const auto now = Clock::now();
+    if (track_ms.empty()) first_frame = now;
+    last_frame = now;
+    track_ms.push_back(t.track_ms);
+    track_cpu_ms.push_back(t.track_cpu_ms);
+  });
+  p.start();
+  const RunOutcome outcome = p.wait();
+  if (outcome != RunOutcome::kFinished) throw Error("the pipeline run did not finish: " + p.failure());
+  const transport::Status status = p.status();
+  json j;
+  j["frames"] = p.frames_captured();
+  j["frames_dropped"] = p.frames_dropped();
+  j["frames_tracked"] = p.frames_tracked();
+  j["poses"] = p.poses_published();
+  j["sweep_s"] = ms_between(first_frame, last_frame) / 1e3;
+  j["tracking_wall"] = percentiles(track_ms);
+  j["tracking_cpu"] = percentiles(track_cpu_ms);
+  j["maps"] = status.maps;
+  j["maps_merged"] = status.maps_merged;
+
+  const std::vector<MeasuringSink::Cloud> clouds = sink.clouds();
+  DenseController* dense = p.dense();
+  const auto final_cloud = dense ? dense->final_cloud() : nullptr;
+  const auto final_it = std::find_if(clouds.begin(), clouds.end(), [&](const MeasuringSink::Cloud& c) {
+    return final_cloud && c.cloud == final_cloud;
+  });
+  if (final_it != clouds.end()) {
+    j["final_cloud_after_last_frame_ms"] = ms_between(last_frame, final_it->at);
+    j["final_points"] = final_it->cloud->size();
+  }
+  j["progressive_clouds"] = std::count_if(clouds.begin(), clouds.end(), [&](const MeasuringSink::Cloud& c) {
+    return c.at <= last_frame && c.cloud != final_cloud;
+  });
+  if (dense) {
+    const DensifyStats d = dense->stats();
+    j["pairs"] = d.pairs_done;
+    j["pair_ms"] = d.pairs_done ? (d.feature_ms + d.propagation_ms) / static_cast<double>(d.pairs_done) : 0.0;
+    j["finish_pairs"] = d.finish_pairs;
+    j["cloud_lag"] = percentiles(d.cloud_lag_ms);
+    j["published_lag"] = percentiles(d.published_lag_ms);
+  }
+  double process_cpu = 0.0;
+  for (const auto& s : status.stages)
+    if (s.name == "process") process_cpu = s.cpu_s;
+  j["cpu_s"] = process_cpu;
+  for (const auto& s : status.stages)
+    if (s.cpu_s > 0.0 && s.name != "process" && process_cpu > 0.0) j["cpu_share"][s.name] = s.cpu_s / process_cpu;
+  j["held_out"] = {{"agreeing_fraction", status.dense_agreement},
+                   {"median_relative", status.dense_median_relative},
+                   {"coverage", status.dense_coverage}};
+  if (evaluate && final_cloud) j["accuracy"] = accuracy(dataset, sink.poses(), *final_cloud);
+  j["peak_rss_mb"] = peak_rss_mb();
+  return j;
+}
+
+// The value at `path` (a JSON pointer) of every run that has it.
+std::vector<double> values(const json& runs, const std::string& path) {
+  std::vector<double> v;
+  const json::json_pointer ptr(path);
+  for (const json& r : runs)
+    if (r.contains(ptr) && r.at(ptr).is_number()) v.push_back(r.at(ptr).get<double>());
+  return v;
+}
+
+json spread(std::vector<double> v) {
+  if (v.empty()) return nullptr;
+  std::sort(v.begin(), v.end());
+  return {{"median", percentile(v, 0.5)}, {"min", v.front()}, {"max", v.back()}, {"runs", v.size()}};
+}
+
+const std::vector<std::pair<std::string, std::string>> kFigures = {
+    {"final cloud after the last frame (ms)", "/final_cloud_after_last_frame_ms"},
+    {"published cloud lag p50 (ms)", "/published_lag/p50_ms"},
+    {"published cloud lag p99 (ms)", "/published_lag/p99_ms"},
+    {"published cloud lag max (ms)", "/published_lag/max_ms"},
+    {"tracking wall p50 (ms)", "/tracking_wall/p50_ms"},
+    {"tracking wall p99 (ms)", "/tracking_wall/p99_ms"},
+    {"CPU per pair (ms)", "/pair_ms"},
+    {"pairs", "/pairs"},
+    {"pairs left to finish", "/finish_pairs"},
+    {"final points", "/final_points"},
+    {"frames dropped", "/frames_dropped"},
+    {"process CPU (s)", "/cpu_s"},
+    {"tracking CPU share", "/cpu_share/tracking"},
+    {"local mapping CPU share", "/cpu_share/local_mapping"},
+    {"densifier CPU share", "/cpu_share/densify"},
+    {"held-out agreement", "/held_out/agreeing_fraction"},
+    {"held-out coverage", "/held_out/coverage"},
+    {"cloud RMSE (scene units)", "/accuracy/rmse"},
+    {"cloud coverage", "/accuracy/coverage"},
+    {"ATE (% of path)", "/accuracy/ate_percent_of_path"},
+    {"peak RSS (MB)", "/peak_rss_mb"},
+};
+
+int run(int argc, char** argv) {
+  CLI::App app{
+      "qdslam-bench-server: replays a recording through the server's pipeline, paced like a camera, N times; "
+      "reports the final cloud's delay after the last frame, the published cloud's lag, CPU per pair and per "
+      "stage, tracking times and the cloud's accuracy (median [min, max] over the runs)"};
+  std::string dataset, config_file, calibration, json_out;
+  int repeat = 3, max_frames = 0;
+  double speed = 1.0;
+  bool no_eval = false;
+  app.add_option("--dataset", dataset, "recording folder (qdslam-synth output, TUM-style, KITTI, sinus)")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  app.add_option("--config", config_file, "server config YAML (as qdslam-server --config); source.* is overridden")
+      ->check(CLI::ExistingFile);
+  app.add_option("--calibration", calibration, "calibration file (default: the data set's own)")
+      ->check(CLI::ExistingFile);
+  app.add_option("--repeat", repeat, "runs")->check(CLI::Range(1, 100));
+  app.add_option("--frames", max_frames, "stop after N frames (0 = all)")->check(CLI::Range(0, 1000000));
+  app.add_option("--speed", speed, "replay at this multiple of the recorded frame rate")->check(CLI::Range(0.05, 20.0));
+  app.add_flag("--no-eval", no_eval, "skip the comparison with the data set's surface");
+  app.add_option("--json", json_out, "write every run and the spread as JSON here");
+  CLI11_PARSE(app, argc, argv);
+  set_log_level("warn");
+  try {
+    ServerConfig cfg = config_file.empty() ? ServerConfig{} : load_server_config(config_file);
+    cfg.source.kind = "dataset";
+    cfg.source.path = dataset;
+    cfg.source.pace = "realtime";
+    cfg.source.speed = speed;
+    cfg.source.max_frames = max_frames;
+    if (!calibration.empty()) cfg.source.calibration = calibration;
+    cfg.output.save_map_on_exit = cfg.output.save_cloud_on_exit = false;
+    cfg.integrations = {};  // no browser view or OpenIGTLink endpoint
+    json runs = json::array();
+    for (int i = 0; i < repeat; ++i) {
+      std::cerr << "run " << i + 1 << "/" << repeat << " on " << dataset << " ..." << std::flush;
+      runs.push_back(one_run(cfg, dataset, !no_eval));
+      const json& r = runs.back();
+      std::cerr << " final cloud " << r.value("final_cloud_after_last_frame_ms", -1.0) << " ms after the last frame, "
+                << r.value("pairs", 0) << " pairs\n";
+    }
+    json out;
+    out["dataset"] = dataset;
+    out["speed"] = speed;
+    out["runs"] = runs;
+    std::printf("%-40s %12s %12s %12s\n", "figure", "median", "min", "max");
+    for (const auto& [label, path] : kFigures) {
+      const json s = spread(values(runs, path));
+      out["spread"][path.substr(1)] = s;
+      if (s.is_null()) continue;
+      std::printf("%-40s %12.4g %12.4g %12.4g\n", label.c_str(), s["median"].get<double>(), s["min"].get<double>(),
+                  s["max"].get<double>());
+    }
+    if (!json_out.empty()) {
+      std::ofstream f(json_out);
+      if (!f) throw IoError("cannot write '" + json_out + "'");
+      f << out.dump(2) << "\n";
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "qdslam-bench-server: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace qdslam::server::bench
+
+int main(int argc, char** argv) { return qdslam::server::bench::run(argc, argv); }
