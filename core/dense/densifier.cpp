@@ -371,6 +371,7 @@ void Densifier::add_snapshot(MapSnapshotPtr snapshot) {
     if (!d.in_graph_locked(it->first)) {
       d.dirty.insert(it->first.first);
       d.depth_only.erase(it->first.first);
+      ++d.stats.pairs_dropped;
       it = d.done.erase(it);
     } else {
       ++it;

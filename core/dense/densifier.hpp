@@ -86,6 +86,9 @@ struct DensifyStats {
   std::size_t pairs_speculative = 0, pairs_redone = 0;
   // Done pairs whose matches were triangulated again after a small pose change, and the time it took.
   std::size_t pairs_retriangulated = 0;
+  // Densified pairs dropped because they left the graph (a culled keyframe, a baseline out of
+  // range, another partner ranked better): work a batch run over the last snapshot never does.
+  std::size_t pairs_dropped = 0;
   double retriangulation_ms = 0;
   double background_pair_ms = 0, background_fusion_ms = 0, background_hook_ms = 0;
   double background_cpu_ms = 0;  // CPU time of the background threads so far (pairs, fusion, hook)

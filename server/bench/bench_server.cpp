@@ -20,6 +20,7 @@
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
+#include "core/base/malloc_tuning.hpp"
 #include "core/base/stage_stats.hpp"
 #include "core/dense/plugin_registry.hpp"
 #include "core/eval/cloud_eval.hpp"
@@ -86,6 +87,14 @@ json percentiles(std::vector<double> v) {
   return j;
 }
 
+// User + system CPU of the whole process so far (s).
+double process_cpu_s() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec) / 1e6;
+}
+
 double peak_rss_mb() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
@@ -120,6 +129,7 @@ json accuracy(const fs::path& dataset, const Trajectory& poses, const PointCloud
 }
 
 json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
+  const double cpu0 = process_cpu_s();
   MeasuringSink sink;
   OpenedSource opened = open_source(cfg);
   ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
@@ -169,9 +179,8 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
     j["cloud_lag"] = percentiles(d.cloud_lag_ms);
     j["published_lag"] = percentiles(d.published_lag_ms);
   }
-  double process_cpu = 0.0;
-  for (const auto& s : status.stages)
-    if (s.name == "process") process_cpu = s.cpu_s;
+  // This run's share of the process's CPU (the status row "process" counts since the start).
+  const double process_cpu = process_cpu_s() - cpu0;
   j["cpu_s"] = process_cpu;
   for (const auto& s : status.stages)
     if (s.cpu_s > 0.0 && s.name != "process" && process_cpu > 0.0) j["cpu_share"][s.name] = s.cpu_s / process_cpu;
@@ -179,7 +188,7 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
                    {"median_relative", status.dense_median_relative},
                    {"coverage", status.dense_coverage}};
   if (evaluate && final_cloud) j["accuracy"] = accuracy(dataset, sink.poses(), *final_cloud);
-  j["peak_rss_mb"] = peak_rss_mb();
+  j["peak_rss_mb"] = peak_rss_mb();  // of the process: the largest run's so far
   return j;
 }
 
@@ -290,4 +299,7 @@ int run(int argc, char** argv) {
 }  // namespace
 }  // namespace qdslam::server::bench
 
-int main(int argc, char** argv) { return qdslam::server::bench::run(argc, argv); }
+int main(int argc, char** argv) {
+  qdslam::keep_freed_memory_for_reuse();  // as qdslam-server does (core/base/malloc_tuning.hpp)
+  return qdslam::server::bench::run(argc, argv);
+}

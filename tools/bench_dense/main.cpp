@@ -23,6 +23,7 @@
 
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
+#include "core/base/malloc_tuning.hpp"
 #include "core/base/stage_clock.hpp"
 #include "core/dense/densifier.hpp"
 #include "core/dense/neighbourhood_graph.hpp"
@@ -375,6 +376,7 @@ int run(const Options& o) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  qdslam::keep_freed_memory_for_reuse();  // per-pair buffers are reused, not faulted in again
   Options o;
   CLI::App app{"qdslam-bench-dense: densify a synthetic sequence with ground-truth poses; report timings and accuracy"};
   auto* data = app.add_option("--dataset", o.dataset, "existing qdslam-synth folder (with --depth for the keyframe coverage)");

@@ -18,6 +18,7 @@ inline nlohmann::json densify_background_json(const DensifyStats& s) {
   return {{"pairs_speculative", s.pairs_speculative},
           {"pairs_redone", s.pairs_redone},
           {"pairs_retriangulated", s.pairs_retriangulated},
+          {"pairs_dropped", s.pairs_dropped},
           {"retriangulation_ms", s.retriangulation_ms},
           {"pair_ms", s.background_pair_ms},
           {"fusion_ms", s.background_fusion_ms},

@@ -8,7 +8,6 @@
 // sub-pixel phase of the match (pixel locking). Coverage: the share of the reference pixels that
 // the second keyframe sees (GT depth test) which got a match, and why the others did not.
 #include <CLI/CLI.hpp>
-
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -20,6 +19,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/base/error.hpp"
+#include "core/base/malloc_tuning.hpp"
 #include "core/dense/densifier.hpp"
 #include "core/dense/epipolar.hpp"
 #include "core/dense/neighbourhood_graph.hpp"
@@ -359,6 +359,7 @@ int run(const Options& o) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  qdslam::keep_freed_memory_for_reuse();  // per-pair buffers are reused, not faulted in again
   Options o;
   CLI::App app{"qdslam-dense-diag: per-pair densification error and coverage against a synthetic sequence's GT depth"};
   app.add_option("--dataset", o.dataset, "qdslam-synth folder generated with --depth")->required();

@@ -7,11 +7,13 @@
 #include <opencv2/core.hpp>
 
 #include "core/base/error.hpp"
+#include "core/base/malloc_tuning.hpp"
 #include "densify_modes.hpp"
 
 using namespace qdslam::densify_tool;
 
 int main(int argc, char** argv) {
+  qdslam::keep_freed_memory_for_reuse();  // per-pair buffers are reused, not faulted in again
   CLI::App app{"Quasi-dense reconstruction of a stereo pair or a saved SLAM map, and plugin comparisons"};
   app.require_subcommand(1);
 

@@ -15,6 +15,7 @@
 #include <random>
 
 #include "core/base/error.hpp"
+#include "core/base/malloc_tuning.hpp"
 #include "core/dense/postprocess.hpp"
 #include "core/io/pcd.hpp"
 #include "core/io/ply.hpp"
@@ -116,6 +117,7 @@ nlohmann::json to_json(const PostprocessStats& s) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  qdslam::keep_freed_memory_for_reuse();  // cloud-sized buffers are reused, not faulted in again
   CLI::App app{
       "Post-process a point cloud (outlier filter + denoiser plugins, paper §II-F) and report the timings. "
       "Plugin names and parameters: qdslam-plugins."};
