@@ -80,6 +80,7 @@ densify:
   alpha_min: 0.05  # alpha_0: minimum baseline / median depth of a pair — allowed [0, 10]
   alpha_max: 0.09  # alpha_1: maximum baseline / median depth of a pair — allowed [0, 10]
   max_neighbours: 3  # pairs per keyframe in the neighbourhood graph — allowed [1, 20]
+  reference_spacing: 0  # leave keyframes out of the graph that are closer than this (baseline / median depth) to an earlier graph keyframe looking the same way (0 = use every keyframe) — allowed [0, 1]
   window: 19  # N: matching window side (px, odd) — allowed [3, 51]
   tau: 0.3  # tau: minimum matching score — allowed [-1, 1]
   parallax_min_deg: 2.14  # gamma_0: minimum parallax (deg) — allowed [0, 180]

@@ -42,6 +42,10 @@ struct DensifyConfig {
   double alpha_min = 0.05;
   double alpha_max = 0.09;
   int max_neighbours = 3;           // best neighbours per keyframe: keeps G sparse, O(#keyframes) edges
+  // Keyframes closer than this (baseline / median depth) to an earlier keyframe of the graph,
+  // looking the same way, are left out of it: they would densify nearly the same view again
+  // (neighbourhood_graph.hpp). 0 = every keyframe.
+  double reference_spacing = 0.0;
   int window = 19;                  // N: NCC window side (px), odd
   double tau = 0.3;                 // minimum matching score
   double parallax_min_deg = 2.14;   // gamma_0
@@ -84,6 +88,10 @@ struct DensifyConfig {
     v("alpha_min", alpha_min, "alpha_0: minimum baseline / median depth of a pair", in_range(0.0, 10.0));
     v("alpha_max", alpha_max, "alpha_1: maximum baseline / median depth of a pair", in_range(0.0, 10.0));
     v("max_neighbours", max_neighbours, "pairs per keyframe in the neighbourhood graph", in_range(1, 20));
+    v("reference_spacing", reference_spacing,
+      "leave keyframes out of the graph that are closer than this (baseline / median depth) to an earlier graph "
+      "keyframe looking the same way (0 = use every keyframe)",
+      in_range(0.0, 1.0));
     v("window", window, "N: matching window side (px, odd)", in_range(3, 51));
     v("tau", tau, "tau: minimum matching score", in_range(-1.0, 1.0));
     v("parallax_min_deg", parallax_min_deg, "gamma_0: minimum parallax (deg)", in_range(0.0, 180.0));

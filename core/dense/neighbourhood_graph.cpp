@@ -38,6 +38,29 @@ NeighbourhoodGraph build_neighbourhood_graph(std::span<const GraphKeyframe> keyf
       usable.push_back(&k);
     }
   }
+  if (config.reference_spacing > 0.0) {
+    // In id order (creation order): adding keyframes to a map leaves earlier choices as they were.
+    std::sort(usable.begin(), usable.end(),
+              [](const GraphKeyframe* a, const GraphKeyframe* b) { return a->id < b->id; });
+    const double spacing_cos = std::cos(kSpacingAxisDeg * M_PI / 180.0);
+    std::vector<const GraphKeyframe*> members;
+    for (const GraphKeyframe* k : usable) {
+      const GraphKeyframe* near = nullptr;
+      for (const GraphKeyframe* m : members)
+        if ((m->T_w_c.translation() - k->T_w_c.translation()).norm() < config.reference_spacing * k->median_depth &&
+            m->T_w_c.linear().col(2).dot(k->T_w_c.linear().col(2)) >= spacing_cos) {
+          near = m;
+          break;
+        }
+      if (near) {
+        g.rejected.push_back({k->id, "within reference_spacing " + fmt(config.reference_spacing) +
+                                         " of the depth of keyframe " + std::to_string(near->id)});
+      } else {
+        members.push_back(k);
+      }
+    }
+    usable = std::move(members);
+  }
   const double mid = 0.5 * (config.alpha_min + config.alpha_max);
   const double half = std::max(0.5 * (config.alpha_max - config.alpha_min), 1e-12);
   const double min_cos = std::cos(kMaxAxisAngleDeg * M_PI / 180.0);

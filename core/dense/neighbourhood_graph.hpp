@@ -4,6 +4,13 @@
 // overlapping), and overlapping views. Each keyframe keeps its best max_neighbours candidates
 // (alpha closest to the middle of the range, similar viewing direction), so G has
 // O(#keyframes) edges; an edge chosen by both ends is kept once.
+//
+// With DensifyConfig::reference_spacing s > 0 the graph is built over a subset of the keyframes:
+// in id order, a keyframe joins unless an earlier member lies within s x its median depth and
+// within kSpacingAxisDeg of its viewing direction. Tracking takes keyframes for tracking's sake;
+// a sweep at 1280x720 takes ten a second, a few tenths of a percent of the depth apart, each
+// seeing nearly the whole view of the one before. Densifying each of them costs a pair apiece for
+// points that fusion merges into the same voxels.
 #pragma once
 
 #include <optional>
@@ -45,6 +52,8 @@ struct NeighbourhoodGraph {
 inline constexpr double kAxisWeight = 2.0;
 // Optical axes further apart than this never pair: the windows would no longer correlate.
 inline constexpr double kMaxAxisAngleDeg = 45.0;
+// reference_spacing: a keyframe turned further than this from every near member still joins.
+inline constexpr double kSpacingAxisDeg = 10.0;
 
 NeighbourhoodGraph build_neighbourhood_graph(std::span<const GraphKeyframe> keyframes, const DensifyConfig& config,
                                              const PinholeCamera& camera);

@@ -6,6 +6,7 @@
 // and the cloud's accuracy (against the data set's surface when it has one, else the held-out-view
 // check). Each figure is reported per run and as median [min, max] over the runs.
 #include <sys/resource.h>
+#include <yaml-cpp/yaml.h>
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
@@ -255,7 +256,22 @@ int run(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   set_log_level("warn");
   try {
-    ServerConfig cfg = config_file.empty() ? ServerConfig{} : load_server_config(config_file);
+    ServerConfig cfg;
+    if (!config_file.empty()) {
+      // The file's source section is this replay's: set before the config's checks read it.
+      YAML::Node root;
+      try {
+        root = YAML::LoadFile(config_file);
+      } catch (const YAML::Exception& e) {
+        throw ConfigError(config_file + ": not valid YAML: " + e.what());
+      }
+      if (!root || root.IsNull()) root = YAML::Node(YAML::NodeType::Map);
+      root["source"]["kind"] = "dataset";
+      root["source"]["path"] = dataset;
+      YAML::Emitter out;
+      out << root;
+      cfg = parse_server_config(out.c_str(), config_file);
+    }
     cfg.source.kind = "dataset";
     cfg.source.path = dataset;
     cfg.source.pace = "realtime";

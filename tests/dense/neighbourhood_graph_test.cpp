@@ -49,6 +49,36 @@ TEST(NeighbourhoodGraph, EdgesObeyTheAlphaRangeAndStaySparse) {
   EXPECT_TRUE(g.rejected.empty());
 }
 
+// reference_spacing: of keyframes 0.3 mm apart (alpha 0.003), one in every ten joins with spacing
+// 0.03; the others are left out with a reason naming the member they are near, and the graph
+// over the members still obeys the alpha range. A keyframe turned away from its near members joins.
+TEST(NeighbourhoodGraph, ReferenceSpacingLeavesOutKeyframesNearAnEarlierMember) {
+  auto kfs = sweep(100, 0.3);
+  DensifyConfig c;
+  const auto all = build_neighbourhood_graph(kfs, c, kCam);
+  c.reference_spacing = 0.03;
+  const auto thin = build_neighbourhood_graph(kfs, c, kCam);
+  std::set<KeyframeId> members;
+  for (const auto& e : thin.edges) {
+    members.insert(e.first);
+    members.insert(e.second);
+    EXPECT_GE(e.alpha, c.alpha_min - 1e-12);
+    EXPECT_LE(e.alpha, c.alpha_max + 1e-12);
+    EXPECT_EQ(e.first % 10, 0u) << "a keyframe within 3 mm of a member paired";
+    EXPECT_EQ(e.second % 10, 0u);
+  }
+  EXPECT_GE(members.size(), 8u);
+  EXPECT_LT(thin.edges.size() * 5, all.edges.size());
+  ASSERT_EQ(thin.rejected.size(), 90u);
+  EXPECT_NE(thin.rejected.front().reason.find("reference_spacing"), std::string::npos) << thin.rejected.front().reason;
+  EXPECT_NE(thin.rejected.front().reason.find("keyframe 0"), std::string::npos) << thin.rejected.front().reason;
+  // Keyframe 5 turned by 20 degrees: not the same view, so it joins.
+  kfs[5].T_w_c = test::looking_down({1.5, 0.0, 100.0}, 20.0);
+  const auto turned = build_neighbourhood_graph(kfs, c, kCam);
+  EXPECT_EQ(turned.rejected.size(), 89u);
+  for (const auto& r : turned.rejected) EXPECT_NE(r.keyframe, 5u);
+}
+
 TEST(NeighbourhoodGraph, PrefersSimilarViewingDirections) {
   std::vector<GraphKeyframe> kfs = {{0, test::looking_down({0, 0, 100}), 100.0},
                                     {1, test::looking_down({7, 0, 100}, 30.0), 100.0},
