@@ -66,7 +66,10 @@ struct SourceConfig {
       "cameras: pixel format (auto = the first the device offers of yuyv, nv12, uyvy, bgr24, rgb24, bgrx32, mjpeg, "
       "gray8)",
       OneOf{"auto", "yuyv", "uyvy", "nv12", "mjpeg", "bgr24", "rgb24", "bgrx32", "gray8"});
-    v("fps", fps, "cameras: requested frame rate (Hz, 0 = device default)", in_range(0.0, 1000.0));
+    v("fps", fps,
+      "cameras: requested frame rate (Hz, 0 = device default); dataset/video with pace realtime: the rate of a "
+      "recording that has none (frames numbered, not timed)",
+      in_range(0.0, 1000.0));
     v("frame_timeout_ms", frame_timeout_ms, "cameras: no frame for this long = device lost, reopen",
       in_range(100, 60000));
     v("reconnect_initial_ms", reconnect_initial_ms, "first reopen delay after the device is lost (doubles)",

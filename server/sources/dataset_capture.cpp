@@ -6,9 +6,16 @@
 namespace qdslam::server {
 
 DatasetCapture::DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames,
-                               double speed)
-    : path_(std::move(path)), dataset_format_(format), realtime_(realtime), max_frames_(max_frames), speed_(speed) {
+                               double speed, double unknown_rate_fps)
+    : path_(std::move(path)),
+      dataset_format_(format),
+      realtime_(realtime),
+      max_frames_(max_frames),
+      speed_(speed),
+      unknown_rate_fps_(unknown_rate_fps) {
   if (!(speed_ > 0)) throw ConfigError("source.speed must be > 0 (got " + std::to_string(speed_) + ")");
+  if (realtime_ && !(unknown_rate_fps_ > 0))
+    throw ConfigError("source.fps must be > 0 to pace a recording (got " + std::to_string(unknown_rate_fps_) + ")");
 }
 
 void DatasetCapture::open() {
@@ -34,6 +41,9 @@ void DatasetCapture::interrupt() {
 std::string DatasetCapture::description() const {
   if (!source_) return path_;
   if (!realtime_) return source_->description() + " (as fast as possible)";
+  if (source_->fps() <= 0)
+    return source_->description() + " (no recorded rate: paced at " +
+           std::to_string(unknown_rate_fps_ * speed_).substr(0, 5) + " fps, source.fps x source.speed)";
   if (speed_ == 1.0) return source_->description() + " (paced at the recorded rate)";
   return source_->description() + " (paced at " + std::to_string(speed_).substr(0, 4) + "x the recorded rate)";
 }
@@ -52,9 +62,15 @@ CaptureSource::Result DatasetCapture::next(std::chrono::milliseconds timeout) {
   if (delivered_ == 0) start_ = std::chrono::steady_clock::now();
   if (realtime_) {
     // The frame's due time on the recording's own clock (its timestamps; i / fps when they do not
-    // increase, e.g. a video without timestamps).
+    // increase, e.g. a video without timestamps). A recording whose rate is unknown numbers its
+    // frames instead (an image folder named by frame number, without times): paced by them as
+    // seconds it would play at one frame a second, so it plays at source.fps.
     double offset = pending_->timestamp - first_timestamp_;
-    if (!(offset >= 0.0) && source_->fps() > 0) offset = static_cast<double>(delivered_) / source_->fps();
+    if (source_->fps() <= 0) {
+      offset = static_cast<double>(delivered_) / unknown_rate_fps_;
+    } else if (!(offset >= 0.0)) {
+      offset = static_cast<double>(delivered_) / source_->fps();
+    }
     const auto due = start_ + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                                   std::chrono::duration<double>(std::max(offset, 0.0) / speed_));
     const auto deadline = std::chrono::steady_clock::now() + timeout;

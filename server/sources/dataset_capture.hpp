@@ -15,8 +15,10 @@ namespace qdslam::server {
 class DatasetCapture final : public CaptureSource {
  public:
   // `max_frames` 0 = all. `speed`: with `realtime`, the multiple of the recorded rate frames are
-  // delivered at. Nothing is read before open().
-  DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames = 0, double speed = 1.0);
+  // delivered at. `unknown_rate_fps`: the rate a recording without one is replayed at (its
+  // timestamps are then frame numbers, not seconds). Nothing is read before open().
+  DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames = 0, double speed = 1.0,
+                 double unknown_rate_fps = 30.0);
 
   void open() override;
   Result next(std::chrono::milliseconds timeout) override;
@@ -33,6 +35,7 @@ class DatasetCapture final : public CaptureSource {
   bool realtime_;
   std::size_t max_frames_;
   double speed_ = 1.0;
+  double unknown_rate_fps_ = 30.0;
   std::unique_ptr<FrameSource> source_;
   std::optional<Frame> pending_;  // read ahead: the next frame, waiting for its time
   std::size_t delivered_ = 0;

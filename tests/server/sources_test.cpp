@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <opencv2/imgcodecs.hpp>
 
 #include "core/base/error.hpp"
 #include "server/server_config.hpp"
@@ -126,6 +127,36 @@ TEST(DatasetCapture, SpeedScalesThePacing) {
   EXPECT_GE(std::chrono::steady_clock::now() - t0, 190ms);
   EXPECT_NE(src.description().find("0.50x"), std::string::npos) << src.description();
   EXPECT_THROW(DatasetCapture(test::synth_sequence(), DatasetFormat::kAuto, true, 0, 0.0), ConfigError);
+}
+
+// An image folder named by frame number with poses by frame number (the real sinus sequence's
+// layout) has no recorded rate: its timestamps are frame numbers. Paced, it plays at source.fps,
+// not at one frame per "second" of frame numbers.
+TEST(DatasetCapture, ARecordingWithoutARatePlaysAtTheConfiguredFps) {
+  testing::TempDir dir;
+  const fs::path frames = dir.path() / "frames";
+  fs::create_directories(frames);
+  std::ofstream poses(dir.path() / "poses_tum_format.txt");
+  for (int i = 0; i < 5; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "%08d.png", 2600 + 3 * i);  // numbers with gaps, as frames go missing
+    cv::imwrite((frames / name).string(), cv::Mat(48, 64, CV_8UC3, cv::Scalar(40 * i, 80, 120)));
+    poses << 2600 + 3 * i << " 0 0 " << i << " 0 0 0 1\n";
+  }
+  poses.close();
+  DatasetCapture src(dir.path().string(), DatasetFormat::kAuto, true, 0, 1.0, 50.0);
+  src.open();
+  EXPECT_NE(src.description().find("no recorded rate: paced at 50"), std::string::npos) << src.description();
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int i = 0; i < 5; ++i) {
+    const auto r = src.next(30s);
+    ASSERT_EQ(r.status, CaptureSource::Status::kFrame);
+    EXPECT_DOUBLE_EQ(r.frame.timestamp, 2600.0 + 3 * i);  // the frame numbers stay the stamps
+  }
+  const auto took = std::chrono::steady_clock::now() - t0;
+  EXPECT_GE(took, 75ms);  // frame 4 is due 4 / 50 s after frame 0
+  EXPECT_LT(took, 6s);    // by frame numbers as seconds it would be 12 s
+  EXPECT_THROW(DatasetCapture(dir.path().string(), DatasetFormat::kAuto, true, 0, 1.0, 0.0), ConfigError);
 }
 
 TEST(DatasetCapture, MissingDataSetIsAnIoErrorNamingIt) {
