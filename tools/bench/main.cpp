@@ -131,7 +131,10 @@ nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool pac
   const auto start = std::chrono::steady_clock::now();
   while (auto f = source->next()) {
     if (paced) {
-      std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / source->fps()));
+      // A recording without a rate (frames numbered, not timed) plays at 30 fps, as qdslam-run's
+      // and the server's default.
+      const double fps = source->fps() > 0 ? source->fps() : 30.0;
+      std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / fps));
     }
     const TrackingOutput out = slam.track(f->image, f->index, f->timestamp, mask);
     est.add(out);

@@ -41,6 +41,7 @@ struct Options {
   std::string dataset, format = "auto", config, calibration, output, mode = "sequential", load_map, mcap;
   std::size_t max_frames = 0, start_frame = 0;
   bool realtime = false, quiet = false, localization_only = false, no_dense = false, no_backfill = false;
+  double fps = 30.0;  // --realtime pace of a recording without a rate
 };
 
 // Poses for the frames without a live one, localised against the final map: the data set is read
@@ -247,8 +248,10 @@ int run(const Options& opt) {
   while (auto frame = source->next()) {
     if (frame->index < opt.start_frame) continue;
     if (opt.max_frames && frames >= opt.max_frames) break;
-    if (opt.realtime && source->fps() > 0) {
-      std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / source->fps()));
+    if (opt.realtime) {
+      // A recording without a rate (frames numbered, not timed) plays at --fps.
+      const double fps = source->fps() > 0 ? source->fps() : opt.fps;
+      std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / fps));
     }
     if (frames == 0 && (frame->image.cols != camera.width() || frame->image.rows != camera.height())) {
       throw InputError("the frames of '" + opt.dataset + "' are " + std::to_string(frame->image.cols) + "x" +
@@ -524,6 +527,10 @@ int main(int argc, char** argv) {
   app.add_flag("--realtime", opt.realtime,
                "pace frames at the recorded frame rate; threaded tracking then never waits for mapping, as with a "
                "camera");
+  app.add_option("--fps", opt.fps,
+                 "with --realtime: the rate of a recording that has none (frames numbered, not timed)")
+      ->check(CLI::Range(0.1, 1000.0))
+      ->capture_default_str();
   app.add_option("--start-frame", opt.start_frame, "skip the data set's first N frames");
   app.add_option("--max-frames", opt.max_frames, "stop after N frames (0 = all)");
   app.add_option("--load-map", opt.load_map, "start from a saved map (relocalises in it)");
