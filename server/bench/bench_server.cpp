@@ -28,6 +28,7 @@
 #include "core/eval/trajectory_eval.hpp"
 #include "core/io/ply.hpp"
 #include "core/io/tum.hpp"
+#include "server/bench/bench_common.hpp"
 #include "server/pipeline/dense_controller.hpp"
 #include "server/pipeline/publish_sink.hpp"
 #include "server/pipeline/server_pipeline.hpp"
@@ -77,16 +78,6 @@ class MeasuringSink final : public PublishSink {
   Trajectory poses_;
   std::vector<Cloud> clouds_;
 };
-
-json percentiles(std::vector<double> v) {
-  json j;
-  j["n"] = v.size();
-  if (v.empty()) return j;
-  j["p50_ms"] = percentile(v, 0.5);
-  j["p99_ms"] = percentile(v, 0.99);
-  j["max_ms"] = *std::max_element(v.begin(), v.end());
-  return j;
-}
 
 // User + system CPU of the whole process so far (s).
 double process_cpu_s() {
@@ -154,8 +145,8 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
   j["frames_tracked"] = p.frames_tracked();
   j["poses"] = p.poses_published();
   j["sweep_s"] = ms_between(first_frame, last_frame) / 1e3;
-  j["tracking_wall"] = percentiles(track_ms);
-  j["tracking_cpu"] = percentiles(track_cpu_ms);
+  j["tracking_wall"] = summary(track_ms);
+  j["tracking_cpu"] = summary(track_cpu_ms);
   j["maps"] = status.maps;
   j["maps_merged"] = status.maps_merged;
 
@@ -175,10 +166,12 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
   if (dense) {
     const DensifyStats d = dense->stats();
     j["pairs"] = d.pairs_done;
+    // Wall time per pair (feature search, propagation, refinement), not CPU: the refinement runs
+    // in parallel inside a pair, and under contention a pair's wall time exceeds its CPU.
     j["pair_ms"] = d.pairs_done ? (d.feature_ms + d.propagation_ms) / static_cast<double>(d.pairs_done) : 0.0;
     j["finish_pairs"] = d.finish_pairs;
-    j["cloud_lag"] = percentiles(d.cloud_lag_ms);
-    j["published_lag"] = percentiles(d.published_lag_ms);
+    j["cloud_lag"] = summary(d.cloud_lag_ms);
+    j["published_lag"] = summary(d.published_lag_ms);
   }
   // This run's share of the process's CPU (the status row "process" counts since the start).
   const double process_cpu = process_cpu_s() - cpu0;
@@ -215,7 +208,7 @@ const std::vector<std::pair<std::string, std::string>> kFigures = {
     {"published cloud lag max (ms)", "/published_lag/max_ms"},
     {"tracking wall p50 (ms)", "/tracking_wall/p50_ms"},
     {"tracking wall p99 (ms)", "/tracking_wall/p99_ms"},
-    {"CPU per pair (ms)", "/pair_ms"},
+    {"time per pair (ms, wall)", "/pair_ms"},
     {"pairs", "/pairs"},
     {"pairs left to finish", "/finish_pairs"},
     {"final points", "/final_points"},
