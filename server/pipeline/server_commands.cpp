@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 
 #include "core/base/log.hpp"
@@ -66,8 +67,13 @@ std::string ServerCommands::finish_exploration() {
   const DenseResult r = dense->finish();
   p_.add_postprocess_time(r.postprocess_ms);
   p_.sink().dense_cloud(stamp, r.cloud);
-  const double after_last_frame_ms =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - p_.last_frame_time()).count();
+  const auto last_frame = p_.last_frame_time();
+  const std::string when =
+      last_frame == std::chrono::steady_clock::time_point{}
+          ? std::string("(no frame tracked yet)")
+          : std::to_string(static_cast<long long>(std::llround(
+                std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - last_frame).count()))) +
+                " ms after the last tracked frame";
   // Checked once the cloud is on its way: subscribers do not wait for the check.
   const DenseStageReport q = dense->check_quality(*r.cloud);
   p_.set_exploration_finished(true, r.cloud->size(), q.quality_error.empty() ? &q.quality : nullptr);
@@ -83,11 +89,11 @@ std::string ServerCommands::finish_exploration() {
   const double lag_p50 = percentile(lag, 0.5), lag_p99 = percentile(lag, 0.99);
   char buf[640];
   std::snprintf(buf, sizeof buf,
-                "exploration finished: dense cloud of %zu points published %.0f ms after the last tracked frame "
+                "exploration finished: dense cloud of %zu points published %s "
                 "(%zu pairs, %zu of them left to the end; final densification %.0f ms, post-processing %.0f ms: "
                 "%zu outliers removed, denoiser %s; cloud lag behind the camera p50 %.0f ms, p99 %.0f ms; depth noise "
                 "scale %.1f, max %.1f",
-                r.cloud->size(), after_last_frame_ms, r.densify.pairs_done, r.densify.finish_pairs, r.finish_ms,
+                r.cloud->size(), when.c_str(), r.densify.pairs_done, r.densify.finish_pairs, r.finish_ms,
                 r.postprocess_ms, r.postprocess.outliers_removed, r.postprocess.denoiser.c_str(), lag_p50, lag_p99,
                 r.densify.noise_scale_median, r.densify.noise_scale_max);
   std::string reply = buf;

@@ -100,6 +100,11 @@ TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
     if (s.name == "densify") {
       EXPECT_GT(s.processed, 0u);
     }
+    if (s.name == "dense_lag") {
+      EXPECT_GT(s.processed, 0u) << "keyframes whose lag was measured";
+      EXPECT_GT(s.latency_p99_ms, 0.0);
+      EXPECT_GE(s.latency_p99_ms, s.latency_p50_ms);
+    }
   }
   // CPU times for the stages' shares: tracking's calls, within the whole process's.
   EXPECT_GT(tracking_cpu, 0.0);
@@ -144,6 +149,9 @@ TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
   EXPECT_FALSE(p.status().exploration_finished);
   r = cmd("finish_exploration");
   ASSERT_TRUE(r.ok) << r.message;
+  // It says when its cloud came and how far the cloud lagged the camera.
+  EXPECT_NE(r.message.find("ms after the last tracked frame"), std::string::npos) << r.message;
+  EXPECT_NE(r.message.find("cloud lag behind the camera p50"), std::string::npos) << r.message;
   EXPECT_TRUE(p.status().exploration_finished);
   EXPECT_EQ(sink.locked([](RecordingSink& s) { return s.dense_clouds.size(); }), 2u);
 
