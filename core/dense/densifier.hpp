@@ -105,6 +105,10 @@ struct DensifyStats {
   // the server publishes) whose cloud held its points — how far the published cloud lags. Only
   // with a hook; keyframes no hook run published count with the end of finish().
   std::vector<double> published_lag_ms;
+  // The lag a subscriber saw: published_lag_ms with a hook, cloud_lag_ms without one.
+  const std::vector<double>& delivered_lag_ms() const {
+    return published_lag_ms.empty() ? cloud_lag_ms : published_lag_ms;
+  }
   std::size_t hook_runs = 0, hook_runs_forced = 0;  // hook runs, and of those run while pairs waited
   // The last finish(), step by step (wall time).
   std::size_t finish_pairs = 0;      // pairs finish() densified itself

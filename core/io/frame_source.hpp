@@ -22,6 +22,11 @@ struct Frame {
   std::string name;               // file name or "frame <n>" for video
 };
 
+// The rate assumed for a recording that has none: an image folder without times is stamped at
+// it, and the paced replays (qdslam-run --realtime, qdslam-bench) play a recording whose fps()
+// is 0 at it.
+inline constexpr double kDefaultFrameRate = 30.0;
+
 class FrameSource {
  public:
   virtual ~FrameSource() = default;

@@ -19,7 +19,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr double kDefaultFps = 30.0;
 constexpr double kMaxTimeDifference = 0.02;  // seconds, as TUM's associate.py
 
 // "timestamp filename" lines (TUM RGB-D rgb.txt); file names are relative to `dir`.
@@ -83,7 +82,7 @@ std::unique_ptr<FrameSource> open_tum_folder(const fs::path& dir) {
   } else {
     const auto images = list_images(image_dir);
     for (std::size_t i = 0; i < images.size(); ++i)
-      entries.push_back({images[i].string(), static_cast<double>(i) / kDefaultFps, std::nullopt});
+      entries.push_back({images[i].string(), static_cast<double>(i) / kDefaultFrameRate, std::nullopt});
   }
 
   std::string gt_note = "no ground truth";
@@ -92,7 +91,8 @@ std::unique_ptr<FrameSource> open_tum_folder(const fs::path& dir) {
     std::vector<double> t;
     for (const auto& e : entries) t.push_back(e.timestamp);
     return t;
-  }()) : kDefaultFps;
+  }())
+                     : kDefaultFrameRate;
   if (gt_path) {
     Trajectory gt = read_tum(gt_path->string());
     std::size_t matched = 0;

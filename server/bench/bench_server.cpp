@@ -22,6 +22,7 @@
 #include "core/base/error.hpp"
 #include "core/base/log.hpp"
 #include "core/base/malloc_tuning.hpp"
+#include "core/base/stage_clock.hpp"
 #include "core/base/stage_stats.hpp"
 #include "core/dense/plugin_registry.hpp"
 #include "core/eval/cloud_eval.hpp"
@@ -79,14 +80,6 @@ class MeasuringSink final : public PublishSink {
   std::vector<Cloud> clouds_;
 };
 
-// User + system CPU of the whole process so far (s).
-double process_cpu_s() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
-         static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec) / 1e6;
-}
-
 double peak_rss_mb() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
@@ -121,7 +114,7 @@ json accuracy(const fs::path& dataset, const Trajectory& poses, const PointCloud
 }
 
 json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
-  const double cpu0 = process_cpu_s();
+  const double cpu0 = process_cpu_ms();
   MeasuringSink sink;
   OpenedSource opened = open_source(cfg);
   ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
@@ -174,7 +167,7 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
     j["published_lag"] = summary(d.published_lag_ms);
   }
   // This run's share of the process's CPU (the status row "process" counts since the start).
-  const double process_cpu = process_cpu_s() - cpu0;
+  const double process_cpu = (process_cpu_ms() - cpu0) / 1e3;
   j["cpu_s"] = process_cpu;
   for (const auto& s : status.stages)
     if (s.cpu_s > 0.0 && s.name != "process" && process_cpu > 0.0) j["cpu_share"][s.name] = s.cpu_s / process_cpu;

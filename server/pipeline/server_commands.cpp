@@ -85,7 +85,7 @@ std::string ServerCommands::finish_exploration() {
   // The held-out-view check, how well the cloud agrees with keyframes that did not create its points.
   // And how long the OR waited for it: since the last tracked frame, and how far the published
   // cloud lagged the camera meanwhile (docs/server.md, the status row dense_lag).
-  std::vector<double> lag = r.densify.published_lag_ms.empty() ? r.densify.cloud_lag_ms : r.densify.published_lag_ms;
+  std::vector<double> lag = r.densify.delivered_lag_ms();
   const double lag_p50 = percentile(lag, 0.5), lag_p99 = percentile(lag, 0.99);
   char buf[640];
   std::snprintf(buf, sizeof buf,

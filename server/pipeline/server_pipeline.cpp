@@ -548,7 +548,7 @@ transport::Status ServerPipeline::status() const {
     // only finish_exploration published count with its end.
     transport::StageStatus lag;
     lag.name = "dense_lag";
-    std::vector<double> lags = d.published_lag_ms.empty() ? d.cloud_lag_ms : d.published_lag_ms;
+    std::vector<double> lags = d.delivered_lag_ms();
     lag.processed = lags.size();
     lag.latency_p50_ms = percentile(lags, 0.5);
     lag.latency_p99_ms = percentile(lags, 0.99);

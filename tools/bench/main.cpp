@@ -131,9 +131,9 @@ nlohmann::json run_one(const fs::path& dir, const SystemConfig& config, bool pac
   const auto start = std::chrono::steady_clock::now();
   while (auto f = source->next()) {
     if (paced) {
-      // A recording without a rate (frames numbered, not timed) plays at 30 fps, as qdslam-run's
-      // and the server's default.
-      const double fps = source->fps() > 0 ? source->fps() : 30.0;
+      // A recording without a rate (frames numbered, not timed) plays at the default rate, as
+      // qdslam-run's default.
+      const double fps = source->fps() > 0 ? source->fps() : kDefaultFrameRate;
       std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / fps));
     }
     const TrackingOutput out = slam.track(f->image, f->index, f->timestamp, mask);

@@ -41,7 +41,7 @@ struct Options {
   std::string dataset, format = "auto", config, calibration, output, mode = "sequential", load_map, mcap;
   std::size_t max_frames = 0, start_frame = 0;
   bool realtime = false, quiet = false, localization_only = false, no_dense = false, no_backfill = false;
-  double fps = 30.0;  // --realtime pace of a recording without a rate
+  double fps = kDefaultFrameRate;  // --realtime pace of a recording without a rate
 };
 
 // Poses for the frames without a live one, localised against the final map: the data set is read
