@@ -34,6 +34,7 @@ StageThreads::StageThreads(std::string name, StageThreadOptions options, std::fu
         running_[static_cast<std::size_t>(i)] =
             pthread_getcpuclockid(pthread_self(), &clocks_[static_cast<std::size_t>(i)]) == 0;
       }
+      set_thread_name(name_);
       lower_thread_priority(options.nice, name_);
       if (arena_) {
         arena_->arena.execute([&] { loop(); });
@@ -60,6 +61,11 @@ double StageThreads::cpu_ms() const {
 void StageThreads::join() {
   for (std::thread& t : threads_)
     if (t.joinable()) t.join();
+}
+
+void set_thread_name(const std::string& name) {
+  const std::string n = ("qd:" + name).substr(0, 15);  // the kernel's limit without the terminator
+  pthread_setname_np(pthread_self(), n.c_str());       // fails only on a name too long: cut above
 }
 
 void lower_thread_priority(int increment, const std::string& who) {

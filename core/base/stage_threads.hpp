@@ -51,6 +51,10 @@ class StageThreads {
   std::vector<std::thread> threads_;
 };
 
+// Names the calling thread "qd:" + `name`, cut to Linux's 15 characters: what `top -H`, `ps -L`,
+// perf and gdb show, so that an OR engineer can see which stage a busy thread belongs to.
+void set_thread_name(const std::string& name);
+
 // Lowers the calling thread's priority by `increment` nice levels (clamped to 19). Linux applies
 // setpriority with PRIO_PROCESS and a thread id to that thread alone. Raising a priority again
 // needs privileges, so this is only done to threads a stage owns. Failure is logged, not fatal.

@@ -141,6 +141,7 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
   j["tracking_wall"] = summary(track_ms);
   j["tracking_cpu"] = summary(track_cpu_ms);
   j["maps"] = status.maps;
+  j["keyframes"] = status.keyframes;
   j["maps_merged"] = status.maps_merged;
 
   const std::vector<MeasuringSink::Cloud> clouds = sink.clouds();
@@ -163,6 +164,14 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
     // in parallel inside a pair, and under contention a pair's wall time exceeds its CPU.
     j["pair_ms"] = d.pairs_done ? (d.feature_ms + d.propagation_ms) / static_cast<double>(d.pairs_done) : 0.0;
     j["finish_pairs"] = d.finish_pairs;
+    // Where the densifier's background threads spent their wall time: the pairs, the fusion
+    // updates after them (and how many keyframes those checked and binned again), the hook (the
+    // growing cloud's post-processing).
+    j["background_s"] = {{"pairs", d.background_pair_ms / 1e3},
+                         {"fusion", d.background_fusion_ms / 1e3},
+                         {"hook", d.background_hook_ms / 1e3}};
+    j["fusion_updates"] = d.fusion_updates;
+    j["fusion_keyframes"] = d.fusion_keyframes;
     j["cloud_lag"] = summary(d.cloud_lag_ms);
     j["published_lag"] = summary(d.published_lag_ms);
   }
@@ -204,6 +213,12 @@ const std::vector<std::pair<std::string, std::string>> kFigures = {
     {"time per pair (ms, wall)", "/pair_ms"},
     {"pairs", "/pairs"},
     {"pairs left to finish", "/finish_pairs"},
+    {"keyframes", "/keyframes"},
+    {"densifier background: pairs (s, wall)", "/background_s/pairs"},
+    {"densifier background: fusion (s, wall)", "/background_s/fusion"},
+    {"densifier background: hook (s, wall)", "/background_s/hook"},
+    {"fusion updates", "/fusion_updates"},
+    {"keyframe fusions in them", "/fusion_keyframes"},
     {"final points", "/final_points"},
     {"frames dropped", "/frames_dropped"},
     {"process CPU (s)", "/cpu_s"},

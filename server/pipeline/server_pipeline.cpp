@@ -11,6 +11,7 @@
 
 #include "core/base/log.hpp"
 #include "core/base/stage_clock.hpp"
+#include "core/base/stage_threads.hpp"
 #include "server/pipeline/dense_controller.hpp"
 #include "server/pipeline/map_message.hpp"
 #include "server/pipeline/server_commands.hpp"
@@ -127,10 +128,22 @@ void ServerPipeline::make_slam() {
 
 void ServerPipeline::start() {
   if (started_.exchange(true)) return;
-  capture_thread_ = std::thread([this] { capture_loop(); });
-  feed_thread_ = std::thread([this] { feed_loop(); });
-  status_thread_ = std::thread([this] { status_loop(); });
-  dense_update_thread_ = std::thread([this] { dense_update_loop(); });
+  capture_thread_ = std::thread([this] {
+    set_thread_name("capture");
+    capture_loop();
+  });
+  feed_thread_ = std::thread([this] {
+    set_thread_name("feed");  // hands frames to the flow graph (tracking runs on TBB workers)
+    feed_loop();
+  });
+  status_thread_ = std::thread([this] {
+    set_thread_name("status");
+    status_loop();
+  });
+  dense_update_thread_ = std::thread([this] {
+    set_thread_name("dense_updates");
+    dense_update_loop();
+  });
 }
 
 void ServerPipeline::request_stop() {

@@ -1,8 +1,9 @@
 // Stage: both run modes, each lane policy under a stalled body, flush, stop, failures, statistics;
-// StageThreads: own arena and priority; percentiles of StageStats (run under TSan).
+// StageThreads: own arena, priority and thread names; percentiles of StageStats (run under TSan).
 #include "core/base/stage.hpp"
 
 #include <gtest/gtest.h>
+#include <pthread.h>
 #include <sys/resource.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
@@ -237,6 +238,21 @@ TEST(StageThreads, OwnArenaHasOnlyTheStagesThreadsAndNiceIsApplied) {
   EXPECT_EQ(concurrency.load(), 2);
   EXPECT_EQ(nice_seen.load(), std::min(19, getpriority(PRIO_PROCESS, 0) + 5));
   EXPECT_LE(workers.size(), 2u);
+}
+
+// Each thread carries its stage's name (what top -H and perf show), cut to the kernel's 15 bytes.
+TEST(StageThreads, ThreadsAreNamedAfterTheirStage) {
+  std::mutex m;
+  std::set<std::string> names;
+  const auto record = [&] {
+    char buf[32] = {};
+    ASSERT_EQ(pthread_getname_np(pthread_self(), buf, sizeof buf), 0);
+    std::lock_guard lock(m);
+    names.insert(buf);
+  };
+  { StageThreads t("mapping", StageThreadOptions{2, 0, false}, record); }
+  { StageThreads t("a_very_long_stage_name", StageThreadOptions{}, record); }
+  EXPECT_EQ(names, (std::set<std::string>{"qd:mapping", "qd:a_very_long_"}));
 }
 
 // A stage's CPU: its threads' own, while they run and after they end; a sequential stage has none
