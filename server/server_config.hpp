@@ -23,6 +23,7 @@ struct SourceConfig {
   std::string pace = "realtime";
   double speed = 1.0;
   int max_frames = 0;
+  bool preload = false;
   // v4l2
   std::string device = "/dev/video0";
   int buffers = 4;
@@ -55,6 +56,9 @@ struct SourceConfig {
       "dataset/video with pace realtime: replay at this multiple of the recorded rate (0.5 = half speed)",
       in_range(0.05, 20.0));
     v("max_frames", max_frames, "dataset/video: stop after N frames (0 = all)", at_least(0));
+    v("preload", preload,
+      "dataset/video: decode every frame into memory before the first is delivered, so that a paced replay "
+      "hands frames over as a camera does instead of decoding files meanwhile (width x height x 3 bytes a frame)");
     v("device", device, "v4l2: device node");
     v("buffers", buffers, "v4l2: mmap buffers queued to the driver", in_range(2, 32));
     v("camera_id", camera_id, "libcamera: camera id (empty = by camera_index)");

@@ -4,7 +4,9 @@
 // the last frame the final cloud is published, how far the published cloud lags the camera during
 // the sweep, the CPU per keyframe pair, each stage's share of the CPU, tracking's per-frame time,
 // and the cloud's accuracy (against the data set's surface when it has one, else the held-out-view
-// check). Each figure is reported per run and as median [min, max] over the runs.
+// check). Each figure is reported per run and as median [min, max] over the runs. The frames are
+// decoded before the replay starts (source.preload), as a camera hands over decoded frames;
+// --decode-live measures the replay with the file decoding on the capture thread.
 #include <sys/resource.h>
 #include <yaml-cpp/yaml.h>
 
@@ -117,6 +119,7 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
   const double cpu0 = process_cpu_ms();
   MeasuringSink sink;
   OpenedSource opened = open_source(cfg);
+  const std::string source = opened.source->description();  // with the preloaded frames' size
   ServerPipeline p(cfg, std::move(opened.source), opened.intrinsics, sink, &PluginRegistry::instance());
   std::vector<double> track_ms, track_cpu_ms;
   Clock::time_point last_frame{}, first_frame{};
@@ -133,6 +136,7 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
   if (outcome != RunOutcome::kFinished) throw Error("the pipeline run did not finish: " + p.failure());
   const transport::Status status = p.status();
   json j;
+  j["source"] = source;
   j["frames"] = p.frames_captured();
   j["frames_dropped"] = p.frames_dropped();
   j["frames_tracked"] = p.frames_tracked();
@@ -170,6 +174,12 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
     j["background_s"] = {{"pairs", d.background_pair_ms / 1e3},
                          {"fusion", d.background_fusion_ms / 1e3},
                          {"hook", d.background_hook_ms / 1e3}};
+    // Background pairs whose work did not last: started on speculation, densified again after a
+    // pose moved, dropped from the graph; and those only triangulated again.
+    j["pairs_speculative"] = d.pairs_speculative;
+    j["pairs_redone"] = d.pairs_redone;
+    j["pairs_dropped"] = d.pairs_dropped;
+    j["pairs_retriangulated"] = d.pairs_retriangulated;
     j["fusion_updates"] = d.fusion_updates;
     j["fusion_keyframes"] = d.fusion_keyframes;
     j["cloud_lag"] = summary(d.cloud_lag_ms);
@@ -217,6 +227,10 @@ const std::vector<std::pair<std::string, std::string>> kFigures = {
     {"densifier background: pairs (s, wall)", "/background_s/pairs"},
     {"densifier background: fusion (s, wall)", "/background_s/fusion"},
     {"densifier background: hook (s, wall)", "/background_s/hook"},
+    {"pairs started on speculation", "/pairs_speculative"},
+    {"pairs densified again", "/pairs_redone"},
+    {"pairs dropped from the graph", "/pairs_dropped"},
+    {"pairs triangulated again", "/pairs_retriangulated"},
     {"fusion updates", "/fusion_updates"},
     {"keyframe fusions in them", "/fusion_keyframes"},
     {"final points", "/final_points"},
@@ -241,7 +255,7 @@ int run(int argc, char** argv) {
   std::string dataset, config_file, calibration, json_out;
   int repeat = 3, max_frames = 0;
   double speed = 1.0;
-  bool no_eval = false;
+  bool no_eval = false, decode_live = false;
   app.add_option("--dataset", dataset, "recording folder (qdslam-synth output, TUM-style, KITTI, sinus)")
       ->required()
       ->check(CLI::ExistingDirectory);
@@ -253,6 +267,10 @@ int run(int argc, char** argv) {
   app.add_option("--frames", max_frames, "stop after N frames (0 = all)")->check(CLI::Range(0, 1000000));
   app.add_option("--speed", speed, "replay at this multiple of the recorded frame rate")->check(CLI::Range(0.05, 20.0));
   app.add_flag("--no-eval", no_eval, "skip the comparison with the data set's surface");
+  app.add_flag("--decode-live", decode_live,
+               "decode the image files while the replay is paced, as qdslam-server replaying a folder does (default: "
+               "every frame decoded before the replay starts, as a camera delivers decoded frames; the peak RSS then "
+               "includes them)");
   app.add_option("--json", json_out, "write every run and the spread as JSON here");
   CLI11_PARSE(app, argc, argv);
   set_log_level("warn");
@@ -278,6 +296,7 @@ int run(int argc, char** argv) {
     cfg.source.pace = "realtime";
     cfg.source.speed = speed;
     cfg.source.max_frames = max_frames;
+    cfg.source.preload = !decode_live;
     if (!calibration.empty()) cfg.source.calibration = calibration;
     cfg.output.save_map_on_exit = cfg.output.save_cloud_on_exit = false;
     cfg.integrations = {};  // no browser view or OpenIGTLink endpoint
@@ -286,6 +305,7 @@ int run(int argc, char** argv) {
       std::cerr << "run " << i + 1 << "/" << repeat << " on " << dataset << " ..." << std::flush;
       runs.push_back(one_run(cfg, dataset, !no_eval));
       const json& r = runs.back();
+      if (i == 0) std::cerr << " " << r.value("source", std::string()) << ";";
       std::cerr << " final cloud " << r.value("final_cloud_after_last_frame_ms", -1.0) << " ms after the last frame, "
                 << r.value("pairs", 0) << " pairs\n";
     }

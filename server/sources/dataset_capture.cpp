@@ -6,13 +6,14 @@
 namespace qdslam::server {
 
 DatasetCapture::DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames,
-                               double speed, double unknown_rate_fps)
+                               double speed, double unknown_rate_fps, bool preload)
     : path_(std::move(path)),
       dataset_format_(format),
       realtime_(realtime),
       max_frames_(max_frames),
       speed_(speed),
-      unknown_rate_fps_(unknown_rate_fps) {
+      unknown_rate_fps_(unknown_rate_fps),
+      preload_(preload) {
   if (!(speed_ > 0)) throw ConfigError("source.speed must be > 0 (got " + std::to_string(speed_) + ")");
   if (realtime_ && !(unknown_rate_fps_ > 0))
     throw ConfigError("source.fps must be > 0 to pace a recording (got " + std::to_string(unknown_rate_fps_) + ")");
@@ -21,15 +22,37 @@ DatasetCapture::DatasetCapture(std::string path, DatasetFormat format, bool real
 void DatasetCapture::open() {
   source_ = open_dataset(path_, dataset_format_);
   delivered_ = 0;
-  pending_ = source_->next();
+  preloaded_.clear();
+  preloaded_bytes_ = 0;
+  preloaded_frames_ = 0;
+  if (preload_) {
+    // Every frame the replay will deliver (max_frames of them at most), before the first goes out.
+    while (!max_frames_ || preloaded_.size() < max_frames_) {
+      std::optional<Frame> f = source_->next();
+      if (!f) break;
+      preloaded_bytes_ += f->image.total() * f->image.elemSize();
+      preloaded_.push_back(std::move(*f));
+    }
+    preloaded_frames_ = preloaded_.size();
+  }
+  pending_ = read();
   if (!pending_) throw IoError(path_ + ": the data set has no frames");
   first_timestamp_ = pending_->timestamp;
   format_ = {pending_->image.cols, pending_->image.rows, "decoded", source_->fps()};
 }
 
+std::optional<Frame> DatasetCapture::read() {
+  if (!preload_) return source_->next();
+  if (preloaded_.empty()) return std::nullopt;
+  Frame f = std::move(preloaded_.front());
+  preloaded_.pop_front();
+  return f;
+}
+
 void DatasetCapture::close() {
   source_.reset();
   pending_.reset();
+  preloaded_.clear();
 }
 
 void DatasetCapture::interrupt() {
@@ -40,6 +63,13 @@ void DatasetCapture::interrupt() {
 
 std::string DatasetCapture::description() const {
   if (!source_) return path_;
+  if (preload_)
+    return describe_pacing() + ", " + std::to_string(preloaded_frames_) + " frames preloaded (" +
+           std::to_string(preloaded_bytes_ >> 20) + " MiB)";
+  return describe_pacing();
+}
+
+std::string DatasetCapture::describe_pacing() const {
   if (!realtime_) return source_->description() + " (as fast as possible)";
   if (source_->fps() <= 0)
     return source_->description() + " (no recorded rate: paced at " +
@@ -88,7 +118,7 @@ CaptureSource::Result DatasetCapture::next(std::chrono::milliseconds timeout) {
   r.frame.timestamp = pending_->timestamp;
   r.frame.captured_at = std::chrono::steady_clock::now();
   r.frame.image = std::move(pending_->image);
-  pending_ = source_->next();
+  pending_ = read();
   return r;
 }
 

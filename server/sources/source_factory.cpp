@@ -12,7 +12,7 @@ std::unique_ptr<ReconnectingSource> make_capture_source(const SourceConfig& c) {
   if (c.kind == "dataset" || c.kind == "video") {
     const DatasetFormat format = c.kind == "video" ? DatasetFormat::kVideo : parse_dataset_format(c.format);
     device = std::make_unique<DatasetCapture>(c.path, format, c.pace == "realtime",
-                                              static_cast<std::size_t>(c.max_frames), c.speed, c.fps);
+                                              static_cast<std::size_t>(c.max_frames), c.speed, c.fps, c.preload);
   } else if (c.kind == "v4l2") {
     device = std::make_unique<V4l2Source>(
         V4l2Settings{c.device, c.width, c.height, c.pixel_format, c.fps, c.buffers, c.frame_timeout_ms});

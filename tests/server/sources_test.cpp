@@ -129,6 +129,31 @@ TEST(DatasetCapture, SpeedScalesThePacing) {
   EXPECT_THROW(DatasetCapture(test::synth_sequence(), DatasetFormat::kAuto, true, 0, 0.0), ConfigError);
 }
 
+// Preloaded, the source decodes every frame at open(): the replay then no longer reads the files
+// (deleted here after open()), and delivers the same frames in the same order.
+TEST(DatasetCapture, PreloadDecodesEveryFrameAtOpen) {
+  testing::TempDir dir;
+  const fs::path copy = dir.path() / "seq";
+  fs::copy(test::synth_sequence(), copy, fs::copy_options::recursive);
+  DatasetCapture plain(test::synth_sequence(), DatasetFormat::kAuto, false, 5);
+  DatasetCapture pre(copy.string(), DatasetFormat::kAuto, false, 5, 1.0, 30.0, true);
+  plain.open();
+  pre.open();
+  EXPECT_EQ(plain.preloaded_bytes(), 0u);
+  EXPECT_EQ(pre.preloaded_bytes(), 5u * 320 * 240 * 3);  // max_frames of them, not all 90
+  EXPECT_NE(pre.description().find("preloaded"), std::string::npos) << pre.description();
+  fs::remove_all(copy / "frames");
+  for (int i = 0; i < 5; ++i) {
+    const auto a = plain.next(1s), b = pre.next(1s);
+    ASSERT_EQ(a.status, CaptureSource::Status::kFrame);
+    ASSERT_EQ(b.status, CaptureSource::Status::kFrame) << "frame " << i;
+    EXPECT_EQ(b.frame.sequence, a.frame.sequence);
+    EXPECT_EQ(b.frame.timestamp, a.frame.timestamp);
+    EXPECT_EQ(cv::norm(a.frame.image, b.frame.image, cv::NORM_INF), 0.0) << "frame " << i;
+  }
+  EXPECT_EQ(pre.next(1s).status, CaptureSource::Status::kEnd);
+}
+
 // An image folder named by frame number with poses by frame number (the real sinus sequence's
 // layout) has no recorded rate: its timestamps are frame numbers. Paced, it plays at source.fps,
 // not at one frame per "second" of frame numbers.
