@@ -105,11 +105,39 @@ std::vector<ConsistentPoint> fill_holes(std::span<const ConsistentPoint> points,
   // encloses it (the rim of the measured area stays open) and fits one smooth surface.
   const int hole_below = c * c / 4;
   const unsigned min_sectors = static_cast<unsigned>(std::min(o.min_sectors, 8));
+
+  // Most hole cells lie far outside the measured area (the empty part of the view) or on its rim:
+  // a summed-area table of the support cells rejects them before the pass over the radius. Each
+  // occupied sector needs a support cell of its own, and sectors 0-3 lie in dy <= 0, 4-7 in dy >= 0,
+  // {0, 1, 6, 7} in dx <= 0 and 2-5 in dx >= 0 (sector k spans the angles [-pi + k pi/4, -pi +
+  // (k + 1) pi/4)): a cell with fewer than min_sectors support cells within its radius's box, or
+  // fewer than min_sectors - 4 in one of the box's four halves, cannot pass the sector test.
+  const int gw1 = gw + 1;
+  std::vector<int> sat(static_cast<std::size_t>(gw1) * static_cast<std::size_t>(gh + 1), 0);
+  for (int y = 0; y < gh; ++y)
+    for (int x = 0; x < gw; ++x)
+      sat[static_cast<std::size_t>(y + 1) * gw1 + x + 1] =
+          (at(x, y).n >= o.min_cell_support ? 1 : 0) + sat[static_cast<std::size_t>(y) * gw1 + x + 1] +
+          sat[static_cast<std::size_t>(y + 1) * gw1 + x] - sat[static_cast<std::size_t>(y) * gw1 + x];
+  // Support cells in the grid box [x0, x1] x [y0, y1], clipped to the grid.
+  auto box = [&](int x0, int y0, int x1, int y1) {
+    x0 = std::max(x0, 0), y0 = std::max(y0, 0), x1 = std::min(x1, gw - 1), y1 = std::min(y1, gh - 1);
+    if (x0 > x1 || y0 > y1) return 0;
+    return sat[static_cast<std::size_t>(y1 + 1) * gw1 + x1 + 1] - sat[static_cast<std::size_t>(y0) * gw1 + x1 + 1] -
+           sat[static_cast<std::size_t>(y1 + 1) * gw1 + x0] + sat[static_cast<std::size_t>(y0) * gw1 + x0];
+  };
+  const int half_needed = static_cast<int>(min_sectors) - 4;
+  auto may_be_enclosed = [&](int cx, int cy) {
+    if (box(cx - rc, cy - rc, cx + rc, cy + rc) < static_cast<int>(min_sectors)) return false;
+    if (half_needed <= 0) return true;
+    return box(cx - rc, cy - rc, cx + rc, cy) >= half_needed && box(cx - rc, cy, cx + rc, cy + rc) >= half_needed &&
+           box(cx - rc, cy - rc, cx, cy + rc) >= half_needed && box(cx, cy - rc, cx + rc, cy + rc) >= half_needed;
+  };
   std::vector<Sample> samples;
   samples.reserve(enclosing.size());
   for (int cy = 0; cy < gh; ++cy)
     for (int cx = 0; cx < gw; ++cx) {
-      if (at(cx, cy).n >= hole_below) continue;
+      if (at(cx, cy).n >= hole_below || !may_be_enclosed(cx, cy)) continue;
       samples.clear();
       unsigned sectors = 0;
       double z_min = std::numeric_limits<double>::infinity(), z_max = 0.0;
