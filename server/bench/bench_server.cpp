@@ -180,6 +180,12 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
     j["pairs_redone"] = d.pairs_redone;
     j["pairs_dropped"] = d.pairs_dropped;
     j["pairs_retriangulated"] = d.pairs_retriangulated;
+    // finish_exploration's densifier steps (wall): the pairs left, the wait for the background's
+    // last pair, the last fusion update, the cloud out of the voxels.
+    j["finish_steps_s"] = {{"pairs", d.finish_pairs_ms / 1e3},
+                           {"wait", d.finish_wait_ms / 1e3},
+                           {"fusion", d.finish_fusion_ms / 1e3},
+                           {"cloud", d.finish_cloud_ms / 1e3}};
     j["fusion_updates"] = d.fusion_updates;
     j["fusion_keyframes"] = d.fusion_keyframes;
     j["cloud_lag"] = summary(d.cloud_lag_ms);
@@ -227,6 +233,8 @@ const std::vector<std::pair<std::string, std::string>> kFigures = {
     {"densifier background: pairs (s, wall)", "/background_s/pairs"},
     {"densifier background: fusion (s, wall)", "/background_s/fusion"},
     {"densifier background: hook (s, wall)", "/background_s/hook"},
+    {"finish: pairs left (s, wall)", "/finish_steps_s/pairs"},
+    {"finish: last fusion (s, wall)", "/finish_steps_s/fusion"},
     {"pairs started on speculation", "/pairs_speculative"},
     {"pairs densified again", "/pairs_redone"},
     {"pairs dropped from the graph", "/pairs_dropped"},
@@ -256,6 +264,7 @@ int run(int argc, char** argv) {
   int repeat = 3, max_frames = 0;
   double speed = 1.0;
   bool no_eval = false, decode_live = false;
+  std::string log_level = "warn";
   app.add_option("--dataset", dataset, "recording folder (qdslam-synth output, TUM-style, KITTI, sinus)")
       ->required()
       ->check(CLI::ExistingDirectory);
@@ -272,8 +281,10 @@ int run(int argc, char** argv) {
                "every frame decoded before the replay starts, as a camera delivers decoded frames; the peak RSS then "
                "includes them)");
   app.add_option("--json", json_out, "write every run and the spread as JSON here");
+  app.add_option("--log-level", log_level, "the pipeline's log messages from this level on (info: its steps, timed)")
+      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
   CLI11_PARSE(app, argc, argv);
-  set_log_level("warn");
+  set_log_level(log_level);
   try {
     ServerConfig cfg;
     if (!config_file.empty()) {
