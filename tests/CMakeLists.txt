@@ -122,6 +122,15 @@ add_test(NAME architecture_render
 set_tests_properties(architecture_names architecture_render PROPERTIES TIMEOUT 60 LABELS docs)
 set_tests_properties(architecture_render PROPERTIES SKIP_RETURN_CODE 77)
 
+# qdslam-bench-server on 20 KITTI frames: it finishes, writes every figure, samples the memory.
+if(TARGET qdslam-bench-server)
+  add_test(NAME bench_server_smoke
+           COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/server/bench_server_check.py
+                   $<TARGET_FILE:qdslam-bench-server> ${QDSLAM_DATA_DIR}/kitti06_frames0-50
+                   ${CMAKE_CURRENT_BINARY_DIR}/bench_server_smoke)
+  set_tests_properties(bench_server_smoke PROPERTIES TIMEOUT 300 LABELS "server;scripts")
+endif()
+
 # scripts/compare-builds (old and new qdslam-run back to back, new / old ratios): the same program
 # twice on a few KITTI frames gives ratio 1 for the deterministic figures; a missing program is
 # named in a clear error.

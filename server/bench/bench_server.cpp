@@ -8,17 +8,20 @@
 // decoded before the replay starts (source.preload), as a camera hands over decoded frames;
 // --decode-live measures the replay with the file decoding on the capture thread.
 #include <sys/resource.h>
+#include <unistd.h>
 #include <yaml-cpp/yaml.h>
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
+#include <condition_variable>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "core/base/error.hpp"
@@ -82,6 +85,88 @@ class MeasuringSink final : public PublishSink {
   std::vector<Cloud> clouds_;
 };
 
+// The process's resident memory now (/proc/self/statm: resident pages), in MB; 0 if unreadable.
+double rss_mb() {
+  std::ifstream f("/proc/self/statm");
+  double size = 0, resident = 0;
+  if (!(f >> size >> resident)) return 0.0;
+  return resident * static_cast<double>(sysconf(_SC_PAGESIZE)) / (1024.0 * 1024.0);
+}
+
+// Least-squares slope of y over x; 0 with fewer than two distinct x.
+double slope(const std::vector<std::pair<double, double>>& xy) {
+  if (xy.size() < 2) return 0.0;
+  double sx = 0, sy = 0;
+  for (const auto& [x, y] : xy) sx += x, sy += y;
+  const double n = static_cast<double>(xy.size()), mx = sx / n, my = sy / n;
+  double sxx = 0, sxy = 0;
+  for (const auto& [x, y] : xy) sxx += (x - mx) * (x - mx), sxy += (x - mx) * (y - my);
+  return sxx > 0 ? sxy / sxx : 0.0;
+}
+
+// Samples the resident memory, the frames captured and the map's keyframes twice a second while
+// a run goes on: the memory's course over a long sweep, and whether it still grows per frame once
+// the map has stopped growing.
+class MemorySampler {
+ public:
+  explicit MemorySampler(const ServerPipeline& p) : p_(p), t0_(Clock::now()) {
+    thread_ = std::thread([this] {
+      std::unique_lock lock(mutex_);
+      do {
+        lock.unlock();
+        const transport::Status st = p_.status();
+        const json sample = {{"t_s", ms_between(t0_, Clock::now()) / 1e3},
+                             {"frames", p_.frames_captured()},
+                             {"keyframes", st.keyframes},
+                             {"rss_mb", rss_mb()}};
+        lock.lock();
+        samples_.push_back(sample);
+      } while (!wake_.wait_for(lock, std::chrono::milliseconds(500), [this] { return stop_; }));
+    });
+  }
+  ~MemorySampler() { stop(); }
+  json stop() {
+    {
+      std::lock_guard lock(mutex_);
+      stop_ = true;
+    }
+    wake_.notify_all();
+    if (thread_.joinable()) thread_.join();
+    return samples_;
+  }
+
+ private:
+  const ServerPipeline& p_;
+  const Clock::time_point t0_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  bool stop_ = false;
+  json samples_ = json::array();
+  std::thread thread_;
+};
+
+// The memory series' summary: RSS at the last frame, and the growth per 1000 frames of the RSS
+// and of the keyframes over the second half of the sweep (linear fits).
+json memory_summary(const json& series) {
+  json j;
+  std::uint64_t last = 0;
+  for (const json& s : series) last = std::max(last, s["frames"].get<std::uint64_t>());
+  if (last == 0) return j;
+  std::vector<std::pair<double, double>> rss, kf;
+  double at_last = 0;
+  for (const json& s : series) {
+    const auto f = s["frames"].get<std::uint64_t>();
+    if (f == last && at_last == 0) at_last = s["rss_mb"].get<double>();
+    if (2 * f < last || f == last) continue;  // the second half, while frames still come
+    rss.emplace_back(static_cast<double>(f), s["rss_mb"].get<double>());
+    kf.emplace_back(static_cast<double>(f), s["keyframes"].get<double>());
+  }
+  j["rss_at_last_frame_mb"] = at_last;
+  j["rss_growth_mb_per_1000_frames"] = 1000.0 * slope(rss);
+  j["keyframe_growth_per_1000_frames"] = 1000.0 * slope(kf);
+  return j;
+}
+
 double peak_rss_mb() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
@@ -132,7 +217,9 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
     track_cpu_ms.push_back(t.track_cpu_ms);
   });
   p.start();
+  MemorySampler memory(p);
   const RunOutcome outcome = p.wait();
+  const json memory_series = memory.stop();
   if (outcome != RunOutcome::kFinished) throw Error("the pipeline run did not finish: " + p.failure());
   const transport::Status status = p.status();
   json j;
@@ -201,6 +288,8 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
                    {"coverage", status.dense_coverage}};
   if (evaluate && final_cloud) j["accuracy"] = accuracy(dataset, sink.poses(), *final_cloud);
   j["peak_rss_mb"] = peak_rss_mb();  // of the process: the largest run's so far
+  j["memory"] = memory_summary(memory_series);
+  j["memory_series"] = memory_series;
   return j;
 }
 
@@ -253,6 +342,9 @@ const std::vector<std::pair<std::string, std::string>> kFigures = {
     {"cloud coverage", "/accuracy/coverage"},
     {"ATE (% of path)", "/accuracy/ate_percent_of_path"},
     {"peak RSS (MB)", "/peak_rss_mb"},
+    {"RSS at the last frame (MB)", "/memory/rss_at_last_frame_mb"},
+    {"RSS growth, 2nd half (MB / 1000 frames)", "/memory/rss_growth_mb_per_1000_frames"},
+    {"keyframes growth, 2nd half (/ 1000 fr.)", "/memory/keyframe_growth_per_1000_frames"},
 };
 
 int run(int argc, char** argv) {
