@@ -133,7 +133,9 @@ void ServerPipeline::start() {
     capture_loop();
   });
   feed_thread_ = std::thread([this] {
-    set_thread_name("feed");  // hands frames to the flow graph (tracking runs on TBB workers)
+    // Hands frames to the flow graph (tracking runs on TBB's workers); when a recording ends it
+    // finishes the exploration.
+    set_thread_name("feed");
     feed_loop();
   });
   status_thread_ = std::thread([this] {
