@@ -317,7 +317,9 @@ const std::vector<std::pair<std::string, std::string>> kFigures = {
     {"tracking wall p99 (ms)", "/tracking_wall/p99_ms"},
     {"time per pair (ms, wall)", "/pair_ms"},
     {"pairs", "/pairs"},
-    {"pairs left to finish", "/finish_pairs"},
+    // The pairs finish() ran (those pending and those the background was on), where "pairs" is the
+    // results stored at the end: two counts of different things, the first can exceed the second.
+    {"pairs densified by finish", "/finish_pairs"},
     {"keyframes", "/keyframes"},
     {"densifier background: pairs (s, wall)", "/background_s/pairs"},
     {"densifier background: fusion (s, wall)", "/background_s/fusion"},
