@@ -128,24 +128,18 @@ void ServerPipeline::make_slam() {
 
 void ServerPipeline::start() {
   if (started_.exchange(true)) return;
-  capture_thread_ = std::thread([this] {
-    set_thread_name("capture");
-    capture_loop();
-  });
-  feed_thread_ = std::thread([this] {
-    // Hands frames to the flow graph (tracking runs on TBB's workers); when a recording ends it
-    // finishes the exploration.
-    set_thread_name("feed");
-    feed_loop();
-  });
-  status_thread_ = std::thread([this] {
-    set_thread_name("status");
-    status_loop();
-  });
-  dense_update_thread_ = std::thread([this] {
-    set_thread_name("dense_updates");
-    dense_update_loop();
-  });
+  // Named for top -H and perf. The feed thread hands frames to the flow graph (tracking runs on
+  // TBB's workers); when a recording ends it finishes the exploration.
+  const auto named = [](const char* name, auto loop) {
+    return std::thread([name, loop] {
+      set_thread_name(name);
+      loop();
+    });
+  };
+  capture_thread_ = named("capture", [this] { capture_loop(); });
+  feed_thread_ = named("feed", [this] { feed_loop(); });
+  status_thread_ = named("status", [this] { status_loop(); });
+  dense_update_thread_ = named("dense_update", [this] { dense_update_loop(); });
 }
 
 void ServerPipeline::request_stop() {

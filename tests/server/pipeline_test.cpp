@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
+#include <set>
 #include <thread>
 
 #include "core/dense/plugin_registry.hpp"
@@ -290,6 +292,15 @@ TEST(ServerPipeline, StatusIsPublishedPeriodically) {
   EXPECT_GT(s.stamp, 1.6e9) << "wall-clock stamp";
   EXPECT_EQ(stage_names(s).count("densify"), 0u) << "densification is off";
   EXPECT_EQ(stage_names(s).count("tracking"), 1u);
+  // The pipeline's threads carry their stage's name (what top -H and perf show).
+  std::set<std::string> names;
+  for (const auto& task : fs::directory_iterator("/proc/self/task")) {
+    std::ifstream comm(task.path() / "comm");
+    std::string name;
+    if (std::getline(comm, name)) names.insert(name);
+  }
+  for (const char* want : {"qd:capture", "qd:feed", "qd:status", "qd:dense_update", "qd:local_mappin"})
+    EXPECT_EQ(names.count(want), 1u) << want;
   p.request_stop();
   EXPECT_EQ(p.wait(), RunOutcome::kStopped);
 }
