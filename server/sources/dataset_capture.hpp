@@ -22,7 +22,7 @@ class DatasetCapture final : public CaptureSource {
   // delivered at. `unknown_rate_fps`: the rate a recording without one is replayed at (its
   // timestamps are then frame numbers, not seconds). Nothing is read before open().
   DatasetCapture(std::string path, DatasetFormat format, bool realtime, std::size_t max_frames = 0, double speed = 1.0,
-                 double unknown_rate_fps = 30.0, bool preload = false);
+                 double unknown_rate_fps = kDefaultFrameRate, bool preload = false);
 
   void open() override;
   Result next(std::chrono::milliseconds timeout) override;
@@ -41,7 +41,7 @@ class DatasetCapture final : public CaptureSource {
   bool realtime_;
   std::size_t max_frames_;
   double speed_ = 1.0;
-  double unknown_rate_fps_ = 30.0;
+  double unknown_rate_fps_ = kDefaultFrameRate;
   bool preload_ = false;
   std::unique_ptr<FrameSource> source_;
   std::deque<Frame> preloaded_;  // with preload: the frames after pending_, decoded at open()
