@@ -25,14 +25,16 @@ std::vector<LandmarkId> triangulate_pair(Map& map, KeyframeId a_id, KeyframeId b
   const double f = 0.5 * (camera.intrinsics().fx + camera.intrinsics().fy);
   const double cos_min_parallax = std::cos(config.min_parallax_deg * std::numbers::pi / 180.0);
 
-  // The free keypoints of b, bucketed so that each epipolar line visits only the cells its band
-  // crosses instead of every keypoint: the same landmarks as the exhaustive scan, whose cost grew
-  // with the product of the two keyframes' keypoint counts.
+  // The free keypoints of b, indexed by the angle at which epipolar lines through b's epipole (a's
+  // centre seen from b) come near them, so that each line visits only the keypoints near it: the
+  // same landmarks as the exhaustive scan, whose cost grew with the product of the two keyframes'
+  // keypoint counts.
   std::vector<EpipolarBuckets::Point> free_b;
   for (size_t j = 0; j < fb.size(); ++j)
     if (b->landmarks[j] == kNoId && std::isfinite(fb.normalized[j].x()))
       free_b.push_back({f * fb.normalized[j].x(), f * fb.normalized[j].y(), 3.84 * fb.sigma2(j), static_cast<int>(j)});
-  const EpipolarBuckets buckets(std::move(free_b));
+  const Eigen::Vector3d& t = T_b_a.translation();
+  const EpipolarBuckets buckets(std::move(free_b), Eigen::Vector3d(f * t.x(), f * t.y(), t.z()));
   std::vector<const EpipolarBuckets::Point*> candidates;
 
   std::vector<FeatureMatch> matches;
