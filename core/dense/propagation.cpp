@@ -2,6 +2,7 @@
 #include "core/dense/propagation.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -45,6 +46,38 @@ class BucketQueue {
   std::size_t size_ = 0;
 };
 
+// The 3 x 3 score blocks of recently tried first pixels. A pixel that fails is tried again from
+// its other matched neighbours, most often with the same predicted position (a third of
+// propagation's scores were such repeats): those read the block instead of scoring it again.
+// Direct-mapped by first pixel, so exact: a slot holds one pixel's block at one centre, or nothing.
+class BlockCache {
+ public:
+  explicit BlockCache(std::size_t pixels) : slots_(std::bit_ceil(std::clamp<std::size_t>(pixels, 1, kMaxSlots))) {}
+  // Fills `block` from the slot when it holds this pixel's block at this centre.
+  void load(std::size_t first, ScoreBlock& block) const {
+    const Slot& s = slots_[first & (slots_.size() - 1)];
+    if (s.first == static_cast<std::int64_t>(first) && s.cx == block.centre.x && s.cy == block.centre.y)
+      std::memcpy(block.values, s.values, sizeof s.values);
+  }
+  void store(std::size_t first, const ScoreBlock& block) {
+    Slot& s = slots_[first & (slots_.size() - 1)];
+    s.first = static_cast<std::int64_t>(first);
+    s.cx = block.centre.x;
+    s.cy = block.centre.y;
+    std::memcpy(s.values, block.values, sizeof s.values);
+  }
+
+ private:
+  // 48 bytes a slot: 3 MB at most, however large the image (retries come soon after the first try).
+  static constexpr std::size_t kMaxSlots = std::size_t{1} << 16;
+  struct Slot {
+    std::int64_t first = -1;
+    int cx = 0, cy = 0;
+    float values[9] = {};
+  };
+  std::vector<Slot> slots_;
+};
+
 }  // namespace
 
 PropagationResult propagate(const PairContext& ctx, std::vector<PixelMatch> seeds) {
@@ -82,6 +115,7 @@ PropagationResult propagate(const PairContext& ctx, std::vector<PixelMatch> seed
   const double beta2 = ctx.config.beta * ctx.config.beta;
   const float tau = static_cast<float>(ctx.config.tau);
   const std::size_t span = static_cast<std::size_t>(2 * radius + 1);
+  BlockCache cache(closed1.size());
   while (!queue.empty()) {
     const Entry m = queue.pop();
     const cv::Point disparity(m.dx, m.dy);
@@ -116,6 +150,7 @@ PropagationResult propagate(const PairContext& ctx, std::vector<PixelMatch> seed
         // of the seed's disparity and on the epipolar line.
         const Eigen::Vector2d normal(-line->direction.y(), line->direction.x());
         ScoreBlock scores(ctx.matcher, u, centre);
+        cache.load(iu, scores);
         float best = -1.0f;
         cv::Point best_v;
         for (int dy = -1; dy <= 1; ++dy) {
@@ -130,19 +165,27 @@ PropagationResult propagate(const PairContext& ctx, std::vector<PixelMatch> seed
             }
           }
         }
+        // A try that fails leaves the pixel open (until its last try): its block is kept.
+        const auto failed = [&] {
+          if (++tries[iu] >= kMaxPropagationTries) {
+            closed1[iu] = 1;
+          } else {
+            cache.store(iu, scores);
+          }
+        };
         if (best <= -1.0f) {
           ++res.counts.no_candidate;
-          if (++tries[iu] >= kMaxPropagationTries) closed1[iu] = 1;
+          failed();
           continue;
         }
         if (best <= tau) {
           ++res.counts.low_score;
-          if (++tries[iu] >= kMaxPropagationTries) closed1[iu] = 1;
+          failed();
           continue;
         }
         const auto accepted = finish_match(ctx, u, best_v, best, *line, scores, 0, res.counts);
         if (!accepted) {
-          if (++tries[iu] >= kMaxPropagationTries) closed1[iu] = 1;
+          failed();
           continue;
         }
         closed1[iu] = 1;
