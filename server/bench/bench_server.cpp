@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -40,6 +41,7 @@
 #include "server/pipeline/server_pipeline.hpp"
 #include "server/preflight.hpp"
 #include "server/server_config.hpp"
+#include "transport/hugepage_malloc.hpp"
 
 namespace qdslam::server::bench {
 namespace {
@@ -288,6 +290,10 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
                    {"coverage", status.dense_coverage}};
   if (evaluate && final_cloud) j["accuracy"] = accuracy(dataset, sink.poses(), *final_cloud);
   j["peak_rss_mb"] = peak_rss_mb();  // of the process: the largest run's so far
+  {
+    const char* t = std::getenv("GLIBC_TUNABLES");
+    j["malloc_hugepages"] = t != nullptr && std::string(t).find("glibc.malloc.hugetlb=1") != std::string::npos;
+  }
   j["memory"] = memory_summary(memory_series);
   j["memory_series"] = memory_series;
   return j;
@@ -442,6 +448,10 @@ int run(int argc, char** argv) {
 }  // namespace qdslam::server::bench
 
 int main(int argc, char** argv) {
-  qdslam::keep_freed_memory_for_reuse();  // as qdslam-server does (core/base/malloc_tuning.hpp)
+  // The server's memory settings: huge pages for malloc (transport/hugepage_malloc.hpp) and freed
+  // buffers kept for reuse (core/base/malloc_tuning.hpp). Without the first, every HD keyframe's
+  // retained images make the next frames fault in new 4 KB pages, which the server does not pay.
+  qdslam::transport::reexec_with_hugepage_malloc(argv);
+  qdslam::keep_freed_memory_for_reuse();
   return qdslam::server::bench::run(argc, argv);
 }

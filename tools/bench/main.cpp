@@ -242,7 +242,11 @@ int main(int argc, char** argv) {
   app.add_flag("--as-fast-as-possible", fast, "do not pace frames at the data set's rate (mapping then lags behind)");
   CLI11_PARSE(app, argc, argv);
   try {
-    const SystemConfig config = config_path.empty() ? SystemConfig{} : load_system_config(config_path);
+    SystemConfig config = config_path.empty() ? SystemConfig{} : load_system_config(config_path);
+    // Tracking and mapping only, as `qdslam-run --no-dense` runs them: with densification enabled
+    // the keyframes would keep their images for a densifier that never comes, and every frame
+    // would fault in new memory (the pre-processing's time then doubles at 1920x1080).
+    config.densify.enabled = false;
     const RunMode mode = mode_name == "threaded" ? RunMode::kThreaded : RunMode::kSequential;
     set_log_level("warn");
     std::vector<std::pair<std::string, fs::path>> sequences;
