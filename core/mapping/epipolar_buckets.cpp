@@ -20,6 +20,9 @@ constexpr double kAnglePad = 1e-9;
 // Points whose angular half-width would exceed this (those within ~10 bands of the epipole) are
 // tested for every line instead of being spread over many bins.
 constexpr double kMaxHalfAngle = 0.1;
+// asin(x) <= kAsinSlope * x for 0 <= x <= sin(kMaxHalfAngle) (asin(x) / x grows with x, and is
+// 1.00167 there): a bound as wide as asin's, without its cost on every point of every pair.
+constexpr double kAsinSlope = 1.0017;
 
 // An undirected line's angle in [0, pi).
 double fold(double a) {
@@ -99,13 +102,13 @@ bool EpipolarBuckets::build_angular(const Eigen::Vector3d& epipole) {
   const double max_ratio = std::sin(kMaxHalfAngle);
   for (std::size_t i = 0; i < n; ++i) {
     const double dx = points_[i].u - eu_, dy = points_[i].v - ev_;
-    const double r = std::hypot(dx, dy), b = std::sqrt(points_[i].band2) + kLinePad;
+    const double r = std::sqrt(dx * dx + dy * dy), b = std::sqrt(points_[i].band2) + kLinePad;
     if (!(b < r * max_ratio)) {
       always_.push_back(static_cast<int>(i));
       continue;
     }
     phi[i] = fold(std::atan2(dy, dx));
-    half[i] = std::asin(b / r) + kAnglePad;
+    half[i] = kAsinSlope * (b / r) + kAnglePad;
     angles.push_back(phi[i]);
   }
   angular_ = true;
