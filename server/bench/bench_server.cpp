@@ -275,6 +275,13 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
                            {"wait", d.finish_wait_ms / 1e3},
                            {"fusion", d.finish_fusion_ms / 1e3},
                            {"cloud", d.finish_cloud_ms / 1e3}};
+    // Around them: from the last frame to finish()'s start (local mapping's last keyframes, the
+    // last snapshot), and the post-processing of the final cloud after them.
+    const DenseResult f = dense->last_finish();
+    if (f.started != Clock::time_point{}) {
+      j["finish_steps_s"]["before"] = ms_between(last_frame, f.started) / 1e3;
+      j["finish_steps_s"]["postprocess"] = f.postprocess_ms / 1e3;
+    }
     j["fusion_updates"] = d.fusion_updates;
     j["fusion_keyframes"] = d.fusion_keyframes;
     j["cloud_lag"] = summary(d.cloud_lag_ms);
@@ -330,8 +337,10 @@ const std::vector<std::pair<std::string, std::string>> kFigures = {
     {"densifier background: pairs (s, wall)", "/background_s/pairs"},
     {"densifier background: fusion (s, wall)", "/background_s/fusion"},
     {"densifier background: hook (s, wall)", "/background_s/hook"},
+    {"finish: from the last frame to its start (s)", "/finish_steps_s/before"},
     {"finish: pairs left (s, wall)", "/finish_steps_s/pairs"},
     {"finish: last fusion (s, wall)", "/finish_steps_s/fusion"},
+    {"finish: post-processing (s, wall)", "/finish_steps_s/postprocess"},
     {"pairs started on speculation", "/pairs_speculative"},
     {"pairs densified again", "/pairs_redone"},
     {"pairs dropped from the graph", "/pairs_dropped"},

@@ -33,10 +33,11 @@ void DenseController::add_snapshot(MapSnapshotPtr snapshot, bool even_if_inactiv
 
 DenseResult DenseController::finish() {
   std::lock_guard finish_lock(finish_mutex_);
+  DenseResult r;
+  r.started = std::chrono::steady_clock::now();
   const auto s = stage();
   DenseStageReport report;
   auto cloud = std::make_shared<const PointCloud>(s->finish(nullptr, &report));
-  DenseResult r;
   r.cloud = cloud;
   r.densify = report.densify;
   r.postprocess = report.postprocess;
@@ -46,7 +47,14 @@ DenseResult DenseController::finish() {
   std::lock_guard lock(mutex_);
   final_ = cloud;
   last_post_ = r.postprocess;
+  last_finish_ = r;
+  last_finish_.cloud.reset();
   return r;
+}
+
+DenseResult DenseController::last_finish() const {
+  std::lock_guard lock(mutex_);
+  return last_finish_;
 }
 
 DenseStageReport DenseController::check_quality(const PointCloud& cloud) const {
@@ -101,6 +109,7 @@ void DenseController::reset() {
     stage_ = std::move(fresh);
     final_.reset();
     last_post_ = {};
+    last_finish_ = {};
   }
 }
 

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -23,6 +24,7 @@ struct DenseResult {
   std::shared_ptr<const PointCloud> cloud;  // post-processed
   DensifyStats densify;
   PostprocessStats postprocess;
+  std::chrono::steady_clock::time_point started{};  // when finish() began (after any finish() before it)
   double finish_ms = 0.0;         // remaining pairs + fusion
   double postprocess_ms = 0.0;    // post-processing in finish() (only the changed tiles when tiled)
   std::string postprocess_error;  // a post-processing plugin failed: the cloud is the fused one
@@ -60,6 +62,8 @@ class DenseController {
   DensifyStats stats() const;
   // The latest post-processing measurements (zeros before the first finish()).
   PostprocessStats last_postprocess() const;
+  // The last finish()'s result without its cloud (default before the first finish() since a reset).
+  DenseResult last_finish() const;
 
   // A new map: forget every pair and the final cloud.
   void reset();
@@ -85,6 +89,7 @@ class DenseController {
   std::mutex finish_mutex_;  // one finish() at a time; reset() waits for it
   std::shared_ptr<const PointCloud> final_;
   PostprocessStats last_post_;
+  DenseResult last_finish_;  // without the cloud
 };
 
 }  // namespace qdslam::server

@@ -50,6 +50,15 @@ def main():
     for key in ("final_cloud_after_last_frame_ms", "pairs", "background_s", "finish_steps_s", "cpu_share"):
         if key not in run:
             fail("the run lacks " + key)
+    # The finish's steps follow one another between the last frame and the final cloud's
+    # publication: each is there, none is negative, together they fit in that interval.
+    steps = run["finish_steps_s"]
+    for key in ("before", "pairs", "wait", "fusion", "cloud", "postprocess"):
+        if key not in steps or steps[key] < 0:
+            fail("finish_steps_s lacks %s or it is negative: %s" % (key, steps))
+    if sum(steps.values()) > run["final_cloud_after_last_frame_ms"] / 1e3 + 0.005:
+        fail("the finish's steps (%s) exceed the final cloud's delay (%s ms)"
+             % (steps, run["final_cloud_after_last_frame_ms"]))
     if "RSS growth" not in r.stdout:
         fail("the table does not print the memory's growth")
     print("bench_server_check: ok")
