@@ -222,7 +222,9 @@ void print_run(const std::string& name, const nlohmann::json& j) {
 
 int main(int argc, char** argv) {
   qdslam::keep_freed_memory_for_reuse();  // as qdslam-run and qdslam-server
-  CLI::App app{"Benchmark tracking (per frame) and local mapping (per keyframe) on synthetic sequences"};
+  CLI::App app{
+      "Benchmark tracking (per frame) and local mapping (per keyframe) on synthetic sequences or a data set, "
+      "without densification (as qdslam-run --no-dense)"};
   std::vector<std::string> resolutions{"640x480", "1280x720", "1600x900"};
   std::string work = "out/bench", json_out, config_path, dataset, mode_name = "threaded";
   int frames = 300, repeat = 1;
