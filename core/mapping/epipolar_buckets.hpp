@@ -8,12 +8,12 @@
 //   the angle, seen from the epipole, of the lines that can come near them: a point at distance r
 //   with band b is near exactly the lines within asin(b / r) of its own direction. A query is then
 //   one angle, one bin and the few points whose angular interval overlaps it.
-// - Without an epipole (or with one too far away to give usable angles, or too close to a point),
-//   a uniform grid in image coordinates: a query walks the cells the line's band crosses.
+//   Points within about ten bands of the epipole are tested for every line.
+// - Without an epipole (or with one at or near infinity, whose angles would lose the precision the
+//   bins need), a uniform grid in image coordinates: a query walks the cells the line's band crosses.
 #pragma once
 
 #include <Eigen/Core>
-#include <optional>
 #include <vector>
 
 namespace qdslam {
@@ -35,8 +35,8 @@ class EpipolarBuckets {
   EpipolarBuckets(std::vector<Point> points, const Eigen::Vector3d& epipole, double min_cell = 8.0);
 
   // Every point whose squared distance to the line a*u + b*v + c = 0 is at most its band2, in no
-  // particular order; `out` is cleared first. Exact: the same set as
-  // testing every point, which tests/mapping/epipolar_buckets_test.cpp checks for both indexes.
+  // particular order; `out` is cleared first. Exact: the same set as testing every point, which
+  // tests/mapping/epipolar_buckets_test.cpp checks for both indexes.
   void near_line(const Eigen::Vector3d& line, std::vector<const Point*>& out) const;
 
   std::size_t size() const { return points_.size(); }

@@ -458,8 +458,8 @@ int run(int argc, char** argv) {
 
 int main(int argc, char** argv) {
   // The server's memory settings: huge pages for malloc (transport/hugepage_malloc.hpp) and freed
-  // buffers kept for reuse (core/base/malloc_tuning.hpp). Without the first, every HD keyframe's
-  // retained images make the next frames fault in new 4 KB pages, which the server does not pay.
+  // buffers kept for reuse (core/base/malloc_tuning.hpp). Without the first, the memory each HD
+  // keyframe keeps would be faulted in 4 KB at a time, a cost the server does not have.
   qdslam::transport::reexec_with_hugepage_malloc(argv);
   qdslam::keep_freed_memory_for_reuse();
   return qdslam::server::bench::run(argc, argv);

@@ -46,7 +46,6 @@ DenseResult DenseController::finish() {
   r.postprocess_error = report.postprocess_error;
   std::lock_guard lock(mutex_);
   final_ = cloud;
-  last_post_ = r.postprocess;
   last_finish_ = r;
   last_finish_.cloud.reset();
   return r;
@@ -89,7 +88,7 @@ DensifyStats DenseController::stats() const { return stage()->stats(); }
 
 PostprocessStats DenseController::last_postprocess() const {
   std::lock_guard lock(mutex_);
-  return last_post_;
+  return last_finish_.postprocess;
 }
 
 void DenseController::reset() {
@@ -108,7 +107,6 @@ void DenseController::reset() {
     old = std::move(stage_);
     stage_ = std::move(fresh);
     final_.reset();
-    last_post_ = {};
     last_finish_ = {};
   }
 }

@@ -88,7 +88,6 @@ class DenseController {
   std::shared_ptr<qdslam::DenseStage> stage_;
   std::mutex finish_mutex_;  // one finish() at a time; reset() waits for it
   std::shared_ptr<const PointCloud> final_;
-  PostprocessStats last_post_;
   DenseResult last_finish_;  // without the cloud
 };
 
