@@ -56,6 +56,16 @@ std::vector<MergeReport> SlamSystem::merges() const {
   return merges_;
 }
 
+std::size_t SlamSystem::loops_closed() const {
+  std::lock_guard lock(mutex_);
+  return loops_.size();
+}
+
+std::size_t SlamSystem::maps_merged() const {
+  std::lock_guard lock(mutex_);
+  return merges_.size();
+}
+
 std::size_t SlamSystem::maps_started() const {
   std::lock_guard lock(mutex_);
   return maps_started_;

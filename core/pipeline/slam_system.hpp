@@ -73,6 +73,9 @@ class SlamSystem {
   bool loop_closing() const { return static_cast<bool>(loop_); }
   // The maps merged so far, in order (after flush(): all of them).
   std::vector<MergeReport> merges() const;
+  // Their numbers, without copying the reports (the server's status reads them every period).
+  std::size_t loops_closed() const;
+  std::size_t maps_merged() const;
   // Maps started (initialised, loaded or kept), and those in the atlas now besides the active one.
   std::size_t maps_started() const;
   std::size_t atlas_maps() const;

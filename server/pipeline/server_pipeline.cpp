@@ -535,8 +535,8 @@ transport::Status ServerPipeline::status() const {
       st.stages.push_back(stage_status(slam_->mapping_stage()));
       st.maps = static_cast<std::uint32_t>(slam_->maps_started());
       st.maps_in_atlas = static_cast<std::uint32_t>(slam_->atlas_maps());
-      st.maps_merged = static_cast<std::uint32_t>(slam_->merges().size());
-      st.loops_closed = static_cast<std::uint32_t>(slam_->loops().size());
+      st.maps_merged = static_cast<std::uint32_t>(slam_->maps_merged());
+      st.loops_closed = static_cast<std::uint32_t>(slam_->loops_closed());
     }
   }
   if (dense_) {

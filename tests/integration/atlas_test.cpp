@@ -61,6 +61,8 @@ class Atlas : public ::testing::Test {
     r.maps = slam.maps_started();
     r.atlas = slam.atlas_maps();
     r.merges = slam.merges();
+    EXPECT_EQ(slam.maps_merged(), r.merges.size());  // the count the server's status reads
+    EXPECT_EQ(slam.loops_closed(), slam.loops().size());
     r.final_map = slam.final_snapshot();
     r.trajectory = poses.compose(r.final_map);
     r.tracked_all = poses.size();
