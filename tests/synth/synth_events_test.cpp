@@ -448,6 +448,31 @@ TEST(SynthLongSweep, FigureOfEightRevisitsTheCavity) {
   EXPECT_GT(once.target_at(duration).x(), 35.0);
 }
 
+// --retrace: the camera goes over the sweep's first seconds forward and back on the same path.
+TEST(SynthSweep, RetracedSweepGoesBackAndForthOverTheSamePath) {
+  SceneOptions so;
+  so.seed = 1;
+  const Scene scene(so);
+  const double retrace = 5.0;
+  const SweepTrajectory plain(scene, 1, 20.0), retraced(scene, 1, 20.0, 0.0, retrace);
+  const auto same = [](const SE3d& a, const SE3d& b) { return (a.matrix() - b.matrix()).norm() < 1e-9; };
+  for (const double t : {0.0, 1.3, 2.0, 4.9, 5.0}) {
+    EXPECT_TRUE(same(retraced.pose_at(t), plain.pose_at(t))) << t;                // the first pass as it was
+    EXPECT_TRUE(same(retraced.pose_at(2 * retrace - t), plain.pose_at(t))) << t;  // back over the same poses
+    EXPECT_TRUE(same(retraced.pose_at(t + 2 * retrace), plain.pose_at(t))) << t;  // and again
+    EXPECT_TRUE(same(retraced.pose_at(t + 2 * retrace), retraced.pose_at(t + 4 * retrace))) << t;
+  }
+  EXPECT_FALSE(same(plain.pose_at(8.0), plain.pose_at(2.0)));  // the plain sweep moves on
+  // Continuous at the turns: neighbouring frames stay close.
+  const double dt = 1.0 / 30.0;
+  const double step = (plain.pose_at(retrace).translation() - plain.pose_at(retrace - dt).translation()).norm();
+  EXPECT_LE((retraced.pose_at(retrace + dt).translation() - retraced.pose_at(retrace).translation()).norm(),
+            1.0001 * step + 1e-9);
+  EXPECT_EQ(retraced.path_time(7.0), 3.0);
+  EXPECT_EQ(retraced.path_time(-0.5), 0.5);
+  EXPECT_EQ(plain.path_time(7.0), 7.0);
+}
+
 void expect_error(const std::function<void()>& f, const std::vector<std::string>& words) {
   try {
     f();
@@ -478,6 +503,13 @@ TEST(SynthEventsConfig, RejectsBadListsNamingTheValueAndTheAllowedOnes) {
   EXPECT_NO_THROW(c.validate());
   c.pass_seconds = 1.0;
   expect_error([&] { c.validate(); }, {"--pass-seconds", "[2, 600]"});
+  c.pass_seconds = 10.0;
+  c.retrace_seconds = 0.5;
+  expect_error([&] { c.validate(); }, {"--retrace", "[1, 600]"});
+  c.retrace_seconds = 1.0;  // the 30 frames last 0.97 s
+  expect_error([&] { c.validate(); }, {"--retrace", "shorter than the sequence"});
+  c.frames = 60;
+  EXPECT_NO_THROW(c.validate());
 }
 
 // The program's own messages, where it has been built.

@@ -331,6 +331,13 @@ std::string EventSchedule::readme_section() const {
       << "revisits the tissue\nof the ones before from another direction. Distance, pan, tilt and roll keep varying "
       << "from pass to pass.\n";
   }
+  if (config_.retrace_seconds > 0.0) {
+    o << "\nRetraced path\n-------------\n"
+      << "The camera goes over the sweep's first " << config_.retrace_seconds
+      << " s forward, then back over the same path, and so on for\nall the frames (the pose at time t is the "
+      << "sweep's pose at a triangle wave of t): after the first\ncrossing the views repeat, so a map of them "
+      << "stops growing. Instruments, breathing and the other\neffects keep their own time.\n";
+  }
   if (events_.empty()) return o.str();
   const double fps = config_.fps;
   o << "\nProcedure events\n----------------\n"

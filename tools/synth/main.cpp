@@ -119,6 +119,10 @@ int main(int argc, char** argv) {
                "(revisits the tissue; e.g. --duration 300 for 5 minutes); default: one crossing over all frames");
   app.add_option("--pass-seconds", c.pass_seconds, "Seconds per crossing of the cavity with --long-sweep [2, 600]")
       ->capture_default_str();
+  app.add_option("--retrace", c.retrace_seconds,
+                 "The camera goes over the sweep's first SECONDS forward and back, on the same path, for all the "
+                 "frames (a map that stops growing once the path is mapped; memory tests) [1, 600], shorter than the "
+                 "sequence; default 0: off");
   CLI11_PARSE(app, argc, argv);
   if (clinical) {
     qdslam::synth::SynthConfig preset = c;

@@ -57,6 +57,13 @@ void SynthConfig::validate() const {
   check_range("--sparkles", sparkles, 0.0, 400.0, " glint sites per cm^2");
   check_range("--instruments", instruments, 0, 3);
   check_range("--pass-seconds", pass_seconds, 2.0, 600.0, " s");
+  if (retrace_seconds != 0.0) {
+    check_range("--retrace", retrace_seconds, 1.0, 600.0, " s");
+    const double duration = std::max(frames - 1, 1) / fps;
+    if (!(retrace_seconds < duration))
+      throw ConfigError("--retrace " + std::to_string(retrace_seconds) + " s must be shorter than the sequence (" +
+                        std::to_string(duration) + " s): there would be nothing to retrace");
+  }
   check_range("--blackout-seconds", blackout_seconds, 0.1, 60.0, " s");
   for (std::size_t i = 0; i < events.size(); ++i) {
     const auto& names = event_names();
@@ -94,7 +101,8 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
   const Scene scene(so);
   const TissueTexture texture(scene, config.seed, config.texel);
   const double duration = std::max(config.frames - 1, 1) / config.fps;
-  const SweepTrajectory sweep(scene, config.seed, duration, config.long_sweep ? config.pass_seconds : 0.0);
+  const SweepTrajectory sweep(scene, config.seed, duration, config.long_sweep ? config.pass_seconds : 0.0,
+                              config.retrace_seconds);
   const ClinicalSchedule clinical(config, scene, sweep);
   const CameraIntrinsics k =
       make_intrinsics(config.width, config.height, config.hfov_deg, clinical.rendered_distortion());
@@ -141,6 +149,7 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
         << (config.miscalibrate ? ", miscalibration" : "");
     }
     if (config.long_sweep) o << "; long sweep, a crossing every " << config.pass_seconds << " s";
+    if (config.retrace_seconds > 0.0) o << "; the first " << config.retrace_seconds << " s retraced forward and back";
     for (const auto& e : events.events()) o << "; " << e.kind << " frames " << e.first << "-" << e.last;
     say(o.str());
   }

@@ -55,6 +55,10 @@ struct SynthConfig {
   // frames as asked, instead of one crossing spread over all of them.
   bool long_sweep = false;
   double pass_seconds = 10.0;  // [2, 600] s
+  // > 0: the camera retraces the sweep's first retrace_seconds forward and back, over the same
+  // path, for all the frames (a map that stops growing once the path is mapped). [1, 600] s,
+  // shorter than the sequence.
+  double retrace_seconds = 0.0;
 
   bool has_event(const std::string& name) const {
     return std::find(events.begin(), events.end(), name) != events.end();

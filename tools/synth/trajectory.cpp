@@ -15,10 +15,13 @@ double rad(double deg) { return deg * std::numbers::pi / 180.0; }
 
 }  // namespace
 
-SweepTrajectory::SweepTrajectory(const Scene& scene, std::uint64_t seed, double duration_s, double pass_s)
-    : scene_(&scene), duration_(duration_s), pass_(pass_s) {
+SweepTrajectory::SweepTrajectory(const Scene& scene, std::uint64_t seed, double duration_s, double pass_s,
+                                 double retrace_s)
+    : scene_(&scene), duration_(duration_s), pass_(pass_s), retrace_(retrace_s) {
   if (!(duration_s > 0.0)) throw InputError("sweep duration must be positive, got " + std::to_string(duration_s));
   if (!(pass_s >= 0.0)) throw InputError("sweep pass duration must not be negative, got " + std::to_string(pass_s));
+  if (!(retrace_s >= 0.0))
+    throw InputError("sweep retrace period must not be negative, got " + std::to_string(retrace_s));
   SplitMix rng(hash_combine(seed, 0x7a11));
   for (double& p : phase_) p = rng.uniform(-0.35, 0.35);
   // Hand tremor and small corrections: a few cycles per sweep, millimetres and a degree or so.
@@ -41,7 +44,17 @@ double SweepTrajectory::wiggle(const std::vector<Wiggle>& w, double s) const {
   return v;
 }
 
+double SweepTrajectory::path_time(double t) const {
+  if (!(retrace_ > 0.0)) return t;
+  // A triangle wave: 0 -> retrace_ -> 0 every 2 retrace_; continuous (the motion reverses at the
+  // ends, as a hand sweeping back does), and reflected below 0 for the poses just before the start.
+  double m = std::fmod(t, 2.0 * retrace_);
+  if (m < 0.0) m += 2.0 * retrace_;
+  return m <= retrace_ ? m : 2.0 * retrace_ - m;
+}
+
 Eigen::Vector3d SweepTrajectory::target_at(double t) const {
+  t = path_time(t);
   const double s = phase(t);
   double x = 0.0, y = 0.0;
   if (pass_ > 0.0) {
@@ -67,6 +80,7 @@ Eigen::Vector3d SweepTrajectory::target_at(double t) const {
 }
 
 SE3d SweepTrajectory::pose_at(double t) const {
+  t = path_time(t);
   const double s = phase(t);
   const Eigen::Vector3d target = target_at(t);
   const double distance = 92.0 + 24.0 * std::sin(kTwoPi * 0.9 * s + 1.1 + phase_[2]) + wiggle(wd_, s);

@@ -3,7 +3,9 @@
 // tissue from 60-150 mm and never rotating in place. Continuous in time so that motion
 // blur can sample sub-frame poses. The long sweep instead runs a figure of eight over the
 // cavity, back and forth one pass after the other, so that a long sequence revisits the same
-// tissue from other directions rather than crawling over it once.
+// tissue from other directions rather than crawling over it once. Either can be retraced: the
+// camera goes over the sweep's first seconds forward and back, over the same path, for as long as
+// the sequence lasts (a map that stops growing once the path is mapped).
 #pragma once
 
 #include <cstdint>
@@ -30,8 +32,10 @@ class SweepTrajectory {
  public:
   // The whole sweep spans [0, duration_s]; the seed varies the small wiggles and phases.
   // pass_s > 0 makes it the long sweep: one crossing of the cavity every pass_s seconds,
-  // alternately left to right and back, for as long as duration_s lasts.
-  SweepTrajectory(const Scene& scene, std::uint64_t seed, double duration_s, double pass_s = 0.0);
+  // alternately left to right and back, for as long as duration_s lasts. retrace_s > 0: the pose
+  // at t is the pose at the sweep's time ping-ponging over [0, retrace_s] (t, then back).
+  SweepTrajectory(const Scene& scene, std::uint64_t seed, double duration_s, double pass_s = 0.0,
+                  double retrace_s = 0.0);
 
   // T_w_c at time t (seconds); defined (smoothly extrapolated) slightly outside [0, duration].
   SE3d pose_at(double t) const;
@@ -41,6 +45,8 @@ class SweepTrajectory {
   Trajectory sample(int frames, double fps) const;
   double duration() const { return duration_; }
   bool long_sweep() const { return pass_ > 0.0; }
+  // The time on the sweep that the camera is at at time t (t itself unless retraced).
+  double path_time(double t) const;
 
  private:
   struct Wiggle {
@@ -53,6 +59,7 @@ class SweepTrajectory {
   const Scene* scene_;
   double duration_;
   double pass_ = 0.0;
+  double retrace_ = 0.0;
   double phase_[6] = {0, 0, 0, 0, 0, 0};
   std::vector<Wiggle> wx_, wy_, wd_, wpan_, wtilt_, wroll_;
 };
