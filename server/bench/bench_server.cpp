@@ -106,9 +106,9 @@ double slope(const std::vector<std::pair<double, double>>& xy) {
   return sxx > 0 ? sxy / sxx : 0.0;
 }
 
-// Samples the resident memory, the frames captured and the map's keyframes twice a second while
-// a run goes on: the memory's course over a long sweep, and whether it still grows per frame once
-// the map has stopped growing.
+// Samples the resident memory, the frames captured, the map's keyframes and the dense cloud's
+// points twice a second while a run goes on: the memory's course over a long sweep, and whether it
+// still grows per frame once the map has stopped growing (or with what: keyframes, points).
 class MemorySampler {
  public:
   explicit MemorySampler(const ServerPipeline& p) : p_(p), t0_(Clock::now()) {
@@ -120,6 +120,7 @@ class MemorySampler {
         const json sample = {{"t_s", ms_between(t0_, Clock::now()) / 1e3},
                              {"frames", p_.frames_captured()},
                              {"keyframes", st.keyframes},
+                             {"dense_points", st.dense_points},
                              {"rss_mb", rss_mb()}};
         lock.lock();
         samples_.push_back(sample);
@@ -154,7 +155,7 @@ json memory_summary(const json& series) {
   std::uint64_t last = 0;
   for (const json& s : series) last = std::max(last, s["frames"].get<std::uint64_t>());
   if (last == 0) return j;
-  std::vector<std::pair<double, double>> rss, kf;
+  std::vector<std::pair<double, double>> rss, kf, pts;
   double at_last = 0;
   for (const json& s : series) {
     const auto f = s["frames"].get<std::uint64_t>();
@@ -162,10 +163,12 @@ json memory_summary(const json& series) {
     if (2 * f < last || f == last) continue;  // the second half, while frames still come
     rss.emplace_back(static_cast<double>(f), s["rss_mb"].get<double>());
     kf.emplace_back(static_cast<double>(f), s["keyframes"].get<double>());
+    if (s.contains("dense_points")) pts.emplace_back(static_cast<double>(f), s["dense_points"].get<double>());
   }
   j["rss_at_last_frame_mb"] = at_last;
   j["rss_growth_mb_per_1000_frames"] = 1000.0 * slope(rss);
   j["keyframe_growth_per_1000_frames"] = 1000.0 * slope(kf);
+  j["dense_point_growth_per_1000_frames"] = 1000.0 * slope(pts);
   return j;
 }
 
@@ -362,6 +365,7 @@ const std::vector<std::pair<std::string, std::string>> kFigures = {
     {"RSS at the last frame (MB)", "/memory/rss_at_last_frame_mb"},
     {"RSS growth, 2nd half (MB / 1000 frames)", "/memory/rss_growth_mb_per_1000_frames"},
     {"keyframes growth, 2nd half (/ 1000 fr.)", "/memory/keyframe_growth_per_1000_frames"},
+    {"dense points growth, 2nd half (/ 1000 fr.)", "/memory/dense_point_growth_per_1000_frames"},
 };
 
 int run(int argc, char** argv) {

@@ -44,7 +44,10 @@ def main():
         fail("the memory series is not in time order")
     if not all(s["rss_mb"] > 0 for s in series):
         fail("a memory sample has no resident size")
-    for key in ("rss_at_last_frame_mb", "rss_growth_mb_per_1000_frames", "keyframe_growth_per_1000_frames"):
+    if not all("dense_points" in s for s in series):
+        fail("a memory sample lacks the dense cloud's points")
+    for key in ("rss_at_last_frame_mb", "rss_growth_mb_per_1000_frames", "keyframe_growth_per_1000_frames",
+                "dense_point_growth_per_1000_frames"):
         if key not in run["memory"]:
             fail("the memory summary lacks " + key)
     for key in ("final_cloud_after_last_frame_ms", "pairs", "background_s", "finish_steps_s", "cpu_share"):
