@@ -45,4 +45,11 @@ inline void reexec_with_hugepage_malloc(char** argv) {
   }
 }
 
+// Whether this process runs with glibc's huge-page malloc (set by the re-execution above, or by
+// the caller's environment): what the benchmarks record beside their figures.
+inline bool hugepage_malloc_enabled() {
+  const char* t = std::getenv("GLIBC_TUNABLES");
+  return t != nullptr && std::string(t).find("glibc.malloc.hugetlb=1") != std::string::npos;
+}
+
 }  // namespace qdslam::transport

@@ -15,7 +15,6 @@
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -300,10 +299,7 @@ json one_run(const ServerConfig& cfg, const fs::path& dataset, bool evaluate) {
                    {"coverage", status.dense_coverage}};
   if (evaluate && final_cloud) j["accuracy"] = accuracy(dataset, sink.poses(), *final_cloud);
   j["peak_rss_mb"] = peak_rss_mb();  // of the process: the largest run's so far
-  {
-    const char* t = std::getenv("GLIBC_TUNABLES");
-    j["malloc_hugepages"] = t != nullptr && std::string(t).find("glibc.malloc.hugetlb=1") != std::string::npos;
-  }
+  j["malloc_hugepages"] = transport::hugepage_malloc_enabled();
   j["memory"] = memory_summary(memory_series);
   j["memory_series"] = memory_series;
   return j;

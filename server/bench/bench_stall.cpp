@@ -407,10 +407,7 @@ int main(int argc, char** argv) {
     double load[3] = {0, 0, 0};
     if (getloadavg(load, 3) == 3) out["load_average_at_start"] = {load[0], load[1], load[2]};
     out["sequence"] = o.sequence;
-    {
-      const char* t = std::getenv("GLIBC_TUNABLES");
-      out["malloc_hugepages"] = t != nullptr && std::string(t).find("glibc.malloc.hugetlb=1") != std::string::npos;
-    }
+    out["malloc_hugepages"] = qdslam::transport::hugepage_malloc_enabled();
     out["frames_per_run"] = total;
     out["rounds"] = o.rounds;
     out["densify"] = o.densify;

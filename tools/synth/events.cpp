@@ -335,8 +335,10 @@ std::string EventSchedule::readme_section() const {
     o << "\nRetraced path\n-------------\n"
       << "The camera goes over the sweep's first " << config_.retrace_seconds
       << " s forward, then back over the same path, and so on for\nall the frames (the pose at time t is the "
-      << "sweep's pose at a triangle wave of t): after the first\ncrossing the views repeat, so a map of them "
-      << "stops growing. Instruments, breathing and the other\neffects keep their own time.\n";
+      << "sweep's pose at a triangle wave of t): after the first\n"
+      << config_.retrace_seconds
+      << " s the views repeat, so a map of them stops growing. Instruments, breathing and the other\neffects keep "
+         "their own time.\n";
   }
   if (events_.empty()) return o.str();
   const double fps = config_.fps;

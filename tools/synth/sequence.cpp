@@ -59,10 +59,9 @@ void SynthConfig::validate() const {
   check_range("--pass-seconds", pass_seconds, 2.0, 600.0, " s");
   if (retrace_seconds != 0.0) {
     check_range("--retrace", retrace_seconds, 1.0, 600.0, " s");
-    const double duration = std::max(frames - 1, 1) / fps;
-    if (!(retrace_seconds < duration))
+    if (!(retrace_seconds < duration_s()))
       throw ConfigError("--retrace " + std::to_string(retrace_seconds) + " s must be shorter than the sequence (" +
-                        std::to_string(duration) + " s): there would be nothing to retrace");
+                        std::to_string(duration_s()) + " s): there would be nothing to retrace");
   }
   check_range("--blackout-seconds", blackout_seconds, 0.1, 60.0, " s");
   for (std::size_t i = 0; i < events.size(); ++i) {
@@ -100,7 +99,7 @@ SynthSummary generate_sequence(const SynthConfig& config, std::ostream* progress
   so.spacing_mm = config.mesh_spacing;
   const Scene scene(so);
   const TissueTexture texture(scene, config.seed, config.texel);
-  const double duration = std::max(config.frames - 1, 1) / config.fps;
+  const double duration = config.duration_s();
   const SweepTrajectory sweep(scene, config.seed, duration, config.long_sweep ? config.pass_seconds : 0.0,
                               config.retrace_seconds);
   const ClinicalSchedule clinical(config, scene, sweep);

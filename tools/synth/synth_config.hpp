@@ -60,6 +60,9 @@ struct SynthConfig {
   // shorter than the sequence.
   double retrace_seconds = 0.0;
 
+  // The sequence's length: from the first frame's time to the last's (at least one frame period).
+  double duration_s() const { return std::max(frames - 1, 1) / fps; }
+
   bool has_event(const std::string& name) const {
     return std::find(events.begin(), events.end(), name) != events.end();
   }
