@@ -147,8 +147,8 @@ class MemorySampler {
   std::thread thread_;
 };
 
-// The memory series' summary: RSS at the last frame, and the growth per 1000 frames of the RSS
-// and of the keyframes over the second half of the sweep (linear fits).
+// The memory series' summary: RSS at the last frame, and the growth per 1000 frames of the RSS,
+// the keyframes and the dense cloud's points over the second half of the sweep (linear fits).
 json memory_summary(const json& series) {
   json j;
   std::uint64_t last = 0;
@@ -162,7 +162,7 @@ json memory_summary(const json& series) {
     if (2 * f < last || f == last) continue;  // the second half, while frames still come
     rss.emplace_back(static_cast<double>(f), s["rss_mb"].get<double>());
     kf.emplace_back(static_cast<double>(f), s["keyframes"].get<double>());
-    if (s.contains("dense_points")) pts.emplace_back(static_cast<double>(f), s["dense_points"].get<double>());
+    pts.emplace_back(static_cast<double>(f), s["dense_points"].get<double>());
   }
   j["rss_at_last_frame_mb"] = at_last;
   j["rss_growth_mb_per_1000_frames"] = 1000.0 * slope(rss);
