@@ -60,6 +60,20 @@ mapping:
   redundant_keyframe_ratio: 0.9  # fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull) — allowed [0.5, 1]
   queue_capacity: 1  # keyframe requests queued for local mapping — allowed [1, 64]
   atlas_maps: 8  # inactive maps kept for merging when tracking starts a new one — allowed [0, 1000]
+  self_calibration:
+    focal: true  # estimate the focal length (fx and fy, ratio kept) — allowed true/false
+    principal_point: false  # estimate the principal point — allowed true/false
+    k1: true  # estimate the radial distortion k1 — allowed true/false
+    k2: false  # estimate the radial distortion k2 — allowed true/false
+    max_focal_sigma: 0.005  # largest standard deviation of a refined focal length (fraction of it) — allowed [1e-05, 0.5]
+    max_principal_point_sigma_px: 2  # largest standard deviation of a refined principal point (px) — allowed [0.01, 100]
+    max_distortion_sigma: 0.01  # largest standard deviation of a refined k1 or k2 — allowed [1e-05, 1]
+    min_significance: 3  # standard deviations by which an estimate must differ from the given value to replace it — allowed [0, 100]
+    min_keyframes: 10  # keyframes a map needs before intrinsics are estimated from it — allowed [3, 100000]
+    max_passes: 4  # qdslam-run --refine-calibration: SLAM passes at most — allowed [1, 20]
+    min_focal_change: 0.01  # a pass changing the focal length less than this fraction ends the passes — allowed [0, 0.5]
+    max_distortion_change: 0.005  # ... and k1, k2 less than this — allowed [0, 1]
+    iterations: 50  # bundle adjustment iterations of an estimate — allowed [1, 1000]
 loop:
   enabled: true  # detect and close loops (place recognition with tracking.vocabulary) — allowed true/false
   min_keyframe_gap: 20  # keyframe ids between a keyframe and a loop candidate at least — allowed [1, 100000]

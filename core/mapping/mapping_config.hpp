@@ -7,6 +7,52 @@
 
 namespace qdslam {
 
+// Self-calibration (core/mapping/self_calibration.hpp): which intrinsics a map may refine, and how
+// sure it must be of each.
+struct SelfCalibrationConfig {
+  bool focal = true;             // fx and fy, their ratio kept
+  bool principal_point = false;  // cx, cy: weakly constrained by a sweep; off unless it is known to be far off
+  bool k1 = true;                // radial distortion
+  bool k2 = false;
+  // A parameter is refined only when its standard deviation at the solution is at most this:
+  double max_focal_sigma = 0.005;             // relative to the focal length
+  double max_principal_point_sigma_px = 2.0;  // pixels
+  double max_distortion_sigma = 0.01;         // k1, k2 (unitless)
+  // ... and only when it differs from the given value by more than this many standard deviations:
+  // a calibration the map does not contradict is kept as it is.
+  double min_significance = 3.0;
+  int min_keyframes = 10;  // fewer: nothing is estimated
+  int max_passes = 4;      // qdslam-run: SLAM passes, each on the previous estimate
+  // qdslam-run stops re-estimating when a pass changes the focal length by less than this
+  // fraction and k1, k2 by less than max_distortion_change.
+  double min_focal_change = 0.01;
+  double max_distortion_change = 0.005;
+  int iterations = 50;  // Levenberg-Marquardt iterations of the bundle adjustment
+
+  template <class V>
+  void visit(V& v) {
+    v("focal", focal, "estimate the focal length (fx and fy, ratio kept)");
+    v("principal_point", principal_point, "estimate the principal point");
+    v("k1", k1, "estimate the radial distortion k1");
+    v("k2", k2, "estimate the radial distortion k2");
+    v("max_focal_sigma", max_focal_sigma, "largest standard deviation of a refined focal length (fraction of it)",
+      in_range(1e-5, 0.5));
+    v("max_principal_point_sigma_px", max_principal_point_sigma_px,
+      "largest standard deviation of a refined principal point (px)", in_range(0.01, 100.0));
+    v("max_distortion_sigma", max_distortion_sigma, "largest standard deviation of a refined k1 or k2",
+      in_range(1e-5, 1.0));
+    v("min_significance", min_significance,
+      "standard deviations by which an estimate must differ from the given value to replace it", in_range(0.0, 100.0));
+    v("min_keyframes", min_keyframes, "keyframes a map needs before intrinsics are estimated from it",
+      in_range(3, 100000));
+    v("max_passes", max_passes, "qdslam-run --refine-calibration: SLAM passes at most", in_range(1, 20));
+    v("min_focal_change", min_focal_change, "a pass changing the focal length less than this fraction ends the passes",
+      in_range(0.0, 0.5));
+    v("max_distortion_change", max_distortion_change, "... and k1, k2 less than this", in_range(0.0, 1.0));
+    v("iterations", iterations, "bundle adjustment iterations of an estimate", in_range(1, 1000));
+  }
+};
+
 struct MappingConfig {
   int triangulation_neighbours = 15;     // covisible keyframes searched for new landmarks
   int fusion_neighbours = 15;            // keyframes whose landmarks are fused with the new keyframe's
@@ -30,6 +76,7 @@ struct MappingConfig {
   // Inactive maps the atlas keeps (maps tracking lost and left, waiting to be recognised and
   // merged); the oldest goes when one more joins. 0: a new map replaces the lost one.
   int atlas_maps = 8;
+  SelfCalibrationConfig self_calibration;
 
   template <class V>
   void visit(V& v) {
@@ -57,6 +104,7 @@ struct MappingConfig {
       in_range(0.5, 1.0));
     v("queue_capacity", queue_capacity, "keyframe requests queued for local mapping", in_range(1, 64));
     v("atlas_maps", atlas_maps, "inactive maps kept for merging when tracking starts a new one", in_range(0, 1000));
+    v.section("self_calibration", self_calibration);
   }
 };
 

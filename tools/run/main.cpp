@@ -25,6 +25,7 @@
 #include "core/io/ply.hpp"
 #include "core/io/tum.hpp"
 #include "core/map/map_file.hpp"
+#include "core/mapping/self_calibration.hpp"
 #include "core/pipeline/backfill.hpp"
 #include "core/pipeline/dense_stage.hpp"
 #include "core/pipeline/refined_trajectory.hpp"
@@ -41,6 +42,7 @@ struct Options {
   std::string dataset, format = "auto", config, calibration, output, mode = "sequential", load_map, mcap;
   std::size_t max_frames = 0, start_frame = 0;
   bool realtime = false, quiet = false, localization_only = false, no_dense = false, no_backfill = false;
+  bool refine_calibration = false;
   double fps = kDefaultFrameRate;  // --realtime pace of a recording without a rate
 };
 
@@ -101,6 +103,83 @@ Backfilled backfill(const Options& opt, const SystemConfig& config, const Pinhol
     add(*frame);
   }
   return r;
+}
+
+void check_frame_size(const Options& opt, const cv::Mat& image, const PinholeCamera& camera) {
+  if (image.cols != camera.width() || image.rows != camera.height()) {
+    throw InputError("the frames of '" + opt.dataset + "' are " + std::to_string(image.cols) + "x" +
+                     std::to_string(image.rows) + " but the calibration is for " + std::to_string(camera.width()) +
+                     "x" + std::to_string(camera.height()));
+  }
+}
+
+// --refine-calibration: sparse SLAM passes over the recording (sequential, without densification),
+// each estimating the intrinsics from its map (core/mapping/self_calibration.hpp) and handing them
+// to the next, until a pass changes them by less than mapping.self_calibration's bounds. A map built
+// with a wrong calibration has lost the observations that calibration made outliers, which pulls
+// an estimate towards it: the passes rebuild the map each time instead of adjusting one map further.
+struct RefinedCalibration {
+  CameraIntrinsics intrinsics;
+  nlohmann::json report;
+};
+
+RefinedCalibration refine_calibration(const Options& opt, const SystemConfig& config, const CameraIntrinsics& given) {
+  const SelfCalibrationConfig& sc = config.mapping.self_calibration;
+  SystemConfig pass_config = config;
+  pass_config.densify.enabled = false;
+  RefinedCalibration out{given, {{"given", intrinsics_json(given)}, {"passes", nlohmann::json::array()}}};
+  for (int pass = 1; pass <= sc.max_passes; ++pass) {
+    const PinholeCamera camera(out.intrinsics);
+    SlamSystem slam(pass_config, camera, RunMode::kSequential);
+    auto source = open_dataset(opt.dataset, parse_dataset_format(opt.format));
+    const cv::Mat mask = source->fov_mask();
+    std::size_t frames = 0, tracked = 0;
+    while (auto frame = source->next()) {
+      if (frame->index < opt.start_frame) continue;
+      if (opt.max_frames && frames >= opt.max_frames) break;
+      if (frames == 0) check_frame_size(opt, frame->image, camera);
+      ++frames;
+      if (slam.track(frame->image, frame->index, frame->timestamp, mask).T_w_c) ++tracked;
+    }
+    slam.flush();
+    const std::shared_ptr<const Map> map = slam.final_map();
+    IntrinsicsEstimate est;
+    if (map) {
+      est = estimate_intrinsics(*map, camera, sc);
+    } else {
+      est.message = "tracking never initialised";
+    }
+    nlohmann::json j{{"pass", pass},
+                     {"frames", frames},
+                     {"frames_tracked", tracked},
+                     {"ok", est.ok},
+                     {"keyframes", est.keyframes},
+                     {"landmarks", est.landmarks},
+                     {"initial_rms_px", est.initial_rms_px},
+                     {"final_rms_px", est.final_rms_px}};
+    if (!est.message.empty()) j["message"] = est.message;
+    j["parameters"] = nlohmann::json::array();
+    std::string line;
+    for (const auto& p : est.parameters) {
+      j["parameters"].push_back(
+          {{"name", p.name}, {"given", p.given}, {"estimate", p.estimate}, {"sigma", p.sigma}, {"refined", p.refined}});
+      if (!p.refined) j["parameters"].back()["kept"] = p.kept;
+      line += fmt::format("; {} {:.5g} -> {:.5g} (sd {:.2g}){}", p.name, p.given, p.estimate, p.sigma,
+                          p.refined ? "" : ": kept, " + p.kept);
+    }
+    if (!opt.quiet)
+      log().info("calibration pass {}/{}: {} of {} frames tracked, {} keyframes{}{}", pass, sc.max_passes, tracked,
+                 frames, est.keyframes, line, est.ok ? "" : "; " + est.message);
+    const CameraIntrinsics before = out.intrinsics;
+    if (est.ok) out.intrinsics = est.intrinsics;
+    out.report["passes"].push_back(std::move(j));
+    const double focal_change = std::abs(out.intrinsics.fx - before.fx) / before.fx;
+    const double distortion_change =
+        std::max(std::abs(out.intrinsics.dist[0] - before.dist[0]), std::abs(out.intrinsics.dist[1] - before.dist[1]));
+    if (!est.ok || (focal_change < sc.min_focal_change && distortion_change < sc.max_distortion_change)) break;
+  }
+  out.report["refined"] = intrinsics_json(out.intrinsics);
+  return out;
 }
 
 nlohmann::json dense_report_json(const DenseStageReport& r) {
@@ -217,8 +296,18 @@ int run(const Options& opt) {
     loaded = lm.map;
     if (opt.calibration.empty() && !source->calibration()) intrinsics = lm.camera;
   }
-  const PinholeCamera camera(*intrinsics);
   fs::create_directories(opt.output);
+  nlohmann::json calibration_report;
+  if (opt.refine_calibration) {
+    if (loaded) throw InputError("--refine-calibration builds its own maps: it does not combine with --load-map");
+    RefinedCalibration refined = refine_calibration(opt, config, *intrinsics);
+    intrinsics = refined.intrinsics;
+    calibration_report = std::move(refined.report);
+    write_opencv_calibration((fs::path(opt.output) / "calibration_refined.yaml").string(), *intrinsics);
+    write_ros_camera_info((fs::path(opt.output) / "camera_info_refined.yaml").string(), *intrinsics);
+    calibration_report["files"] = {"calibration_refined.yaml", "camera_info_refined.yaml"};
+  }
+  const PinholeCamera camera(*intrinsics);
   log().info("qdslam-run: {} ({} frames), {}x{}, {} mode", source->description(), source->size(), camera.width(),
              camera.height(), opt.mode);
 
@@ -253,11 +342,7 @@ int run(const Options& opt) {
       const double fps = source->fps() > 0 ? source->fps() : opt.fps;
       std::this_thread::sleep_until(start + std::chrono::duration<double>(static_cast<double>(frames) / fps));
     }
-    if (frames == 0 && (frame->image.cols != camera.width() || frame->image.rows != camera.height())) {
-      throw InputError("the frames of '" + opt.dataset + "' are " + std::to_string(frame->image.cols) + "x" +
-                       std::to_string(frame->image.rows) + " but the calibration is for " +
-                       std::to_string(camera.width()) + "x" + std::to_string(camera.height()));
-    }
+    if (frames == 0) check_frame_size(opt, frame->image, camera);
     if (frame->T_w_c_gt) groundtruth.push_back({frame->timestamp, *frame->T_w_c_gt});
     const TrackingOutput out = slam.track(frame->image, frame->index, frame->timestamp, mask);
     ++frames;
@@ -316,6 +401,8 @@ int run(const Options& opt) {
   summary["frames_per_state"] = state_frames;
   summary["transitions"] = transitions;
   summary["wall_time_s"] = wall_s;
+  summary["calibration"] = intrinsics_json(*intrinsics);
+  if (!calibration_report.is_null()) summary["self_calibration"] = calibration_report;
   const StageTimings t = slam.timings();
   summary["timing"] = {{"tracking", timing_summary(t.tracking_ms)},
                        {"local_mapping", timing_summary(t.mapping_ms)},
@@ -518,6 +605,10 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"auto", "synth", "tum", "kitti", "video"}));
   app.add_option("--config", opt.config, "YAML config (defaults: config/default.yaml)");
   app.add_option("--calibration", opt.calibration, "camera calibration (OpenCV / ROS camera_info / ORB-SLAM YAML)");
+  app.add_flag("--refine-calibration", opt.refine_calibration,
+               "estimate the focal length and radial distortion from the recording first (sparse SLAM passes, "
+               "mapping.self_calibration), run with the estimate, and write it as calibration_refined.yaml and "
+               "camera_info_refined.yaml");
   app.add_option("--output", opt.output, "output folder")->required();
   app.add_option("--mode", opt.mode,
                  "sequential: deterministic, one thread; threaded: mapping on its own thread (without --realtime "

@@ -8,6 +8,11 @@
 
 namespace qdslam {
 
+nlohmann::json intrinsics_json(const CameraIntrinsics& k) {
+  return {{"width", k.width}, {"height", k.height}, {"fx", k.fx},    {"fy", k.fy},
+          {"cx", k.cx},       {"cy", k.cy},         {"dist", k.dist}};
+}
+
 nlohmann::json timing_summary(std::vector<double> s) {
   nlohmann::json j;
   j["count"] = s.size();
