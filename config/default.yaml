@@ -68,7 +68,7 @@ mapping:
     max_focal_sigma: 0.005  # largest standard deviation of a refined focal length (fraction of it) — allowed [1e-05, 0.5]
     max_principal_point_sigma_px: 2  # largest standard deviation of a refined principal point (px) — allowed [0.01, 100]
     max_distortion_sigma: 0.01  # largest standard deviation of a refined k1 or k2 — allowed [1e-05, 1]
-    min_significance: 3  # standard deviations by which an estimate must differ from the given value to replace it — allowed [0, 100]
+    min_significance: 5  # standard deviations by which an estimate must differ from the given value to replace it — allowed [0, 100]
     min_keyframes: 10  # keyframes a map needs before intrinsics are estimated from it — allowed [3, 100000]
     max_passes: 4  # qdslam-run --refine-calibration: SLAM passes at most — allowed [1, 20]
     min_focal_change: 0.01  # a pass changing the focal length less than this fraction ends the passes — allowed [0, 0.5]

@@ -153,7 +153,10 @@ double rms_px(const Problem& pb, const std::vector<std::unique_ptr<ceres::CostFu
 // Marginal covariance of the free intrinsics: the Gauss-Newton information J^T W J (W: the Huber
 // weights) with each landmark eliminated (its 3x3 block pseudo-inverted, so a landmark whose depth
 // the views leave open removes that direction only), then the poses by a dense factorisation of
-// the reduced system. Returns the standard deviations, infinity where they are not defined.
+// the reduced system, scaled by the residuals' variance per degree of freedom: the residuals are
+// normalised by the keypoints' level scale, not by the noise the images actually have (compressed,
+// blurred endoscope video has several times that of clean frames). Returns the standard
+// deviations, infinity where they are not defined.
 std::array<double, kIntrinsics> intrinsic_sigmas(const Problem& pb,
                                                  const std::vector<std::unique_ptr<ceres::CostFunction>>& costs,
                                                  const std::vector<int>& free, const double* intr,
@@ -177,6 +180,8 @@ std::array<double, kIntrinsics> intrinsic_sigmas(const Problem& pb,
     Eigen::Matrix<double, Eigen::Dynamic, 3> W;  // J_camera^T J_point
   };
   std::vector<Coupling> couplings;
+  double chi2 = 0;  // weighted
+  std::size_t rows = 0;
   for (std::size_t p = 0; p + 1 < pb.obs_begin.size(); ++p) {
     Eigen::Matrix3d Hpp = Eigen::Matrix3d::Zero();
     couplings.clear();
@@ -189,7 +194,10 @@ std::array<double, kIntrinsics> intrinsic_sigmas(const Problem& pb,
       Eigen::Matrix<double, 2, 3, Eigen::RowMajor> Jp;
       double* jac[3] = {Ji.data(), Jc.data(), Jp.data()};
       if (!costs[o]->Evaluate(params, r, jac)) continue;
-      const double s = std::sqrt(huber_weight(r[0] * r[0] + r[1] * r[1]));
+      const double w = huber_weight(r[0] * r[0] + r[1] * r[1]);
+      const double s = std::sqrt(w);
+      chi2 += w * (r[0] * r[0] + r[1] * r[1]);
+      rows += 2;
       Coupling c;
       Eigen::Matrix<double, 2, Eigen::Dynamic> J(2, k + 6);
       for (int a = 0; a < k; ++a) {
@@ -234,8 +242,11 @@ std::array<double, kIntrinsics> intrinsic_sigmas(const Problem& pb,
   const Eigen::LDLT<Eigen::MatrixXd> ldlt(S);
   if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return sigma;
   const Eigen::MatrixXd X = ldlt.solve(Eigen::MatrixXd::Identity(n, k));
+  const double unknowns = static_cast<double>(n) + 3.0 * static_cast<double>(points.size());
+  if (static_cast<double>(rows) <= unknowns) return sigma;
+  const double noise = chi2 / (static_cast<double>(rows) - unknowns);
   for (int a = 0; a < k; ++a) {
-    const double var = X(a, a);
+    const double var = X(a, a) * noise;
     if (std::isfinite(var) && var > 0)
       sigma[static_cast<std::size_t>(free[static_cast<std::size_t>(a)])] = std::sqrt(var);
   }

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "core/io/calibration.hpp"
 #include "core/io/ply.hpp"
 #include "core/io/tum.hpp"
 #include "integration/run_program.hpp"
@@ -140,6 +141,40 @@ TEST_F(Cli, ConfigCheckNamesTheBadKey) {
   r = run_program(QDSLAM_CONFIG_EXE, "");
   EXPECT_EQ(r.exit_code, 0);
   EXPECT_NE(r.output.find("alpha_min: 0.05"), std::string::npos);
+}
+
+// The clinical preset hands the run a calibration without its lens distortion (k1 about -0.12):
+// the sparse passes recover k1 from the recording and the run goes on with it.
+TEST_F(Cli, RefineCalibrationRecoversTheUnmodelledDistortion) {
+  const std::string data = dir_->str("clinical"), out = dir_->str("refined");
+  auto r =
+      run_program(QDSLAM_SYNTH_EXE, "--output " + data + " --clinical --width 320 --height 240 --frames 150 --seed 1");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  r = run_program(QDSLAM_RUN_EXE, "--dataset " + data + " --calibration " + data + "/calibration_given.yaml --output " +
+                                      out + " --no-dense --refine-calibration");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("calibration pass 1/"), std::string::npos) << r.output;
+  const CameraIntrinsics truth = read_calibration(data + "/calibration.yaml");
+  const CameraIntrinsics given = read_calibration(data + "/calibration_given.yaml");
+  const CameraIntrinsics refined = read_calibration(out + "/calibration_refined.yaml");
+  const CameraIntrinsics ros = read_calibration(out + "/camera_info_refined.yaml");
+  EXPECT_EQ(refined.fx, ros.fx);
+  EXPECT_EQ(refined.dist, ros.dist);
+  ASSERT_EQ(given.dist[0], 0.0);
+  ASSERT_LT(truth.dist[0], -0.05);
+  EXPECT_NEAR(refined.dist[0], truth.dist[0], 0.02);
+  const auto s = read_json(out + "/summary.json");
+  ASSERT_TRUE(s.contains("self_calibration")) << s.dump(2);
+  const auto& passes = s["self_calibration"]["passes"];
+  ASSERT_GE(passes.size(), 2u);  // the first moves k1 far, so a second pass checks it
+  EXPECT_FALSE(passes[0]["parameters"].empty());
+  EXPECT_EQ(s["calibration"]["dist"][0].get<double>(), refined.dist[0]);
+  EXPECT_EQ(s["self_calibration"]["given"]["dist"][0].get<double>(), 0.0);
+
+  r = run_program(QDSLAM_RUN_EXE, "--dataset " + data + " --output " + dir_->str("refined2") + " --load-map " + out +
+                                      "/map.qdmap --refine-calibration");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("--refine-calibration"), std::string::npos) << r.output;
 }
 
 TEST_F(Cli, EveryProgramHasHelp) {
