@@ -20,8 +20,8 @@ struct SelfCalibrationConfig {
   double max_distortion_sigma = 0.01;         // k1, k2 (unitless)
   // ... and only when it differs from the given value by more than this many standard deviations:
   // a calibration the map does not contradict is kept as it is. The deviation covers the noise of
-  // the keypoints, not the map's systematic errors (on the clean synthetic sweep, whose
-  // calibration is exact, the estimate is 0.4 % off at 2.3 deviations), hence 5.
+  // the keypoints, not the map's systematic errors (an exactly calibrated synthetic sweep's focal
+  // length comes out a few deviations off; docs/slam.md "Self-calibration"), hence 5.
   double min_significance = 5.0;
   int min_keyframes = 10;  // fewer: nothing is estimated
   int max_passes = 4;      // qdslam-run: SLAM passes, each on the previous estimate
