@@ -37,6 +37,10 @@ CloudEvalResult evaluate_cloud(const PointCloud& cloud, const TriangleMesh& mesh
     throw InputError("cloud is empty: all " + std::to_string(cloud.size()) + " points have non-finite coordinates");
   if (r.dropped_non_finite > 0) log().warn("dropped {} cloud points with non-finite coordinates", r.dropped_non_finite);
 
+  const ScalarField* motion = options.max_surface_motion ? mesh_motion_field(mesh) : nullptr;
+  if (motion && !(*options.max_surface_motion >= 0.0))
+    throw ConfigError("max_surface_motion = " + std::to_string(*options.max_surface_motion) +
+                      ": must be >= 0 (mesh units)");
   const MeshDistance surface(mesh);
   r.mesh_vertices = mesh.vertices.size();
   r.mesh_triangles = mesh.faces.size();
@@ -58,6 +62,25 @@ CloudEvalResult evaluate_cloud(const PointCloud& cloud, const TriangleMesh& mesh
   const std::vector<MeshPoint> closest = surface.closest_all(r.aligned_points);
   r.distances.resize(closest.size());
   for (std::size_t i = 0; i < closest.size(); ++i) r.distances[i] = closest[i].distance;
+  if (motion) {
+    // The points of the moving surface leave all three per-point arrays together.
+    std::size_t kept = 0;
+    for (std::size_t i = 0; i < closest.size(); ++i) {
+      const Eigen::Vector3i& face = mesh.faces[static_cast<std::size_t>(closest[i].face)];
+      if (triangle_motion(*motion, face) > *options.max_surface_motion) continue;
+      r.source_index[kept] = r.source_index[i];
+      r.aligned_points[kept] = r.aligned_points[i];
+      r.distances[kept] = r.distances[i];
+      ++kept;
+    }
+    r.moving_points = closest.size() - kept;
+    r.source_index.resize(kept);
+    r.aligned_points.resize(kept);
+    r.distances.resize(kept);
+    if (kept == 0)
+      throw InputError("every point of the cloud lies on surface moving more than " +
+                       std::to_string(*options.max_surface_motion) + " (max_surface_motion)");
+  }
 
   r.distance = compute_error_stats(r.distances);
   std::vector<double> sorted = r.distances;
@@ -78,6 +101,7 @@ CloudEvalResult evaluate_cloud(const PointCloud& cloud, const TriangleMesh& mesh
   CoverageOptions cov;
   cov.distance = options.coverage_distance.value_or(r.threshold);
   cov.min_views = options.min_views;
+  cov.max_motion = options.max_surface_motion;
   cov.samples = options.coverage_samples;
   cov.seed = options.coverage_seed;
   r.coverage = surface_coverage(mesh, r.aligned_points, cov);
@@ -100,12 +124,15 @@ void to_json(nlohmann::json& j, const CloudEvalResult& r) {
         {"coverage_distance",
          r.options.coverage_distance ? nlohmann::json(*r.options.coverage_distance) : nlohmann::json()},
         {"min_views", r.options.min_views},
+        {"max_surface_motion",
+         r.options.max_surface_motion ? nlohmann::json(*r.options.max_surface_motion) : nlohmann::json()},
         {"coverage_samples", r.options.coverage_samples},
         {"coverage_seed", r.options.coverage_seed}}},
       {"cloud",
        {{"input_points", r.input_points},
         {"dropped_non_finite", r.dropped_non_finite},
-        {"evaluated_points", r.distances.size()}}},
+        {"evaluated_points", r.distances.size()},
+        {"moving_points", r.moving_points}}},
       {"mesh",
        {{"vertices", r.mesh_vertices},
         {"triangles", r.mesh_triangles},

@@ -23,9 +23,15 @@ enum class CloudAlignment { kNone, kIcp };
 std::string to_string(CloudAlignment a);
 CloudAlignment parse_cloud_alignment(const std::string& name);
 
+// The mesh's per-vertex field giving how far a vertex of the surface moves during the recording
+// (qdslam-synth's clinical breathing: the amplitude along the normal, mesh units).
+inline constexpr const char* kSurfaceMotionField = "breathing_mm";
+
 struct CoverageOptions {
   double distance = 1.0;  // a surface sample is covered when a cloud point is within this distance
   int min_views = 0;      // > 0: only triangles whose three vertices have "views" >= min_views
+  // Set: only triangles none of whose vertices moves more than this (kSurfaceMotionField).
+  std::optional<double> max_motion;
   std::size_t samples = 200000;
   std::uint64_t seed = 1;  // fixed: the same inputs give the same coverage on every run
 };
@@ -33,6 +39,7 @@ struct CoverageOptions {
 struct CoverageResult {
   double distance = 0.0;
   int min_views = 0;
+  std::optional<double> max_motion;
   std::size_t eligible_triangles = 0;
   double eligible_area = 0.0;  // mesh units²
   double total_area = 0.0;
@@ -43,10 +50,14 @@ struct CoverageResult {
 
 // Samples the (eligible) surface area-uniformly and tests each sample against a uniform hash grid of
 // the points with cell size `distance`. Throws InputError when min_views > 0 and the mesh has no
-// per-vertex "views" field, when no triangle is eligible, and ConfigError for distance <= 0 or
-// samples == 0.
+// per-vertex "views" field, when max_motion is set and it has no kSurfaceMotionField, when no
+// triangle is eligible, and ConfigError for distance <= 0, samples == 0 or max_motion < 0.
 CoverageResult surface_coverage(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& points,
                                 const CoverageOptions& options);
+// The mesh's kSurfaceMotionField (InputError naming it when absent or of the wrong size), and the
+// largest motion of a triangle's vertices.
+const ScalarField* mesh_motion_field(const TriangleMesh& mesh);
+double triangle_motion(const ScalarField& motion, const Eigen::Vector3i& face);
 
 struct CloudEvalOptions {
   CloudAlignment alignment = CloudAlignment::kIcp;
@@ -55,6 +66,11 @@ struct CloudEvalOptions {
   std::optional<double> threshold;          // mesh units; default 1 % of the mesh box diagonal
   std::optional<double> coverage_distance;  // default: the threshold
   int min_views = 0;
+  // Set: the static surface only. A point whose closest surface point lies on a triangle with a
+  // vertex moving more than this (kSurfaceMotionField: the breathing abdominal wall) is left out of
+  // the distance statistics, and coverage counts the triangles within it: a rigid reconstruction is
+  // judged on the tissue that held still, as the ground truth describes it at rest.
+  std::optional<double> max_surface_motion;
   std::size_t coverage_samples = 200000;
   std::uint64_t coverage_seed = 1;
 };
@@ -79,6 +95,7 @@ struct CloudEvalResult {
   double rmse_below_p85 = 0.0;  // RMSE of the points at or below p85 (the paper's inlier RMSE)
   double threshold = 0.0;
   double fraction_within = 0.0;  // share of points with distance <= threshold
+  std::size_t moving_points = 0;  // left out by max_surface_motion (not in the per-point arrays)
   CoverageResult coverage;
 
   // Per evaluated point (input order, non-finite ones skipped).
@@ -88,7 +105,8 @@ struct CloudEvalResult {
 };
 
 // Throws InputError "cloud is empty" for an empty cloud (or one without a finite point), InputError
-// for a mesh without triangles, ConfigError for a non-positive threshold or coverage distance.
+// for a mesh without triangles (or without kSurfaceMotionField when max_surface_motion is set; or
+// every point on moving surface), ConfigError for a non-positive threshold or coverage distance.
 CloudEvalResult evaluate_cloud(const PointCloud& cloud, const TriangleMesh& mesh, const CloudEvalOptions& options = {});
 
 // Every summary figure, the alignment (initial, ICP, final) and the options; no per-point arrays.

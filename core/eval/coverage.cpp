@@ -98,6 +98,24 @@ double uniform01(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11)
 
 }  // namespace
 
+const ScalarField* mesh_motion_field(const TriangleMesh& mesh) {
+  const ScalarField* f = mesh.scalar(kSurfaceMotionField);
+  if (f == nullptr)
+    throw InputError(std::string("mesh has no per-vertex scalar field '") + kSurfaceMotionField +
+                     "' (how far each vertex moves; needed to evaluate the static surface only)");
+  if (f->values.size() != mesh.vertices.size())
+    throw InputError(std::string("mesh scalar field '") + kSurfaceMotionField + "' has " +
+                     std::to_string(f->values.size()) + " values for " + std::to_string(mesh.vertices.size()) +
+                     " vertices");
+  return f;
+}
+
+double triangle_motion(const ScalarField& motion, const Eigen::Vector3i& face) {
+  double m = 0.0;
+  for (int k = 0; k < 3; ++k) m = std::max(m, static_cast<double>(motion.values[static_cast<std::size_t>(face[k])]));
+  return m;
+}
+
 CoverageResult surface_coverage(const TriangleMesh& mesh, const std::vector<Eigen::Vector3d>& points,
                                 const CoverageOptions& options) {
   if (!(options.distance > 0.0) || !std::isfinite(options.distance))
@@ -118,9 +136,17 @@ CoverageResult surface_coverage(const TriangleMesh& mesh, const std::vector<Eige
                        std::to_string(mesh.vertices.size()) + " vertices");
   }
 
+  const ScalarField* motion = nullptr;
+  if (options.max_motion) {
+    if (!(*options.max_motion >= 0.0))
+      throw ConfigError("max_motion = " + std::to_string(*options.max_motion) + ": must be >= 0 (mesh units)");
+    motion = mesh_motion_field(mesh);
+  }
+
   CoverageResult r;
   r.distance = options.distance;
   r.min_views = options.min_views;
+  r.max_motion = options.max_motion;
   std::vector<std::size_t> eligible;
   std::vector<double> cumulative;
   auto vertex = [&mesh](const Eigen::Vector3i& f, int k) -> const Eigen::Vector3d& {
@@ -136,6 +162,7 @@ CoverageResult surface_coverage(const TriangleMesh& mesh, const std::vector<Eige
         seen = seen && views->values[static_cast<std::size_t>(face[k])] >= static_cast<float>(options.min_views);
       if (!seen) continue;
     }
+    if (motion != nullptr && triangle_motion(*motion, face) > *options.max_motion) continue;
     if (!(area > 0.0)) continue;
     r.eligible_area += area;
     eligible.push_back(f);
@@ -143,9 +170,11 @@ CoverageResult surface_coverage(const TriangleMesh& mesh, const std::vector<Eige
   }
   r.eligible_triangles = eligible.size();
   if (eligible.empty()) {
-    throw InputError(options.min_views > 0 ? "no mesh triangle has all three vertices seen in at least " +
-                                                 std::to_string(options.min_views) + " views"
-                                           : std::string("mesh has no triangle with non-zero area"));
+    std::string why = "mesh has no triangle with non-zero area";
+    if (options.min_views > 0)
+      why = "no mesh triangle has all three vertices seen in at least " + std::to_string(options.min_views) + " views";
+    if (motion != nullptr) why += " (among those moving at most " + std::to_string(*options.max_motion) + ")";
+    throw InputError(why);
   }
 
   std::mt19937_64 rng(options.seed);
@@ -180,6 +209,7 @@ CoverageResult surface_coverage(const TriangleMesh& mesh, const std::vector<Eige
 void to_json(nlohmann::json& j, const CoverageResult& c) {
   j = nlohmann::json{{"distance", c.distance},
                      {"min_views", c.min_views},
+                     {"max_motion", c.max_motion ? nlohmann::json(*c.max_motion) : nlohmann::json()},
                      {"eligible_triangles", c.eligible_triangles},
                      {"eligible_area", c.eligible_area},
                      {"total_area", c.total_area},

@@ -137,6 +137,60 @@ TEST(CloudEval, CoverageRestrictedToWellSeenTriangles) {
   EXPECT_THROW(surface_coverage(plane, seen_half, c), InputError);
 }
 
+// The breathing wall of the clinical preset: the half of the plane with x > 10 moves, and the cloud
+// holds it displaced; the static-only evaluation judges the half that held still.
+TEST(CloudEval, StaticSurfaceOnlyLeavesTheMovingPartOut) {
+  TriangleMesh plane = test::flat_plane(20.0, 20);
+  ScalarField motion{kSurfaceMotionField, {}};
+  for (const auto& v : plane.vertices) motion.values.push_back(v.x() <= 10.0 ? 0.0f : 1.5f);
+  plane.scalars.push_back(motion);
+  std::vector<Eigen::Vector3d> pts;
+  for (int j = 0; j <= 200; ++j)
+    for (int i = 0; i <= 200; ++i) {
+      const double x = 0.1 * i;
+      if (x > 9.85 && x < 10.15) continue;                  // a point on the boundary belongs to either side
+      pts.emplace_back(x, 0.1 * j, x < 10.0 ? 0.05 : 1.0);  // the moving half 1.0 off
+    }
+  CloudEvalOptions o = no_alignment();
+  o.coverage_distance = 0.2;
+  const CloudEvalResult all = evaluate_cloud(test::to_cloud(pts), plane, o);
+  EXPECT_GT(all.distance.rmse, 0.5);
+  EXPECT_EQ(all.moving_points, 0u);
+  o.max_surface_motion = 0.01;
+  const CloudEvalResult still = evaluate_cloud(test::to_cloud(pts), plane, o);
+  EXPECT_NEAR(still.distance.rmse, 0.05, 1e-6);
+  EXPECT_EQ(still.distances.size() + still.moving_points, pts.size());
+  EXPECT_EQ(still.source_index.size(), still.distances.size());
+  EXPECT_NEAR(static_cast<double>(still.moving_points), 0.5 * static_cast<double>(pts.size()),
+              0.02 * static_cast<double>(pts.size()));
+  for (std::size_t k = 0; k < still.source_index.size(); ++k) EXPECT_LT(pts[still.source_index[k]].x(), 10.0);
+  // Coverage over the static half, which the cloud covers (the moving half is 1.0 off: not covered).
+  EXPECT_NEAR(still.coverage.eligible_area, 200.0, 1e-9);
+  EXPECT_GT(still.coverage.fraction, 0.98);
+  EXPECT_LT(all.coverage.fraction, 0.52);
+  nlohmann::json j = still;
+  EXPECT_EQ(j["cloud"]["moving_points"].get<std::size_t>(), still.moving_points);
+  EXPECT_EQ(j["options"]["max_surface_motion"].get<double>(), 0.01);
+
+  // Everything on the moving half, or no motion field at all: named errors.
+  std::vector<Eigen::Vector3d> moving;
+  for (const auto& p : pts)
+    if (p.x() > 10.0) moving.push_back(p);
+  try {
+    evaluate_cloud(test::to_cloud(moving), plane, o);
+    ADD_FAILURE() << "no error for a cloud that is all on moving surface";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("max_surface_motion"), std::string::npos) << e.what();
+  }
+  plane.scalars.clear();
+  try {
+    evaluate_cloud(test::to_cloud(pts), plane, o);
+    ADD_FAILURE() << "no error for a mesh without the motion field";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(kSurfaceMotionField), std::string::npos) << e.what();
+  }
+}
+
 TEST(CloudEval, ViewsSurviveThePlyFilesTheGeneratorWrites) {
   TriangleMesh plane = test::flat_plane(20.0, 20);
   ScalarField views{"views", {}};

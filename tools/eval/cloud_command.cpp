@@ -120,6 +120,7 @@ void run_cloud(const CloudCommand& c) {
   o.threshold = c.threshold;
   o.coverage_distance = c.coverage_distance;
   o.min_views = c.min_views;
+  o.max_surface_motion = c.max_surface_motion;
   o.coverage_samples = c.coverage_samples;
   std::fprintf(stderr, "qdslam-eval: evaluating %zu points against %zu triangles%s\n", cloud.size(), mesh.faces.size(),
                o.alignment == CloudAlignment::kIcp ? " (with ICP)" : "");
@@ -128,6 +129,9 @@ void run_cloud(const CloudCommand& c) {
   std::printf("qdslam-eval cloud\n");
   std::printf("  cloud         %s: %zu points, %zu evaluated, %zu non-finite dropped\n", c.cloud.c_str(),
               r.input_points, r.distances.size(), r.dropped_non_finite);
+  if (c.max_surface_motion)
+    std::printf("  static only   %zu points left out: their surface moves more than %s\n", r.moving_points,
+                fmt_number(*c.max_surface_motion).c_str());
   std::printf("  mesh          %s: %zu vertices, %zu triangles, area %s, box diagonal %s\n", c.mesh.c_str(),
               r.mesh_vertices, r.mesh_triangles, fmt_number(r.coverage.total_area).c_str(),
               fmt_number(r.mesh_bbox_diagonal).c_str());
@@ -150,8 +154,8 @@ void run_cloud(const CloudCommand& c) {
   std::printf("    within threshold %s: %s %% of the points\n", fmt_number(r.threshold).c_str(),
               fmt_number(100.0 * r.fraction_within).c_str());
   std::printf(
-      "  coverage      %s %% of the %ssurface within %s of a point (%zu samples, area %s)\n",
-      fmt_number(100.0 * r.coverage.fraction).c_str(),
+      "  coverage      %s %% of the %s%ssurface within %s of a point (%zu samples, area %s)\n",
+      fmt_number(100.0 * r.coverage.fraction).c_str(), c.max_surface_motion ? "static " : "",
       r.coverage.min_views > 0 ? ("well-seen (>= " + std::to_string(r.coverage.min_views) + " views) ").c_str() : "",
       fmt_number(r.coverage.distance).c_str(), r.coverage.samples, fmt_number(r.coverage.eligible_area).c_str());
 

@@ -30,6 +30,7 @@ struct CloudCommand {
   std::optional<double> threshold;
   std::optional<double> coverage_distance;
   int min_views = 0;
+  std::optional<double> max_surface_motion;
   int max_iterations = 50;
   double inlier_fraction = 0.9;
   bool rigid = false;

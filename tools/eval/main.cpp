@@ -75,6 +75,12 @@ int main(int argc, char** argv) {
                    "coverage only over triangles whose vertices were seen in >= N frames (mesh field 'views'); 0 = all")
       ->check(CLI::Range(0, 1000000))
       ->capture_default_str();
+  cloud
+      ->add_option("--max-surface-motion", c.max_surface_motion,
+                   "evaluate the static surface only: leave out the points whose closest surface point moves more "
+                   "than this (mesh units, mesh field 'breathing_mm', e.g. 0.01 for the clinical preset's rigid "
+                   "tissue), and count coverage over that surface")
+      ->check(CLI::NonNegativeNumber);
   cloud->add_option("--max-iterations", c.max_iterations, "ICP passes at most")
       ->check(CLI::Range(1, 100000))
       ->capture_default_str();
