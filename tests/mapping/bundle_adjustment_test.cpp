@@ -12,6 +12,7 @@
 #include <set>
 
 #include "core/mapping/schur_solver.hpp"
+#include "test_poses.hpp"
 
 namespace qdslam {
 namespace {
@@ -27,16 +28,7 @@ CameraIntrinsics intrinsics() {
   return k;
 }
 
-SE3d look_at(const Eigen::Vector3d& centre, const Eigen::Vector3d& target) {
-  const Eigen::Vector3d z = (target - centre).normalized();
-  const Eigen::Vector3d x = Eigen::Vector3d::UnitY().cross(z).normalized();
-  SE3d T = SE3d::Identity();
-  T.linear().col(0) = x;
-  T.linear().col(1) = z.cross(x);
-  T.linear().col(2) = z;
-  T.translation() = centre;
-  return T;
-}
+using test::look_at;
 
 struct Scene {
   std::vector<SE3d> T_w_c;               // truth

@@ -9,6 +9,8 @@
 #include <cmath>
 #include <random>
 
+#include "test_poses.hpp"
+
 namespace qdslam {
 namespace {
 
@@ -23,16 +25,7 @@ CameraIntrinsics true_intrinsics() {
   return k;
 }
 
-SE3d look_at(const Eigen::Vector3d& centre, const Eigen::Vector3d& target) {
-  const Eigen::Vector3d z = (target - centre).normalized();
-  const Eigen::Vector3d x = Eigen::Vector3d::UnitY().cross(z).normalized();
-  SE3d T = SE3d::Identity();
-  T.linear().col(0) = x;
-  T.linear().col(1) = z.cross(x);
-  T.linear().col(2) = z;
-  T.translation() = centre;
-  return T;
-}
+using test::look_at;
 
 enum class Motion {
   kOrbit,     // an arc around the scene, the camera turning with it: focal and k1 observable
