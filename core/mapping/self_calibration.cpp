@@ -11,8 +11,11 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <memory>
+#include <string>
+#include <vector>
 
 namespace qdslam {
 namespace {
@@ -284,7 +287,9 @@ Solution solve(const Problem& pb, const CameraIntrinsics& given, const std::vect
   std::vector<int> held;
   for (int i = 0; i < kIntrinsics; ++i)
     if (std::find(free.begin(), free.end(), i) == free.end()) held.push_back(i);
-  if (held.size() == kIntrinsics) {
+  if (!problem.HasParameterBlock(sol.intr.data())) {
+    return sol;  // no observation (not converged)
+  } else if (held.size() == kIntrinsics) {
     problem.SetParameterBlockConstant(sol.intr.data());
   } else if (!held.empty()) {
     problem.SetManifold(sol.intr.data(), new ceres::SubsetManifold(kIntrinsics, held));
@@ -331,6 +336,10 @@ IntrinsicsEstimate estimate_intrinsics(const Map& map, const PinholeCamera& came
   if (est.keyframes < config.min_keyframes) {
     est.message = "the map has " + std::to_string(est.keyframes) + " keyframes with features, fewer than " +
                   std::to_string(config.min_keyframes) + " (mapping.self_calibration.min_keyframes)";
+    return est;
+  }
+  if (pb.points.empty()) {
+    est.message = "no landmark of the map is seen by two of its keyframes";
     return est;
   }
   const std::array<double, kIntrinsics> given_values{given.fx, given.cx, given.cy, given.dist[0], given.dist[1]};

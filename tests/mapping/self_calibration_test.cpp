@@ -204,6 +204,14 @@ TEST(SelfCalibration, TooSmallAMapOrNothingToEstimateIsReportedNotThrown) {
 
   const Map empty;
   EXPECT_FALSE(estimate_intrinsics(empty, PinholeCamera(wrong_intrinsics())).ok);
+
+  // Keyframes enough, but no landmark.
+  Map bare;
+  const Map full = make_map(Motion::kOrbit, 12, 0.5, 9);
+  for (const auto& [id, kf] : full.keyframes()) bare.add_keyframe(kf.frame, kf.T_w_c);
+  const auto b = estimate_intrinsics(bare, PinholeCamera(wrong_intrinsics()));
+  EXPECT_FALSE(b.ok);
+  EXPECT_NE(b.message.find("landmark"), std::string::npos) << b.message;
 }
 
 }  // namespace
