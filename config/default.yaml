@@ -119,6 +119,7 @@ densify:
   max_disparity_std_px: 0.2  # texture test: largest noise-predicted disparity error along the epipolar line (px) a window may have — allowed [0, 100]
   consistency_sigmas: 0.35  # fusion: a neighbouring keyframe's depth agrees with a point within this many standard deviations of their difference (predicted from each pair's geometry, scaled by the noise each keyframe shows); 0 = use consistency_relative — allowed [0, 20]
   consistency_relative: 0.0035  # fusion with consistency_sigmas 0: a neighbouring keyframe's depth agrees with a point within this fraction of its depth — allowed [0.001, 0.5]
+  max_sigma_ratio: 2  # fusion: a keyframe's points whose relative standard deviation exceeds this many times the median of its points' are dropped (0 = none) — allowed [0, 100]
   consistency_min_agreeing: 3  # fusion: neighbouring keyframes that must agree with a point where at least that many observe it — allowed [1, 10]
   fill_holes: true  # interpolate holes (no texture, highlights) that measured surface encloses; their points are marked 'interpolated' — allowed true/false
   fill_radius_px: 96  # hole filling: support is looked for within this distance of a hole (px) — allowed [8, 400]

@@ -76,6 +76,11 @@ struct DensifyConfig {
   double consistency_sigmas = kConsistencySigmas;      // fusion: a neighbour's depth agrees within this many sigmas
   double consistency_relative = kConsistencyRelative;  // fusion: ... or, with consistency_sigmas 0, within this x depth
   int consistency_min_agreeing = kMinAgreeingViews;    // fusion: agreeing neighbours a point needs where that many observe it
+  // Fusion: a keyframe's points whose sigma / depth exceeds this many times the median of its points'
+  // are dropped before hole filling (0 = none). A point's error grows with its predicted sigma, and
+  // the holes the worst leave are filled from surer neighbours. Chosen on the clinical and clean
+  // presets and the real sinus sequence (docs/dense.md, "Uncertainty-driven fusion").
+  double max_sigma_ratio = 2.0;
   // Hole filling (hole_fill.hpp): enclosed holes of a keyframe's consistent depth are interpolated.
   bool fill_holes = true;
   double fill_radius_px = 96.0;      // support is looked for within this distance of a hole (px)
@@ -140,6 +145,10 @@ struct DensifyConfig {
       "fusion with consistency_sigmas 0: a neighbouring keyframe's depth agrees with a point within this fraction of "
       "its depth",
       in_range(0.001, 0.5));
+    v("max_sigma_ratio", max_sigma_ratio,
+      "fusion: a keyframe's points whose relative standard deviation exceeds this many times the median of its "
+      "points' are dropped (0 = none)",
+      in_range(0.0, 100.0));
     v("consistency_min_agreeing", consistency_min_agreeing,
       "fusion: neighbouring keyframes that must agree with a point where at least that many observe it",
       in_range(1, 10));

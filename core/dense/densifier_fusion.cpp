@@ -207,6 +207,7 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
       if (!others.empty() || lone_ok)
         pts = consistent_points(ref, others, config.consistency_relative, config.consistency_min_agreeing,
                                 config.consistency_sigmas, &scales[i]);
+      drop_uncertain_points(pts, config.max_sigma_ratio);
       if (config.fill_holes && !pts.empty()) {
         const std::vector<ConsistentPoint> filled =
             fill_holes(pts, *rays, hole_fill_options(config, config.match_level));

@@ -243,6 +243,21 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
   return out;
 }
 
+void drop_uncertain_points(std::vector<ConsistentPoint>& points, double ratio) {
+  if (!(ratio > 0.0)) return;
+  std::vector<float> rel;
+  rel.reserve(points.size());
+  for (const ConsistentPoint& c : points)
+    if (c.sigma > 0.0f && c.depth > 0.0f) rel.push_back(c.sigma / c.depth);
+  if (rel.empty()) return;
+  const auto mid = rel.begin() + static_cast<std::ptrdiff_t>(rel.size() / 2);
+  std::nth_element(rel.begin(), mid, rel.end());
+  const double bound = ratio * static_cast<double>(*mid);
+  std::erase_if(points, [bound](const ConsistentPoint& c) {
+    return c.sigma > 0.0f && c.depth > 0.0f && static_cast<double>(c.sigma / c.depth) > bound;
+  });
+}
+
 VoxelSum& VoxelSum::operator+=(const VoxelSum& o) {
   weight += o.weight;
   weighted_point += o.weighted_point;

@@ -115,6 +115,10 @@ std::vector<ConsistentPoint> consistent_points(const DepthView& ref, std::span<c
                                                int min_agreeing = kMinAgreeingViews, double sigmas = 0.0,
                                                double* noise_scale = nullptr);
 
+// Drops the points whose relative standard deviation (sigma / depth) exceeds `ratio` times the
+// median of the points' own; points of unknown sigma stay. ratio <= 0: nothing is dropped.
+void drop_uncertain_points(std::vector<ConsistentPoint>& points, double ratio);
+
 // One keyframe's points with what is needed to place and colour them.
 struct KeyframeSurface {
   std::span<const ConsistentPoint> points;

@@ -225,6 +225,36 @@ TEST_F(ConsistentPoints, DepthsWithoutSigmaUseTheRelativeBound) {
 }
 
 // The voxel cloud writes each cell's sigma (the weighted mean of its samples').
+TEST(DropUncertainPoints, DropsThePointsFarAboveTheMedianRelativeSigma) {
+  std::vector<ConsistentPoint> pts;
+  auto add = [&pts](std::uint32_t pixel, float depth, float sigma) {
+    ConsistentPoint c;
+    c.pixel = pixel;
+    c.depth = depth;
+    c.sigma = sigma;
+    c.views = 2;
+    pts.push_back(c);
+  };
+  // Relative sigmas 0.001 (x5, at two depths), 0.0019, 0.0021, 0.01; one of unknown sigma.
+  for (std::uint32_t i = 0; i < 5; ++i) add(i, i % 2 ? 2.0f : 1.0f, i % 2 ? 0.002f : 0.001f);
+  add(5, 1.0f, 0.0019f);
+  add(6, 2.0f, 0.0042f);
+  add(7, 1.0f, 0.01f);
+  add(8, 1.0f, 0.0f);
+  std::vector<ConsistentPoint> kept = pts;
+  drop_uncertain_points(kept, 2.0);  // median 0.001: the bound is 0.002 of the depth
+  std::vector<std::uint32_t> pixels;
+  for (const auto& c : kept) pixels.push_back(c.pixel);
+  EXPECT_EQ(pixels, (std::vector<std::uint32_t>{0, 1, 2, 3, 4, 5, 8}));
+  kept = pts;
+  drop_uncertain_points(kept, 0.0);
+  EXPECT_EQ(kept.size(), pts.size());
+  std::vector<ConsistentPoint> unknown(3);
+  for (auto& c : unknown) c.depth = 1.0f;
+  drop_uncertain_points(unknown, 2.0);
+  EXPECT_EQ(unknown.size(), 3u);
+}
+
 TEST(VoxelCloud, WritesTheSigmaOfItsSamples) {
   const test::PlaneScene scene{test::test_intrinsics(), 60.0, 2.0};
   const PinholeCamera cam(scene.intrinsics());
