@@ -155,7 +155,11 @@ TEST(ClientPrograms, EchoPrintsCountPosesAndTimesOut) {
     SE3d T = SE3d::Identity();
     T.translation() = Eigen::Vector3d(i, 0, 0);
     pub.publish_pose({1.0 + i, T});
-    ASSERT_TRUE(pub.wait_for_acknowledgments(kAckTimeout));
+    // The echo exits as soon as it has the third pose, possibly before it acknowledges it; the
+    // writer would then wait for the reader's lease to run out. Its output says what arrived.
+    if (i < 2) {
+      ASSERT_TRUE(pub.wait_for_acknowledgments(kAckTimeout));
+    }
   }
   const auto lines = all_lines(echo);
   EXPECT_EQ(echo.wait(30s), std::optional<int>(0));
