@@ -12,21 +12,12 @@
 #include <set>
 
 #include "core/mapping/schur_solver.hpp"
-#include "test_poses.hpp"
+#include "test_camera.hpp"
 
 namespace qdslam {
 namespace {
 
-CameraIntrinsics intrinsics() {
-  CameraIntrinsics k;
-  k.width = 640;
-  k.height = 480;
-  k.fx = 500;
-  k.fy = 500;
-  k.cx = 320;
-  k.cy = 240;
-  return k;
-}
+CameraIntrinsics intrinsics() { return test::test_intrinsics(); }
 
 using test::look_at;
 

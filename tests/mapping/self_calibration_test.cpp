@@ -9,18 +9,14 @@
 #include <cmath>
 #include <random>
 
-#include "test_poses.hpp"
+#include "test_camera.hpp"
 
 namespace qdslam {
 namespace {
 
+// The lens: the tests' camera with barrel distortion.
 CameraIntrinsics true_intrinsics() {
-  CameraIntrinsics k;
-  k.width = 640;
-  k.height = 480;
-  k.fx = k.fy = 500;
-  k.cx = 320;
-  k.cy = 240;
+  CameraIntrinsics k = test::test_intrinsics();
   k.dist = {-0.15, 0, 0, 0, 0};
   return k;
 }

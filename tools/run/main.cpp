@@ -281,6 +281,8 @@ int run(const Options& opt) {
     if (!fs::is_directory(parent))
       throw IoError(opt.mcap + ": --mcap names a file in '" + parent.string() + "', which is not a folder");
   }
+  if (opt.refine_calibration && !opt.load_map.empty())
+    throw InputError("--refine-calibration builds its own maps: it does not combine with --load-map");
   const RunMode mode = opt.mode == "threaded" ? RunMode::kThreaded : RunMode::kSequential;
 
   auto source = open_dataset(opt.dataset, parse_dataset_format(opt.format));
@@ -299,7 +301,6 @@ int run(const Options& opt) {
   fs::create_directories(opt.output);
   nlohmann::json calibration_report;
   if (opt.refine_calibration) {
-    if (loaded) throw InputError("--refine-calibration builds its own maps: it does not combine with --load-map");
     RefinedCalibration refined = refine_calibration(opt, config, *intrinsics);
     intrinsics = refined.intrinsics;
     calibration_report = std::move(refined.report);
