@@ -96,18 +96,22 @@ class PointGrid {
 // identical with every compiler and library.
 double uniform01(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
 
+// The mesh's per-vertex field `name`; InputError when it is absent (saying what it is `needed_for`)
+// or has not one value per vertex.
+const ScalarField* vertex_field(const TriangleMesh& mesh, const std::string& name, const std::string& needed_for) {
+  const ScalarField* f = mesh.scalar(name);
+  if (f == nullptr) throw InputError("mesh has no per-vertex scalar field '" + name + "' (" + needed_for + ")");
+  if (f->values.size() != mesh.vertices.size())
+    throw InputError("mesh scalar field '" + name + "' has " + std::to_string(f->values.size()) + " values for " +
+                     std::to_string(mesh.vertices.size()) + " vertices");
+  return f;
+}
+
 }  // namespace
 
 const ScalarField* mesh_motion_field(const TriangleMesh& mesh) {
-  const ScalarField* f = mesh.scalar(kSurfaceMotionField);
-  if (f == nullptr)
-    throw InputError(std::string("mesh has no per-vertex scalar field '") + kSurfaceMotionField +
-                     "' (how far each vertex moves; needed to evaluate the static surface only)");
-  if (f->values.size() != mesh.vertices.size())
-    throw InputError(std::string("mesh scalar field '") + kSurfaceMotionField + "' has " +
-                     std::to_string(f->values.size()) + " values for " + std::to_string(mesh.vertices.size()) +
-                     " vertices");
-  return f;
+  return vertex_field(mesh, kSurfaceMotionField,
+                      "how far each vertex moves; needed to evaluate the static surface only");
 }
 
 double triangle_motion(const ScalarField& motion, const Eigen::Vector3i& face) {
@@ -127,13 +131,7 @@ CoverageResult surface_coverage(const TriangleMesh& mesh, const std::vector<Eige
 
   const ScalarField* views = nullptr;
   if (options.min_views > 0) {
-    views = mesh.scalar("views");
-    if (views == nullptr)
-      throw InputError("mesh has no per-vertex scalar field 'views' (needed for min_views = " +
-                       std::to_string(options.min_views) + ")");
-    if (views->values.size() != mesh.vertices.size())
-      throw InputError("mesh scalar field 'views' has " + std::to_string(views->values.size()) + " values for " +
-                       std::to_string(mesh.vertices.size()) + " vertices");
+    views = vertex_field(mesh, "views", "needed for min_views = " + std::to_string(options.min_views));
   }
 
   const ScalarField* motion = nullptr;
