@@ -52,6 +52,31 @@ struct ProjectionResidual {
 };
 using ProjectionCost = ceres::AutoDiffCostFunction<ProjectionResidual, 2, kIntrinsics, 6, 3>;
 
+std::array<double, kIntrinsics> intrinsic_values(const CameraIntrinsics& k) {
+  return {k.fx, k.cx, k.cy, k.dist[0], k.dist[1]};
+}
+
+// `k` with intrinsic `i` set to `v` (the focal length keeps the fy / fx ratio).
+void set_intrinsic(CameraIntrinsics& k, int i, double v) {
+  switch (i) {
+    case kFocal:
+      k.fy *= v / k.fx;
+      k.fx = v;
+      break;
+    case kCx:
+      k.cx = v;
+      break;
+    case kCy:
+      k.cy = v;
+      break;
+    case kK1:
+      k.dist[0] = v;
+      break;
+    default:
+      k.dist[1] = v;
+  }
+}
+
 struct Obs {
   std::size_t pose, point;
   double u, v, sigma;
@@ -258,7 +283,7 @@ std::array<double, kIntrinsics> intrinsic_sigmas(const Problem& pb,
 
 Solution solve(const Problem& pb, const CameraIntrinsics& given, const std::vector<int>& free, int iterations) {
   Solution sol;
-  sol.intr = {given.fx, given.cx, given.cy, given.dist[0], given.dist[1]};
+  sol.intr = intrinsic_values(given);
   auto poses = pb.poses;
   auto points = pb.points;
   const ProjectionResidual base{0, 0, 1, given.fy / given.fx, given.dist[2], given.dist[3], given.dist[4]};
@@ -342,7 +367,7 @@ IntrinsicsEstimate estimate_intrinsics(const Map& map, const PinholeCamera& came
     est.message = "no landmark of the map is seen by two of its keyframes";
     return est;
   }
-  const std::array<double, kIntrinsics> given_values{given.fx, given.cx, given.cy, given.dist[0], given.dist[1]};
+  const std::array<double, kIntrinsics> given_values = intrinsic_values(given);
   const auto bound = [&](int i) {
     if (i == kFocal) return config.max_focal_sigma * given.fx;
     if (i == kCx || i == kCy) return config.max_principal_point_sigma_px;
@@ -392,20 +417,7 @@ IntrinsicsEstimate estimate_intrinsics(const Map& map, const PinholeCamera& came
   for (int i : free) {
     const auto u = static_cast<std::size_t>(i);
     est.parameters.push_back({kNames[u], given_values[u], sol.intr[u], sol.sigma[u], true, {}});
-  }
-  for (const auto& p : est.parameters) {
-    if (p.name == std::string(kNames[kFocal])) {
-      est.intrinsics.fy = given.fy * p.estimate / given.fx;
-      est.intrinsics.fx = p.estimate;
-    } else if (p.name == std::string(kNames[kCx])) {
-      est.intrinsics.cx = p.estimate;
-    } else if (p.name == std::string(kNames[kCy])) {
-      est.intrinsics.cy = p.estimate;
-    } else if (p.name == std::string(kNames[kK1])) {
-      est.intrinsics.dist[0] = p.estimate;
-    } else {
-      est.intrinsics.dist[1] = p.estimate;
-    }
+    set_intrinsic(est.intrinsics, i, sol.intr[u]);
   }
   est.parameters.insert(est.parameters.end(), set_aside.begin(), set_aside.end());
   if (est.parameters.empty() || !est.parameters.front().refined)
