@@ -2,8 +2,11 @@
 // mask give every window's sum, norm and invalid count; a score of two fully valid windows is then
 // one integer dot product of two int16 windows plus a few multiplications. Windows that hold a few
 // invalid pixels (specular sparkles, the rim of the field of view) are scored over the pixels
-// valid in both windows, with the sums computed for that pair (partial_score): highlights are
-// small and sparse, so few windows take that path.
+// valid in both windows, with the sums computed for that pair (partial_score). On clinical video
+// most windows of a coarse pyramid level touch a sparkle, so that path is vectorised as tightly
+// as the full one: the masks are all-bits-set / zero int16 lanes, one AND per image keeps the
+// joint pixels, the plain sums accumulate in int16 lanes and only the three products need
+// multiply-adds. Every kernel sums integers, so all of them give the same scores bit for bit.
 #include "plugins/ncc/ncc_matcher.hpp"
 
 #include <algorithm>
@@ -13,18 +16,19 @@
 #include <vector>
 
 #include "core/base/error.hpp"
+#include "plugins/ncc/ncc_kernels.hpp"
 
-#if defined(__SSE2__)
+#if defined(__x86_64__) && defined(__GNUC__)
 #include <emmintrin.h>
-#define QDSLAM_NCC_SSE2 1
+#define QDSLAM_NCC_X86 1
 #endif
 
 namespace qdslam {
 namespace {
 
-// Zero int16 elements after the last pixel: the SSE2 dot product reads a window row in whole
-// 8-element blocks, up to 7 elements past the window's last pixel.
-constexpr std::size_t kPixelPadding = 8;
+using ncc_kernels::JointSums;
+using ncc_kernels::kMaxVectorWindow;
+using ncc_kernels::kPixelPadding;
 
 // One image prepared for scoring windows centred at its pixels.
 struct PreparedImage {
@@ -35,9 +39,9 @@ struct PreparedImage {
   // Per centre pixel: 0 = every pixel of the window valid (the fast path), kUnscorable = centre
   // invalid or more invalid pixels than allowed, else partial (some invalid pixels).
   std::vector<std::uint8_t> state;
-  // With a mask: per pixel 1 = usable (int16, + kPixelPadding) and the pixels times it, so that a
-  // partial window's sums are dot products too. Empty without a mask (every pixel usable).
-  std::vector<std::int16_t> valid, masked;
+  // With a mask: per pixel -1 (all bits set) = usable, 0 = masked (int16, + kPixelPadding), so that
+  // an AND keeps a partial window's usable pixels. Empty without a mask (every pixel usable).
+  std::vector<std::int16_t> keep;
 };
 
 constexpr std::uint8_t kFullWindow = 0, kPartialWindow = 1, kUnscorable = 2;
@@ -60,17 +64,12 @@ PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const Nc
   p.inv_norm.assign(w * h, 0.0f);
   p.state.assign(w * h, kUnscorable);
   // A mask without a masked pixel (a frame fully in view, no highlight) makes no window partial:
-  // its copies would only cost a pass and 4 bytes per pixel.
+  // its copy would only cost a pass and 2 bytes per pixel.
   if (!valid.empty() && cv::countNonZero(valid) < valid.rows * valid.cols) {
-    p.valid.assign(w * h + kPixelPadding, 0);
-    p.masked.assign(w * h + kPixelPadding, 0);
+    p.keep.assign(w * h + kPixelPadding, 0);
     for (std::size_t y = 0; y < h; ++y) {
       const std::uint8_t* m = valid.ptr<std::uint8_t>(static_cast<int>(y));
-      const std::uint8_t* row = image.ptr<std::uint8_t>(static_cast<int>(y));
-      for (std::size_t x = 0; x < w; ++x) {
-        p.valid[y * w + x] = m[x] != 0 ? 1 : 0;
-        p.masked[y * w + x] = m[x] != 0 ? row[x] : 0;
-      }
+      for (std::size_t x = 0; x < w; ++x) p.keep[y * w + x] = m[x] != 0 ? -1 : 0;
     }
   }
   for (std::size_t y = 0; y < h; ++y) {
@@ -132,129 +131,23 @@ PreparedImage prepare_image(const cv::Mat& image, const cv::Mat& valid, const Nc
   return p;
 }
 
-#ifdef QDSLAM_NCC_SSE2
-// Lanes 0 .. k-1 of an 8-lane int16 vector set (k in 1..8): the last block of a window row, whose
-// other lanes belong to the next columns (or to the padding after the last row).
-__m128i tail_mask(int k) {
-  alignas(16) std::int16_t m[8];
-  for (int i = 0; i < 8; ++i) m[i] = static_cast<std::int16_t>(i < k ? -1 : 0);
-  return _mm_load_si128(reinterpret_cast<const __m128i*>(m));
-}
-
-// A window row as kBlocks 8-lane multiply-adds, the last with the second window's lanes past the
-// row zeroed. Integer sums, so the result is exactly the scalar loop's.
-template <int kBlocks>
-std::int32_t window_dot_sse2(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b, int n) {
-  const __m128i tail = tail_mask(n - 8 * (kBlocks - 1));
-  __m128i acc = _mm_setzero_si128();
-  for (int y = 0; y < n; ++y, pa += stride_a, pb += stride_b) {
-    const auto* a = reinterpret_cast<const __m128i*>(pa);
-    const auto* b = reinterpret_cast<const __m128i*>(pb);
-    for (int blk = 0; blk + 1 < kBlocks; ++blk)
-      acc = _mm_add_epi32(acc, _mm_madd_epi16(_mm_loadu_si128(a + blk), _mm_loadu_si128(b + blk)));
-    acc = _mm_add_epi32(
-        acc, _mm_madd_epi16(_mm_loadu_si128(a + kBlocks - 1), _mm_and_si128(_mm_loadu_si128(b + kBlocks - 1), tail)));
-  }
-  acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(1, 0, 3, 2)));
-  acc = _mm_add_epi32(acc, _mm_shuffle_epi32(acc, _MM_SHUFFLE(2, 3, 0, 1)));
-  return _mm_cvtsi128_si32(acc);
-}
-#endif
-
-// The dot product of two n x n int16 windows. With SSE2 (every x86-64 CPU) windows up to 24 wide
-// (the paper's N = 19: three blocks per row, the last with 3 lanes) are 8-lane multiply-adds,
-// which read up to 7 elements past a row's last pixel: the buffers are padded (kPixelPadding).
-std::int32_t window_dot(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b, int n) {
-#ifdef QDSLAM_NCC_SSE2
-  switch ((n + 7) / 8) {
-    case 1:
-      return window_dot_sse2<1>(pa, pb, stride_a, stride_b, n);
-    case 2:
-      return window_dot_sse2<2>(pa, pb, stride_a, stride_b, n);
-    case 3:
-      return window_dot_sse2<3>(pa, pb, stride_a, stride_b, n);
-    default:
-      break;
-  }
-#endif
+// Portable loops (any window width). `ka`, `kb`: keep masks (-1 / 0); a mask may be one row of -1
+// read with stride 0 when that image has none. Strides per buffer.
+std::int32_t window_dot_portable(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b, int n) {
   std::int32_t dot = 0;
-  for (int y = 0; y < n; ++y, pa += stride_a, pb += stride_b) {
-    std::int32_t row = 0;
-    for (int x = 0; x < n; ++x) row += static_cast<std::int32_t>(pa[x]) * static_cast<std::int32_t>(pb[x]);
-    dot += row;
-  }
+  for (int y = 0; y < n; ++y, pa += stride_a, pb += stride_b)
+    for (int x = 0; x < n; ++x) dot += static_cast<std::int32_t>(pa[x]) * static_cast<std::int32_t>(pb[x]);
   return dot;
 }
 
-// The sums of a partial window pair over the pixels valid in both: count, sum of a, sum of b,
-// sums of squares and the cross sum. `ka`, `kb`: 0/1 masks; `ma`, `mb`: pixels times their mask
-// (a mask may be one row of ones read with stride 0 when that image has none). Strides per buffer.
-struct JointSums {
-  std::int64_t cnt = 0, s1 = 0, s2 = 0, q1 = 0, q2 = 0, x12 = 0;
-};
-
-#ifdef QDSLAM_NCC_SSE2
-// joint_sums() for windows of kBlocks 8-lane blocks per row (see window_dot_sse2).
-template <int kBlocks>
-JointSums joint_sums_sse2(const std::int16_t* ma, const std::int16_t* ka, const std::int16_t* mb,
-                          const std::int16_t* kb, int stride_ma, int stride_ka, int stride_mb, int stride_kb, int n) {
-  // Each product is at most 255 * 255, a lane pair's sum fits int32 many times over 24 rows.
-  const __m128i tail = tail_mask(n - 8 * (kBlocks - 1));
-  __m128i cnt = _mm_setzero_si128(), s1 = cnt, s2 = cnt, q1 = cnt, q2 = cnt, x12 = cnt;
-  for (int y = 0; y < n; ++y, ma += stride_ma, ka += stride_ka, mb += stride_mb, kb += stride_kb) {
-    for (int blk = 0; blk < kBlocks; ++blk) {
-      const __m128i va = _mm_loadu_si128(reinterpret_cast<const __m128i*>(ma) + blk);
-      const __m128i wa = _mm_loadu_si128(reinterpret_cast<const __m128i*>(ka) + blk);
-      __m128i vb = _mm_loadu_si128(reinterpret_cast<const __m128i*>(mb) + blk);
-      __m128i wb = _mm_loadu_si128(reinterpret_cast<const __m128i*>(kb) + blk);
-      if (blk == kBlocks - 1) {  // the row's last columns: the other lanes belong to the next ones
-        vb = _mm_and_si128(vb, tail);
-        wb = _mm_and_si128(wb, tail);
-      }
-      cnt = _mm_add_epi32(cnt, _mm_madd_epi16(wa, wb));
-      s1 = _mm_add_epi32(s1, _mm_madd_epi16(va, wb));
-      s2 = _mm_add_epi32(s2, _mm_madd_epi16(wa, vb));
-      x12 = _mm_add_epi32(x12, _mm_madd_epi16(va, vb));
-      q1 = _mm_add_epi32(q1, _mm_madd_epi16(va, _mm_mullo_epi16(va, wb)));
-      q2 = _mm_add_epi32(q2, _mm_madd_epi16(vb, _mm_mullo_epi16(vb, wa)));
-    }
-  }
-  auto total = [](__m128i v) {
-    v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(1, 0, 3, 2)));
-    v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(2, 3, 0, 1)));
-    return static_cast<std::int64_t>(_mm_cvtsi128_si32(v));
-  };
+JointSums joint_sums_portable(const std::int16_t* pa, const std::int16_t* ka, const std::int16_t* pb,
+                              const std::int16_t* kb, int stride_a, int stride_ka, int stride_b, int stride_kb, int n) {
   JointSums j;
-  j.cnt = total(cnt);
-  j.s1 = total(s1);
-  j.s2 = total(s2);
-  j.q1 = total(q1);
-  j.q2 = total(q2);
-  j.x12 = total(x12);
-  return j;
-}
-#endif
-
-JointSums joint_sums(const std::int16_t* ma, const std::int16_t* ka, const std::int16_t* mb, const std::int16_t* kb,
-                     int stride_ma, int stride_ka, int stride_mb, int stride_kb, int n) {
-#ifdef QDSLAM_NCC_SSE2
-  switch ((n + 7) / 8) {
-    case 1:
-      return joint_sums_sse2<1>(ma, ka, mb, kb, stride_ma, stride_ka, stride_mb, stride_kb, n);
-    case 2:
-      return joint_sums_sse2<2>(ma, ka, mb, kb, stride_ma, stride_ka, stride_mb, stride_kb, n);
-    case 3:
-      return joint_sums_sse2<3>(ma, ka, mb, kb, stride_ma, stride_ka, stride_mb, stride_kb, n);
-    default:
-      break;
-  }
-#endif
-  JointSums j;
-  for (int y = 0; y < n; ++y, ma += stride_ma, ka += stride_ka, mb += stride_mb, kb += stride_kb)
+  for (int y = 0; y < n; ++y, pa += stride_a, ka += stride_ka, pb += stride_b, kb += stride_kb)
     for (int x = 0; x < n; ++x) {
-      const std::int64_t m = static_cast<std::int64_t>(ka[x]) * kb[x];
-      const std::int64_t va = m * ma[x], vb = m * mb[x];
-      j.cnt += m;
+      if (ka[x] == 0 || kb[x] == 0) continue;
+      const std::int64_t va = pa[x], vb = pb[x];
+      ++j.cnt;
       j.s1 += va;
       j.s2 += vb;
       j.q1 += va * va;
@@ -264,12 +157,113 @@ JointSums joint_sums(const std::int16_t* ma, const std::int16_t* ka, const std::
   return j;
 }
 
+#ifdef QDSLAM_NCC_X86
+// SSE2's 8 int16 lanes (every x86-64 CPU) for the kernels of ncc_kernels.hpp.
+struct Sse2 {
+  using V = __m128i;
+  static constexpr int kLanes = 8;
+  static V load(const std::int16_t* p) { return _mm_loadu_si128(reinterpret_cast<const __m128i*>(p)); }
+  static V zero() { return _mm_setzero_si128(); }
+  static V ones16() { return _mm_set1_epi16(1); }
+  static V and_(V a, V b) { return _mm_and_si128(a, b); }
+  static V add16(V a, V b) { return _mm_add_epi16(a, b); }
+  static V sub16(V a, V b) { return _mm_sub_epi16(a, b); }
+  static V add32(V a, V b) { return _mm_add_epi32(a, b); }
+  static V madd(V a, V b) { return _mm_madd_epi16(a, b); }
+  static std::int32_t total(V v) {
+    v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(1, 0, 3, 2)));
+    v = _mm_add_epi32(v, _mm_shuffle_epi32(v, _MM_SHUFFLE(2, 3, 0, 1)));
+    return _mm_cvtsi128_si32(v);
+  }
+  // Lanes 0 .. k-1 all bits set (k in 1..kLanes): the last block of a window row, whose other
+  // lanes belong to the next columns (or to the padding after the last row).
+  static V head(int k) {
+    alignas(16) std::int16_t m[kLanes];
+    for (int i = 0; i < kLanes; ++i) m[i] = static_cast<std::int16_t>(i < k ? -1 : 0);
+    return _mm_load_si128(reinterpret_cast<const __m128i*>(m));
+  }
+};
+
+std::int32_t window_dot_sse2(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b, int n) {
+  switch ((n + 7) / 8) {
+    case 1:
+      return ncc_kernels::window_dot<Sse2, 1>(pa, pb, stride_a, stride_b, n);
+    case 2:
+      return ncc_kernels::window_dot<Sse2, 2>(pa, pb, stride_a, stride_b, n);
+    case 3:
+      return ncc_kernels::window_dot<Sse2, 3>(pa, pb, stride_a, stride_b, n);
+    case 4:
+      return ncc_kernels::window_dot<Sse2, 4>(pa, pb, stride_a, stride_b, n);
+    default:
+      return window_dot_portable(pa, pb, stride_a, stride_b, n);
+  }
+}
+
+JointSums joint_sums_sse2(const std::int16_t* pa, const std::int16_t* ka, const std::int16_t* pb,
+                          const std::int16_t* kb, int sa, int ska, int sb, int skb, int n) {
+  switch ((n + 7) / 8) {
+    case 1:
+      return ncc_kernels::joint_sums<Sse2, 1>(pa, ka, pb, kb, sa, ska, sb, skb, n);
+    case 2:
+      return ncc_kernels::joint_sums<Sse2, 2>(pa, ka, pb, kb, sa, ska, sb, skb, n);
+    case 3:
+      return ncc_kernels::joint_sums<Sse2, 3>(pa, ka, pb, kb, sa, ska, sb, skb, n);
+    case 4:
+      return ncc_kernels::joint_sums<Sse2, 4>(pa, ka, pb, kb, sa, ska, sb, skb, n);
+    default:
+      return joint_sums_portable(pa, ka, pb, kb, sa, ska, sb, skb, n);
+  }
+}
+
+#endif
+
+// The kernels one matcher uses, chosen once (NccKernel, and the CPU for kAuto).
+struct Kernels {
+  std::int32_t (*dot)(const std::int16_t*, const std::int16_t*, int, int, int) = window_dot_portable;
+  JointSums (*joint)(const std::int16_t*, const std::int16_t*, const std::int16_t*, const std::int16_t*, int, int, int,
+                     int, int) = joint_sums_portable;
+};
+
+#ifdef QDSLAM_NCC_X86
+// The AVX2 kernels take windows up to kMaxVectorWindow wide.
+std::int32_t window_dot_avx2_or_portable(const std::int16_t* pa, const std::int16_t* pb, int sa, int sb, int n) {
+  return n <= kMaxVectorWindow ? ncc_kernels::window_dot_avx2(pa, pb, sa, sb, n)
+                               : window_dot_portable(pa, pb, sa, sb, n);
+}
+JointSums joint_sums_avx2_or_portable(const std::int16_t* pa, const std::int16_t* ka, const std::int16_t* pb,
+                                      const std::int16_t* kb, int sa, int ska, int sb, int skb, int n) {
+  return n <= kMaxVectorWindow ? ncc_kernels::joint_sums_avx2(pa, ka, pb, kb, sa, ska, sb, skb, n)
+                               : joint_sums_portable(pa, ka, pb, kb, sa, ska, sb, skb, n);
+}
+#endif
+
+Kernels choose_kernels(NccKernel kernel) {
+  Kernels k;
+#ifdef QDSLAM_NCC_X86
+  if (kernel == NccKernel::kAuto && __builtin_cpu_supports("avx2")) {
+    k.dot = window_dot_avx2_or_portable;
+    k.joint = joint_sums_avx2_or_portable;
+  } else if (kernel != NccKernel::kPortable) {
+    k.dot = window_dot_sse2;
+    k.joint = joint_sums_sse2;
+  }
+#else
+  (void)kernel;
+#endif
+  return k;
+}
+
 class NccPairMatcher final : public PairMatcher {
  public:
   NccPairMatcher(PreparedImage first, PreparedImage second, const NccOptions& o)
-      : a_(std::move(first)), b_(std::move(second)), n_(o.window), r_(o.window / 2),
+      : a_(std::move(first)),
+        b_(std::move(second)),
+        n_(o.window),
+        r_(o.window / 2),
         min_joint_(static_cast<int>(std::ceil((1.0 - o.max_invalid_fraction) * o.window * o.window))),
-        min_var_n2_(o.min_std * o.min_std), ones_(static_cast<std::size_t>(std::max(24, o.window)), 1) {}
+        min_var_n2_(o.min_std * o.min_std),
+        all_kept_(static_cast<std::size_t>(std::max(kMaxVectorWindow, o.window)) + kPixelPadding, -1),
+        kernels_(choose_kernels(o.kernel)) {}
 
   float score(cv::Point a, cv::Point b) const override {
     if (!scorable(a_, a) || !scorable(b_, b)) return -1.0f;
@@ -281,7 +275,7 @@ class NccPairMatcher final : public PairMatcher {
     if (ka == 0.0f || kb == 0.0f) return -1.0f;
     const std::int16_t* pa = &a_.pixels[index(a_, {a.x - r_, a.y - r_})];
     const std::int16_t* pb = &b_.pixels[index(b_, {b.x - r_, b.y - r_})];
-    const std::int32_t dot = window_dot(pa, pb, a_.width, b_.width, n_);
+    const std::int32_t dot = kernels_.dot(pa, pb, a_.width, b_.width, n_);
     const std::int64_t num = static_cast<std::int64_t>(n_) * n_ * dot -
                              static_cast<std::int64_t>(a_.sum[ia]) * static_cast<std::int64_t>(b_.sum[ib]);
     const double s = static_cast<double>(num) * static_cast<double>(ka) * static_cast<double>(kb);
@@ -317,13 +311,11 @@ class NccPairMatcher final : public PairMatcher {
   // pixels only; -1 when fewer than min_joint_ remain or either part is flat (below min_std).
   float partial_score(cv::Point a, cv::Point b) const {
     const std::size_t ia = index(a_, {a.x - r_, a.y - r_}), ib = index(b_, {b.x - r_, b.y - r_});
-    // An image without a mask reads its plain pixels and a window of ones.
-    const std::int16_t* ma = a_.valid.empty() ? &a_.pixels[ia] : &a_.masked[ia];
-    const std::int16_t* mb = b_.valid.empty() ? &b_.pixels[ib] : &b_.masked[ib];
-    const std::int16_t* ka = a_.valid.empty() ? ones_.data() : &a_.valid[ia];
-    const std::int16_t* kb = b_.valid.empty() ? ones_.data() : &b_.valid[ib];
-    const int ska = a_.valid.empty() ? 0 : a_.width, skb = b_.valid.empty() ? 0 : b_.width;
-    const JointSums j = joint_sums(ma, ka, mb, kb, a_.width, ska, b_.width, skb, n_);
+    // An image without a mask reads one row of kept lanes for every row.
+    const std::int16_t* ka = a_.keep.empty() ? all_kept_.data() : &a_.keep[ia];
+    const std::int16_t* kb = b_.keep.empty() ? all_kept_.data() : &b_.keep[ib];
+    const int ska = a_.keep.empty() ? 0 : a_.width, skb = b_.keep.empty() ? 0 : b_.width;
+    const JointSums j = kernels_.joint(&a_.pixels[ia], ka, &b_.pixels[ib], kb, a_.width, ska, b_.width, skb, n_);
     if (j.cnt < min_joint_) return -1.0f;
     const std::int64_t va = j.cnt * j.q1 - j.s1 * j.s1, vb = j.cnt * j.q2 - j.s2 * j.s2;
     if (va <= 0 || vb <= 0) return -1.0f;
@@ -345,7 +337,8 @@ class NccPairMatcher final : public PairMatcher {
   int n_, r_;
   int min_joint_;      // pixels valid in both windows a partial score needs
   double min_var_n2_;  // min_std^2: a partial window's variance must reach it
-  std::vector<std::int16_t> ones_;  // the mask row of an image without a mask (read with stride 0)
+  std::vector<std::int16_t> all_kept_;  // the keep row of an image without a mask (read with stride 0)
+  Kernels kernels_;
   mutable std::vector<float> scratch_;  // best_of's scores; a PairMatcher serves one thread at a time
 };
 

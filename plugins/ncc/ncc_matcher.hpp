@@ -15,6 +15,10 @@ namespace qdslam {
 // pixels, so a surface sprinkled with small sparkles is matched between them (docs/dense.md).
 inline constexpr double kDefaultMaxInvalidFraction = 0.25;
 
+// The scoring kernels: kAuto picks the widest the CPU has (AVX2, else SSE2 on x86-64); the others
+// pin one, so that tests compare them. All sum integers: every kernel gives the same scores.
+enum class NccKernel { kAuto, kSse2, kPortable };
+
 struct NccOptions {
   int window = 19;  // N (odd, >= 3)
   // Share of invalid pixels (mask 0: specular highlights, outside the field of view) a window may
@@ -25,6 +29,7 @@ struct NccOptions {
   // Windows whose intensity standard deviation (grey levels) is below this score -1: ZNCC of a
   // flat patch is undefined, and of an almost flat one is only noise.
   double min_std = 0.0;
+  NccKernel kernel = NccKernel::kAuto;
 };
 
 class NccMatcher final : public Matcher {

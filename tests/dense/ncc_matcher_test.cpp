@@ -149,6 +149,44 @@ TEST(NccMatcher, PartialWindowsScoreOverThePixelsValidInBoth) {
   EXPECT_EQ(m.prepare(a, top, a, bottom)->score({50, 50}, {50, 50}), -1.0f);
 }
 
+// The kernels (AVX2 where the CPU has it, SSE2, portable loops) sum integers: the same scores bit
+// for bit, for every window width (one to four vector blocks per row and beyond), with sparkled
+// masks on either image or both, and at windows that end at the last row and column.
+TEST(NccMatcher, KernelsGiveTheSameScores) {
+  const int w = 120, h = 90;
+  const cv::Mat a = noise_image(w, h, 21), b = noise_image(w, h, 22);
+  cv::Mat va(h, w, CV_8UC1, cv::Scalar(255)), vb = va.clone();
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> x(0, w - 1), y(0, h - 1);
+  for (int i = 0; i < 150; ++i) {
+    va.at<std::uint8_t>(y(rng), x(rng)) = 0;
+    vb.at<std::uint8_t>(y(rng), x(rng)) = 0;
+  }
+  const cv::Mat none;
+  int scored = 0;
+  for (int window : {3, 7, 9, 15, 17, 19, 23, 25, 31, 33, 41}) {
+    using Masks = std::pair<const cv::Mat*, const cv::Mat*>;
+    for (const auto& [ma, mb] : {Masks{&va, &vb}, Masks{&va, &none}, Masks{&none, &vb}}) {
+      std::unique_ptr<PairMatcher> pm[3];
+      const NccKernel kernels[3] = {NccKernel::kAuto, NccKernel::kSse2, NccKernel::kPortable};
+      for (int k = 0; k < 3; ++k) pm[k] = NccMatcher(NccOptions{window, 0.25, 0.0, kernels[k]}).prepare(a, *ma, b, *mb);
+      const int r = window / 2;
+      std::vector<std::pair<cv::Point, cv::Point>> probes;
+      for (int i = 0; i < 200; ++i) probes.push_back({{x(rng), y(rng)}, {x(rng), y(rng)}});
+      for (const cv::Point p : {cv::Point(w - 1 - r, h - 1 - r), cv::Point(w - 1 - r, r), cv::Point(r, h - 1 - r)})
+        probes.push_back({p, cv::Point(w - 1 - r, h - 1 - r)});
+      for (const auto& [p, q] : probes) {
+        const float s = pm[2]->score(p, q);
+        EXPECT_EQ(pm[0]->score(p, q), s) << window << " " << p << " " << q;
+        EXPECT_EQ(pm[1]->score(p, q), s) << window << " " << p << " " << q;
+        if (s > -1.0f) ++scored;
+      }
+    }
+  }
+  // The probes did score windows (a sparkle every ~70 pixels: most of those windows are partial).
+  EXPECT_GT(scored, 3000);
+}
+
 TEST(NccMatcher, MinStdRejectsAlmostFlatWindows) {
   cv::Mat low = noise_image(80, 80, 6);
   low.convertTo(low, CV_8U, 0.02, 100.0);  // std of a few tenths of a grey level
