@@ -10,6 +10,7 @@ preprocess:
   instrument_max_saturation: 15  # HSV saturation at or below which a pixel that is neither dark nor specular may be an instrument — allowed [0, 255]
   instrument_min_area: 0.01  # smallest grey region, as a fraction of the frame, taken for an instrument — allowed [0, 1]
   instrument_dilation_px: 3  # growth of the instrument mask (px): its blended rim — allowed [0, 50]
+  instrument_grow_saturation: 45  # HSV saturation at or below which pixels connected to an instrument region join it in densification's mask (thin jaws and tips; <= instrument_max_saturation: off) — allowed [0, 255]
   fov_mask: true  # mask the endoscope's dark border / circular field of view — allowed true/false
   fov_dark_threshold: 12  # max(B,G,R) below which a pixel is outside the field of view — allowed [0, 254]
   fov_erosion_px: 8  # erosion of the field-of-view mask (px) — allowed [0, 100]

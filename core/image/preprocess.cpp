@@ -287,26 +287,45 @@ cv::Mat dense_highlight_mask(const cv::Mat& highlights, const cv::Rect& box, int
   return out;
 }
 
-cv::Mat instrument_mask(const cv::Mat& bgr, int max_saturation, double min_area, int dilation_px) {
+InstrumentMasks instrument_masks(const cv::Mat& bgr, int max_saturation, double min_area, int dilation_px,
+                                 int grow_saturation) {
   const int step = kInstrumentStep;
   const int w = bgr.cols / step, h = bgr.rows / step;
   if (w < 3 || h < 3) return {};
-  cv::Mat grey(h, w, CV_8UC1, cv::Scalar(0));
+  // grey: the strict bound (the regions' seeds). sat: every sample's HSV saturation
+  // 255 (max - min) / max (0 outside the value range), for the growth below.
+  cv::Mat grey(h, w, CV_8UC1, cv::Scalar(0)), sat(h, w, CV_8UC1, cv::Scalar(0));
+  std::array<int, 256> histogram{};
+  int samples = 0;
   bool any = false;
   for (int y = 0; y < h; ++y) {
     const cv::Vec3b* row = bgr.ptr<cv::Vec3b>(y * step + step / 2);
     uchar* g = grey.ptr<uchar>(y);
+    uchar* sp = sat.ptr<uchar>(y);
     for (int x = 0; x < w; ++x) {
       const cv::Vec3b& p = row[x * step + step / 2];
       const int mx = std::max({p[0], p[1], p[2]}), mn = std::min({p[0], p[1], p[2]});
-      // HSV saturation 255 (max - min) / max <= max_saturation, in integers.
-      if (mx >= kInstrumentMinValue && mx <= kInstrumentMaxValue && 255 * (mx - mn) <= max_saturation * mx) {
+      if (mx < kInstrumentMinValue || mx > kInstrumentMaxValue) continue;
+      const int s = 255 * (mx - mn) / mx;
+      sp[x] = static_cast<uchar>(s);
+      ++histogram[static_cast<std::size_t>(s)];
+      ++samples;
+      if (255 * (mx - mn) <= max_saturation * mx) {  // in integers: no rounding at the bound
         g[x] = 255;
         any = true;
       }
     }
   }
   if (!any) return {};
+  // The growth's bound: grow_saturation, but at most kInstrumentGrowTissueShare of the frame's
+  // median saturation. Smoke or haze desaturates the tissue too; a fixed bound would then grow the
+  // instrument over it, a relative one does not grow at all.
+  int median = 0;
+  for (int acc = 0; median < 255 && 2 * (acc + histogram[static_cast<std::size_t>(median)]) < samples; ++median)
+    acc += histogram[static_cast<std::size_t>(median)];
+  const int grow_bound =
+      std::min(grow_saturation, static_cast<int>(kInstrumentGrowTissueShare * static_cast<double>(median)));
+  const bool grow = grow_bound > max_saturation;
   // Lone grey samples (a desaturated fleck of tissue, smoke thinning the colour) are opened away
   // before the regions are measured.
   cv::morphologyEx(grey, grey, cv::MORPH_OPEN, cv::Mat());
@@ -321,13 +340,50 @@ cv::Mat instrument_mask(const cv::Mat& bgr, int max_saturation, double min_area,
       kept = true;
     }
   if (!kept) return {};
-  cv::Mat full;
-  cv::resize(keep, full, cv::Size(w * step, h * step), 0, 0, cv::INTER_NEAREST);
-  if (full.size() != bgr.size()) cv::copyMakeBorder(full, full, 0, bgr.rows - full.rows, 0, bgr.cols - full.cols, cv::BORDER_REPLICATE);
-  // Grown by the rim the blocky outline may miss (half a step) and the instrument's blended edge.
-  const int r = dilation_px + step / 2;
-  if (r > 0) filter_near_edges(full, cv::MORPH_DILATE, disc(r));
-  return full;
+  // The grid of the grown mask (keep itself without growth).
+  cv::Mat grown = keep;
+  if (grow) {
+    grown = keep.clone();
+    // Hysteresis: the loose regions that hold a kept one. A thin part of an instrument (the jaws,
+    // a narrow tip) takes up the colour of the tissue around it (reflections, and the chroma of
+    // compressed video, subsampled 2x, bleeds into it) and misses the strict bound; connected to
+    // the shaft, it is still the instrument. Tissue regions grey enough for the loose bound but
+    // not touching an instrument stay out.
+    cv::Mat loose = sat <= grow_bound & sat > 0, loose_labels;
+    loose |= grey;
+    const int nl = cv::connectedComponents(loose, loose_labels, 8, CV_32S);
+    std::vector<std::uint8_t> holds(static_cast<std::size_t>(nl), 0);
+    for (int y = 0; y < h; ++y) {
+      const uchar* k = keep.ptr<uchar>(y);
+      const int* lab = loose_labels.ptr<int>(y);
+      for (int x = 0; x < w; ++x)
+        if (k[x] && lab[x] > 0) holds[static_cast<std::size_t>(lab[x])] = 1;
+    }
+    for (int y = 0; y < h; ++y) {
+      uchar* k = grown.ptr<uchar>(y);
+      const int* lab = loose_labels.ptr<int>(y);
+      for (int x = 0; x < w; ++x)
+        if (lab[x] > 0 && holds[static_cast<std::size_t>(lab[x])]) k[x] = 255;
+    }
+  }
+  auto to_frame = [&](const cv::Mat& grid) {
+    cv::Mat full;
+    cv::resize(grid, full, cv::Size(w * step, h * step), 0, 0, cv::INTER_NEAREST);
+    if (full.size() != bgr.size())
+      cv::copyMakeBorder(full, full, 0, bgr.rows - full.rows, 0, bgr.cols - full.cols, cv::BORDER_REPLICATE);
+    // Grown by the rim the blocky outline may miss (half a step) and the instrument's blended edge.
+    const int r = dilation_px + step / 2;
+    if (r > 0) filter_near_edges(full, cv::MORPH_DILATE, disc(r));
+    return full;
+  };
+  InstrumentMasks out;
+  out.strict = to_frame(keep);
+  out.grown = grown.data == keep.data || cv::countNonZero(grown != keep) == 0 ? out.strict : to_frame(grown);
+  return out;
+}
+
+cv::Mat instrument_mask(const cv::Mat& bgr, int max_saturation, double min_area, int dilation_px) {
+  return instrument_masks(bgr, max_saturation, min_area, dilation_px, 0).strict;
 }
 
 Preprocessor::Preprocessor(PreprocessConfig config) : config_(std::move(config)) {
@@ -437,16 +493,19 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     dense_excluded = dense_specular;
   }
   if (config_.instrument_mask && !colour.empty()) {
-    out.instrument_mask = instrument_mask(colour, config_.instrument_max_saturation, config_.instrument_min_area,
-                                          config_.instrument_dilation_px);
+    InstrumentMasks m = instrument_masks(colour, config_.instrument_max_saturation, config_.instrument_min_area,
+                                         config_.instrument_dilation_px, config_.instrument_grow_saturation);
+    out.instrument_mask = m.strict;
+    out.dense_instrument_mask = m.grown;
     if (!out.instrument_mask.empty()) {
       if (feature_excluded.empty()) {
-        feature_excluded = dense_excluded = out.instrument_mask;
+        feature_excluded = out.instrument_mask;
+        dense_excluded = out.dense_instrument_mask;
       } else {
         // Into new buffers: feature_excluded is the specular mask's, which keeps highlights only.
         cv::Mat features, dense;
         cv::bitwise_or(out.specular_mask, out.instrument_mask, features);
-        cv::bitwise_or(dense_specular, out.instrument_mask, dense);
+        cv::bitwise_or(dense_specular, out.dense_instrument_mask, dense);
         feature_excluded = features;
         dense_excluded = dense;
       }

@@ -26,6 +26,11 @@ struct PreprocessConfig {
   int instrument_max_saturation = 15;
   double instrument_min_area = 0.01;
   int instrument_dilation_px = 3;
+  // Hysteresis, for densification only: a region found by instrument_max_saturation also takes
+  // the connected pixels of saturation at or below this (thin jaws and tips, tinted by the tissue
+  // around them); <= instrument_max_saturation: off. Tracking's features keep the strict mask: on
+  // pale real tissue next to a false grey region the growth took features a fragile sequence needed.
+  int instrument_grow_saturation = 45;
   // Field of view: pixels darker than this (max of B,G,R) belong to the endoscope's black border;
   // the mask keeps the largest bright connected region and is eroded by fov_erosion_px.
   bool fov_mask = true;
@@ -53,6 +58,10 @@ struct PreprocessConfig {
       "smallest grey region, as a fraction of the frame, taken for an instrument", in_range(0.0, 1.0));
     v("instrument_dilation_px", instrument_dilation_px, "growth of the instrument mask (px): its blended rim",
       in_range(0, 50));
+    v("instrument_grow_saturation", instrument_grow_saturation,
+      "HSV saturation at or below which pixels connected to an instrument region join it in densification's "
+      "mask (thin jaws and tips; <= instrument_max_saturation: off)",
+      in_range(0, 255));
     v("fov_mask", fov_mask, "mask the endoscope's dark border / circular field of view");
     v("fov_dark_threshold", fov_dark_threshold, "max(B,G,R) below which a pixel is outside the field of view",
       in_range(0, 254));

@@ -156,6 +156,43 @@ TEST(Preprocess, InstrumentsAreMaskedOutOfFeaturesAndDensification) {
   EXPECT_TRUE(instrument_mask(cv::Mat(240, 320, CV_8UC3, cv::Scalar(90, 110, 190)), 15, 0.01, 3).empty());
 }
 
+// A thin tip tinted by the tissue (saturation ~35, above the strict 15) is masked when it joins a
+// grey shaft (hysteresis), not without the growth; a tinted patch apart from the shaft stays
+// tissue; and under haze (the tissue itself desaturated) the instrument does not grow over it.
+// Only densification's mask grows.
+TEST(Preprocess, InstrumentTipsTintedByTheTissueJoinTheirShaft) {
+  cv::Mat image(240, 320, CV_8UC3, cv::Scalar(90, 110, 190));            // pink tissue, saturation ~135
+  cv::line(image, {0, 200}, {150, 140}, cv::Scalar(128, 130, 132), 24);  // grey shaft
+  const cv::Scalar tinted(100, 105, 116);                                // saturation 35
+  cv::line(image, {150, 140}, {210, 116}, tinted, 10);                   // the tip, thinner
+  image(cv::Rect(260, 30, 30, 30)).setTo(tinted);                        // a tinted patch of tissue
+  auto masked = [](const cv::Mat& m, int x, int y) { return !m.empty() && m.at<std::uint8_t>(y, x) != 0; };
+  const PreprocessConfig defaults;
+  ASSERT_GT(defaults.instrument_grow_saturation, 35);
+  const cv::Mat m = instrument_masks(image, 15, 0.01, 3, defaults.instrument_grow_saturation).grown;
+  EXPECT_TRUE(masked(m, 80, 168));   // shaft
+  EXPECT_TRUE(masked(m, 190, 124));  // tip
+  EXPECT_FALSE(masked(m, 275, 45));  // the patch
+  EXPECT_FALSE(masked(m, 250, 200));
+  EXPECT_FALSE(masked(instrument_mask(image, 15, 0.01, 3), 190, 124));
+  EXPECT_FALSE(masked(instrument_masks(image, 15, 0.01, 3, 0).grown, 190, 124));
+  // In the pre-processor: densification's mask grows, the features' does not.
+  const PreprocessedFrame f = Preprocessor(defaults).process(image);
+  EXPECT_TRUE(masked(f.dense_instrument_mask, 190, 124));
+  EXPECT_EQ(f.dense_valid_mask.at<std::uint8_t>(124, 190), 0);
+  EXPECT_FALSE(masked(f.instrument_mask, 190, 124));
+  EXPECT_NE(f.valid_mask.at<std::uint8_t>(124, 190), 0);
+  EXPECT_TRUE(masked(f.instrument_mask, 80, 168));
+  // Haze: tissue at saturation ~40, the tinted tip as desaturated as the tissue around it.
+  cv::Mat hazy(240, 320, CV_8UC3, cv::Scalar(150, 155, 175));
+  cv::line(hazy, {0, 200}, {150, 140}, cv::Scalar(150, 151, 152), 24);
+  cv::line(hazy, {150, 140}, {210, 116}, tinted, 10);
+  const cv::Mat h = instrument_masks(hazy, 15, 0.01, 3, defaults.instrument_grow_saturation).grown;
+  EXPECT_TRUE(masked(h, 80, 168));
+  EXPECT_FALSE(masked(h, 250, 200));
+  EXPECT_FALSE(masked(h, 190, 124));
+}
+
 // A frame that is all highlight (the scope against a wet surface, a flash) leaves nothing usable
 // to features or densification, and nothing is taken for an instrument: no crash, empty masks.
 TEST(Preprocess, AllHighlightFrameLeavesNothingUsable) {

@@ -74,6 +74,10 @@ TEST_F(Quality, ConsistencyFromTheFilesAgreesWithTheRunAndCountsInstrumentPoints
   EXPECT_GT(j["instrument_points_checked"].get<double>(), 0.9 * static_cast<double>(cloud.size()));
   // The instrument mask keeps the instruments out of the cloud; a few points on a mask's edge remain.
   EXPECT_LT(j["instrument_fraction"].get<double>(), 0.01);
+  // Split into measured points and those the hole filling interpolated across an instrument.
+  EXPECT_EQ(j["instrument_points_measured"].get<std::size_t>() + j["instrument_points_interpolated"].get<std::size_t>(),
+            j["instrument_points"].get<std::size_t>());
+  EXPECT_NE(r.output.find(" measured, "), std::string::npos) << r.output;
 }
 
 TEST_F(Quality, WhatTheCheckCannotUseIsNamed) {

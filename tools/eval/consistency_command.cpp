@@ -5,7 +5,10 @@
 // map does, without post-processing), and the given cloud is checked against those depth maps.
 // With the run's settings the depth maps are the run's (batch densification is deterministic).
 // `--masks` (instrument masks, e.g. the clinical preset's) also counts the points that lie on an
-// instrument in the keyframe that created them: instrument pixels should leave no point.
+// instrument in the keyframe that created them: instrument pixels should leave no measured point.
+// Those the hole filling interpolated (the cloud's `interpolated` field) are counted apart: where
+// an instrument covers a region that tissue encloses, the filling spans it with the tissue's
+// surface, a guess at what lies behind the instrument, not a point on it.
 #include <cmath>
 #include <iomanip>
 #include <iostream>
@@ -27,6 +30,7 @@ namespace {
 struct InstrumentPoints {
   std::size_t checked = 0;        // points with a creator keyframe whose mask was read
   std::size_t on_instrument = 0;  // of those, points on an instrument pixel of that keyframe's frame
+  std::size_t interpolated = 0;   // of those on an instrument, points the hole filling interpolated
 };
 
 // The masks are the folder's images in name order, one per frame of the recording, so a
@@ -46,6 +50,7 @@ InstrumentPoints instrument_points(const PointCloud& cloud, std::span<const Keyf
   for (std::size_t i = 0; i < cloud.size(); ++i)
     if (creators[i] != kNoId) by_keyframe[creators[i]].push_back(i);
   InstrumentPoints r;
+  const ScalarField* interpolated = cloud.scalar("interpolated");
   for (const auto& [id, points] : by_keyframe) {
     const MapSnapshot::KeyframeView* kf = map.keyframe(id);
     if (!kf || !kf->frame) continue;
@@ -56,8 +61,10 @@ InstrumentPoints instrument_points(const PointCloud& cloud, std::span<const Keyf
       ++r.checked;
       const auto px = camera.project(T_c_w * cloud.points[i].cast<double>());
       if (!px || !camera.in_image(*px)) continue;
-      if (mask.at<std::uint8_t>(static_cast<int>(std::lround(px->y())), static_cast<int>(std::lround(px->x()))) != 0)
+      if (mask.at<std::uint8_t>(static_cast<int>(std::lround(px->y())), static_cast<int>(std::lround(px->x()))) != 0) {
         ++r.on_instrument;
+        if (interpolated && interpolated->values[i] > 0.0f) ++r.interpolated;
+      }
     }
   }
   return r;
@@ -117,8 +124,12 @@ void run_consistency(const ConsistencyCommand& c) {
     const InstrumentPoints ip = instrument_points(cloud, creators, *snapshot, PinholeCamera(loaded.camera), masks);
     const double share = ip.checked ? static_cast<double>(ip.on_instrument) / static_cast<double>(ip.checked) : 0.0;
     std::cout << "  on an instrument (" << c.masks << "): " << ip.on_instrument << " of " << ip.checked << " points ("
-              << std::setprecision(3) << share * 100.0 << " %), in the keyframe that created them\n";
+              << std::setprecision(3) << share * 100.0 << " %), in the keyframe that created them; "
+              << ip.on_instrument - ip.interpolated << " measured, " << ip.interpolated
+              << " interpolated by the hole filling\n";
     j["instrument_points"] = ip.on_instrument;
+    j["instrument_points_measured"] = ip.on_instrument - ip.interpolated;
+    j["instrument_points_interpolated"] = ip.interpolated;
     j["instrument_points_checked"] = ip.checked;
     j["instrument_fraction"] = share;
   }
