@@ -209,8 +209,8 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
                                 config.consistency_sigmas, &scales[i]);
       drop_uncertain_points(pts, config.max_sigma_ratio);
       if (config.fill_holes && !pts.empty()) {
-        const std::vector<ConsistentPoint> filled =
-            fill_holes(pts, *rays, hole_fill_options(config, config.match_level));
+        const std::vector<ConsistentPoint> filled = fill_holes(
+            pts, *rays, hole_fill_options(config, config.match_level), frame ? frame->instrument_mask : cv::Mat());
         pts.insert(pts.end(), filled.begin(), filled.end());
       }
       checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(std::move(pts));

@@ -9,6 +9,9 @@
 #include <cstdint>
 #include <limits>
 #include <numbers>
+#include <string>
+
+#include "core/base/error.hpp"
 
 namespace qdslam {
 namespace {
@@ -50,9 +53,13 @@ Basis basis(double du, double dv) {
 }  // namespace
 
 std::vector<ConsistentPoint> fill_holes(std::span<const ConsistentPoint> points, const RayTable& rays,
-                                        const HoleFillOptions& o) {
+                                        const HoleFillOptions& o, const cv::Mat& excluded) {
   std::vector<ConsistentPoint> out;
   const int w = rays.width(), h = rays.height();
+  if (!excluded.empty() && (excluded.type() != CV_8UC1 || excluded.cols != w || excluded.rows != h))
+    throw InputError("fill_holes: the excluded mask is " + std::to_string(excluded.cols) + "x" +
+                     std::to_string(excluded.rows) + " of type " + std::to_string(excluded.type()) + ", the rays " +
+                     std::to_string(w) + "x" + std::to_string(h) + " (8-bit single-channel expected)");
   const int block = std::max(1, o.block_px);
   // A multiple of the block: blocks never straddle cells.
   const int c = std::max(block, (o.cell_px + block - 1) / block * block);
@@ -196,6 +203,7 @@ std::vector<ConsistentPoint> fill_holes(std::span<const ConsistentPoint> points,
               }
           const int x = std::min(bx + block / 2, w - 1), y = std::min(by + block / 2, h - 1);
           if (!free || !rays.valid(x, y)) continue;
+          if (!excluded.empty() && excluded.at<std::uint8_t>(y, x) != 0) continue;
           const std::size_t i = static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x);
           const Eigen::Vector2d xn = rays.normalized(x, y);
           const double inv = coef.dot(term(xn.x(), xn.y()));

@@ -24,6 +24,7 @@
 #pragma once
 
 #include <algorithm>
+#include <opencv2/core.hpp>
 #include <span>
 #include <vector>
 
@@ -61,8 +62,10 @@ inline HoleFillOptions hole_fill_options(const DensifyConfig& c, int level = 0) 
 
 // The filled points of one keyframe (depth along z of its camera, `rays` its ray table; `points`
 // its consistent points, pixel = y * width + x). Returns only the new points, each with
-// views == 0, samples == 1, score_sum == 0.
+// views == 0, samples == 1, score_sum == 0. No point is put on a pixel of `excluded` (8-bit, the
+// rays' size, 255 = excluded; empty = none): an instrument covers the tissue there, and the surface
+// behind it, often pushed or held by it, is not interpolated.
 std::vector<ConsistentPoint> fill_holes(std::span<const ConsistentPoint> points, const RayTable& rays,
-                                        const HoleFillOptions& options = {});
+                                        const HoleFillOptions& options = {}, const cv::Mat& excluded = {});
 
 }  // namespace qdslam

@@ -34,6 +34,9 @@ struct FrameData {
   // were detected with a wider specular margin, PreprocessConfig::specular_dilation_px; that mask
   // is not kept.)
   cv::Mat valid_mask;
+  // 255 = instrument (the pre-processing's densification mask, PreprocessedFrame::
+  // dense_instrument_mask), empty when none: the hole filling does not span it.
+  cv::Mat instrument_mask;
   cv::Mat color;                             // BGR image if the source had colour (for coloured clouds)
   // The images above are empty when the run does not densify (TrackerConfig::keep_images).
   std::vector<cv::Vec3b> keypoint_colors;    // BGR at each keypoint if the source had colour (sparse cloud)

@@ -316,6 +316,7 @@ Bytes encode_keyframe(const Keyframe& kf, std::uint32_t version) {
     put_mat(w, f->thumbnail, false, "thumbnail");
     static_assert(sizeof(cv::Vec3b) == 3);
     if (version >= 2) w.put_array(f->keypoint_colors.data(), f->keypoint_colors.size(), 1);
+    if (version >= 3) put_mat(w, f->instrument_mask, true, "instrument mask");
   }
   w.put_array(kf.landmarks.data(), kf.landmarks.size(), sizeof(LandmarkId));
   return w.take();
@@ -463,6 +464,7 @@ std::vector<PendingKeyframe> decode_keyframes(ByteReader& r, std::vector<Pending
       get_mat(r, f->color, &pngs, "colour image");
       get_mat(r, f->thumbnail, nullptr, "thumbnail");
       if (version >= 2) r.get_array(f->keypoint_colors, 1);
+      if (version >= 3) get_mat(r, f->instrument_mask, &pngs, "instrument mask");
       k.frame = std::move(f);
     }
     r.get_array(k.landmarks, sizeof(LandmarkId));

@@ -2,11 +2,12 @@
 // tree) so that a run can be reloaded to continue mapping, to localise only, or to be densified
 // offline (`qdslam-densify map`).
 //
-// Format, version 2 (version 1, still read, lacks the keypoint colours). Every number is
+// Format, version 3 (still read: version 2, which lacks the instrument masks, and version 1, which
+// also lacks the keypoint colours). Every number is
 // little-endian; f32/f64 are IEEE-754 bit patterns.
 //
 //   "QDSLAMMP"                      8-byte magic
-//   u32 format version              (2)
+//   u32 format version              (3)
 //   u32 header length H             bytes of the header that follows
 //   header (H bytes):
 //     i32 width, i32 height, f64 fx, fy, cx, cy, f64 dist[5] (k1 k2 p1 p2 k3)
@@ -29,6 +30,7 @@
 //     mat gray, mat valid_mask, mat color (PNG if 8/16-bit with 1, 3 or 4 channels, else raw),
 //     mat thumbnail (raw CV_32F),
 //     u32 C + C {u8 b, g, r} keypoint colours (C is 0 or N; absent in version 1),
+//     mat instrument_mask (absent in versions 1 and 2),
 //   u32 N + N u32 landmark id per keypoint (0xffffffff = unmatched).
 // LMRK payload: u64 count, then per landmark (ascending id):
 //   u32 id, f64 p_w[3], mat descriptor, u32 M + M {u32 keyframe, i32 keypoint} observations,
@@ -55,7 +57,7 @@
 
 namespace qdslam {
 
-inline constexpr std::uint32_t kMapFileVersion = 2;        // what save_map writes
+inline constexpr std::uint32_t kMapFileVersion = 3;        // what save_map writes
 inline constexpr std::uint32_t kOldestMapFileVersion = 1;  // the oldest load_map reads
 
 struct MapFileInfo {

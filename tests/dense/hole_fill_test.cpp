@@ -1,6 +1,7 @@
 // Hole filling: an enclosed hole in a plane or a sphere is interpolated to the surface; a hole open
 // to the image border, and one across a depth step, stay open; in the voxel cloud a measured
-// sample places its cell alone and cells of interpolated samples only are marked.
+// sample places its cell alone and cells of interpolated samples only are marked; no point is put
+// on an instrument's pixels.
 #include "core/dense/hole_fill.hpp"
 
 #include <gtest/gtest.h>
@@ -8,6 +9,7 @@
 #include <cmath>
 #include <functional>
 
+#include "core/base/error.hpp"
 #include "core/dense/fusion.hpp"
 #include "core/geometry/camera.hpp"
 #include "dense/dense_test_scene.hpp"
@@ -67,6 +69,29 @@ TEST_F(HoleFill, EnclosedHoleInAPlaneIsFilledOnThePlane) {
     EXPECT_EQ(f.samples, 1);
     EXPECT_EQ(f.score_sum, 0.0f);
     EXPECT_NEAR(f.depth, tilted_plane(rays.normalized(x, y)), 1e-4 * f.depth);
+  }
+}
+
+// An instrument across the hole (the keyframe's instrument mask): no point on its pixels, the
+// rest of the hole filled as before; a mask of another size is refused with both sizes named.
+TEST_F(HoleFill, NoPointOnAnExcludedInstrument) {
+  const auto pts = measured_points(rays, tilted_plane, [](int x, int y) { return !in_disc(x, y, 160, 120, 30); });
+  cv::Mat instrument(240, 320, CV_8UC1, cv::Scalar(0));
+  cv::rectangle(instrument, cv::Rect(150, 0, 16, 240), cv::Scalar(255), cv::FILLED);
+  const std::vector<ConsistentPoint> all = fill_holes(pts, rays), kept = fill_holes(pts, rays, {}, instrument);
+  std::size_t on_it = 0;
+  for (const ConsistentPoint& f : all)
+    on_it += instrument.at<std::uint8_t>(static_cast<int>(f.pixel / 320), static_cast<int>(f.pixel % 320)) ? 1 : 0;
+  ASSERT_GT(on_it, 10u);
+  EXPECT_EQ(kept.size(), all.size() - on_it);
+  for (const ConsistentPoint& f : kept)
+    EXPECT_EQ(instrument.at<std::uint8_t>(static_cast<int>(f.pixel / 320), static_cast<int>(f.pixel % 320)), 0);
+  try {
+    fill_holes(pts, rays, {}, cv::Mat(120, 160, CV_8UC1, cv::Scalar(0)));
+    ADD_FAILURE() << "a mask of another size was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("160x120"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("320x240"), std::string::npos) << e.what();
   }
 }
 

@@ -43,6 +43,8 @@ std::shared_ptr<FrameData> make_frame(cv::RNG& rng, std::size_t index, int n) {
   cv::GaussianBlur(f->gray, f->gray, cv::Size(5, 5), 1.0);
   f->valid_mask = cv::Mat(120, 160, CV_8U, cv::Scalar(0));
   cv::circle(f->valid_mask, {80, 60}, 55, cv::Scalar(255), cv::FILLED);
+  f->instrument_mask = cv::Mat(120, 160, CV_8U, cv::Scalar(0));
+  cv::line(f->instrument_mask, {0, 100}, {70, 70}, cv::Scalar(255), 12);
   f->color.create(120, 160, CV_8UC3);
   rng.fill(f->color, cv::RNG::UNIFORM, 0, 256);
   for (int i = 0; i < n; ++i) f->keypoint_colors.push_back(f->color.at<cv::Vec3b>(i % 120, (7 * i) % 160));
@@ -125,6 +127,7 @@ void expect_frame_eq(const FrameData& a, const FrameData& b) {
   expect_mat_eq(a.descriptors, b.descriptors, "descriptors");
   expect_mat_eq(a.gray, b.gray, "gray");
   expect_mat_eq(a.valid_mask, b.valid_mask, "valid_mask");
+  expect_mat_eq(a.instrument_mask, b.instrument_mask, "instrument_mask");
   expect_mat_eq(a.color, b.color, "color");
   expect_mat_eq(a.thumbnail, b.thumbnail, "thumbnail");
   EXPECT_EQ(a.keypoint_colors, b.keypoint_colors);
@@ -305,30 +308,49 @@ TEST_F(MapFile, BadMagicIsNotAQdslamMap) {
 
 TEST_F(MapFile, AnotherVersionNamesBothVersions) {
   auto bytes = encode_map(map, camera);
-  bytes[8] = 3;
-  const std::string path = write("v3.qdmap", bytes);
-  expect_io_error([&] { load_map(path); }, {path, "map file version 3, this build reads versions 1 to 2"});
-  expect_io_error([&] { read_map_info(path); }, {"map file version 3, this build reads versions 1 to 2"});
+  bytes[8] = 4;
+  const std::string path = write("v4.qdmap", bytes);
+  expect_io_error([&] { load_map(path); }, {path, "map file version 4, this build reads versions 1 to 3"});
+  expect_io_error([&] { read_map_info(path); }, {"map file version 4, this build reads versions 1 to 3"});
   bytes[8] = 0;
   expect_io_error([&] { decode_map(bytes); }, {"map file version 0"});
 }
 
 TEST_F(MapFile, VersionOneFilesStillLoadWithoutKeypointColours) {
   const auto v1 = encode_map(map, camera, "map_file_test", "<memory>", 1);
-  const auto v2 = encode_map(map, camera, "map_file_test");
-  EXPECT_LT(v1.size(), v2.size());
+  const auto v3 = encode_map(map, camera, "map_file_test");
+  EXPECT_LT(v1.size(), v3.size());
   const LoadedMap loaded = decode_map(v1);
   EXPECT_EQ(read_map_info(write("v1.qdmap", v1)).version, 1u);
-  EXPECT_EQ(read_map_info(write("v2.qdmap", v2)).version, 2u);
-  // Everything but the colours per keypoint, which version 1 does not have.
+  EXPECT_EQ(read_map_info(write("v3.qdmap", v3)).version, 3u);
+  // Everything but the colours per keypoint and the instrument masks, which version 1 does not have.
   Map expected = map;
   for (const auto& [id, kf] : map.keyframes()) {
     if (!kf.frame) continue;
     auto f = std::make_shared<FrameData>(*kf.frame);
     f->keypoint_colors.clear();
+    f->instrument_mask.release();
     expected.keyframe(id)->frame = f;
   }
   expect_map_eq(expected, *loaded.map);
+}
+
+TEST_F(MapFile, VersionTwoFilesStillLoadWithoutInstrumentMasks) {
+  const auto v2 = encode_map(map, camera, "map_file_test", "<memory>", 2);
+  EXPECT_EQ(read_map_info(write("v2.qdmap", v2)).version, 2u);
+  const LoadedMap loaded = decode_map(v2);
+  Map expected = map;
+  std::size_t masks = 0;
+  for (const auto& [id, kf] : map.keyframes()) {
+    if (!kf.frame) continue;
+    masks += kf.frame->instrument_mask.empty() ? 0 : 1;
+    auto f = std::make_shared<FrameData>(*kf.frame);
+    f->instrument_mask.release();
+    expected.keyframe(id)->frame = f;
+  }
+  ASSERT_GT(masks, 0u) << "the fixture's keyframes carry instrument masks, which version 3 keeps";
+  expect_map_eq(expected, *loaded.map);
+  expect_map_eq(map, *decode_map(encode_map(map, camera, "map_file_test")).map);
 }
 
 TEST_F(MapFile, TruncationAnywhereIsATruncatedError) {
@@ -397,8 +419,8 @@ TEST_F(MapFile, DamageBehindAValidChecksumIsHandled) {
     if (it == bytes.begin() + static_cast<long>(at + length)) break;
     pngs.push_back(static_cast<std::size_t>(it - bytes.begin()) - at);
   }
-  ASSERT_EQ(pngs.size(), 9u);  // gray, mask and colour of three keyframes
-  expect_io_error([&] { decode_map(with_flip(pngs[5] + 2000)); }, {"corrupt colour image", "keyframe 2 of 3"});
+  ASSERT_EQ(pngs.size(), 12u);  // gray, valid mask, colour and instrument mask of three keyframes
+  expect_io_error([&] { decode_map(with_flip(pngs[6] + 2000)); }, {"corrupt colour image", "keyframe 2 of 3"});
 }
 
 TEST_F(MapFile, InconsistentLinksAreRejected) {
