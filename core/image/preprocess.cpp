@@ -292,27 +292,40 @@ InstrumentMasks instrument_masks(const cv::Mat& bgr, int max_saturation, double 
   const int step = kInstrumentStep;
   const int w = bgr.cols / step, h = bgr.rows / step;
   if (w < 3 || h < 3) return {};
-  // grey: the strict bound (the regions' seeds). sat: every sample's HSV saturation
-  // 255 (max - min) / max (0 outside the value range), for the growth below.
-  cv::Mat grey(h, w, CV_8UC1, cv::Scalar(0)), sat(h, w, CV_8UC1, cv::Scalar(0));
+  // grey: the strict bound (the regions' seeds). For the growth below, with it on: every sample's
+  // max(B, G, R) and max - min (0 / 0 outside the value range), and a histogram of the saturation
+  // of every kGrowHistogramStride-th sample in each direction (the median needs no more, and the
+  // division only there).
+  constexpr int kGrowHistogramStride = 4;
+  const bool may_grow = grow_saturation > max_saturation;
+  cv::Mat grey(h, w, CV_8UC1, cv::Scalar(0)), value, spread;
+  if (may_grow) {
+    value = cv::Mat(h, w, CV_8UC1, cv::Scalar(0));
+    spread = cv::Mat(h, w, CV_8UC1, cv::Scalar(0));
+  }
   std::array<int, 256> histogram{};
   int samples = 0;
   bool any = false;
   for (int y = 0; y < h; ++y) {
     const cv::Vec3b* row = bgr.ptr<cv::Vec3b>(y * step + step / 2);
     uchar* g = grey.ptr<uchar>(y);
-    uchar* sp = sat.ptr<uchar>(y);
+    uchar* vp = may_grow ? value.ptr<uchar>(y) : nullptr;
+    uchar* dp = may_grow ? spread.ptr<uchar>(y) : nullptr;
+    const bool histogram_row = may_grow && y % kGrowHistogramStride == 0;
     for (int x = 0; x < w; ++x) {
       const cv::Vec3b& p = row[x * step + step / 2];
       const int mx = std::max({p[0], p[1], p[2]}), mn = std::min({p[0], p[1], p[2]});
       if (mx < kInstrumentMinValue || mx > kInstrumentMaxValue) continue;
-      const int s = 255 * (mx - mn) / mx;
-      sp[x] = static_cast<uchar>(s);
-      ++histogram[static_cast<std::size_t>(s)];
-      ++samples;
-      if (255 * (mx - mn) <= max_saturation * mx) {  // in integers: no rounding at the bound
+      if (255 * (mx - mn) <= max_saturation * mx) {  // HSV saturation 255 (max - min) / max, in integers
         g[x] = 255;
         any = true;
+      }
+      if (!vp) continue;
+      vp[x] = static_cast<uchar>(mx);
+      dp[x] = static_cast<uchar>(mx - mn);
+      if (histogram_row && x % kGrowHistogramStride == 0) {
+        ++histogram[static_cast<std::size_t>(255 * (mx - mn) / mx)];
+        ++samples;
       }
     }
   }
@@ -325,7 +338,7 @@ InstrumentMasks instrument_masks(const cv::Mat& bgr, int max_saturation, double 
     acc += histogram[static_cast<std::size_t>(median)];
   const int grow_bound =
       std::min(grow_saturation, static_cast<int>(kInstrumentGrowTissueShare * static_cast<double>(median)));
-  const bool grow = grow_bound > max_saturation;
+  const bool grow = may_grow && samples > 0 && grow_bound > max_saturation;
   // Lone grey samples (a desaturated fleck of tissue, smoke thinning the colour) are opened away
   // before the regions are measured.
   cv::morphologyEx(grey, grey, cv::MORPH_OPEN, cv::Mat());
@@ -349,8 +362,15 @@ InstrumentMasks instrument_masks(const cv::Mat& bgr, int max_saturation, double 
     // compressed video, subsampled 2x, bleeds into it) and misses the strict bound; connected to
     // the shaft, it is still the instrument. Tissue regions grey enough for the loose bound but
     // not touching an instrument stay out.
-    cv::Mat loose = sat <= grow_bound & sat > 0, loose_labels;
-    loose |= grey;
+    cv::Mat loose(h, w, CV_8UC1, cv::Scalar(0)), loose_labels;
+    for (int y = 0; y < h; ++y) {
+      const uchar* vp = value.ptr<uchar>(y);
+      const uchar* dp = spread.ptr<uchar>(y);
+      const uchar* g = grey.ptr<uchar>(y);
+      uchar* l = loose.ptr<uchar>(y);
+      for (int x = 0; x < w; ++x)
+        if (g[x] || (vp[x] != 0 && 255 * dp[x] <= grow_bound * vp[x])) l[x] = 255;
+    }
     const int nl = cv::connectedComponents(loose, loose_labels, 8, CV_32S);
     std::vector<std::uint8_t> holds(static_cast<std::size_t>(nl), 0);
     for (int y = 0; y < h; ++y) {
@@ -366,19 +386,32 @@ InstrumentMasks instrument_masks(const cv::Mat& bgr, int max_saturation, double 
         if (lab[x] > 0 && holds[static_cast<std::size_t>(lab[x])]) k[x] = 255;
     }
   }
-  auto to_frame = [&](const cv::Mat& grid) {
-    cv::Mat full;
-    cv::resize(grid, full, cv::Size(w * step, h * step), 0, 0, cv::INTER_NEAREST);
-    if (full.size() != bgr.size())
-      cv::copyMakeBorder(full, full, 0, bgr.rows - full.rows, 0, bgr.cols - full.cols, cv::BORDER_REPLICATE);
-    // Grown by the rim the blocky outline may miss (half a step) and the instrument's blended edge.
-    const int r = dilation_px + step / 2;
-    if (r > 0) filter_near_edges(full, cv::MORPH_DILATE, disc(r));
-    return full;
-  };
   InstrumentMasks out;
-  out.strict = to_frame(keep);
-  out.grown = grown.data == keep.data || cv::countNonZero(grown != keep) == 0 ? out.strict : to_frame(grown);
+  cv::resize(keep, out.strict, cv::Size(w * step, h * step), 0, 0, cv::INTER_NEAREST);
+  if (out.strict.size() != bgr.size())
+    cv::copyMakeBorder(out.strict, out.strict, 0, bgr.rows - out.strict.rows, 0, bgr.cols - out.strict.cols,
+                       cv::BORDER_REPLICATE);
+  // Grown by the rim the blocky outline may miss (half a step) and the instrument's blended edge.
+  const int r = dilation_px + step / 2;
+  if (r > 0) filter_near_edges(out.strict, cv::MORPH_DILATE, disc(r));
+  out.grown = out.strict;
+  if (grown.data == keep.data) return out;
+  const cv::Mat added = grown & ~keep;
+  const cv::Rect box = cv::boundingRect(added);
+  if (box.empty()) return out;
+  // The grown mask is the strict one plus the added samples, brought to full size and dilated
+  // alike (a dilation of a union is the union of the dilations): only around the added samples, so
+  // that a frame pays one copy of the mask, not a second full-size resize and dilation.
+  const int reach = r / step + 1;
+  const cv::Rect cells = cv::Rect(box.x - reach, box.y - reach, box.width + 2 * reach, box.height + 2 * reach) &
+                         cv::Rect(0, 0, w, h);
+  const cv::Rect pixels(cells.x * step, cells.y * step, cells.width * step, cells.height * step);
+  cv::Mat part;
+  cv::resize(added(cells), part, pixels.size(), 0, 0, cv::INTER_NEAREST);
+  if (r > 0) cv::dilate(part, part, disc(r), cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  out.grown = out.strict.clone();
+  cv::Mat region = out.grown(pixels);
+  cv::bitwise_or(region, part, region);
   return out;
 }
 
