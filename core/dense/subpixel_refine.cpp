@@ -79,9 +79,13 @@ struct Plane {  // inverse depth = c + a * dx + b * dy around the match (dx, dy 
 // The warped windows' sums with AVX2 gathers, eight samples at a time over the whole window
 // (the portable path goes row by row, four at a time, with scalar corner loads, and those sums
 // are most of the refinement's time). Only called after __builtin_cpu_supports("avx2").
+// `base`, `stride`: the 8-bit second image, readable for 2 bytes past its last pixel. A bilinear
+// cell's two upper corners are one 32-bit gather of four bytes (and the lower two another): half
+// the gathers of a float image, and no float copy of the image per pair; the corners' values, and
+// so the sums, are those of the float image.
 // `offx`, `offy`: the window's sample offsets (px), `f` its zero-mean reference values, `n` of each,
 // all padded with zeros to a multiple of 8. For each of `k` centres, sums of g, g^2 and f g.
-__attribute__((target("avx2"))) void warped_sums_avx2(const float* base, int stride, const float* offx,
+__attribute__((target("avx2"))) void warped_sums_avx2(const std::uint8_t* base, int stride, const float* offx,
                                                       const float* offy, const float* f, int n,
                                                       const Eigen::Matrix2d& J, const double* cx, const double* cy,
                                                       int k, double* sg, double* sgg, double* sfg) {
@@ -89,6 +93,9 @@ __attribute__((target("avx2"))) void warped_sums_avx2(const float* base, int str
   const __m256 j10 = _mm256_set1_ps(static_cast<float>(J(1, 0))), j11 = _mm256_set1_ps(static_cast<float>(J(1, 1)));
   const __m256i lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
   const __m256i vstride = _mm256_set1_epi32(stride);
+  const __m256i byte = _mm256_set1_epi32(0xff);
+  const int* top_row = reinterpret_cast<const int*>(base);
+  const int* bottom_row = reinterpret_cast<const int*>(base + stride);
   __m256 vg[3], vgg[3], vfg[3], vcx[3], vcy[3];
   for (int c = 0; c < k; ++c) {
     vg[c] = vgg[c] = vfg[c] = _mm256_setzero_ps();
@@ -106,10 +113,12 @@ __attribute__((target("avx2"))) void warped_sums_avx2(const float* base, int str
       const __m256i ix = _mm256_cvttps_epi32(px), iy = _mm256_cvttps_epi32(py);
       const __m256 fx = _mm256_sub_ps(px, _mm256_cvtepi32_ps(ix)), fy = _mm256_sub_ps(py, _mm256_cvtepi32_ps(iy));
       const __m256i idx = _mm256_add_epi32(_mm256_mullo_epi32(iy, vstride), ix);
-      const __m256 v00 = _mm256_i32gather_ps(base, idx, 4);
-      const __m256 v01 = _mm256_i32gather_ps(base + 1, idx, 4);
-      const __m256 v10 = _mm256_i32gather_ps(base + stride, idx, 4);
-      const __m256 v11 = _mm256_i32gather_ps(base + stride + 1, idx, 4);
+      // Bytes p[0..3] of the two rows; corners p[0] and p[1] of each.
+      const __m256i t = _mm256_i32gather_epi32(top_row, idx, 1), b = _mm256_i32gather_epi32(bottom_row, idx, 1);
+      const __m256 v00 = _mm256_cvtepi32_ps(_mm256_and_si256(t, byte));
+      const __m256 v01 = _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srli_epi32(t, 8), byte));
+      const __m256 v10 = _mm256_cvtepi32_ps(_mm256_and_si256(b, byte));
+      const __m256 v11 = _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srli_epi32(b, 8), byte));
       const __m256 top = _mm256_add_ps(v00, _mm256_mul_ps(fx, _mm256_sub_ps(v01, v00)));
       const __m256 bot = _mm256_add_ps(v10, _mm256_mul_ps(fx, _mm256_sub_ps(v11, v10)));
       const __m256 g = _mm256_and_ps(_mm256_add_ps(top, _mm256_mul_ps(fy, _mm256_sub_ps(bot, top))), live);
@@ -133,6 +142,15 @@ __attribute__((target("avx2"))) void warped_sums_avx2(const float* base, int str
   }
 }
 #endif
+
+// Whether the refinement runs the AVX2 kernel: kAuto on a CPU that has it.
+bool use_avx2([[maybe_unused]] RefineKernel kernel) {
+#ifdef QDSLAM_REFINE_AVX2
+  return kernel == RefineKernel::kAuto && __builtin_cpu_supports("avx2");
+#else
+  return false;
+#endif
+}
 
 // The pair's unrefined depths (and their inverses) split into four grids by the parity of x and y,
 // so that the plane fit's samples, every kPlaneStride-th pixel, lie side by side. Columns are
@@ -256,11 +274,14 @@ Plane fit_plane(const PlaneGrids& grids, int R, int x, int y, double z, bool& ok
 class Refiner {
  public:
   // `grids`: the unrefined depth of every first pixel (0 = no match), by parity.
-  // `fit_radius`: plane_fit_radius().
-  Refiner(const PairContext& ctx, const cv::Mat& first, const cv::Mat& second_f, const PlaneGrids& grids,
-          int fit_radius, RefineKernel kernel)
+  // `fit_radius`: plane_fit_radius(). The second image `second` as the kernel reads it: with
+  // `avx2` (use_avx2()) `second8`, 8-bit with a spare row below it; else `second_f`, in float.
+  Refiner(const PairContext& ctx, const cv::Mat& first, cv::Size second, const cv::Mat& second8,
+          const cv::Mat& second_f, const PlaneGrids& grids, int fit_radius, bool avx2)
       : ctx_(ctx),
         first_(first),
+        second_size_(second),
+        second8_(second8),
         second_f_(second_f),
         grids_(grids),
         masked_first_(ctx.valid_first),
@@ -271,13 +292,8 @@ class Refiner {
         s_(ctx.config.refine_stride),
         fit_radius_(fit_radius),
         along_x_(Grid{1, s_, r_}),
-        along_y_(Grid{s_, 1, r_}) {
-#ifdef QDSLAM_REFINE_AVX2
-    avx2_ = kernel == RefineKernel::kAuto && __builtin_cpu_supports("avx2");
-#else
-    (void)kernel;
-#endif
-  }
+        along_y_(Grid{s_, 1, r_}),
+        avx2_(avx2) {}
 
   // `ref_`: scratch of the caller's thread.
   Outcome refine(PixelMatch& m, std::vector<float>& ref_) const {
@@ -416,8 +432,8 @@ class Refiner {
         cx[k] = centres[k].x();
         cy[k] = centres[k].y();
       }
-      warped_sums_avx2(second_f_.ptr<float>(0), static_cast<int>(second_f_.step1()), o.x.data(), o.y.data(), ref.data(),
-                       o.n, J, cx, cy, K, sg, sgg, sfg);
+      warped_sums_avx2(second8_.ptr<std::uint8_t>(0), static_cast<int>(second8_.step1()), o.x.data(), o.y.data(),
+                       ref.data(), o.n, J, cx, cy, K, sg, sgg, sfg);
       return ncc_of(sg, sgg, sfg, o.n, ref_ss, out);
     }
 #endif
@@ -497,11 +513,13 @@ class Refiner {
     return true;
   }
 
-  int w2() const { return second_f_.cols; }
-  int h2() const { return second_f_.rows; }
+  int w2() const { return second_size_.width; }
+  int h2() const { return second_size_.height; }
 
   const PairContext& ctx_;
   const cv::Mat& first_;
+  const cv::Size second_size_;
+  const cv::Mat& second8_;
   const cv::Mat& second_f_;
   const PlaneGrids& grids_;
   const MaskedCount masked_first_, masked_second_;
@@ -547,14 +565,25 @@ void refine_matches(const PairContext& ctx, const cv::Mat& first, const cv::Mat&
   if (sample_step < 1 || (sample_step > 1 && sample_step % kPlaneStride != 0))
     throw InputError("refine_matches: sample step " + std::to_string(sample_step) + " must be 1 or a multiple of " +
                      std::to_string(kPlaneStride));
-  cv::Mat second_f;
-  second.convertTo(second_f, CV_32F);
+  if (first.type() != CV_8UC1 || second.type() != CV_8UC1)
+    throw InputError("refine_matches: the images must be 8-bit single-channel (OpenCV types " +
+                     std::to_string(first.type()) + " and " + std::to_string(second.type()) + ")");
+  const bool avx2 = use_avx2(kernel);
+  cv::Mat second8, second_f;
+  if (avx2) {
+    // A spare row: the kernel's four-byte gathers read up to 2 bytes past the last pixel.
+    second8.create(second.rows + 1, second.cols, CV_8UC1);
+    second.copyTo(second8.rowRange(0, second.rows));
+    second8.row(second.rows).setTo(0);
+  } else {
+    second.convertTo(second_f, CV_32F);
+  }
   std::vector<Outcome> outcome(matches.size(), Outcome::kKept);
   // Every match reads only the unrefined depths, so the result does not depend on the order or
   // the threads.
   const int fit_radius = plane_fit_radius(ctx.config, sample_step);
   const PlaneGrids grids(matches, first.cols, first.rows, fit_radius, sample_step > 1);
-  const Refiner refiner(ctx, first, second_f, grids, fit_radius, kernel);
+  const Refiner refiner(ctx, first, second.size(), second8, second_f, grids, fit_radius, avx2);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, matches.size(), 4096), [&](const tbb::blocked_range<std::size_t>& r) {
     std::vector<float> scratch;
     for (std::size_t i = r.begin(); i != r.end(); ++i) outcome[i] = refiner.refine(matches[i], scratch);

@@ -403,8 +403,8 @@ InstrumentMasks instrument_masks(const cv::Mat& bgr, int max_saturation, double 
   // alike (a dilation of a union is the union of the dilations): only around the added samples, so
   // that a frame pays one copy of the mask, not a second full-size resize and dilation.
   const int reach = r / step + 1;
-  const cv::Rect cells = cv::Rect(box.x - reach, box.y - reach, box.width + 2 * reach, box.height + 2 * reach) &
-                         cv::Rect(0, 0, w, h);
+  const cv::Rect cells =
+      cv::Rect(box.x - reach, box.y - reach, box.width + 2 * reach, box.height + 2 * reach) & cv::Rect(0, 0, w, h);
   const cv::Rect pixels(cells.x * step, cells.y * step, cells.width * step, cells.height * step);
   cv::Mat part;
   cv::resize(added(cells), part, pixels.size(), 0, 0, cv::INTER_NEAREST);
