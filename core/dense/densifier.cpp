@@ -52,8 +52,7 @@ FrameData resized_frame(const FrameData& f, int w, int h) {
 }
 
 // A keyframe's frame on pyramid level `level` (image_pyramid.hpp), what fusion and the pairs' search
-// read: grey and colour halved as cv::pyrDown does, the valid mask eroded by its kernel (the
-// instrument mask grown by it), keypoints
+// read: grey and colour halved as cv::pyrDown does, the valid mask eroded by its kernel, keypoints
 // at x / 2^level.
 FrameData pyramid_frame(const FrameData& f, int level) {
   FrameData r;
@@ -62,7 +61,7 @@ FrameData pyramid_frame(const FrameData& f, int level) {
   r.gray = pyramid_image(f.gray, level);
   r.color = pyramid_image(f.color, level);
   r.valid_mask = pyramid_mask(f.valid_mask, level);
-  r.instrument_mask = pyramid_any(f.instrument_mask, level);
+  r.instrument_mask = f.instrument_mask;  // coarse: fusion brings it to its depth maps' size
   r.width = r.gray.cols;
   r.height = r.gray.rows;
   r.keypoints = f.keypoints;

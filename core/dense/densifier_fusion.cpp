@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <opencv2/imgproc.hpp>
 #include <span>
 
 #include "core/dense/densifier_impl.hpp"
@@ -209,8 +210,14 @@ std::size_t Densifier::Impl::update_fusion(bool all, bool poses) {
                                 config.consistency_sigmas, &scales[i]);
       drop_uncertain_points(pts, config.max_sigma_ratio);
       if (config.fill_holes && !pts.empty()) {
-        const std::vector<ConsistentPoint> filled = fill_holes(
-            pts, *rays, hole_fill_options(config, config.match_level), frame ? frame->instrument_mask : cv::Mat());
+        // The keyframe's instrument mask is coarse (FrameData::instrument_mask): brought to the
+        // depth map's size.
+        cv::Mat instrument;
+        if (frame && !frame->instrument_mask.empty())
+          cv::resize(frame->instrument_mask, instrument, cv::Size(rays->width(), rays->height()), 0, 0,
+                     cv::INTER_NEAREST);
+        const std::vector<ConsistentPoint> filled =
+            fill_holes(pts, *rays, hole_fill_options(config, config.match_level), instrument);
         pts.insert(pts.end(), filled.begin(), filled.end());
       }
       checked[i] = std::make_shared<const std::vector<ConsistentPoint>>(std::move(pts));

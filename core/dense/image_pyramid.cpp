@@ -108,13 +108,4 @@ cv::Mat pyramid_mask(const cv::Mat& valid, int level) {
   return m;
 }
 
-cv::Mat pyramid_any(const cv::Mat& marked, int level) {
-  if (marked.empty() || level <= 0) return marked;
-  cv::Mat unmarked;
-  cv::bitwise_not(marked, unmarked);
-  cv::Mat out;
-  cv::bitwise_not(pyramid_mask(unmarked, level), out);
-  return out;
-}
-
 }  // namespace qdslam

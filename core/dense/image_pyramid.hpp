@@ -18,10 +18,6 @@ cv::Mat pyramid_image(const cv::Mat& image, int level);
 // a highlight or the rim of the view does not leak into the coarse windows. Empty stays empty.
 cv::Mat pyramid_mask(const cv::Mat& valid, int level);
 
-// The complement: mask `marked` (8-bit, 255 = marked, e.g. an instrument) on level `level`, a level
-// pixel marked when any pixel under its kernel is. Empty stays empty.
-cv::Mat pyramid_any(const cv::Mat& marked, int level);
-
 // Keypoints of an image moved to its pyramid level `level` (position and size / 2^level).
 void pyramid_keypoints(std::vector<cv::KeyPoint>& keypoints, int level);
 

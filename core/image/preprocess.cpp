@@ -394,25 +394,31 @@ InstrumentMasks instrument_masks(const cv::Mat& bgr, int max_saturation, double 
   // Grown by the rim the blocky outline may miss (half a step) and the instrument's blended edge.
   const int r = dilation_px + step / 2;
   if (r > 0) filter_near_edges(out.strict, cv::MORPH_DILATE, disc(r));
-  out.grown = out.strict;
+  // The grown mask on the grid, dilated alike in whole cells (the hole filling's mask).
+  const int reach = r / step + 1;
+  cv::dilate(grown, out.coarse, disc(reach));
   if (grown.data == keep.data) return out;
   const cv::Mat added = grown & ~keep;
   const cv::Rect box = cv::boundingRect(added);
   if (box.empty()) return out;
   // The grown mask is the strict one plus the added samples, brought to full size and dilated
   // alike (a dilation of a union is the union of the dilations): only around the added samples, so
-  // that a frame pays one copy of the mask, not a second full-size resize and dilation.
-  const int reach = r / step + 1;
+  // that a frame pays no second full-size mask.
   const cv::Rect cells =
       cv::Rect(box.x - reach, box.y - reach, box.width + 2 * reach, box.height + 2 * reach) & cv::Rect(0, 0, w, h);
   const cv::Rect pixels(cells.x * step, cells.y * step, cells.width * step, cells.height * step);
-  cv::Mat part;
-  cv::resize(added(cells), part, pixels.size(), 0, 0, cv::INTER_NEAREST);
-  if (r > 0) cv::dilate(part, part, disc(r), cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
-  out.grown = out.strict.clone();
-  cv::Mat region = out.grown(pixels);
-  cv::bitwise_or(region, part, region);
+  cv::resize(added(cells), out.added, pixels.size(), 0, 0, cv::INTER_NEAREST);
+  if (r > 0) cv::dilate(out.added, out.added, disc(r), cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  out.added_at = pixels;  // within the frame: the grid's cells are
   return out;
+}
+
+cv::Mat InstrumentMasks::grown() const {
+  if (added.empty()) return strict;
+  cv::Mat g = strict.clone();
+  cv::Mat region = g(added_at);
+  cv::bitwise_or(region, added, region);
+  return g;
 }
 
 cv::Mat instrument_mask(const cv::Mat& bgr, int max_saturation, double min_area, int dilation_px) {
@@ -529,18 +535,23 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     InstrumentMasks m = instrument_masks(colour, config_.instrument_max_saturation, config_.instrument_min_area,
                                          config_.instrument_dilation_px, config_.instrument_grow_saturation);
     out.instrument_mask = m.strict;
-    out.dense_instrument_mask = m.grown;
+    out.instrument_coarse = m.coarse;
     if (!out.instrument_mask.empty()) {
       if (feature_excluded.empty()) {
-        feature_excluded = out.instrument_mask;
-        dense_excluded = out.dense_instrument_mask;
+        feature_excluded = dense_excluded = out.instrument_mask;
       } else {
         // Into new buffers: feature_excluded is the specular mask's, which keeps highlights only.
         cv::Mat features, dense;
         cv::bitwise_or(out.specular_mask, out.instrument_mask, features);
-        cv::bitwise_or(dense_specular, out.dense_instrument_mask, dense);
+        cv::bitwise_or(dense_specular, out.instrument_mask, dense);
         feature_excluded = features;
         dense_excluded = dense;
+      }
+      // The growth, densification's only: into dense_excluded's own buffer, around it alone.
+      if (!m.added.empty()) {
+        if (dense_excluded.data == out.instrument_mask.data) dense_excluded = dense_excluded.clone();
+        cv::Mat region = dense_excluded(m.added_at);
+        cv::bitwise_or(region, m.added, region);
       }
     }
   }

@@ -18,9 +18,9 @@ struct PreprocessedFrame {
   cv::Mat valid_mask;     // fov_mask & ~specular_mask: where features may be used
   cv::Mat dense_valid_mask;  // fov_mask & ~(highlights grown by their halo only): where densification may match
   cv::Mat instrument_mask;   // 255 = instrument (instrument_masks().strict); empty when none was found.
-                             // valid_mask leaves it out.
-  cv::Mat dense_instrument_mask;  // the instrument grown by hysteresis (instrument_masks().grown), which
-                                  // dense_valid_mask leaves out; instrument_mask's buffer without growth.
+                             // valid_mask leaves it out; dense_valid_mask leaves out the grown one.
+  cv::Mat instrument_coarse;  // the grown instrument on the grid (instrument_masks().coarse), for the
+                              // hole filling; empty when none was found.
   // fov_mask, valid_mask and dense_valid_mask are read-only: the last two are fov_mask's buffer when there is no
   // highlight, and a frame entirely in view gets the Preprocessor's one shared all-255 mask (a
   // keyframe keeps its masks for densification: a fresh full-size buffer per frame would be faulted
@@ -71,18 +71,22 @@ cv::Mat dense_highlight_mask(const cv::Mat& highlights, const cv::Rect& box, int
 
 // Surgical instruments in a BGR frame: `strict` is 255 over the connected regions of metallic grey
 // pixels (HSV saturation <= max_saturation, value in [kInstrumentMinValue, kInstrumentMaxValue]) of
-// at least min_area x the frame, grown by dilation_px; empty when there is none. `grown` adds to
-// each region the pixels of saturation <= grow_saturation connected to it (hysteresis), the bound
-// at most kInstrumentGrowTissueShare x the frame's median saturation; it is `strict` itself (the
-// same buffer) when that adds nothing or the bound is <= max_saturation. Found on a grid of every
-// kInstrumentStep-th pixel (instruments are large; the full image would cost the tracking budget
-// milliseconds), so the outlines are blocky within that step.
+// at least min_area x the frame, grown by dilation_px; all empty when there is none. The grown mask
+// (grown()) adds to each region the pixels of saturation <= grow_saturation connected to it
+// (hysteresis), the bound at most kInstrumentGrowTissueShare x the frame's median saturation; what
+// it adds is `added` over the frame's rectangle `added_at` (empty when nothing, or when that bound
+// is <= max_saturation). `coarse`: the grown mask on the grid, one pixel per kInstrumentStep x
+// kInstrumentStep cell, dilated by whole cells (what a keyframe keeps for the hole filling).
+// Found on a grid of every kInstrumentStep-th pixel (instruments are large; the full image would
+// cost the tracking budget milliseconds), so the outlines are blocky within that step.
 inline constexpr int kInstrumentStep = 4;
 inline constexpr int kInstrumentMinValue = 30;
 inline constexpr int kInstrumentMaxValue = 230;
 inline constexpr double kInstrumentGrowTissueShare = 0.3;
 struct InstrumentMasks {
-  cv::Mat strict, grown;
+  cv::Mat strict, added, coarse;
+  cv::Rect added_at;
+  cv::Mat grown() const;  // strict | added (strict's buffer when nothing is added)
 };
 InstrumentMasks instrument_masks(const cv::Mat& bgr, int max_saturation, double min_area, int dilation_px,
                                  int grow_saturation);

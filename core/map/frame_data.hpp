@@ -34,8 +34,10 @@ struct FrameData {
   // were detected with a wider specular margin, PreprocessConfig::specular_dilation_px; that mask
   // is not kept.)
   cv::Mat valid_mask;
-  // 255 = instrument (the pre-processing's densification mask, PreprocessedFrame::
-  // dense_instrument_mask), empty when none: the hole filling does not span it.
+  // 255 = instrument, on a coarse grid (PreprocessedFrame::instrument_coarse: one pixel per
+  // kInstrumentStep-pixel cell, the grown mask); empty when none. The hole filling does not span
+  // it. Coarse because a keyframe keeps it: a full-size mask per frame cost the tracking thread a
+  // fresh buffer's page faults every frame and the run ~1 MB per keyframe.
   cv::Mat instrument_mask;
   cv::Mat color;                             // BGR image if the source had colour (for coloured clouds)
   // The images above are empty when the run does not densify (TrackerConfig::keep_images).

@@ -37,7 +37,7 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
   f->gray = pre.gray;
   cv::Mat feature_mask = pre.valid_mask;
   f->valid_mask = pre.dense_valid_mask;
-  f->instrument_mask = pre.dense_instrument_mask;
+  f->instrument_mask = pre.instrument_coarse;
   if (!extra_mask.empty()) {
     if (extra_mask.size() != image.size() || extra_mask.type() != CV_8UC1)
       throw InputError("the data set's mask is not an 8-bit " + std::to_string(image.cols) + "x" +

@@ -287,13 +287,6 @@ TEST(DensifyPair, PyramidMaskLeavesOutEveryPixelAMaskedPixelReaches) {
   EXPECT_EQ(cv::countNonZero(pyramid_mask(valid, 2) == 0), 12);
   EXPECT_TRUE(pyramid_mask(cv::Mat(), 2).empty());
   EXPECT_EQ(pyramid_image(valid, 0).data, valid.data);
-  // The complement (an instrument mask): marked wherever a marked pixel reaches.
-  cv::Mat marked;
-  cv::bitwise_not(valid, marked);
-  EXPECT_EQ(cv::countNonZero(pyramid_any(marked, 1) != ~l1), 0);
-  EXPECT_EQ(cv::countNonZero(pyramid_any(marked, 2)), 12);
-  EXPECT_TRUE(pyramid_any(cv::Mat(), 2).empty());
-  EXPECT_EQ(pyramid_any(marked, 0).data, marked.data);
 }
 
 // pyramid_image() computes cv::pyrDown's levels exactly (grey and colour, odd and even sizes).

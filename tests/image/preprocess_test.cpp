@@ -169,17 +169,23 @@ TEST(Preprocess, InstrumentTipsTintedByTheTissueJoinTheirShaft) {
   auto masked = [](const cv::Mat& m, int x, int y) { return !m.empty() && m.at<std::uint8_t>(y, x) != 0; };
   const PreprocessConfig defaults;
   ASSERT_GT(defaults.instrument_grow_saturation, 35);
-  const cv::Mat m = instrument_masks(image, 15, 0.01, 3, defaults.instrument_grow_saturation).grown;
+  const InstrumentMasks im = instrument_masks(image, 15, 0.01, 3, defaults.instrument_grow_saturation);
+  const cv::Mat m = im.grown();
   EXPECT_TRUE(masked(m, 80, 168));   // shaft
   EXPECT_TRUE(masked(m, 190, 124));  // tip
   EXPECT_FALSE(masked(m, 275, 45));  // the patch
   EXPECT_FALSE(masked(m, 250, 200));
   EXPECT_FALSE(masked(instrument_mask(image, 15, 0.01, 3), 190, 124));
-  EXPECT_FALSE(masked(instrument_masks(image, 15, 0.01, 3, 0).grown, 190, 124));
+  EXPECT_FALSE(masked(instrument_masks(image, 15, 0.01, 3, 0).grown(), 190, 124));
+  // The coarse grid (one pixel per 4 x 4 cell) holds the tip too, the patch not.
+  ASSERT_EQ(im.coarse.size(), cv::Size(80, 60));
+  EXPECT_TRUE(masked(im.coarse, 190 / 4, 124 / 4));
+  EXPECT_FALSE(masked(im.coarse, 275 / 4, 45 / 4));
   // In the pre-processor: densification's mask grows, the features' does not.
   const PreprocessedFrame f = Preprocessor(defaults).process(image);
-  EXPECT_TRUE(masked(f.dense_instrument_mask, 190, 124));
+  EXPECT_TRUE(masked(f.instrument_coarse, 190 / 4, 124 / 4));
   EXPECT_EQ(f.dense_valid_mask.at<std::uint8_t>(124, 190), 0);
+  EXPECT_EQ(cv::countNonZero(~f.dense_valid_mask & m & f.fov_mask), cv::countNonZero(m & f.fov_mask));
   EXPECT_FALSE(masked(f.instrument_mask, 190, 124));
   EXPECT_NE(f.valid_mask.at<std::uint8_t>(124, 190), 0);
   EXPECT_TRUE(masked(f.instrument_mask, 80, 168));
@@ -187,7 +193,7 @@ TEST(Preprocess, InstrumentTipsTintedByTheTissueJoinTheirShaft) {
   cv::Mat hazy(240, 320, CV_8UC3, cv::Scalar(150, 155, 175));
   cv::line(hazy, {0, 200}, {150, 140}, cv::Scalar(150, 151, 152), 24);
   cv::line(hazy, {150, 140}, {210, 116}, tinted, 10);
-  const cv::Mat h = instrument_masks(hazy, 15, 0.01, 3, defaults.instrument_grow_saturation).grown;
+  const cv::Mat h = instrument_masks(hazy, 15, 0.01, 3, defaults.instrument_grow_saturation).grown();
   EXPECT_TRUE(masked(h, 80, 168));
   EXPECT_FALSE(masked(h, 250, 200));
   EXPECT_FALSE(masked(h, 190, 124));
