@@ -75,7 +75,8 @@ template <class S, int kBlocks>
 }
 
 #if defined(__x86_64__) && defined(__GNUC__)
-// ncc_kernels_avx2.cpp: windows up to kMaxVectorWindow wide (wider: the caller's portable loops).
+// ncc_kernels_avx2.cpp: windows up to kMaxVectorWindow wide (the matcher gives wider ones to its
+// portable loops).
 std::int32_t window_dot_avx2(const std::int16_t* pa, const std::int16_t* pb, int stride_a, int stride_b, int n);
 JointSums joint_sums_avx2(const std::int16_t* pa, const std::int16_t* ka, const std::int16_t* pb,
                           const std::int16_t* kb, int stride_a, int stride_ka, int stride_b, int stride_kb, int n);

@@ -224,31 +224,22 @@ struct Kernels {
                      int, int) = joint_sums_portable;
 };
 
-#ifdef QDSLAM_NCC_X86
-// The AVX2 kernels take windows up to kMaxVectorWindow wide.
-std::int32_t window_dot_avx2_or_portable(const std::int16_t* pa, const std::int16_t* pb, int sa, int sb, int n) {
-  return n <= kMaxVectorWindow ? ncc_kernels::window_dot_avx2(pa, pb, sa, sb, n)
-                               : window_dot_portable(pa, pb, sa, sb, n);
-}
-JointSums joint_sums_avx2_or_portable(const std::int16_t* pa, const std::int16_t* ka, const std::int16_t* pb,
-                                      const std::int16_t* kb, int sa, int ska, int sb, int skb, int n) {
-  return n <= kMaxVectorWindow ? ncc_kernels::joint_sums_avx2(pa, ka, pb, kb, sa, ska, sb, skb, n)
-                               : joint_sums_portable(pa, ka, pb, kb, sa, ska, sb, skb, n);
-}
-#endif
-
-Kernels choose_kernels(NccKernel kernel) {
+// For windows `window` wide. The vector kernels take windows up to kMaxVectorWindow wide, and a
+// matcher's window is fixed: wider ones get the portable loops here, not a test per score.
+Kernels choose_kernels(NccKernel kernel, int window) {
   Kernels k;
 #ifdef QDSLAM_NCC_X86
+  if (window > kMaxVectorWindow) return k;
   if (kernel == NccKernel::kAuto && __builtin_cpu_supports("avx2")) {
-    k.dot = window_dot_avx2_or_portable;
-    k.joint = joint_sums_avx2_or_portable;
+    k.dot = ncc_kernels::window_dot_avx2;
+    k.joint = ncc_kernels::joint_sums_avx2;
   } else if (kernel != NccKernel::kPortable) {
     k.dot = window_dot_sse2;
     k.joint = joint_sums_sse2;
   }
 #else
   (void)kernel;
+  (void)window;
 #endif
   return k;
 }
@@ -263,7 +254,7 @@ class NccPairMatcher final : public PairMatcher {
         min_joint_(static_cast<int>(std::ceil((1.0 - o.max_invalid_fraction) * o.window * o.window))),
         min_var_n2_(o.min_std * o.min_std),
         all_kept_(static_cast<std::size_t>(std::max(kMaxVectorWindow, o.window)) + kPixelPadding, -1),
-        kernels_(choose_kernels(o.kernel)) {}
+        kernels_(choose_kernels(o.kernel, o.window)) {}
 
   float score(cv::Point a, cv::Point b) const override {
     if (!scorable(a_, a) || !scorable(b_, b)) return -1.0f;
