@@ -89,6 +89,31 @@ void require_bgr(const cv::Mat& bgr, const char* who) {
   }
 }
 
+// What process() and densification_masks() accept: 8-bit grey, BGR or BGRA.
+void require_frame(const cv::Mat& image) {
+  if (image.empty()) throw InputError("Preprocessor: received an empty image");
+  if (image.depth() != CV_8U) {
+    throw InputError("Preprocessor: expected an 8-bit image, received " + describe(image));
+  }
+  const int channels = image.channels();
+  if (channels != 1 && channels != 3 && channels != 4) {
+    throw InputError("Preprocessor: expected 1 (grey), 3 (BGR) or 4 (BGRA) channels, received " + describe(image));
+  }
+}
+
+// view & ~excluded in one pass, into a new buffer (no temporary for ~excluded).
+cv::Mat view_without(const cv::Mat& view, const cv::Mat& excluded) {
+  cv::Mat valid(view.size(), CV_8UC1);
+  const int rows = valid.rows, cols = valid.cols;  // not reloaded per byte stored
+  for (int y = 0; y < rows; ++y) {
+    const uchar* __restrict f = view.ptr<uchar>(y);
+    const uchar* __restrict m = excluded.ptr<uchar>(y);
+    uchar* __restrict v = valid.ptr<uchar>(y);
+    for (int x = 0; x < cols; ++x) v[x] = static_cast<uchar>(f[x] & ~m[x]);
+  }
+  return valid;
+}
+
 }  // namespace
 
 cv::Mat green_blue_gray(const cv::Mat& bgr) {
@@ -438,15 +463,9 @@ cv::Mat Preprocessor::full_view(cv::Size size) const {
   return full_view_->mask;
 }
 
-PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
-  if (image.empty()) throw InputError("Preprocessor: received an empty image");
-  if (image.depth() != CV_8U) {
-    throw InputError("Preprocessor: expected an 8-bit image, received " + describe(image));
-  }
+PreprocessedFrame Preprocessor::process(const cv::Mat& image, PreprocessParts parts) const {
+  require_frame(image);
   const int channels = image.channels();
-  if (channels != 1 && channels != 3 && channels != 4) {
-    throw InputError("Preprocessor: expected 1 (grey), 3 (BGR) or 4 (BGRA) channels, received " + describe(image));
-  }
 
   PreprocessedFrame out;
   // 255 where max(B, G, R) (HSV value; a grey image's grey) is above the field of view's dark
@@ -509,11 +528,7 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     cv::dilate(region, dilated, kernel);
     dilated.copyTo(region);
   };
-  cv::Mat dense_specular;  // the highlights grown by their halo only (the densifier's)
-  if (!highlights.empty()) {
-    dense_specular = dense_highlight_mask(out.specular_mask, highlights, config_.dense_specular_dilation_px);
-    dilate_highlights(out.specular_mask, specular_kernel_);
-  }
+  if (!highlights.empty()) dilate_highlights(out.specular_mask, specular_kernel_);
 
   if (config_.fov_mask && any_dark) {
     out.fov_mask = fov_from_bright(bright);
@@ -524,56 +539,84 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image) const {
     // the field-of-view mask is off: the whole frame is in view.
     out.fov_mask = full_view(image.size());
   }
-  // Instruments are left out like highlights, from both masks (a grey image has no saturation:
-  // its value alone cannot tell metal from tissue).
-  cv::Mat feature_excluded, dense_excluded;
-  if (!highlights.empty()) {
-    feature_excluded = out.specular_mask;
-    dense_excluded = dense_specular;
+  // Instruments are left out like highlights (a grey image has no saturation: its value alone
+  // cannot tell metal from tissue). Without growth: that is densification's alone.
+  cv::Mat feature_excluded;
+  if (!highlights.empty()) feature_excluded = out.specular_mask;
+  if (config_.instrument_mask && !colour.empty()) {
+    out.instrument_mask = instrument_masks(colour, config_.instrument_max_saturation, config_.instrument_min_area,
+                                           config_.instrument_dilation_px, 0)
+                              .strict;
+    if (!out.instrument_mask.empty()) {
+      if (feature_excluded.empty()) {
+        feature_excluded = out.instrument_mask;
+      } else {
+        // Into a new buffer: feature_excluded is the specular mask's, which keeps highlights only.
+        cv::Mat features;
+        cv::bitwise_or(out.specular_mask, out.instrument_mask, features);
+        feature_excluded = features;
+      }
+    }
   }
+  // Shares fov_mask's buffer when nothing is left out (see PreprocessedFrame).
+  out.valid_mask = feature_excluded.empty() ? out.fov_mask : view_without(out.fov_mask, feature_excluded);
+  if (parts == PreprocessParts::kAll) {
+    DensificationMasks dense = densification_masks(colour.empty() ? image : colour, out.fov_mask);
+    out.dense_valid_mask = std::move(dense.valid);
+    out.instrument_coarse = std::move(dense.instrument_coarse);
+  }
+  return out;
+}
+
+DensificationMasks Preprocessor::densification_masks(const cv::Mat& image, const cv::Mat& view) const {
+  require_frame(image);
+  if (view.type() != CV_8UC1 || view.size() != image.size())
+    throw InputError("Preprocessor: the view mask must be CV_8UC1 " + std::to_string(image.cols) + "x" +
+                     std::to_string(image.rows) + ", received " +
+                     (view.empty() ? std::string("an empty image") : describe(view)));
+  // The highlights before any dilation, and their bounds (empty: none), as process() finds them.
+  cv::Mat colour, highlights;
+  cv::Rect box;
+  if (image.channels() == 1) {
+    highlights = image >= config_.specular_min_value;
+    box = cv::boundingRect(highlights);
+  } else {
+    if (image.channels() == 4) {
+      cv::cvtColor(image, colour, cv::COLOR_BGRA2BGR);
+    } else {
+      colour = image;
+    }
+    highlights.create(colour.size(), CV_8UC1);
+    std::vector<uchar> gray(static_cast<std::size_t>(colour.cols)), bright(gray.size());
+    bool any = false;
+    for (int y = 0; y < colour.rows; ++y)
+      colour_row(colour.ptr<uchar>(y), colour.cols, config_.specular_max_saturation, config_.specular_min_value,
+                 config_.fov_dark_threshold, gray.data(), highlights.ptr<uchar>(y), bright.data(), any);
+    if (any) box = cv::boundingRect(highlights);
+  }
+  // Left out: the highlights grown by their halo only, and the instruments grown over thin tips.
+  cv::Mat excluded;
+  if (!box.empty()) excluded = dense_highlight_mask(highlights, box, config_.dense_specular_dilation_px);
+  DensificationMasks out;
   if (config_.instrument_mask && !colour.empty()) {
     InstrumentMasks m = instrument_masks(colour, config_.instrument_max_saturation, config_.instrument_min_area,
                                          config_.instrument_dilation_px, config_.instrument_grow_saturation);
-    out.instrument_mask = m.strict;
     out.instrument_coarse = m.coarse;
-    if (!out.instrument_mask.empty()) {
-      if (feature_excluded.empty()) {
-        feature_excluded = dense_excluded = out.instrument_mask;
+    if (!m.strict.empty()) {
+      // Both buffers are this call's own: combined in place.
+      if (excluded.empty()) {
+        excluded = m.strict;
       } else {
-        // Into new buffers: feature_excluded is the specular mask's, which keeps highlights only.
-        cv::Mat features, dense;
-        cv::bitwise_or(out.specular_mask, out.instrument_mask, features);
-        cv::bitwise_or(dense_specular, out.instrument_mask, dense);
-        feature_excluded = features;
-        dense_excluded = dense;
+        cv::bitwise_or(excluded, m.strict, excluded);
       }
-      // The growth, densification's only: into dense_excluded's own buffer, around it alone.
+      // The growth, around itself alone.
       if (!m.added.empty()) {
-        if (dense_excluded.data == out.instrument_mask.data) dense_excluded = dense_excluded.clone();
-        cv::Mat region = dense_excluded(m.added_at);
+        cv::Mat region = excluded(m.added_at);
         cv::bitwise_or(region, m.added, region);
       }
     }
   }
-  if (!feature_excluded.empty()) {
-    // fov & ~excluded in one pass, no temporary
-    auto fov_without = [&](const cv::Mat& specular) {
-      cv::Mat valid(out.fov_mask.size(), CV_8UC1);
-      const int rows = valid.rows, cols = valid.cols;  // not reloaded per byte stored
-      for (int y = 0; y < rows; ++y) {
-        const uchar* __restrict f = out.fov_mask.ptr<uchar>(y);
-        const uchar* __restrict m = specular.ptr<uchar>(y);
-        uchar* __restrict v = valid.ptr<uchar>(y);
-        for (int x = 0; x < cols; ++x) v[x] = static_cast<uchar>(f[x] & ~m[x]);
-      }
-      return valid;
-    };
-    out.valid_mask = fov_without(feature_excluded);
-    out.dense_valid_mask = fov_without(dense_excluded);
-  } else {
-    out.valid_mask = out.fov_mask;  // shares the buffer (see PreprocessedFrame)
-    out.dense_valid_mask = out.fov_mask;
-  }
+  out.valid = excluded.empty() ? view : view_without(view, excluded);
   return out;
 }
 

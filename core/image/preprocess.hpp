@@ -10,6 +10,16 @@
 
 namespace qdslam {
 
+// What Preprocessor::process computes: everything, or what tracking reads (the densification's
+// masks left empty: densification_masks() makes them later, for the keyframes alone).
+enum class PreprocessParts { kAll, kTracking };
+
+// The densification's masks of a frame (see PreprocessedFrame::dense_valid_mask, instrument_coarse).
+struct DensificationMasks {
+  cv::Mat valid;
+  cv::Mat instrument_coarse;
+};
+
 // All masks are CV_8U, the size of the input, 0 or 255.
 struct PreprocessedFrame {
   cv::Mat gray;           // CV_8U monochrome image for feature detection
@@ -21,6 +31,7 @@ struct PreprocessedFrame {
                              // valid_mask leaves it out; dense_valid_mask leaves out the grown one.
   cv::Mat instrument_coarse;  // the grown instrument on the grid (instrument_masks().coarse), for the
                               // hole filling; empty when none was found.
+  // dense_valid_mask and instrument_coarse are empty after PreprocessParts::kTracking.
   // fov_mask, valid_mask and dense_valid_mask are read-only: the last two are fov_mask's buffer when there is no
   // highlight, and a frame entirely in view gets the Preprocessor's one shared all-255 mask (a
   // keyframe keeps its masks for densification: a fresh full-size buffer per frame would be faulted
@@ -35,7 +46,15 @@ class Preprocessor {
   // Accepts 8-bit BGR, BGRA (alpha ignored) or single-channel images. The outputs never share
   // memory with the input. Thread-safe. Throws InputError for an empty image, a depth other than 8 bits or a
   // channel count other than 1, 3 or 4.
-  PreprocessedFrame process(const cv::Mat& image) const;
+  PreprocessedFrame process(const cv::Mat& image, PreprocessParts parts = PreprocessParts::kAll) const;
+
+  // The densification's masks of `image` (as given to process()) within `view` (its fov_mask,
+  // optionally narrowed by a data set's mask): what process() computes with PreprocessParts::kAll
+  // beyond kTracking, with view in place of fov_mask. Apart because tracking does not read them
+  // and only keyframes are densified: on an HD frame they cost a millisecond of the tracking
+  // thread's budget, paid on the mapping thread for the keyframes instead. Thread-safe; throws
+  // InputError as process() does, and for a view that is not a CV_8U mask of the image's size.
+  DensificationMasks densification_masks(const cv::Mat& image, const cv::Mat& view) const;
 
   const PreprocessConfig& config() const { return config_; }
 

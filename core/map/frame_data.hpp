@@ -41,6 +41,10 @@ struct FrameData {
   cv::Mat instrument_mask;
   cv::Mat color;                             // BGR image if the source had colour (for coloured clouds)
   // The images above are empty when the run does not densify (TrackerConfig::keep_images).
+  // 255 = in view (the field of view, narrowed by a data set's mask) while valid_mask and
+  // instrument_mask are still to be made (FrameBuilder::with_densification_masks: tracking defers
+  // them to the frames that become keyframes); empty once they are, or when they never will be.
+  cv::Mat view_mask;
   std::vector<cv::Vec3b> keypoint_colors;    // BGR at each keypoint if the source had colour (sparse cloud)
   cv::Mat thumbnail;                         // small blurred zero-mean image for relocalisation, CV_32F
 

@@ -23,6 +23,7 @@ struct MappingProfile {
   double ba_ms = 0;           // local bundle adjustment
   double cull_ms = 0;         // redundant keyframes
   double snapshot_ms = 0;     // the published copy
+  double masks_ms = 0;        // the keyframe's densification masks (made by the pipeline, before the insertion)
   double total_ms = 0;
 };
 

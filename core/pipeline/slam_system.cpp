@@ -120,8 +120,18 @@ void SlamSystem::run_mapping(MappingRequest& req) {
   const auto t0 = std::chrono::steady_clock::now();
   abort_ba_ = false;
   if (stopping_) abort_ba_ = true;  // after the store: a stop that raced it still wins
-  const bool is_keyframe = std::holds_alternative<KeyframeRequest>(req);
+  auto* keyframe = std::get_if<KeyframeRequest>(&req);
+  const bool is_keyframe = keyframe != nullptr;
+  // Tracking deferred the densification's masks to the frames that become keyframes.
+  double masks_ms = 0;
+  if (keyframe) {
+    const double c0 = thread_cpu_ms();
+    keyframe->frame = tracker_.frame_builder().with_densification_masks(keyframe->frame);
+    masks_ms = thread_cpu_ms() - c0;
+  }
   MappingOutput out = mapper_.process(std::move(req), &abort_ba_);
+  out.cpu.masks_ms = masks_ms;
+  out.cpu.total_ms += masks_ms;
   LoopReport loop;
   if (loop_ && out.keyframe != kNoId) {
     if (Map* map = mapper_.mutable_map()) {

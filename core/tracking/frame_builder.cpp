@@ -13,8 +13,12 @@ constexpr int kThumbWidth = 40, kThumbHeight = 30;  // small blurry image for re
 }
 
 FrameBuilder::FrameBuilder(const PreprocessConfig& preprocess, const FeatureConfig& features,
-                           const PinholeCamera& camera, bool keep_images)
-    : preprocess_(preprocess), orb_(features), camera_(camera), keep_images_(keep_images) {}
+                           const PinholeCamera& camera, bool keep_images, bool defer_densification_masks)
+    : preprocess_(preprocess),
+      orb_(features),
+      camera_(camera),
+      keep_images_(keep_images),
+      defer_masks_(defer_densification_masks) {}
 
 FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, double timestamp,
                                  const cv::Mat& extra_mask, FrameBuildTimes* times) const {
@@ -33,30 +37,37 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
   f->timestamp = timestamp;
   f->width = image.cols;
   f->height = image.rows;
-  PreprocessedFrame pre = preprocess_.process(image);
+  if (!extra_mask.empty() && (extra_mask.size() != image.size() || extra_mask.type() != CV_8UC1))
+    throw InputError("the data set's mask is not an 8-bit " + std::to_string(image.cols) + "x" +
+                     std::to_string(image.rows) + " image");
+  // A BGRA image is converted once: the colour kept and the deferred masks read the BGR one.
+  cv::Mat input = image;
+  if (image.channels() == 4) cv::cvtColor(image, input, cv::COLOR_BGRA2BGR);
+  // Without kept images nothing is densified: the densification's masks are never needed.
+  const bool now = keep_images_ && !defer_masks_;
+  PreprocessedFrame pre = preprocess_.process(input, now ? PreprocessParts::kAll : PreprocessParts::kTracking);
   f->gray = pre.gray;
   cv::Mat feature_mask = pre.valid_mask;
   f->valid_mask = pre.dense_valid_mask;
   f->instrument_mask = pre.instrument_coarse;
+  if (keep_images_ && defer_masks_) f->view_mask = pre.fov_mask;
   if (!extra_mask.empty()) {
-    if (extra_mask.size() != image.size() || extra_mask.type() != CV_8UC1)
-      throw InputError("the data set's mask is not an 8-bit " + std::to_string(image.cols) + "x" +
-                       std::to_string(image.rows) + " image");
-    // Not in place: the pre-processing masks are read-only (may be shared). Without highlights
-    // both masks are one buffer, combined once.
-    const bool same = feature_mask.data == f->valid_mask.data;
-    cv::Mat combined;
-    cv::bitwise_and(feature_mask, extra_mask, combined);
-    feature_mask = combined;
-    if (same) {
-      f->valid_mask = combined;
-    } else {
-      cv::Mat dense;
-      cv::bitwise_and(f->valid_mask, extra_mask, dense);
-      f->valid_mask = dense;
-    }
+    // Not in place: the pre-processing masks are read-only (may be shared). Masks that share a
+    // buffer (none left out) are combined once.
+    auto narrowed = [&extra_mask](const cv::Mat& m) {
+      cv::Mat combined;
+      cv::bitwise_and(m, extra_mask, combined);
+      return combined;
+    };
+    const cv::Mat original = feature_mask;
+    feature_mask = narrowed(original);
+    auto narrow = [&](cv::Mat& m) {
+      if (!m.empty()) m = m.data == original.data ? feature_mask : narrowed(m);
+    };
+    narrow(f->valid_mask);
+    narrow(f->view_mask);
   }
-  if (image.channels() == 3) f->color = image;
+  if (input.channels() == 3) f->color = input;
   lap(&FrameBuildTimes::preprocess_ms);
 
   FrameFeatures feats = orb_.extract(f->gray, feature_mask, times ? &times->orb : nullptr);
@@ -96,6 +107,17 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
     f->color.release();
   }
   lap(&FrameBuildTimes::rest_ms);
+  return f;
+}
+
+FrameDataPtr FrameBuilder::with_densification_masks(const FrameDataPtr& frame) const {
+  if (!frame || frame->view_mask.empty()) return frame;
+  auto f = std::make_shared<FrameData>(*frame);
+  // The image the pre-processing saw: the BGR one, or a grey source's own (gray is its copy).
+  DensificationMasks m = preprocess_.densification_masks(f->color.empty() ? f->gray : f->color, f->view_mask);
+  f->valid_mask = std::move(m.valid);
+  f->instrument_mask = std::move(m.instrument_coarse);
+  f->view_mask.release();
   return f;
 }
 

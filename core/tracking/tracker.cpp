@@ -43,7 +43,7 @@ std::size_t count_matches(const std::vector<LandmarkId>& m) {
 }  // namespace
 
 Tracker::Tracker(const TrackerConfig& config, const PinholeCamera& camera)
-    : cfg_(config.tracking), builder_(config.preprocess, config.features, camera, config.keep_images) {
+    : cfg_(config.tracking), builder_(config.preprocess, config.features, camera, config.keep_images, true) {
   if (!cfg_.vocabulary.empty())
     vocabulary_ = load_shared_vocabulary(resolve_vocabulary(cfg_.vocabulary, "tracking.vocabulary"));
 }
@@ -330,8 +330,10 @@ void Tracker::try_initialize(const FrameDataPtr& frame, TrackingOutput& out) {
   }
 
   auto map = std::make_shared<Map>();
-  const KeyframeId k0 = map->add_keyframe(init_ref_, SE3d::Identity());
-  const KeyframeId k1 = map->add_keyframe(frame, r.T_cur_ref.inverse());
+  // The map's first keyframes get their densification masks here (a keyframe request's on the
+  // mapping thread, see frame_builder()).
+  const KeyframeId k0 = map->add_keyframe(builder_.with_densification_masks(init_ref_), SE3d::Identity());
+  const KeyframeId k1 = map->add_keyframe(builder_.with_densification_masks(frame), r.T_cur_ref.inverse());
   for (size_t j = 0, m = 0; j < fm.size(); ++j) {
     if (!std::isfinite(frame->normalized[static_cast<size_t>(fm[j].train)].x())) continue;
     const size_t idx = m++;

@@ -71,6 +71,10 @@ class Tracker {
   TrackingOutput process(const cv::Mat& image, std::size_t frame_index, double timestamp, const MapSnapshotPtr& latest,
                          bool mapping_accepts = true, const cv::Mat& mask = {});
 
+  // The frames of keyframe requests leave their densification masks to the mapping stage:
+  // frame_builder().with_densification_masks() (thread-safe) before the keyframe joins the map.
+  const FrameBuilder& frame_builder() const { return builder_; }
+
   TrackingState state() const { return state_; }
   void reset(const std::string& reason);
   // Tracks against a map loaded from a file: the tracker starts LOST and relocalises.

@@ -199,6 +199,56 @@ TEST(Preprocess, InstrumentTipsTintedByTheTissueJoinTheirShaft) {
   EXPECT_FALSE(masked(h, 190, 124));
 }
 
+// Tracking's pre-processing leaves the densification's masks out, and densification_masks() makes
+// them later from the image and the view: the same masks as at once, for a colour frame with
+// highlights, an instrument with a tinted tip and a dark rim, its BGRA form and a grey one; a
+// narrower view narrows them; a view of another size is refused, naming the sizes.
+TEST(Preprocess, DensificationMasksMadeLaterAreTheOnesMadeAtOnce) {
+  cv::Mat image(240, 320, CV_8UC3, cv::Scalar(90, 110, 190));
+  cv::line(image, {0, 200}, {150, 140}, cv::Scalar(128, 130, 132), 24);      // grey shaft
+  cv::line(image, {150, 140}, {210, 116}, cv::Scalar(100, 105, 116), 10);    // its tinted tip
+  image(cv::Rect(250, 40, 2, 2)).setTo(cv::Scalar(250, 250, 250));           // a sparkle
+  cv::circle(image, {260, 180}, 10, cv::Scalar(250, 250, 250), cv::FILLED);  // a broad highlight
+  image(cv::Rect(0, 0, 320, 10)).setTo(cv::Scalar(0, 0, 0));                 // the scope's dark rim
+  cv::Mat bgra, grey;
+  cv::cvtColor(image, bgra, cv::COLOR_BGR2BGRA);
+  cv::cvtColor(image, grey, cv::COLOR_BGR2GRAY);
+  const Preprocessor pre(PreprocessConfig{});
+  auto same = [](const cv::Mat& a, const cv::Mat& b) {
+    return a.size() == b.size() && a.type() == b.type() && (a.empty() || cv::countNonZero(a != b) == 0);
+  };
+  for (const cv::Mat& input : {image, bgra, grey}) {
+    SCOPED_TRACE(input.channels());
+    const PreprocessedFrame all = pre.process(input);
+    const PreprocessedFrame tracking = pre.process(input, PreprocessParts::kTracking);
+    EXPECT_TRUE(tracking.dense_valid_mask.empty());
+    EXPECT_TRUE(tracking.instrument_coarse.empty());
+    EXPECT_TRUE(same(tracking.valid_mask, all.valid_mask));
+    EXPECT_TRUE(same(tracking.specular_mask, all.specular_mask));
+    EXPECT_TRUE(same(tracking.instrument_mask, all.instrument_mask));
+    EXPECT_TRUE(same(tracking.gray, all.gray));
+    const DensificationMasks later = pre.densification_masks(input, tracking.fov_mask);
+    EXPECT_TRUE(same(later.valid, all.dense_valid_mask));
+    EXPECT_TRUE(same(later.instrument_coarse, all.instrument_coarse));
+    // The rim, both highlights and (in colour) the instrument are out; tissue is in.
+    EXPECT_EQ(later.valid.at<std::uint8_t>(5, 100), 0);
+    EXPECT_EQ(later.valid.at<std::uint8_t>(41, 251), 0);
+    EXPECT_EQ(later.valid.at<std::uint8_t>(180, 260), 0);
+    EXPECT_NE(later.valid.at<std::uint8_t>(60, 120), 0);
+    EXPECT_EQ(later.valid.at<std::uint8_t>(124, 190) == 0, input.channels() != 1);  // the grown tip
+    cv::Mat left(240, 320, CV_8UC1, cv::Scalar(0));
+    left(cv::Rect(0, 0, 160, 240)).setTo(255);
+    const cv::Mat narrowed = left & tracking.fov_mask;
+    EXPECT_TRUE(same(pre.densification_masks(input, narrowed).valid, all.dense_valid_mask & left));
+  }
+  try {
+    pre.densification_masks(image, cv::Mat(120, 160, CV_8UC1, cv::Scalar(255)));
+    ADD_FAILURE() << "a view of another size was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("view mask must be CV_8UC1 320x240"), std::string::npos) << e.what();
+  }
+}
+
 // A frame that is all highlight (the scope against a wet surface, a flash) leaves nothing usable
 // to features or densification, and nothing is taken for an instrument: no crash, empty masks.
 TEST(Preprocess, AllHighlightFrameLeavesNothingUsable) {

@@ -67,6 +67,15 @@ RunResult run_slam(const std::string& dataset, RunMode mode, SystemConfig config
   return r;
 }
 
+// Every keyframe has its densification masks: tracking defers them, the mapping stage makes them.
+void expect_densification_masks(const MapSnapshot& map) {
+  for (const auto& [id, kf] : map.keyframes) {
+    ASSERT_TRUE(kf.frame);
+    EXPECT_FALSE(kf.frame->valid_mask.empty()) << "keyframe " << id;
+    EXPECT_TRUE(kf.frame->view_mask.empty()) << "keyframe " << id;
+  }
+}
+
 std::string join(const std::vector<std::string>& v) {
   std::string s;
   for (const auto& x : v) s += x + "\n";
@@ -105,6 +114,7 @@ TEST_F(SynthSlam, TracksTheSweepAccurately) {
   ASSERT_TRUE(r.map);
   EXPECT_GE(r.map->keyframes.size(), 4u);
   EXPECT_GE(r.map->landmarks.size(), 300u);
+  expect_densification_masks(*r.map);
 }
 
 TEST_F(SynthSlam, SequentialModeIsDeterministic) {
@@ -183,6 +193,7 @@ TEST_F(SynthSlam, ThreadedModeTracksToo) {
 #endif
   ASSERT_TRUE(r.map);
   EXPECT_GE(r.map->keyframes.size(), 3u);
+  expect_densification_masks(*r.map);
 }
 
 TEST_F(SynthSlam, BadFramesNeverCrashAndSayWhy) {
@@ -321,15 +332,15 @@ TEST_F(SynthSlam, FramesWithoutALivePoseAreBackfilled) {
   std::getline(csv, header);
   EXPECT_EQ(header,
             "request,map_keyframes,map_landmarks,mapping_cpu_ms,insert_cpu_ms,triangulate_cpu_ms,fuse_cpu_ms,"
-            "ba_cpu_ms,cull_cpu_ms,snapshot_cpu_ms,snapshot_changes,loop_cpu_ms,mapping_wall_ms");
+            "ba_cpu_ms,cull_cpu_ms,snapshot_cpu_ms,masks_cpu_ms,snapshot_changes,loop_cpu_ms,mapping_wall_ms");
   std::size_t requests = 0, with_changes = 0;
   for (std::string row; std::getline(csv, row);) {
     ++requests;
     std::vector<std::string> cells;
     std::stringstream ss(row);
     for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
-    ASSERT_EQ(cells.size(), 13u) << row;
-    if (std::stoul(cells[10]) > 0) ++with_changes;
+    ASSERT_EQ(cells.size(), 14u) << row;
+    if (std::stoul(cells[11]) > 0) ++with_changes;
   }
   const auto summary = nlohmann::json::parse(std::ifstream(out_dir + "/summary.json"));
   EXPECT_EQ(requests, summary.at("keyframes_requested").get<std::size_t>());

@@ -432,12 +432,12 @@ int run(const Options& opt) {
     // How local mapping's cost grows with the map, one line per keyframe request.
     std::ofstream csv((out_dir / "mapping.csv").string());
     csv << "request,map_keyframes,map_landmarks,mapping_cpu_ms,insert_cpu_ms,triangulate_cpu_ms,fuse_cpu_ms,"
-           "ba_cpu_ms,cull_cpu_ms,snapshot_cpu_ms,snapshot_changes,loop_cpu_ms,mapping_wall_ms\n";
+           "ba_cpu_ms,cull_cpu_ms,snapshot_cpu_ms,masks_cpu_ms,snapshot_changes,loop_cpu_ms,mapping_wall_ms\n";
     for (std::size_t i = 0; i < t.map_keyframes.size(); ++i) {
       const MappingProfile& p = t.mapping_cpu[i];
       csv << i << ',' << t.map_keyframes[i] << ',' << t.map_landmarks[i] << ',' << p.total_ms << ',' << p.insert_ms
-          << ',' << p.triangulate_ms << ',' << p.fuse_ms << ',' << p.ba_ms << ',' << p.cull_ms << ','
-          << p.snapshot_ms << ',' << t.snapshot_changes[i] << ',' << t.loop_ms[i] << ',' << t.mapping_ms[i] << '\n';
+          << ',' << p.triangulate_ms << ',' << p.fuse_ms << ',' << p.ba_ms << ',' << p.cull_ms << ',' << p.snapshot_ms
+          << ',' << p.masks_ms << ',' << t.snapshot_changes[i] << ',' << t.loop_ms[i] << ',' << t.mapping_ms[i] << '\n';
     }
   }
   const std::vector<MergeReport> merges = slam.merges();
