@@ -80,6 +80,33 @@ TEST_F(Quality, ConsistencyFromTheFilesAgreesWithTheRunAndCountsInstrumentPoints
   EXPECT_NE(r.output.find(" measured, "), std::string::npos) << r.output;
 }
 
+// The instrument masks scored against the sequence's true masks: most instrument pixels covered,
+// the grown mask at least as many, little tissue taken; a mask folder that runs short is named.
+TEST_F(Quality, InstrumentMasksAreScoredAgainstTheTrueOnes) {
+  const auto r =
+      run_program(QDSLAM_EVAL_EXE, "masks --dataset " + seq() + " --every 3 --json " + dir_->str("masks.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("of the instrument pixels"), std::string::npos) << r.output;
+  const auto j = read_json(dir_->str("masks.json"));
+  EXPECT_EQ(j["frames"].get<std::size_t>(), 30u);
+  EXPECT_EQ(j["per_frame"].size(), 30u);
+  ASSERT_GT(j["frames_with_instrument"].get<std::size_t>(), 0u);
+  EXPECT_GT(j["true_fraction"].get<double>(), 0.0);
+  const double strict = j["strict"]["recall"].get<double>(), grown = j["grown"]["recall"].get<double>();
+  // At 320x240 the 4-pixel grid is coarse for the thin tips (at 1280x720: 91 % and 97 %).
+  EXPECT_GT(strict, 0.4);
+  EXPECT_GT(grown, strict + 0.05) << "the growth covers the tinted tips";
+  EXPECT_GE(j["grown"]["masked_pixels"].get<std::size_t>(), j["strict"]["masked_pixels"].get<std::size_t>());
+  EXPECT_LT(j["grown"]["beyond_margin_fraction"].get<double>(), 0.01);
+  // Fewer masks than frames.
+  const fs::path one = dir_->str("one_mask");
+  fs::create_directories(one);
+  fs::copy_file(fs::path(seq("/masks")) / "000000.png", one / "000000.png", fs::copy_options::overwrite_existing);
+  const auto bad = run_program(QDSLAM_EVAL_EXE, "masks --dataset " + seq() + " --masks " + one.string());
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("has 1 masks"), std::string::npos) << bad.output;
+}
+
 TEST_F(Quality, WhatTheCheckCannotUseIsNamed) {
   // A cloud without the keyframe property (the sparse cloud).
   auto r = run_program(QDSLAM_EVAL_EXE, "consistency --map " + run("/map.qdmap") + " --cloud " + run("/sparse.ply"));

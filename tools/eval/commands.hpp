@@ -59,12 +59,23 @@ struct ConsistencyCommand {
   std::string json;
 };
 
+struct MasksCommand {
+  std::string dataset;  // frames, any qdslam-run format
+  std::string masks;    // true instrument masks, one per frame in frame order; empty: DATASET/masks if present
+  std::string config;   // its preprocess settings; empty: the defaults
+  int every = 1;
+  int margin_px = 8;
+  bool per_frame = false;
+  std::string json;
+};
+
 // All print a summary on stdout and write the optional outputs. Errors are thrown (IoError naming
 // the file; InputError/ConfigError with the inputs named by the caller's context).
 void run_traj(const TrajCommand& c);
 void run_cloud(const CloudCommand& c);
 void run_points(const PointsCommand& c);
 void run_consistency(const ConsistencyCommand& c);
+void run_masks(const MasksCommand& c);
 
 // A point cloud from a .ply or .pcd file (by extension, any case); IoError naming the file.
 PointCloud load_cloud(const std::string& path);

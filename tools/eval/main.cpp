@@ -2,7 +2,8 @@
 // trajectory with the true one (ATE after Sim3/SE3 alignment, RPE); `cloud` compares a
 // reconstructed point cloud with the true surface mesh (optional Horn + ICP alignment,
 // point-to-surface distances, coverage), as in the paper's evaluation; `points` compares a cloud
-// with sparse reference points; `consistency` checks a cloud without ground truth (held-out views).
+// with sparse reference points; `consistency` checks a cloud without ground truth (held-out views);
+// `masks` scores the pre-processing's instrument masks against a data set's true ones.
 #include <CLI/CLI.hpp>
 #include <iostream>
 
@@ -131,6 +132,25 @@ int main(int argc, char** argv) {
                           "qdslam-synth's masks/): also count the points that lie on an instrument");
   consistency->add_option("--json", cc.json, "write the report (with one row per keyframe) as JSON here");
 
+  MasksCommand mc;
+  CLI::App* masks = app.add_subcommand(
+      "masks",
+      "the pre-processing's instrument masks (strict, and grown over thin tips) against a data set's true masks: "
+      "the instrument pixels covered and the tissue taken");
+  masks->add_option("--dataset", mc.dataset, "the frames (any qdslam-run format)")->required();
+  masks->add_option("--masks", mc.masks,
+                    "folder of true instrument masks, one image per frame in frame order (255 = instrument); "
+                    "default: DATASET/masks when it exists (qdslam-synth --clinical writes it)");
+  masks->add_option("--config", mc.config, "configuration file (its preprocess settings); default: the defaults");
+  masks->add_option("--every", mc.every, "score every N-th frame")->check(CLI::Range(1, 100000))->capture_default_str();
+  masks
+      ->add_option("--margin", mc.margin_px,
+                   "a masked pixel within this distance (px) of a true one is not counted as taken tissue")
+      ->check(CLI::Range(0, 200))
+      ->capture_default_str();
+  masks->add_flag("--per-frame", mc.per_frame, "print one line per frame");
+  masks->add_option("--json", mc.json, "write the report (with one row per frame) as JSON here");
+
   CLI11_PARSE(app, argc, argv);
   try {
     set_log_level(log_level);
@@ -138,6 +158,8 @@ int main(int argc, char** argv) {
       with_inputs_named("estimate '" + t.est + "' vs ground truth '" + t.gt + "'", [&] { run_traj(t); });
     } else if (consistency->parsed()) {
       with_inputs_named("cloud '" + cc.cloud + "' vs map '" + cc.map + "'", [&] { run_consistency(cc); });
+    } else if (masks->parsed()) {
+      with_inputs_named("data set '" + mc.dataset + "'", [&] { run_masks(mc); });
     } else if (points->parsed()) {
       with_inputs_named("cloud '" + pc.cloud + "' vs points '" + pc.points + "'", [&] { run_points(pc); });
     } else {
