@@ -88,6 +88,8 @@ loop:
   pose_graph_iterations: 20  # essential-graph optimisation iterations — allowed [0, 1000]
   pose_graph_covisibility: 100  # shared landmarks for a covisibility edge to join the essential graph — allowed [1, 100000]
   global_ba_iterations: 30  # global bundle adjustment iterations after a loop (0 = off) — allowed [0, 1000]
+  background_global_ba: true  # threaded runs: the global BA after a loop or a merge runs in the background on a copy of the map — allowed true/false
+  global_ba_nice: 10  # nice increment of the background global BA's thread — allowed [0, 19]
   ransac_seed: 7  # seed of the Sim3 RANSAC (determinism) — allowed any
   merge_maps: true  # merge an inactive map of the atlas into the active one when its place is recognised — allowed true/false
 densify:

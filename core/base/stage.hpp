@@ -41,6 +41,7 @@ struct StageOptions {
   LanePolicy policy = LanePolicy::kBlocking;  // of the input lane (threaded mode)
   std::size_t capacity = 1;                   // of the input lane (kLatestWins: always 1)
   RunMode mode = RunMode::kThreaded;
+  StageThreadOptions thread;  // of its thread (threaded mode): e.g. a lower priority
 };
 
 template <class T>
@@ -54,7 +55,7 @@ class Stage {
         lane_(options_.policy, options_.capacity),
         stats_(options_.name) {
     if (options_.mode == RunMode::kThreaded)
-      threads_ = std::make_unique<StageThreads>(options_.name, StageThreadOptions{}, [this] { run(); });
+      threads_ = std::make_unique<StageThreads>(options_.name, options_.thread, [this] { run(); });
   }
   // stop(): what is still waiting is handled first.
   ~Stage() { stop(); }

@@ -235,7 +235,8 @@ void LoopCloser::close(Map& map, KeyframeId kf, KeyframeId cand, const PlaceMatc
   //    ran, it refreshed every landmark's appearance and the covisibility of the keyframes it
   //    thinned; otherwise the moved landmarks' normals and distance ranges are refreshed here.
   const double t1 = thread_cpu_ms();
-  report.ba = bounded_global_ba(map, camera_, config_.global_ba_iterations, stop);
+  report.ba = bounded_global_ba(map, camera_, defer_ba_ ? 0 : config_.global_ba_iterations, stop);
+  report.ba_deferred = defer_ba_ && config_.global_ba_iterations > 0;
   report.ba_ms = thread_cpu_ms() - t1;
   report.closed = true;
   last_loop_ = kf;

@@ -44,6 +44,7 @@ struct LoopReport {
   double correction_m = 0.0;          // how far the new keyframe moved
   PoseGraphReport graph;
   BundleAdjustmentReport ba;
+  bool ba_deferred = false;                         // the global BA is left to the background (set_defer_global_ba)
   double detect_ms = 0, correct_ms = 0, ba_ms = 0;  // thread CPU time
   std::string message;
 };
@@ -62,6 +63,9 @@ class LoopCloser {
 
   std::size_t loops_closed() const { return loops_closed_; }
   std::size_t indexed_keyframes() const { return db_.size(); }
+  // The global BA after a loop is left to the caller (GlobalBaStage): process() refreshes the
+  // moved landmarks' appearance instead and sets LoopReport::ba_deferred.
+  void set_defer_global_ba(bool defer) { defer_ba_ = defer; }
 
  private:
   void sync(const Map& map);
@@ -72,6 +76,7 @@ class LoopCloser {
   LoopConfig config_;
   PinholeCamera camera_;
   std::shared_ptr<const Vocabulary> vocabulary_;
+  bool defer_ba_ = false;
   KeyframeDatabase db_;
   std::unordered_map<KeyframeId, PlaceWords> words_;
   std::uint64_t map_id_ = 0;

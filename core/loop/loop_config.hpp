@@ -21,7 +21,13 @@ struct LoopConfig {
   int min_loop_matches = 40;              // after the guided search in the candidate's neighbourhood
   int pose_graph_iterations = 20;         // Levenberg-Marquardt iterations over the essential graph
   int pose_graph_covisibility = 100;      // covisibility edges in the essential graph need this weight
-  int global_ba_iterations = 30;          // after the pose graph (0 = off); cut short live (docs/slam.md)
+  int global_ba_iterations = 30;          // after the pose graph (0 = off)
+  // Threaded runs: that global BA runs on a copy of the map on a thread of its own (niced by
+  // global_ba_nice) while local mapping goes on, and its correction is applied between mapping
+  // requests (core/loop/global_ba_stage.hpp). Off, or in sequential runs: on the mapping thread,
+  // cut short when a keyframe request waits (docs/slam.md, "Loop closing").
+  bool background_global_ba = true;
+  int global_ba_nice = 10;
   unsigned ransac_seed = 7;               // deterministic RANSAC
   // Search the atlas's inactive maps for each new keyframe's place and merge the one that holds
   // it into the active map (core/loop/map_merger.hpp); the verification uses the thresholds above.
@@ -47,6 +53,9 @@ struct LoopConfig {
       "shared landmarks for a covisibility edge to join the essential graph", in_range(1, 100000));
     v("global_ba_iterations", global_ba_iterations, "global bundle adjustment iterations after a loop (0 = off)",
       in_range(0, 1000));
+    v("background_global_ba", background_global_ba,
+      "threaded runs: the global BA after a loop or a merge runs in the background on a copy of the map");
+    v("global_ba_nice", global_ba_nice, "nice increment of the background global BA's thread", in_range(0, 19));
     v("ransac_seed", ransac_seed, "seed of the Sim3 RANSAC (determinism)");
     v("merge_maps", merge_maps, "merge an inactive map of the atlas into the active one when its place is recognised");
   }

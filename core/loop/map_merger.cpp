@@ -174,7 +174,8 @@ void MapMerger::merge(Map& active, KeyframeId kf, const Map& other, KeyframeId c
   local.iterations = 10;
   local.window_keyframes = 2 * static_cast<int>(kPlaceNeighbours);
   report.welding_ba = local_bundle_adjustment(active, kf, camera_, local, stop);
-  report.global_ba = bounded_global_ba(active, camera_, config_.global_ba_iterations, stop);
+  report.global_ba = bounded_global_ba(active, camera_, defer_ba_ ? 0 : config_.global_ba_iterations, stop);
+  report.ba_deferred = defer_ba_ && config_.global_ba_iterations > 0;
   report.ba_ms = thread_cpu_ms() - t1;
   ++merged_;
   report.message = "map " + std::to_string(other.id()) + " merged: keyframe " + std::to_string(kf) + " (frame " +

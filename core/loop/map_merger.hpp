@@ -43,6 +43,7 @@ struct MergeReport {
   double scale = 1.0;  // of the Sim3 that carried the merged map: active-map units per merged-map unit
   int keyframes_added = 0, landmarks_added = 0, fused = 0;
   BundleAdjustmentReport welding_ba, global_ba;
+  bool ba_deferred = false;                       // the global BA is left to the background (set_defer_global_ba)
   double detect_ms = 0, merge_ms = 0, ba_ms = 0;  // thread CPU time
   std::string message;
 };
@@ -58,6 +59,8 @@ class MapMerger {
                       const std::atomic<bool>* stop = nullptr);
 
   std::size_t maps_merged() const { return merged_; }
+  // The global BA after a merge is left to the caller (GlobalBaStage), as LoopCloser's.
+  void set_defer_global_ba(bool defer) { defer_ba_ = defer; }
 
  private:
   // An atlas map's place-recognition data: built once when the map is first searched (it does not
@@ -74,6 +77,7 @@ class MapMerger {
   LoopConfig config_;
   PinholeCamera camera_;
   std::shared_ptr<const Vocabulary> vocabulary_;
+  bool defer_ba_ = false;
   std::unordered_map<std::uint64_t, std::unique_ptr<Places>> places_;  // by atlas map id
   // Bags of words of the active map's keyframes (their neighbours' scores set the bar).
   std::uint64_t active_id_ = 0;

@@ -43,6 +43,11 @@ struct SwitchMapRequest {
   std::uint64_t map_id = 0;
 };
 
-using MappingRequest = std::variant<InitialMapRequest, KeyframeRequest, ResetRequest, SwitchMapRequest>;
+// Nothing to map: the mapping stage's own work between requests runs (a finished background
+// global BA is applied before the final map is read), and the map's snapshot is published again.
+struct MaintenanceRequest {};
+
+using MappingRequest =
+    std::variant<InitialMapRequest, KeyframeRequest, ResetRequest, SwitchMapRequest, MaintenanceRequest>;
 
 }  // namespace qdslam

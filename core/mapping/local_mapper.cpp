@@ -38,6 +38,11 @@ MappingOutput LocalMapper::process_request(MappingRequest request, const std::at
                   std::to_string(map_->landmark_count()) + " landmarks";
     return out;
   }
+  if (std::holds_alternative<MaintenanceRequest>(request)) {
+    if (map_) out.snapshot = map_->snapshot();
+    out.message = "maintenance";
+    return out;
+  }
   if (auto* reset = std::get_if<ResetRequest>(&request)) {
     map_.reset();
     recent_.clear();

@@ -23,6 +23,12 @@ SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, 
       auto vocabulary = load_shared_vocabulary(resolve_vocabulary(config_.tracking.vocabulary, "tracking.vocabulary"));
       if (config_.loop.enabled) loop_ = std::make_unique<LoopCloser>(config_.loop, camera, vocabulary);
       if (config_.loop.merge_maps) merger_ = std::make_unique<MapMerger>(config_.loop, camera, vocabulary);
+      // Sequential runs keep it on the mapping thread: their maps are reproducible.
+      if (mode_ == RunMode::kThreaded && config_.loop.background_global_ba && config_.loop.global_ba_iterations > 0) {
+        global_ba_ =
+            std::make_unique<GlobalBaStage>(camera, config_.loop.global_ba_iterations, config_.loop.global_ba_nice);
+        set_replay(false);
+      }
     }
   }
 }
@@ -34,6 +40,7 @@ SlamSystem::~SlamSystem() {
   stopping_ = true;
   abort_ba_ = true;
   mapping_.stop();
+  if (global_ba_) global_ba_->abort();
 }
 
 void SlamSystem::on_mapping_output(std::function<void(const MappingOutput&)> callback) {
@@ -116,10 +123,35 @@ void SlamSystem::load_map(std::shared_ptr<Map> map) {
   publish(snapshot);
 }
 
+void SlamSystem::set_replay(bool replay) {
+  replay_ = replay;
+  const bool background = global_ba_ && !replay;
+  if (loop_) loop_->set_defer_global_ba(background);
+  if (merger_) merger_->set_defer_global_ba(background);
+}
+
+void SlamSystem::apply_global_ba() {
+  Map* map = mapper_.mutable_map();
+  if (!map) return;
+  const std::optional<GlobalBaOutcome> r = global_ba_->apply_finished(*map);
+  if (!r) return;
+  log().info(
+      "mapping: global BA (background, {:.0f} ms CPU) applied to map {}: {} keyframes corrected, {} followed, {} "
+      "landmarks corrected, {} followed; reprojection RMS {:.2f} -> {:.2f} px",
+      r->cpu_ms, r->map_id, r->keyframes_corrected, r->keyframes_followed, r->landmarks_corrected,
+      r->landmarks_followed, r->report.initial_rms_px, r->report.final_rms_px);
+}
+
 void SlamSystem::run_mapping(MappingRequest& req) {
   const auto t0 = std::chrono::steady_clock::now();
   abort_ba_ = false;
   if (stopping_) abort_ba_ = true;  // after the store: a stop that raced it still wins
+  if (global_ba_) {
+    // A new map, a reset or a switch leaves the map the BA corrects: its result would not apply.
+    if (!std::holds_alternative<KeyframeRequest>(req) && !std::holds_alternative<MaintenanceRequest>(req))
+      global_ba_->abort();
+    apply_global_ba();
+  }
   auto* keyframe = std::get_if<KeyframeRequest>(&req);
   const bool is_keyframe = keyframe != nullptr;
   // Tracking deferred the densification's masks to the frames that become keyframes.
@@ -140,9 +172,12 @@ void SlamSystem::run_mapping(MappingRequest& req) {
       loop_running_ = false;
       if (loop.searched && !loop.closed) log().debug("loop closing, keyframe {}: {}", loop.keyframe, loop.message);
       if (loop.closed) {
+        if (loop.ba_deferred && global_ba_) global_ba_->start(*map);
         out.snapshot = map->snapshot();
-        log().info("mapping: {} ({:.0f} ms detection, {:.0f} ms correction, {:.0f} ms global BA)", loop.message,
-                   loop.detect_ms, loop.correct_ms, loop.ba_ms);
+        log().info("mapping: {} ({:.0f} ms detection, {:.0f} ms correction, {})", loop.message, loop.detect_ms,
+                   loop.correct_ms,
+                   loop.ba_deferred ? std::string("global BA in the background")
+                                    : std::to_string(static_cast<int>(loop.ba_ms)) + " ms global BA");
       }
     }
   }
@@ -155,9 +190,11 @@ void SlamSystem::run_mapping(MappingRequest& req) {
       if (merge.searched && !merge.merged) log().debug("map merging, keyframe {}: {}", merge.keyframe, merge.message);
       if (merge.merged) {
         mapper_.remove_from_atlas(merge.merged_map);
+        if (merge.ba_deferred && global_ba_) global_ba_->start(*map);
         out.snapshot = map->snapshot();
-        log().info("mapping: {} ({:.0f} ms detection, {:.0f} ms merging, {:.0f} ms BA)", merge.message, merge.detect_ms,
-                   merge.merge_ms, merge.ba_ms);
+        log().info("mapping: {} ({:.0f} ms detection, {:.0f} ms merging, {:.0f} ms BA{})", merge.message,
+                   merge.detect_ms, merge.merge_ms, merge.ba_ms,
+                   merge.ba_deferred ? ", the global BA in the background" : "");
       }
     }
   }
@@ -216,6 +253,16 @@ TrackingOutput SlamSystem::track(const cv::Mat& image, std::size_t index, double
   return out;
 }
 
-void SlamSystem::flush() { mapping_.flush(); }
+void SlamSystem::flush() {
+  mapping_.flush();
+  if (global_ba_ && global_ba_->pending()) {
+    // Applied on the mapping thread, the map's owner, by a request of its own.
+    global_ba_->wait();
+    mapping_.post_urgent(MaintenanceRequest{});
+    mapping_.flush();
+  }
+}
+
+GlobalBaStats SlamSystem::global_ba_stats() const { return global_ba_ ? global_ba_->stats() : GlobalBaStats{}; }
 
 }  // namespace qdslam

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "core/base/stage.hpp"
+#include "core/loop/global_ba_stage.hpp"
 #include "core/loop/loop_closer.hpp"
 #include "core/loop/map_merger.hpp"
 #include "core/mapping/local_mapper.hpp"
@@ -53,11 +54,14 @@ class SlamSystem {
   // cut short), so a free-running replay gives the
   // sequential mode's trajectory. A live source must leave this off: there tracking never waits
   // and the camera's oldest frames are dropped.
-  void set_replay(bool replay) { replay_ = replay; }
+  // A replay also keeps the global BA after a loop or a merge on the mapping thread (as sequential
+  // runs do) rather than in the background.
+  void set_replay(bool replay);
 
   // Tracks one frame. Never blocks on mapping in threaded mode (unless set_replay(true)).
   TrackingOutput track(const cv::Mat& image, std::size_t index, double timestamp, const cv::Mat& mask = {});
-  // Waits until local mapping has processed every request sent so far.
+  // Waits until local mapping has processed every request sent so far, and a background global
+  // BA has ended and been applied.
   void flush();
   // The newest map snapshot (after flush(): the final map).
   MapSnapshotPtr map() const;
@@ -73,6 +77,8 @@ class SlamSystem {
   bool loop_closing() const { return static_cast<bool>(loop_); }
   // The maps merged so far, in order (after flush(): all of them).
   std::vector<MergeReport> merges() const;
+  // The background global BAs after loops and merges (threaded runs; all zero otherwise).
+  GlobalBaStats global_ba_stats() const;
   // Their numbers, without copying the reports (the server's status reads them every period).
   std::size_t loops_closed() const;
   std::size_t maps_merged() const;
@@ -90,6 +96,8 @@ class SlamSystem {
 
  private:
   void run_mapping(MappingRequest& req);
+  // Mapping thread: a finished background global BA into the active map.
+  void apply_global_ba();
   void publish(const MapSnapshotPtr& s);
 
   SystemConfig config_;
@@ -99,6 +107,8 @@ class SlamSystem {
   LocalMapper mapper_;
   std::unique_ptr<LoopCloser> loop_;  // null when loop closing is off
   std::unique_ptr<MapMerger> merger_;  // null when merging is off
+  // Threaded runs with loop.background_global_ba: the global BA after a loop or a merge.
+  std::unique_ptr<GlobalBaStage> global_ba_;
   std::atomic<bool> abort_ba_{false};
   std::atomic<bool> stopping_{false};  // the destructor runs: every BA is cut short
   std::atomic<bool> loop_running_{false};  // loop closing or map merging is working on the map (mapping thread)

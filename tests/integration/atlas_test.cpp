@@ -5,7 +5,9 @@
 // it relocalises.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <string>
+#include <thread>
 
 #include "core/eval/trajectory_eval.hpp"
 #include "core/io/frame_source.hpp"
@@ -44,15 +46,21 @@ class Atlas : public ::testing::Test {
   }
   // threaded: local mapping, loop closing and merging on their own thread, as a free-running
   // replay (SlamSystem::set_replay), which must give the sequential mode's result.
-  static AtlasRun run(const SystemConfig& config, bool threaded = false) {
+  // live: threaded as a live camera runs (no replay: the global BA after a merge runs in the
+  // background), each frame still waiting until mapping has handled what it sent, so that the
+  // test does not depend on the machine's speed.
+  static AtlasRun run(const SystemConfig& config, bool threaded = false, bool live = false,
+                      GlobalBaStats* global_ba = nullptr) {
     auto source = open_dataset(dir_->str("seq"));
     const PinholeCamera camera(*source->calibration());
     SlamSystem slam(config, camera, threaded ? RunMode::kThreaded : RunMode::kSequential);
-    slam.set_replay(threaded);
+    slam.set_replay(threaded && !live);
     RefinedTrajectory poses;
     AtlasRun r;
     while (auto f = source->next()) {
       const TrackingOutput out = slam.track(f->image, f->index, f->timestamp);
+      if (live)
+        while (slam.mapping_stage().in_flight() > 0) std::this_thread::sleep_for(std::chrono::milliseconds(1));
       if (out.state_changed) r.reasons.push_back(std::to_string(out.frame_index) + ": " + out.reason);
       poses.add(out);
       if (f->T_w_c_gt) r.groundtruth.push_back({f->timestamp, *f->T_w_c_gt});
@@ -66,6 +74,7 @@ class Atlas : public ::testing::Test {
     r.final_map = slam.final_snapshot();
     r.trajectory = poses.compose(r.final_map);
     r.tracked_all = poses.size();
+    if (global_ba) *global_ba = slam.global_ba_stats();
     return r;
   }
   // The run with the defaults, made once for the suite.
@@ -106,6 +115,25 @@ TEST_F(Atlas, ANewMapAfterTheBlackoutIsMergedWithTheFirstWhenTheCameraReturns) {
   EXPECT_GE(r.trajectory.size(), 300u) << join(r.reasons);
   const auto ate = evaluate_trajectory(r.trajectory, r.groundtruth);
   EXPECT_LT(ate.ate_rmse_percent, 1.0) << "ATE " << ate.ate_rmse_percent << " % of the path";
+}
+
+// Threaded as live: the merge's global BA runs in the background while mapping goes on, and is
+// applied (flush() waits for it); one map and a trajectory as accurate as the sequential run's.
+TEST_F(Atlas, ALiveRunLeavesTheMergesGlobalBaToTheBackground) {
+  GlobalBaStats g;
+  const AtlasRun r = run(SystemConfig{}, true, true, &g);
+  ASSERT_EQ(r.merges.size(), 1u) << join(r.reasons);
+  EXPECT_TRUE(r.merges.front().ba_deferred);
+  EXPECT_GE(g.started, 1u);
+  EXPECT_GE(g.applied, 1u);
+  EXPECT_EQ(g.started, g.applied + g.aborted + g.failed) << "nothing left pending after flush()";
+  EXPECT_GT(g.cpu_ms, 0.0);
+  EXPECT_EQ(r.trajectory.size(), r.tracked_all) << "every live pose is in the final map";
+  const auto ate = evaluate_trajectory(r.trajectory, r.groundtruth);
+  const auto sequential = evaluate_trajectory(defaults().trajectory, defaults().groundtruth);
+  EXPECT_LT(ate.ate_rmse_percent, 1.0) << "ATE " << ate.ate_rmse_percent << " % of the path";
+  EXPECT_LT(ate.ate_rmse_percent, 2.0 * sequential.ate_rmse_percent + 0.05)
+      << "live " << ate.ate_rmse_percent << " %, sequential " << sequential.ate_rmse_percent << " %";
 }
 
 TEST_F(Atlas, WithoutNewMapsTrackingWaitsForRelocalisation) {

@@ -14,6 +14,7 @@
 #include "core/base/error.hpp"
 #include "core/geometry/alignment.hpp"
 #include "core/io/frame_source.hpp"
+#include "core/loop/global_ba_stage.hpp"
 #include "core/loop/loop_closer.hpp"
 #include "core/loop/map_merger.hpp"
 #include "core/pipeline/slam_system.hpp"
@@ -139,6 +140,53 @@ TEST_F(LoopClosing, FindsTheStartAgainAndUndoesTheDrift) {
   EXPECT_TRUE(closed.graph.ok) << closed.graph.message;
   const double after = aligned_rms(map, truth);
   EXPECT_LT(after, 0.3 * drifted) << "drifted " << drifted << ", after closing " << after;
+}
+
+// The global BA left to the background (GlobalBaStage, as threaded runs do) ends where the one on
+// the mapping thread does.
+TEST_F(LoopClosing, TheGlobalBaInTheBackgroundEndsWhereTheInlineOneDoes) {
+  std::map<KeyframeId, Eigen::Vector3d> truth;
+  for (const auto& [id, k] : map_->keyframes()) truth[id] = k.center();
+  double extent = 0;
+  for (const auto& [id, c] : truth) extent = std::max(extent, (c - truth.begin()->second).norm());
+  Sim3 D;
+  D.s = 1.06;
+  D.R = Eigen::AngleAxisd(4.0 * M_PI / 180.0, Eigen::Vector3d(0.3, 1.0, 0.2).normalized()).toRotationMatrix();
+  D.t = Eigen::Vector3d(0.08, -0.05, 0.03) * extent;
+  auto close_loop = [&](Map& map, bool defer) {
+    const std::set<KeyframeId> late = drift_the_return(map, 204, D);
+    LoopCloser closer(LoopConfig{}, *camera_, load_shared_vocabulary(resolve_vocabulary("shipped", "test")));
+    closer.set_defer_global_ba(defer);
+    for (KeyframeId k : late)
+      if (const LoopReport r = closer.process(map, k); r.closed) return r;
+    return LoopReport{};
+  };
+  Map inline_map = *map_, background_map = *map_;
+  const LoopReport a = close_loop(inline_map, false);
+  ASSERT_TRUE(a.closed) << a.message;
+  EXPECT_FALSE(a.ba_deferred);
+  EXPECT_TRUE(a.ba.ok) << a.ba.message;
+  const LoopReport b = close_loop(background_map, true);
+  ASSERT_TRUE(b.closed) << b.message;
+  EXPECT_TRUE(b.ba_deferred);
+  EXPECT_FALSE(b.ba.ok) << "left to the background";
+  const double graph_only = aligned_rms(background_map, truth);
+  GlobalBaStage stage(*camera_, LoopConfig{}.global_ba_iterations, 0);
+  stage.start(background_map);
+  stage.wait();
+  const std::optional<GlobalBaOutcome> r = stage.apply_finished(background_map);
+  ASSERT_TRUE(r.has_value());
+  ASSERT_TRUE(r->report.ok) << r->report.message;
+  EXPECT_EQ(r->keyframes_corrected, background_map.keyframe_count());
+  const double inline_rms = aligned_rms(inline_map, truth), background_rms = aligned_rms(background_map, truth);
+  // Against the map before the drift (itself an estimate: the BA may settle elsewhere).
+  Map drifted_map = *map_;
+  drift_the_return(drifted_map, 204, D);
+  const double drifted = aligned_rms(drifted_map, truth);
+  EXPECT_LT(background_rms, 0.3 * drifted);
+  EXPECT_NEAR(background_rms, inline_rms, 0.1 * inline_rms + 1e-3 * extent)
+      << "inline " << inline_rms << ", background " << background_rms << ", pose graph alone " << graph_only
+      << ", drifted " << drifted;
 }
 
 TEST_F(LoopClosing, AnIntactMapHasNoLoopToClose) {

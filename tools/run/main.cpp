@@ -459,6 +459,7 @@ int run(const Options& opt) {
                                  {"landmarks_added", m.landmarks_added},
                                  {"fused", m.fused},
                                  {"global_ba_ok", m.global_ba.ok},
+                                 {"global_ba_background", m.ba_deferred},
                                  {"detect_ms", m.detect_ms},
                                  {"merge_ms", m.merge_ms},
                                  {"ba_ms", m.ba_ms}});
@@ -479,9 +480,20 @@ int run(const Options& opt) {
                                 {"corrected_keyframes", l.corrected_keyframes},
                                 {"graph_edges", l.graph.edges},
                                 {"global_ba_ok", l.ba.ok},
+                                {"global_ba_background", l.ba_deferred},
                                 {"detect_ms", l.detect_ms},
                                 {"correct_ms", l.correct_ms},
                                 {"global_ba_ms", l.ba_ms}});
+  {
+    // The global BAs that ran in the background (threaded runs): started, applied, aborted by a
+    // newer loop or merge or a reset, failed; their thread's CPU.
+    const GlobalBaStats g = slam.global_ba_stats();
+    summary["global_ba_background"] = {{"started", g.started},
+                                       {"applied", g.applied},
+                                       {"aborted", g.aborted},
+                                       {"failed", g.failed},
+                                       {"cpu_ms", g.cpu_ms}};
+  }
   PointCloud dense_cloud;
   if (const MapSnapshotPtr& map = final_map) {
     write_tum((out_dir / "keyframes.tum").string(), keyframe_trajectory(*map));
