@@ -69,6 +69,13 @@ class GlobalBaStage {
   GlobalBaStats stats() const;
 
  private:
+  struct Job;
+
+ public:
+  // Its lane and body statistics (the server's status row "global_ba").
+  const Stage<Job>& stage() const { return stage_; }
+
+ private:
   struct Job {
     std::uint64_t generation = 0;
     std::uint64_t map_id = 0;

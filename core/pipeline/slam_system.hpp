@@ -79,6 +79,8 @@ class SlamSystem {
   std::vector<MergeReport> merges() const;
   // The background global BAs after loops and merges (threaded runs; all zero otherwise).
   GlobalBaStats global_ba_stats() const;
+  // The background global BA's stage (null without one: sequential runs, loop closing off).
+  const GlobalBaStage* global_ba() const { return global_ba_.get(); }
   // Their numbers, without copying the reports (the server's status reads them every period).
   std::size_t loops_closed() const;
   std::size_t maps_merged() const;

@@ -533,6 +533,11 @@ transport::Status ServerPipeline::status() const {
     std::lock_guard lock(slam_mutex_);
     if (slam_) {
       st.stages.push_back(stage_status(slam_->mapping_stage()));
+      if (const GlobalBaStage* g = slam_->global_ba()) {
+        // The global BAs after loops and merges, each a whole BA (seconds on a large map).
+        st.stages.push_back(stage_status(g->stage()));
+        st.stages.back().cpu_s = g->stats().cpu_ms / 1e3;
+      }
       st.maps = static_cast<std::uint32_t>(slam_->maps_started());
       st.maps_in_atlas = static_cast<std::uint32_t>(slam_->atlas_maps());
       st.maps_merged = static_cast<std::uint32_t>(slam_->maps_merged());

@@ -86,7 +86,8 @@ TEST(ServerPipeline, FiniteRecordingRunsToTheEndThenCommandsActOnIt) {
   EXPECT_LE(st.dense_coverage, 1.0);
   EXPECT_EQ(stage_names(st),
             (std::set<std::string>{"capture", "preprocess", "tracking", "local_mapping", "densify", "postprocess",
-                                   "dense_lag", "publish_pose", "publish_map", "capture_to_pose", "process"}));
+                                   "dense_lag", "publish_pose", "publish_map", "capture_to_pose", "process"}))
+      << "sequential mapping: no background global BA";
   double tracking_cpu = 0, process_cpu = 0;
   for (const auto& s : st.stages) {
     if (s.name == "tracking") {
@@ -228,16 +229,24 @@ TEST(ServerPipeline, CameraFasterThanTrackingDropsTheOldestFramesAndCountsThem) 
   EXPECT_GT(p.frames_dropped(), 0u) << "tracking is slower than the burst";
   const transport::Status st = p.status();
   std::uint64_t decode_dropped = 0, decoded = 0;
+  bool global_ba = false;
   for (const auto& s : st.stages) {
     if (s.name == "capture") {
       EXPECT_EQ(s.dropped, p.frames_dropped());
       EXPECT_EQ(s.queue_capacity, 2u);
+    }
+    if (s.name == "global_ba") {
+      // Threaded mapping has the background global BA's row: one BA per loop closed or map merged.
+      global_ba = true;
+      EXPECT_EQ(s.processed, st.loops_closed + st.maps_merged);
+      EXPECT_EQ(s.queue_capacity, 1u);
     }
     if (s.name == "preprocess") {
       decode_dropped = s.dropped;
       decoded = s.processed;
     }
   }
+  EXPECT_TRUE(global_ba) << "the status has a global_ba row";
   // Every captured frame is dropped in the queue, rejected by decoding, or tracked.
   EXPECT_EQ(p.frames_dropped() + decode_dropped + p.frames_tracked(), n);
   EXPECT_EQ(decoded, p.frames_tracked());
