@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <array>
+#include <cstdint>
+#include <cstring>
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 #include <string>
@@ -262,6 +264,119 @@ cv::Mat fov_from_bright(const cv::Mat& bright) {
 
 }  // namespace
 
+namespace {
+
+// On x86-64 compiled for AVX2 and for the baseline, the loader picking one for the CPU (as FAST's
+// rows, core/features/fast.cpp; not under the sanitizers, whose runtime is not up when the
+// loader runs the resolver). GCC's generic vectors of 32 bytes: one AVX2 register, two SSE2 ones.
+#if defined(__x86_64__) && !defined(__SANITIZE_THREAD__) && !defined(__SANITIZE_ADDRESS__)
+#define QDSLAM_ROW_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define QDSLAM_ROW_CLONES
+#endif
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+using Bytes32 = std::uint8_t __attribute__((vector_size(32)));
+
+// out[x] = max(a[x], b[x]) for x in [0, n); out may be a or b.
+QDSLAM_ROW_CLONES void max_of_rows(const uchar* a, const uchar* b, uchar* out, int n) {
+  int x = 0;
+  for (; x + 32 <= n; x += 32) {
+    Bytes32 va, vb;
+    std::memcpy(&va, a + x, sizeof va);
+    std::memcpy(&vb, b + x, sizeof vb);
+    const Bytes32 m = va > vb ? va : vb;
+    std::memcpy(out + x, &m, sizeof m);
+  }
+  for (; x < n; ++x) out[x] = std::max(a[x], b[x]);
+}
+#pragma GCC diagnostic pop
+
+}  // namespace
+
+void dilate_in_place(cv::Mat& image, const cv::Mat& kernel) {
+  if (image.empty() || image.type() != CV_8UC1)
+    throw InputError("dilate_in_place: expected a non-empty CV_8UC1 image, got " +
+                     (image.empty() ? std::string("an empty image") : describe(image)));
+  if (kernel.empty()) return;
+  if (kernel.cols % 2 == 0 || kernel.rows % 2 == 0)
+    throw InputError("dilate_in_place: the kernel must be of odd size (its anchor is its centre), got " +
+                     std::to_string(kernel.cols) + "x" + std::to_string(kernel.rows));
+  // Each kernel row's half width (-1: an empty row), if every row is one run centred on the
+  // middle column.
+  const int ry = kernel.rows / 2, cx = kernel.cols / 2;
+  std::vector<int> half(static_cast<std::size_t>(kernel.rows), -1);
+  int radius = 0;
+  bool runs = kernel.type() == CV_8UC1;
+  for (int r = 0; runs && r < kernel.rows; ++r) {
+    const uchar* k = kernel.ptr<uchar>(r);
+    int first = -1, last = -1, count = 0;
+    for (int c = 0; c < kernel.cols; ++c)
+      if (k[c]) {
+        if (first < 0) first = c;
+        last = c;
+        ++count;
+      }
+    if (count == 0) continue;
+    if (count != last - first + 1 || first + last != 2 * cx) runs = false;
+    half[static_cast<std::size_t>(r)] = cx - first;
+    radius = std::max(radius, cx - first);
+  }
+  if (!runs) {
+    cv::Mat own = image.clone(), out;  // a copy of the view: filtered as an image of its own
+    cv::dilate(own, out, kernel);
+    out.copyTo(image);
+    return;
+  }
+  // A ring of the last 2 ry + 1 source rows, each as its running maxima of radius 0..radius, with
+  // a zero on either side (beyond the image nothing counts). In place: output row y is written
+  // once source rows up to y + ry are in the ring, and each source row is read only once.
+  const int rows = image.rows, cols = image.cols;
+  const int ring = 2 * ry + 1, levels = radius + 1, stride = cols + 2;
+  std::vector<uchar> buffer(
+      static_cast<std::size_t>(ring) * static_cast<std::size_t>(levels) * static_cast<std::size_t>(stride), 0);
+  auto maxima = [&](int source_row, int k) {
+    return buffer.data() +
+           (static_cast<std::size_t>(source_row % ring) * static_cast<std::size_t>(levels) +
+            static_cast<std::size_t>(k)) *
+               static_cast<std::size_t>(stride) +
+           1;
+  };
+  for (int y = 0; y < rows + ry; ++y) {
+    if (y < rows) {
+      uchar* h0 = maxima(y, 0);
+      std::memcpy(h0, image.ptr<uchar>(y), static_cast<std::size_t>(cols));
+      if (radius >= 1) {
+        uchar* h1 = maxima(y, 1);
+        max_of_rows(h0 - 1, h0, h1, cols);
+        max_of_rows(h1, h0 + 1, h1, cols);
+      }
+      // Radius k from radius k - 1 at x - 1 and x + 1: [x - k, x + k - 2] and [x - k + 2, x + k].
+      for (int k = 2; k <= radius; ++k) {
+        const uchar* prev = maxima(y, k - 1);
+        max_of_rows(prev - 1, prev + 1, maxima(y, k), cols);
+      }
+    }
+    const int out_row = y - ry;
+    if (out_row < 0) continue;
+    uchar* out = image.ptr<uchar>(out_row);
+    bool any = false;
+    for (int r = 0; r < kernel.rows; ++r) {
+      const int k = half[static_cast<std::size_t>(r)];
+      const int source = out_row + r - ry;
+      if (k < 0 || source < 0 || source >= rows) continue;
+      const uchar* h = maxima(source, k);
+      if (any) {
+        max_of_rows(out, h, out, cols);
+      } else {
+        std::memcpy(out, h, static_cast<std::size_t>(cols));
+        any = true;
+      }
+    }
+    if (!any) std::memset(out, 0, static_cast<std::size_t>(cols));
+  }
+}
+
 cv::Mat morphology_near_edges(const cv::Mat& image, int op, const cv::Mat& kernel) {
   cv::Mat out = image.clone();
   filter_near_edges(out, op, kernel);
@@ -285,10 +400,8 @@ cv::Mat dense_highlight_mask(const cv::Mat& highlights, const cv::Rect& box, int
   auto grow = [&](const cv::Rect& r, int by) { return cv::Rect(r.x - by, r.y - by, r.width + 2 * by, r.height + 2 * by) & frame; };
   // Every highlight grown by the halo (a sparkle's rim of a pixel or two).
   if (halo_px > 0) {
-    const cv::Rect region = grow(box, halo_px);
-    cv::Mat grown;
-    cv::dilate(highlights(region), grown, disc(halo_px));
-    grown.copyTo(out(region));
+    cv::Mat region = out(grow(box, halo_px));
+    dilate_in_place(region, disc(halo_px));
   }
   // A broad highlight's halo is wider (its lobe falls off below the saturation threshold over more
   // pixels, and blooms); unmasked, that rim moves with the light at the camera tip and is matched as
@@ -433,7 +546,7 @@ InstrumentMasks instrument_masks(const cv::Mat& bgr, int max_saturation, double 
       cv::Rect(box.x - reach, box.y - reach, box.width + 2 * reach, box.height + 2 * reach) & cv::Rect(0, 0, w, h);
   const cv::Rect pixels(cells.x * step, cells.y * step, cells.width * step, cells.height * step);
   cv::resize(added(cells), out.added, pixels.size(), 0, 0, cv::INTER_NEAREST);
-  if (r > 0) cv::dilate(out.added, out.added, disc(r), cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  if (r > 0) dilate_in_place(out.added, disc(r));
   out.added_at = pixels;  // within the frame: the grid's cells are
   return out;
 }
@@ -524,9 +637,8 @@ PreprocessedFrame Preprocessor::process(const cv::Mat& image, PreprocessParts pa
     const cv::Rect& box = highlights;
     const cv::Rect grown =
         cv::Rect(box.x - r, box.y - r, box.width + 2 * r, box.height + 2 * r) & cv::Rect(0, 0, mask.cols, mask.rows);
-    cv::Mat region = mask(grown), dilated;
-    cv::dilate(region, dilated, kernel);
-    dilated.copyTo(region);
+    cv::Mat region = mask(grown);
+    dilate_in_place(region, kernel);
   };
   if (!highlights.empty()) dilate_highlights(out.specular_mask, specular_kernel_);
 

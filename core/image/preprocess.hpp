@@ -121,6 +121,17 @@ cv::Mat instrument_mask(const cv::Mat& bgr, int max_saturation, double min_area,
 // type or a kernel of even size.
 cv::Mat morphology_near_edges(const cv::Mat& image, int op, const cv::Mat& kernel);
 
+// cv::dilate of an 8-bit single-channel image by `kernel` (default anchor, one iteration, pixels
+// outside the image not counted: OpenCV's default border for a dilation), in place and with the
+// same result, for a kernel whose every non-empty row is one run of non-zero elements centred on
+// its middle column (a disc from cv::getStructuringElement(MORPH_ELLIPSE), a rectangle). The
+// dilation is then the maximum over the kernel's rows of each row's running maximum, the running
+// maxima of radius k built from those of radius k - 1 with two loads: a few vector operations per
+// pixel where OpenCV's filter loads every element of the kernel (97 for the 11 x 11 disc). Another
+// kernel falls back to cv::dilate. A view is dilated as an image of its own. Throws InputError for
+// another image type or a kernel of even size.
+void dilate_in_place(cv::Mat& image, const cv::Mat& kernel);
+
 // Field of view from a brightness image (max(B,G,R), or the grey image of a monochrome camera):
 // of the 8-connected regions brighter than dark_threshold, the one whose outer border encloses
 // the largest area, with its holes filled (dark tissue inside the view is still inside it),

@@ -199,6 +199,65 @@ TEST(Preprocess, InstrumentTipsTintedByTheTissueJoinTheirShaft) {
   EXPECT_FALSE(masked(h, 190, 124));
 }
 
+// dilate_in_place gives cv::dilate's result on sparse and dense random masks, odd sizes, for discs
+// of radius 1 to 8, rectangles, a kernel with an empty row and one that is not runs (the fallback),
+// and on a view, which is dilated as an image of its own (nothing outside it counts).
+TEST(Preprocess, DilationByRowRunsIsOpenCvs) {
+  cv::RNG rng(5);
+  auto reference = [](const cv::Mat& image, const cv::Mat& kernel) {
+    cv::Mat own = image.clone(), out;
+    cv::dilate(own, out, kernel);
+    return out;
+  };
+  std::vector<cv::Mat> kernels;
+  for (int r = 1; r <= 8; ++r)
+    kernels.push_back(cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * r + 1, 2 * r + 1)));
+  kernels.push_back(cv::getStructuringElement(cv::MORPH_RECT, cv::Size(7, 3)));
+  kernels.push_back(cv::getStructuringElement(cv::MORPH_RECT, cv::Size(1, 5)));
+  cv::Mat gap = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5));
+  gap.row(1).setTo(0);  // an empty row
+  kernels.push_back(gap);
+  kernels.push_back(cv::getStructuringElement(cv::MORPH_CROSS, cv::Size(5, 5)));  // runs: the middle row
+  cv::Mat ring = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5));
+  ring.at<std::uint8_t>(2, 2) = 0;  // the middle row is two runs: the fallback
+  kernels.push_back(ring);
+  for (const cv::Size size : {cv::Size(37, 23), cv::Size(160, 90), cv::Size(17, 5)}) {
+    for (const double density : {0.002, 0.05, 0.5}) {
+      cv::Mat u(size, CV_32F);
+      rng.fill(u, cv::RNG::UNIFORM, 0.0, 1.0);
+      cv::Mat image(size, CV_8UC1);
+      for (int y = 0; y < size.height; ++y)
+        for (int x = 0; x < size.width; ++x)
+          image.at<std::uint8_t>(y, x) =
+              u.at<float>(y, x) < density ? static_cast<std::uint8_t>(50 + (x * 7 + y * 13) % 206) : 0;
+      for (std::size_t k = 0; k < kernels.size(); ++k) {
+        cv::Mat mine = image.clone();
+        dilate_in_place(mine, kernels[k]);
+        EXPECT_EQ(cv::countNonZero(mine != reference(image, kernels[k])), 0)
+            << size << " density " << density << " kernel " << k;
+      }
+    }
+  }
+  // A view: its own image, the pixels around it left as they were.
+  cv::Mat big(60, 80, CV_8UC1, cv::Scalar(0));
+  big.at<std::uint8_t>(10, 10) = 255;  // outside the view, next to it
+  big.at<std::uint8_t>(30, 40) = 200;  // inside
+  const cv::Mat before = big.clone();
+  const cv::Rect inner(12, 12, 50, 40);
+  cv::Mat view = big(inner);
+  const cv::Mat expected = reference(before(inner), kernels[2]);
+  dilate_in_place(view, kernels[2]);
+  EXPECT_EQ(cv::countNonZero(big(inner) != expected), 0);
+  EXPECT_EQ(big.at<std::uint8_t>(12, 12), 0) << "nothing outside the view counts";
+  cv::Mat outside = big.clone();
+  before(inner).copyTo(outside(inner));
+  EXPECT_EQ(cv::countNonZero(outside != before), 0) << "only the view changed";
+  cv::Mat wrong(4, 4, CV_16UC1);
+  EXPECT_THROW(dilate_in_place(wrong, kernels[0]), InputError);
+  cv::Mat ok(4, 4, CV_8UC1, cv::Scalar(0));
+  EXPECT_THROW(dilate_in_place(ok, cv::Mat(4, 4, CV_8UC1, cv::Scalar(1))), InputError);
+}
+
 // Tracking's pre-processing leaves the densification's masks out, and densification_masks() makes
 // them later from the image and the view: the same masks as at once, for a colour frame with
 // highlights, an instrument with a tinted tip and a dark rim, its BGRA form and a grey one; a
