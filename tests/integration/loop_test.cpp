@@ -90,6 +90,27 @@ std::set<KeyframeId> drift_the_return(Map& map, std::size_t first_frame, const S
   return late;
 }
 
+// The keyframes' centres, by id, and how far they reach from the first.
+std::map<KeyframeId, Eigen::Vector3d> centres(const Map& map) {
+  std::map<KeyframeId, Eigen::Vector3d> c;
+  for (const auto& [id, k] : map.keyframes()) c[id] = k.center();
+  return c;
+}
+double extent_of(const std::map<KeyframeId, Eigen::Vector3d>& centres) {
+  double extent = 0;
+  for (const auto& [id, c] : centres) extent = std::max(extent, (c - centres.begin()->second).norm());
+  return extent;
+}
+
+// The drift the tests give the return: 6 % in scale, 4 degrees, a few percent of the extent.
+Sim3 return_drift(double extent) {
+  Sim3 D;
+  D.s = 1.06;
+  D.R = Eigen::AngleAxisd(4.0 * M_PI / 180.0, Eigen::Vector3d(0.3, 1.0, 0.2).normalized()).toRotationMatrix();
+  D.t = Eigen::Vector3d(0.08, -0.05, 0.03) * extent;
+  return D;
+}
+
 // RMS distance of the keyframe centres to the reference ones after the best similarity.
 double aligned_rms(const Map& map, const std::map<KeyframeId, Eigen::Vector3d>& reference) {
   std::vector<Eigen::Vector3d> a, b;
@@ -107,15 +128,9 @@ double aligned_rms(const Map& map, const std::map<KeyframeId, Eigen::Vector3d>& 
 TEST_F(LoopClosing, FindsTheStartAgainAndUndoesTheDrift) {
   Map map = *map_;
   ASSERT_GE(map.keyframe_count(), 30u);
-  std::map<KeyframeId, Eigen::Vector3d> truth;
-  for (const auto& [id, k] : map.keyframes()) truth[id] = k.center();
-  double extent = 0;
-  for (const auto& [id, c] : truth) extent = std::max(extent, (c - truth.begin()->second).norm());
-
-  Sim3 D;
-  D.s = 1.06;
-  D.R = Eigen::AngleAxisd(4.0 * M_PI / 180.0, Eigen::Vector3d(0.3, 1.0, 0.2).normalized()).toRotationMatrix();
-  D.t = Eigen::Vector3d(0.08, -0.05, 0.03) * extent;
+  const std::map<KeyframeId, Eigen::Vector3d> truth = centres(map);
+  const double extent = extent_of(truth);
+  const Sim3 D = return_drift(extent);
   const std::set<KeyframeId> late = drift_the_return(map, 204, D);  // events.txt: loop from frame 204
   ASSERT_GE(late.size(), 5u);
   const double drifted = aligned_rms(map, truth);
@@ -145,14 +160,9 @@ TEST_F(LoopClosing, FindsTheStartAgainAndUndoesTheDrift) {
 // The global BA left to the background (GlobalBaStage, as threaded runs do) ends where the one on
 // the mapping thread does.
 TEST_F(LoopClosing, TheGlobalBaInTheBackgroundEndsWhereTheInlineOneDoes) {
-  std::map<KeyframeId, Eigen::Vector3d> truth;
-  for (const auto& [id, k] : map_->keyframes()) truth[id] = k.center();
-  double extent = 0;
-  for (const auto& [id, c] : truth) extent = std::max(extent, (c - truth.begin()->second).norm());
-  Sim3 D;
-  D.s = 1.06;
-  D.R = Eigen::AngleAxisd(4.0 * M_PI / 180.0, Eigen::Vector3d(0.3, 1.0, 0.2).normalized()).toRotationMatrix();
-  D.t = Eigen::Vector3d(0.08, -0.05, 0.03) * extent;
+  const std::map<KeyframeId, Eigen::Vector3d> truth = centres(*map_);
+  const double extent = extent_of(truth);
+  const Sim3 D = return_drift(extent);
   auto close_loop = [&](Map& map, bool defer) {
     const std::set<KeyframeId> late = drift_the_return(map, 204, D);
     LoopCloser closer(LoopConfig{}, *camera_, load_shared_vocabulary(resolve_vocabulary("shipped", "test")));
