@@ -17,7 +17,7 @@ GlobalBaStage::GlobalBaStage(const PinholeCamera& camera, int iterations, int ni
              [this](Job& job) { run(job); }) {}
 
 GlobalBaStage::~GlobalBaStage() {
-  abort();
+  drop();
   stage_.cancel();
 }
 
@@ -44,7 +44,7 @@ void GlobalBaStage::start(const Map& map) {
   stage_.post(std::move(job));
 }
 
-void GlobalBaStage::abort() {
+void GlobalBaStage::drop() {
   std::lock_guard lock(mutex_);
   if (stop_) stop_->store(true);
   if (pending_) ++stats_.aborted;

@@ -12,13 +12,12 @@
 //     and distance ranges are refreshed.
 // The BA runs without removing outliers: its copy is discarded, and erasing observations the live
 // map still uses would have to be replayed there (local BA removes them as it goes). A newer start
-// (another loop or merge), abort() (reset, a map switch, the system stopping) or a result for
+// (another loop or merge), drop() (reset, a map switch, the system stopping) or a result for
 // another map than the one given to apply_finished() is dropped, never applied.
 #pragma once
 
 #include <Eigen/Core>
 #include <atomic>
-#include <condition_variable>
 #include <cstdint>
 #include <memory>
 #include <mutex>
@@ -51,7 +50,7 @@ class GlobalBaStage {
  public:
   // `iterations` > 0: of each BA. `nice`: the thread's priority below the other stages'.
   GlobalBaStage(const PinholeCamera& camera, int iterations, int nice);
-  ~GlobalBaStage();  // aborts a running BA
+  ~GlobalBaStage();  // drops a running BA
   GlobalBaStage(const GlobalBaStage&) = delete;
   GlobalBaStage& operator=(const GlobalBaStage&) = delete;
 
@@ -61,7 +60,7 @@ class GlobalBaStage {
   // aborted since) and returns what it did; nullopt when none is finished or it is for another map.
   std::optional<GlobalBaOutcome> apply_finished(Map& map);
   // Mapping thread: a running BA stops after its current iteration, a finished one is dropped.
-  void abort();
+  void drop();
   // Started and not yet applied, aborted or failed.
   bool pending() const;
   // Waits until no BA is queued or running (its result, if any, waits for apply_finished()).
@@ -94,7 +93,7 @@ class GlobalBaStage {
   PinholeCamera camera_;
   int iterations_;
   mutable std::mutex mutex_;
-  std::uint64_t generation_ = 0;             // of the latest start() or abort()
+  std::uint64_t generation_ = 0;             // of the latest start() or drop()
   std::shared_ptr<std::atomic<bool>> stop_;  // the latest start()'s
   std::optional<Finished> finished_;
   bool pending_ = false;

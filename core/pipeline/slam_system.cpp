@@ -40,7 +40,7 @@ SlamSystem::~SlamSystem() {
   stopping_ = true;
   abort_ba_ = true;
   mapping_.stop();
-  if (global_ba_) global_ba_->abort();
+  if (global_ba_) global_ba_->drop();
 }
 
 void SlamSystem::on_mapping_output(std::function<void(const MappingOutput&)> callback) {
@@ -149,7 +149,7 @@ void SlamSystem::run_mapping(MappingRequest& req) {
   if (global_ba_) {
     // A new map, a reset or a switch leaves the map the BA corrects: its result would not apply.
     if (!std::holds_alternative<KeyframeRequest>(req) && !std::holds_alternative<MaintenanceRequest>(req))
-      global_ba_->abort();
+      global_ba_->drop();
     apply_global_ba();
   }
   auto* keyframe = std::get_if<KeyframeRequest>(&req);

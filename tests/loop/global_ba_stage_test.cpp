@@ -72,7 +72,7 @@ TEST(GlobalBaStage, AbortedSupersededOrForeignResultsAreNotApplied) {
   const std::vector<SE3d> untouched = poses(b.map);
   // Aborted (a reset): dropped.
   stage.start(b.map);
-  stage.abort();
+  stage.drop();
   stage.wait();
   EXPECT_FALSE(stage.pending());
   EXPECT_FALSE(stage.apply_finished(b.map).has_value());
