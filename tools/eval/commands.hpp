@@ -1,9 +1,11 @@
 // The qdslam-eval subcommands, separated from the command-line parsing in main.cpp.
 #pragma once
 
+#include <filesystem>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "core/eval/cloud_eval.hpp"
 #include "core/eval/trajectory_eval.hpp"
@@ -76,6 +78,11 @@ void run_cloud(const CloudCommand& c);
 void run_points(const PointsCommand& c);
 void run_consistency(const ConsistencyCommand& c);
 void run_masks(const MasksCommand& c);
+
+// A folder of per-frame masks (consistency --masks, masks --masks): its images in name order, one
+// per frame of the recording, so a frame's index names its mask. InputError naming the folder
+// when it holds none.
+std::vector<std::filesystem::path> mask_files(const std::string& dir);
 
 // A point cloud from a .ply or .pcd file (by extension, any case); IoError naming the file.
 PointCloud load_cloud(const std::string& path);

@@ -33,14 +33,6 @@ struct InstrumentPoints {
   std::size_t interpolated = 0;   // of those on an instrument, points the hole filling interpolated
 };
 
-// The masks are the folder's images in name order, one per frame of the recording, so a
-// keyframe's frame index names its mask.
-std::vector<std::filesystem::path> mask_files(const std::string& dir) {
-  auto files = list_image_files(dir);
-  if (files.empty()) throw InputError("--masks '" + dir + "': no mask images in it");
-  return files;
-}
-
 // Each point is projected into the keyframe that created it and looked up in the mask of that
 // keyframe's frame (run_consistency has checked that the folder has a mask for every keyframe).
 InstrumentPoints instrument_points(const PointCloud& cloud, std::span<const KeyframeId> creators,
@@ -71,6 +63,12 @@ InstrumentPoints instrument_points(const PointCloud& cloud, std::span<const Keyf
 }
 
 }  // namespace
+
+std::vector<std::filesystem::path> mask_files(const std::string& dir) {
+  auto files = list_image_files(dir);
+  if (files.empty()) throw InputError("--masks '" + dir + "': no mask images in it");
+  return files;
+}
 
 void run_consistency(const ConsistencyCommand& c) {
   SystemConfig config = c.config.empty() ? SystemConfig{} : load_system_config(c.config);

@@ -45,8 +45,7 @@ void run_masks(const MasksCommand& c) {
   std::vector<std::filesystem::path> truth_files;
   const std::string truth_dir = c.masks.empty() ? (std::filesystem::path(c.dataset) / "masks").string() : c.masks;
   if (!c.masks.empty() || std::filesystem::is_directory(truth_dir)) {
-    truth_files = list_image_files(truth_dir);
-    if (truth_files.empty()) throw InputError("--masks '" + truth_dir + "': no mask images in it");
+    truth_files = mask_files(truth_dir);
   }
   const bool with_truth = !truth_files.empty();
   MaskScore strict_total, grown_total;
