@@ -24,6 +24,7 @@ features:
   max_detection_width: 960  # wider frames are detected on a pyramid whose finest level is downscaled to this width (px; 0 = full resolution) — allowed [0, 100000]
   clahe_clip: 2  # contrast-limited histogram equalisation of a downscaled detection image (frames wider than max_detection_width): its clip limit (0 = off) — allowed [0, 40]
   clahe_max_contrast: 0.15  # frames detected at full resolution are equalised too when their relative contrast in view (standard deviation / mean grey level: smoke, haze) is below this (0 = never) — allowed [0, 10]
+  parallel_levels: true  # detect and describe the pyramid's levels in parallel (the same features; sooner when a core is free) — allowed true/false
 tracking:
   init_min_matches: 100  # matches needed to attempt two-view initialisation — allowed [8, 5000]
   init_min_parallax_deg: 1  # median parallax required to accept an initial map (deg) — allowed [0, 30]

@@ -29,6 +29,9 @@ struct FeatureConfig {
   // bright veil that flattens a whole frame — then the stretched texture is worth its amplified
   // noise. A veil lowers this ratio well below a dark or low-texture scene's.
   double clahe_max_contrast = 0.15;
+  // Detect and describe the pyramid's levels in parallel (TBB tasks; the same features either way):
+  // a frame's features come sooner when a core is free, for the same CPU time.
+  bool parallel_levels = true;
 
   template <class V>
   void visit(V& v) {
@@ -50,6 +53,8 @@ struct FeatureConfig {
       "frames detected at full resolution are equalised too when their relative contrast in view (standard "
       "deviation / mean grey level: smoke, haze) is below this (0 = never)",
       in_range(0.0, 10.0));
+    v("parallel_levels", parallel_levels,
+      "detect and describe the pyramid's levels in parallel (the same features; sooner when a core is free)");
   }
   void check() const {
     if (max_detection_width != 0 && max_detection_width < 64)

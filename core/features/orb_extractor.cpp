@@ -1,12 +1,15 @@
 // ORB extraction with our own keypoint distribution (see orb_extractor.hpp).
 #include "core/features/orb_extractor.hpp"
 
+#include <tbb/task_group.h>
+
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <numbers>
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
+#include <thread>
 
 #include "core/base/error.hpp"
 #include "core/base/stage_clock.hpp"
@@ -237,8 +240,11 @@ OrbExtractor::OrbExtractor(const FeatureConfig& config) : config_(config) {
   half_widths_ = disc_half_widths();
   // Descriptors are computed level by level on the pyramid built for detection (OpenCV's ORB
   // would otherwise build the same pyramid a second time), so OpenCV sees a one-level image.
-  descriptor_ = cv::ORB::create(config_.num_features, 1.2f, 1, kEdge, 0, 2, cv::ORB::HARRIS_SCORE, kPatchSize,
-                                config_.fast_threshold);
+  // One per level: the levels are described in parallel, and OpenCV does not promise that one
+  // cv::ORB may compute on two threads at once.
+  for (int l = 0; l < n; ++l)
+    descriptors_.push_back(cv::ORB::create(config_.num_features, 1.2f, 1, kEdge, 0, 2, cv::ORB::HARRIS_SCORE,
+                                           kPatchSize, config_.fast_threshold));
 }
 
 double OrbExtractor::detection_scale(int image_width) const {
@@ -337,11 +343,33 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
   const double base = detection_scale(gray.cols);
   out.level_scales = scales_;
   for (double& s : out.level_scales) s *= base;
-  std::vector<cv::Mat> descriptors;
   CpuLap clock;
   auto lap = [&clock, times](double OrbStepTimes::*step) {
     if (times) clock(times->*step);
   };
+  // A level's corners and descriptors depend on its image alone, so each level is a task of its
+  // own, started as soon as its image exists while the caller goes on building the pyramid: a
+  // worker thread takes the oldest (largest) levels, the caller the newest once the pyramid is
+  // built. The result is assembled in level order, the same whichever thread ran what.
+  struct Level {
+    cv::Mat img;
+    std::vector<cv::KeyPoint> keypoints;
+    cv::Mat descriptors;
+    OrbStepTimes times;
+    double cpu_ms = 0;
+    std::thread::id thread;
+  };
+  std::vector<Level> levels(static_cast<size_t>(config_.pyramid_levels));
+  auto run_level = [&](int l) {
+    Level& lv = levels[static_cast<size_t>(l)];
+    const double t0 = thread_cpu_ms();
+    lv.thread = std::this_thread::get_id();
+    lv.keypoints = describe_level(lv.img, valid_mask, l, out.level_scales[static_cast<size_t>(l)], lv.descriptors,
+                                  times ? &lv.times : nullptr);
+    lv.cpu_ms = thread_cpu_ms() - t0;
+  };
+  tbb::task_group tasks;
+  int built = 0;
   cv::Mat level_img = gray;
   for (int l = 0; l < config_.pyramid_levels; ++l) {
     const double s = out.level_scales[static_cast<size_t>(l)];
@@ -368,35 +396,30 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
       level_img = equalised;
     }
     lap(&OrbStepTimes::equalise_ms);
-    std::vector<cv::KeyPoint> kps = detect_level(level_img, valid_mask, l, s, times);
-    if (times) clock.restart();  // detect_level's own laps cover its time
-    if (kps.empty()) continue;
-    // rBRIEF on this level (OpenCV blurs it and samples the rotated pattern): level coordinates in,
-    // image coordinates kept. compute() may drop keypoints it finds too close to the border and
-    // keeps the order of the others, so the survivors are found again by their level position.
-    std::vector<cv::KeyPoint> at_level = kps;
-    const auto inv = static_cast<float>(1.0 / s);
-    for (auto& kp : at_level) {
-      kp.pt *= inv;
-      kp.octave = 0;
+    levels[static_cast<size_t>(l)].img = level_img;
+    built = l + 1;
+    if (config_.parallel_levels) {
+      tasks.run([&run_level, l] { run_level(l); });
+    } else {
+      run_level(l);
+      if (times) clock.restart();  // run_level() timed its own steps
     }
-    cv::Mat desc;
-    descriptor_->compute(level_img, at_level, desc);
-    if (at_level.size() != kps.size()) {
-      std::vector<cv::KeyPoint> kept;
-      size_t j = 0;
-      for (const auto& kp : kps) {
-        if (j < at_level.size() && cv::norm(kp.pt * inv - at_level[j].pt) < 1e-3f) {
-          kept.push_back(kp);
-          ++j;
-        }
-      }
-      kps.swap(kept);
+  }
+  tasks.wait();
+  if (times) clock.restart();
+  const std::thread::id caller = std::this_thread::get_id();
+  std::vector<cv::Mat> descriptors;
+  for (int l = 0; l < built; ++l) {
+    Level& lv = levels[static_cast<size_t>(l)];
+    if (times) {
+      for (double OrbStepTimes::*step : {&OrbStepTimes::fast_ms, &OrbStepTimes::spread_ms,
+                                         &OrbStepTimes::orientation_ms, &OrbStepTimes::descriptor_ms})
+        times->*step += lv.times.*step;
+      if (lv.thread != caller) times->other_threads_ms += lv.cpu_ms;
     }
-    lap(&OrbStepTimes::descriptor_ms);
-    if (static_cast<int>(kps.size()) != desc.rows) continue;  // cannot pair them up: leave the level out
-    out.keypoints.insert(out.keypoints.end(), kps.begin(), kps.end());
-    descriptors.push_back(desc);
+    if (lv.keypoints.empty()) continue;
+    out.keypoints.insert(out.keypoints.end(), lv.keypoints.begin(), lv.keypoints.end());
+    descriptors.push_back(lv.descriptors);
   }
   if (out.keypoints.empty()) {
     out.descriptors = cv::Mat(0, 32, CV_8U);
@@ -404,6 +427,40 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
   }
   cv::vconcat(descriptors, out.descriptors);
   return out;
+}
+
+std::vector<cv::KeyPoint> OrbExtractor::describe_level(const cv::Mat& img, const cv::Mat& full_mask, int level,
+                                                       double scale, cv::Mat& desc, OrbStepTimes* times) const {
+  std::vector<cv::KeyPoint> kps = detect_level(img, full_mask, level, scale, times);
+  if (kps.empty()) return kps;
+  CpuLap clock;
+  // rBRIEF on this level (OpenCV blurs it and samples the rotated pattern): level coordinates in,
+  // image coordinates kept. compute() may drop keypoints it finds too close to the border and
+  // keeps the order of the others, so the survivors are found again by their level position.
+  std::vector<cv::KeyPoint> at_level = kps;
+  const auto inv = static_cast<float>(1.0 / scale);
+  for (auto& kp : at_level) {
+    kp.pt *= inv;
+    kp.octave = 0;
+  }
+  descriptors_[static_cast<size_t>(level)]->compute(img, at_level, desc);
+  if (at_level.size() != kps.size()) {
+    std::vector<cv::KeyPoint> kept;
+    size_t j = 0;
+    for (const auto& kp : kps) {
+      if (j < at_level.size() && cv::norm(kp.pt * inv - at_level[j].pt) < 1e-3f) {
+        kept.push_back(kp);
+        ++j;
+      }
+    }
+    kps.swap(kept);
+  }
+  if (times) clock(times->descriptor_ms);
+  if (static_cast<int>(kps.size()) != desc.rows) {  // cannot pair them up: leave the level out
+    desc.release();
+    kps.clear();
+  }
+  return kps;
 }
 
 }  // namespace qdslam

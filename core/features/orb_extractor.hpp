@@ -1,7 +1,8 @@
 // ORB features spread evenly over the image: an 8-level x1.2 scale pyramid (its finest level
 // downscaled for frames wider than FeatureConfig::max_detection_width), FAST (our own, vectorised: fast.hpp) with an
 // adaptive threshold per grid cell, a quadtree that keeps the strongest corner per region, and
-// intensity-centroid orientation. OpenCV computes the rBRIEF descriptors for our keypoints.
+// intensity-centroid orientation. OpenCV computes the rBRIEF descriptors for our keypoints. The
+// levels are detected and described in parallel (TBB tasks).
 // Keypoints never lie in masked pixels (specular highlights, outside the endoscope's view).
 #pragma once
 
@@ -20,7 +21,8 @@ struct FrameFeatures {
   std::vector<double> level_scales;     // image pixels per pixel of each level: detection_scale x scale_factor^level
 };
 
-// Thread CPU time of the steps of one extract() (ms), summed over the pyramid's levels.
+// CPU time of the steps of one extract() (ms), summed over the pyramid's levels and the threads
+// that ran them.
 struct OrbStepTimes {
   double pyramid_ms = 0;      // resizing each level from the previous one
   double equalise_ms = 0;     // the contrast test and CLAHE of the finest level
@@ -28,6 +30,9 @@ struct OrbStepTimes {
   double spread_ms = 0;       // grid cells, adaptive threshold and quadtree
   double orientation_ms = 0;  // intensity centroid angles
   double descriptor_ms = 0;   // rBRIEF (smoothing the level and sampling the pattern)
+  // Of the steps above, the CPU time spent on other threads than the caller's (the levels run in
+  // parallel, FeatureConfig::parallel_levels): what the caller's thread CPU clock does not see.
+  double other_threads_ms = 0;
 };
 
 class OrbExtractor {
@@ -56,12 +61,15 @@ class OrbExtractor {
   // `scale`: image pixels per pixel of `img`.
   std::vector<cv::KeyPoint> detect_level(const cv::Mat& img, const cv::Mat& full_mask, int level, double scale,
                                          OrbStepTimes* times) const;
+  // detect_level() and the descriptors of the corners kept (rows of `desc`, in keypoint order).
+  std::vector<cv::KeyPoint> describe_level(const cv::Mat& img, const cv::Mat& full_mask, int level, double scale,
+                                           cv::Mat& desc, OrbStepTimes* times) const;
 
   FeatureConfig config_;
   std::vector<double> scales_;
   std::vector<int> targets_;
   std::array<int, 16> half_widths_;  // of the 31x31 orientation disc, per row offset
-  cv::Ptr<cv::ORB> descriptor_;      // one level: computes rBRIEF on each of our pyramid's levels
+  std::vector<cv::Ptr<cv::ORB>> descriptors_;  // per level, each for a one-level image: rBRIEF on our levels
 };
 
 // Quadtree spreading: keeps at most `target` keypoints, one per quadtree leaf, the strongest in it.

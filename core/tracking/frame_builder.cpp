@@ -72,6 +72,7 @@ FrameDataPtr FrameBuilder::build(const cv::Mat& image, std::size_t frame_index, 
 
   FrameFeatures feats = orb_.extract(f->gray, feature_mask, times ? &times->orb : nullptr);
   lap(&FrameBuildTimes::orb_ms);
+  if (times) times->orb_ms += times->orb.other_threads_ms;  // the levels other threads described
   f->keypoints = std::move(feats.keypoints);
   f->descriptors = feats.descriptors;
   f->level_scales = std::move(feats.level_scales);

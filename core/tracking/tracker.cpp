@@ -85,7 +85,8 @@ TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, d
   const double t0 = thread_cpu_ms();
   pose_cpu_ms_ = 0;
   TrackingOutput out = process_frame(image, frame_index, timestamp, latest, mapping_accepts, mask);
-  out.cpu.total_ms = thread_cpu_ms() - t0;
+  // This thread's CPU time and the pyramid levels' that other threads extracted.
+  out.cpu.total_ms = thread_cpu_ms() - t0 + out.cpu.frame.orb.other_threads_ms;
   out.cpu.pose_ms = pose_cpu_ms_;
   out.cpu.other_ms = std::max(0.0, out.cpu.total_ms - out.cpu.frame_ms - out.cpu.motion_ms - out.cpu.local_map_ms);
   return out;
@@ -113,6 +114,7 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
     return out;
   }
   lap(out.cpu.frame_ms);
+  out.cpu.frame_ms += out.cpu.frame.orb.other_threads_ms;
   last_timestamp_ = timestamp;
   have_timestamp_ = true;
   out.features = static_cast<int>(frame->size());

@@ -52,7 +52,7 @@ struct TrackingOutput {
   std::vector<cv::Point2f> tracked_points;
   std::optional<MappingRequest> request;
   MapSnapshotPtr map;              // the snapshot the tracker now works on (new after initialisation)
-  TrackingProfile cpu;             // thread CPU time of this call, per step
+  TrackingProfile cpu;             // CPU time of this call per step (its thread, and the ORB levels other threads ran)
 };
 
 // Large class: the tracking state machine (initialising, tracking, lost, relocalising) and the

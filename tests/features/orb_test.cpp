@@ -33,6 +33,36 @@ TEST(Orb, ExtractsAboutTheRequestedNumber) {
   EXPECT_EQ(levels.size(), 8u);  // every pyramid level contributes
 }
 
+// The levels run as parallel tasks by default; the features must be the serial run's, in the
+// same order, whichever thread ran which level — and the step times must count every level.
+TEST(Orb, LevelsInParallelGiveTheSerialFeatures) {
+  FeatureConfig serial = small_config();
+  serial.parallel_levels = false;
+  FeatureConfig parallel = small_config();
+  ASSERT_TRUE(parallel.parallel_levels);  // the default
+  const OrbExtractor a(serial), b(parallel);
+  for (int seed = 1; seed <= 3; ++seed) {
+    cv::Mat img = textured_image(1280, 720, seed);
+    cv::Mat mask(img.size(), CV_8UC1, cv::Scalar(255));
+    cv::circle(mask, {400, 300}, 120, cv::Scalar(0), cv::FILLED);
+    OrbStepTimes ta, tb;
+    const FrameFeatures fa = a.extract(img, mask, &ta), fb = b.extract(img, mask, &tb);
+    ASSERT_EQ(fa.keypoints.size(), fb.keypoints.size());
+    ASSERT_GT(fa.keypoints.size(), 500u);
+    for (std::size_t i = 0; i < fa.keypoints.size(); ++i) {
+      EXPECT_EQ(fa.keypoints[i].pt, fb.keypoints[i].pt) << i;
+      EXPECT_EQ(fa.keypoints[i].octave, fb.keypoints[i].octave) << i;
+      EXPECT_EQ(fa.keypoints[i].angle, fb.keypoints[i].angle) << i;
+    }
+    EXPECT_EQ(cv::norm(fa.descriptors, fb.descriptors, cv::NORM_HAMMING), 0.0);
+    EXPECT_EQ(ta.other_threads_ms, 0.0);  // serial: all on this thread
+    EXPECT_GT(ta.fast_ms + ta.descriptor_ms, 0.0);
+    EXPECT_GT(tb.fast_ms + tb.descriptor_ms, 0.0);
+    // The serial run's levels are timed as their steps, not as the pyramid.
+    EXPECT_LT(ta.pyramid_ms, ta.fast_ms + ta.spread_ms + ta.orientation_ms + ta.descriptor_ms);
+  }
+}
+
 TEST(Orb, LevelTargetsSumToTheTotal) {
   const OrbExtractor orb(small_config());
   int sum = 0;

@@ -197,7 +197,7 @@ double ms_of(const nlohmann::json& j, const char* stage, const char* key) {
 
 void print_run(const std::string& name, const nlohmann::json& j) {
   std::cout << name << ": tracking p50 " << ms_of(j, "tracking", "p50_ms") << " ms, p99 "
-            << ms_of(j, "tracking", "p99_ms") << " ms (thread CPU p50 " << j["tracking_cpu"]["total"].value("p50_ms", 0.0)
+            << ms_of(j, "tracking", "p99_ms") << " ms (CPU p50 " << j["tracking_cpu"]["total"].value("p50_ms", 0.0)
             << ", p99 " << j["tracking_cpu"]["total"].value("p99_ms", 0.0) << " ms; pre-processing p50 "
             << j["tracking_cpu"]["preprocess"].value("p50_ms", 0.0) << ", ORB p50 "
             << j["tracking_cpu"]["orb"].value("p50_ms", 0.0) << " ms); mapping p50 "
@@ -208,7 +208,7 @@ void print_run(const std::string& name, const nlohmann::json& j) {
             << " %, keyframe ATE " << j.value("keyframe_ate_rmse_percent_of_path", -1.0) << " % of path" << std::endl;
   // The per-step table: means add up (orb = pyramid + ... + descriptors, frame = preprocess + orb +
   // frame_rest, total = frame + motion + local_map + other); p50 and p99 show the spread.
-  std::cout << "  tracking thread CPU per frame (ms):  step         mean     p50     p99\n";
+  std::cout << "  tracking CPU per frame (ms):  step         mean     p50     p99\n";
   for (const auto& step : CpuTimes{}.steps) {
     const auto& v = j["tracking_cpu"][step.name];
     std::cout << "    " << std::left << std::setw(12) << step.name << std::right << std::fixed << std::setprecision(3)
