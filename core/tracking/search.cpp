@@ -1,40 +1,57 @@
 // Guided and keyframe matching (see search.hpp).
 #include "core/tracking/search.hpp"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <atomic>
 #include <cmath>
 #include <limits>
+#include <thread>
 
+#include "core/base/stage_clock.hpp"
 #include "core/features/matching.hpp"
 
 namespace qdslam {
 
+// Candidates per task of the projection search: a few tens of microseconds of work each.
+constexpr std::size_t kSearchGrain = 128;
+
+namespace {
+
+// One candidate's best keypoint within its window (keypoint -1: none that passes).
+struct Proposal {
+  int keypoint = -1;
+  int distance = 0;
+};
+
+}  // namespace
+
 int search_by_projection(const FrameData& frame, const PinholeCamera& camera, const SE3d& T_c_w,
                          const std::vector<SearchCandidate>& candidates, const ProjectionSearchOptions& options,
-                         std::vector<LandmarkId>& matches) {
+                         std::vector<LandmarkId>& matches, std::vector<char>* in_image, double* other_threads_ms) {
   const int levels = static_cast<int>(frame.level_scales.size());
   const double log_scale = std::log(frame.level_ratio());
   const Eigen::Vector3d center = T_c_w.inverse().translation();
-  std::vector<int> best_dist(frame.size(), std::numeric_limits<int>::max());
-  for (size_t k = 0; k < frame.size(); ++k)
-    if (matches[k] != kNoId) best_dist[k] = -1;  // already taken before this search
-  std::vector<std::pair<int, int>> proposals;  // (keypoint, candidate)
-  std::vector<int> near;
-  proposals.reserve(candidates.size());
+  std::vector<char> taken(frame.size(), 0);  // matched before this search
+  for (size_t k = 0; k < frame.size(); ++k) taken[k] = matches[k] != kNoId;
+  if (in_image) in_image->assign(candidates.size(), 0);
 
-  for (size_t c = 0; c < candidates.size(); ++c) {
+  auto propose = [&](std::size_t c, std::vector<int>& near) -> Proposal {
     const auto& lm = *candidates[c].landmark;
-    if (lm.descriptor.empty()) continue;
     const Eigen::Vector3d p_c = T_c_w * lm.p_w;
     const auto px = camera.project(p_c);
-    if (!px || !camera.in_image(*px)) continue;
+    if (!px || !camera.in_image(*px)) return {};
+    if (in_image) (*in_image)[c] = 1;
+    if (lm.descriptor.empty()) return {};
     int level = candidates[c].level_hint;
     double view_cos = 1.0;
     if (options.view_checks) {
       const Eigen::Vector3d ray = lm.p_w - center;
       const double dist = ray.norm();
-      if (lm.max_distance > 0 && (dist < 0.8 * lm.min_distance || dist > 1.2 * lm.max_distance)) continue;
+      if (lm.max_distance > 0 && (dist < 0.8 * lm.min_distance || dist > 1.2 * lm.max_distance)) return {};
       view_cos = ray.dot(lm.normal) / dist;
-      if (view_cos < 0.5) continue;
+      if (view_cos < 0.5) return {};
       if (level < 0 && lm.max_distance > 0) {
         level = static_cast<int>(std::ceil(std::log(lm.max_distance / dist) / log_scale));
       }
@@ -52,7 +69,7 @@ int search_by_projection(const FrameData& frame, const PinholeCamera& camera, co
                      max_level, near);
     int best = std::numeric_limits<int>::max(), second = best, best_k = -1, best_level = -1, second_level = -1;
     for (int k : near) {
-      if (best_dist[static_cast<size_t>(k)] < 0) continue;
+      if (taken[static_cast<size_t>(k)]) continue;
       if (!std::isfinite(frame.normalized[static_cast<size_t>(k)].x())) continue;
       const int d = orb_distance(lm.descriptor.ptr<std::uint8_t>(), frame.descriptors.ptr<std::uint8_t>(k));
       const int kl = frame.keypoints[static_cast<size_t>(k)].octave;
@@ -67,11 +84,33 @@ int search_by_projection(const FrameData& frame, const PinholeCamera& camera, co
         second_level = kl;
       }
     }
-    if (best_k < 0 || best > options.max_distance) continue;
-    if (best_level == second_level && best > options.ratio * second) continue;
-    if (best < best_dist[static_cast<size_t>(best_k)]) {
-      best_dist[static_cast<size_t>(best_k)] = best;
-      proposals.push_back({best_k, static_cast<int>(c)});
+    if (best_k < 0 || best > options.max_distance) return {};
+    if (best_level == second_level && best > options.ratio * second) return {};
+    return {best_k, best};
+  };
+  // A candidate's best keypoint depends on the keypoints taken before the search alone, so the
+  // candidates are searched in parallel; their claims are then settled in candidate order, as one
+  // loop over them would (the same matches whatever ran where).
+  std::vector<Proposal> best(candidates.size());
+  const std::thread::id caller = std::this_thread::get_id();
+  std::atomic<double> helpers_ms{0.0};
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, candidates.size(), kSearchGrain), [&](const auto& r) {
+    const bool helper = std::this_thread::get_id() != caller;
+    const double t0 = helper ? thread_cpu_ms() : 0.0;
+    std::vector<int> near;
+    for (std::size_t c = r.begin(); c != r.end(); ++c) best[c] = propose(c, near);
+    if (helper) helpers_ms.fetch_add(thread_cpu_ms() - t0);
+  });
+  if (other_threads_ms) *other_threads_ms += helpers_ms.load();
+  std::vector<int> best_dist(frame.size(), std::numeric_limits<int>::max());
+  std::vector<std::pair<int, int>> proposals;  // (keypoint, candidate)
+  proposals.reserve(candidates.size());
+  for (size_t c = 0; c < candidates.size(); ++c) {
+    const Proposal& p = best[c];
+    if (p.keypoint < 0) continue;
+    if (p.distance < best_dist[static_cast<size_t>(p.keypoint)]) {
+      best_dist[static_cast<size_t>(p.keypoint)] = p.distance;
+      proposals.push_back({p.keypoint, static_cast<int>(c)});
     }
   }
   // A keypoint proposed several times keeps the landmark with the smallest distance (the last

@@ -23,10 +23,14 @@ struct ProjectionSearchOptions {
 
 // For each candidate projecting into the frame, the best unmatched keypoint within the window; a keypoint
 // claimed by two landmarks goes to the closer descriptor. `matches` is per keypoint (kNoId = free) and is
-// extended in place. Returns the number of new matches.
+// extended in place. Returns the number of new matches. `in_image` (optional): per candidate, 1 when
+// it projects into the image. The candidates are searched in parallel (TBB), with the result of one
+// loop over them in order; `other_threads_ms` (optional) is increased by the CPU time that took on
+// other threads than the caller's.
 int search_by_projection(const FrameData& frame, const PinholeCamera& camera, const SE3d& T_c_w,
                          const std::vector<SearchCandidate>& candidates, const ProjectionSearchOptions& options,
-                         std::vector<LandmarkId>& matches);
+                         std::vector<LandmarkId>& matches, std::vector<char>* in_image = nullptr,
+                         double* other_threads_ms = nullptr);
 
 // Brute-force descriptor matching of the frame against the keypoints of a keyframe that have landmarks.
 // Returns per frame keypoint the landmark id (kNoId where unmatched) and the number of matches.

@@ -84,9 +84,11 @@ TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, d
                                 const MapSnapshotPtr& latest, bool mapping_accepts, const cv::Mat& mask) {
   const double t0 = thread_cpu_ms();
   pose_cpu_ms_ = 0;
+  helper_cpu_ms_ = 0;
   TrackingOutput out = process_frame(image, frame_index, timestamp, latest, mapping_accepts, mask);
-  // This thread's CPU time and the pyramid levels' that other threads extracted.
-  out.cpu.total_ms = thread_cpu_ms() - t0 + out.cpu.frame.orb.other_threads_ms;
+  // This thread's CPU time and what its parallel loops ran on other threads: the pyramid's levels
+  // and the projection searches.
+  out.cpu.total_ms = thread_cpu_ms() - t0 + out.cpu.frame.orb.other_threads_ms + helper_cpu_ms_;
   out.cpu.pose_ms = pose_cpu_ms_;
   out.cpu.other_ms = std::max(0.0, out.cpu.total_ms - out.cpu.frame_ms - out.cpu.motion_ms - out.cpu.local_map_ms);
   return out;
@@ -126,6 +128,13 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
     adopt_pending_bow();
   }
 
+  // A step's CPU: this thread's lap and what the step's searches ran on other threads since the last step.
+  double helpers_counted = 0;
+  auto step = [&](double& field) {
+    lap(field);
+    field += helper_cpu_ms_ - helpers_counted;
+    helpers_counted = helper_cpu_ms_;
+  };
   SE3d T_c_w = last_ ? last_->T_c_w : SE3d::Identity();
   std::vector<LandmarkId> matches(frame->size(), kNoId);
   KeyframeId reference = last_ ? last_->reference : kNoId;
@@ -133,7 +142,7 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
   std::string why;
   if (state_ == TrackingState::kNotInitialized || state_ == TrackingState::kInitializing) {
     const bool back = previous_ && return_to_previous(*frame, T_c_w, matches, reference, why);
-    lap(out.cpu.local_map_ms);
+    step(out.cpu.local_map_ms);
     if (!back) {
       try_initialize(frame, out);
       // The new map's InitialMapRequest sends the lost one to the atlas: going back to it from
@@ -153,19 +162,19 @@ TrackingOutput Tracker::process_frame(const cv::Mat& image, std::size_t frame_in
       std::fill(matches.begin(), matches.end(), kNoId);
       ok = track_reference(*frame, T_c_w, matches);
     }
-    lap(out.cpu.motion_ms);
+    step(out.cpu.motion_ms);
     if (ok) {
       out.tracked = track_local_map(*frame, T_c_w, matches, reference);
       ok = out.tracked >= cfg_.min_tracked;
     }
-    lap(out.cpu.local_map_ms);
+    step(out.cpu.local_map_ms);
     if (!ok) {
       why = "only " + std::to_string(out.tracked) + " landmarks tracked (< " + std::to_string(cfg_.min_tracked) + ")";
     }
   } else {  // LOST
     ok = relocalize(*frame, T_c_w, matches, reference, why);
     if (ok) out.tracked = static_cast<int>(count_matches(matches));
-    lap(out.cpu.local_map_ms);
+    step(out.cpu.local_map_ms);
   }
 
   if (!ok) {
@@ -431,7 +440,7 @@ bool Tracker::track_with_motion(const FrameData& f, SE3d& T_c_w, std::vector<Lan
   for (size_t k = 0; k < last_->matches.size(); ++k)
     if (last_->matches[k] != kNoId) last_kp.emplace(last_->matches[k], static_cast<int>(k));
   auto search = [&] {
-    search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches);
+    search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches, nullptr, &helper_cpu_ms_);
     std::vector<FeatureMatch> fm;
     for (size_t k = 0; k < matches.size(); ++k)
       if (matches[k] != kNoId) fm.push_back({last_kp.at(matches[k]), static_cast<int>(k), 0});
@@ -514,18 +523,17 @@ int Tracker::track_local_map(const FrameData& f, SE3d& T_c_w, std::vector<Landma
       if (const auto* lm = map_->landmark(l)) cands.push_back({lm, -1});
     }
   }
-  // Visibility statistics for landmark culling in local mapping.
-  for (const auto& c : cands) {
-    const Eigen::Vector3d p_c = T_c_w * c.landmark->p_w;
-    const auto px = builder_.camera().project(p_c);
-    if (px && builder_.camera().in_image(*px)) ++visibility_[c.landmark->id].first;
-  }
-  for (LandmarkId l : matched) ++visibility_[l].first;
   ProjectionSearchOptions o;
   o.radius_px = cfg_.search_radius_px * (state_ == TrackingState::kRelocalized ? 1.5 : 0.5);
   o.max_distance = 80;
   o.ratio = 0.8;
-  search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches);
+  std::vector<char> in_image;
+  search_by_projection(f, builder_.camera(), T_c_w, cands, o, matches, &in_image, &helper_cpu_ms_);
+  // Visibility statistics for landmark culling in local mapping: the candidates in the image and
+  // the landmarks matched before the search.
+  for (std::size_t c = 0; c < cands.size(); ++c)
+    if (in_image[c]) ++visibility_[cands[c].landmark->id].first;
+  for (LandmarkId l : matched) ++visibility_[l].first;
   return optimize(f, T_c_w, matches);
 }
 

@@ -134,6 +134,7 @@ class Tracker {
   std::uint32_t stamp_ = 0;
   // CPU time of optimize() since process() began (TrackingProfile::pose_ms).
   mutable double pose_cpu_ms_ = 0;
+  double helper_cpu_ms_ = 0;  // of this process() call: CPU its projection searches ran on other threads
   // Relocalisation's keyframe ranking: the vocabulary (null = thumbnails) and the bag-of-words
   // vector of each keyframe of the map with id bow_map_, computed when first needed.
   // Keyframes' vectors are computed when tracking asks for the keyframe (a millisecond then, not
