@@ -230,7 +230,7 @@ TrackingOutput SlamSystem::track(const cv::Mat& image, std::size_t index, double
   const bool accepts = mode_ == RunMode::kSequential || !mapping_.full();
   TrackingOutput out = tracker_.process(image, index, timestamp, map(), accepts, mask);
   const double ms = ms_since(t0);
-  const double cpu = thread_cpu_ms() - cpu0;
+  const double cpu = thread_cpu_ms() - cpu0 + out.cpu.other_threads_ms;  // its parallel work included
   {
     std::lock_guard lock(mutex_);
     timings_.tracking_ms.push_back(ms);

@@ -88,7 +88,8 @@ TrackingOutput Tracker::process(const cv::Mat& image, std::size_t frame_index, d
   TrackingOutput out = process_frame(image, frame_index, timestamp, latest, mapping_accepts, mask);
   // This thread's CPU time and what its parallel loops ran on other threads: the pyramid's levels
   // and the projection searches.
-  out.cpu.total_ms = thread_cpu_ms() - t0 + out.cpu.frame.orb.other_threads_ms + helper_cpu_ms_;
+  out.cpu.other_threads_ms = out.cpu.frame.orb.other_threads_ms + helper_cpu_ms_;
+  out.cpu.total_ms = thread_cpu_ms() - t0 + out.cpu.other_threads_ms;
   out.cpu.pose_ms = pose_cpu_ms_;
   out.cpu.other_ms = std::max(0.0, out.cpu.total_ms - out.cpu.frame_ms - out.cpu.motion_ms - out.cpu.local_map_ms);
   return out;

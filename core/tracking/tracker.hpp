@@ -32,6 +32,9 @@ struct TrackingProfile {
   double pose_ms = 0;       // of motion_ms and local_map_ms: the pose optimisations
   double other_ms = 0;      // initialisation, keyframe decision, bookkeeping
   double total_ms = 0;
+  // Of total_ms, what the call's parallel work (the pyramid's levels, the projection searches) ran
+  // on TBB's worker threads: a caller timing the call by its own thread's CPU clock adds this.
+  double other_threads_ms = 0;
 };
 
 struct TrackingOutput {

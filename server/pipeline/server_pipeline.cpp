@@ -303,7 +303,7 @@ void ServerPipeline::track(const Prepared& p) {
   }
   FrameTiming timing;
   timing.track_ms = ms_since(t0);
-  timing.track_cpu_ms = thread_cpu_ms() - cpu0;
+  timing.track_cpu_ms = thread_cpu_ms() - cpu0 + out.cpu.other_threads_ms;  // its parallel work included
   tracking_cpu_us_ += static_cast<std::uint64_t>(timing.track_cpu_ms * 1e3);
   tracking_stats_.add_latency(timing.track_ms);
   tracking_stats_.add_processed();

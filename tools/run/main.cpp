@@ -410,8 +410,9 @@ int run(const Options& opt) {
                        {"loop_closing", timing_summary(t.loop_ms)}};
   {
     // The stages' shares of the process's CPU over the sweep (before the dense finish): tracking's
-    // calls, local mapping's thread, the densifier's background threads; `other` is the rest
-    // (reading and decoding frames, OpenCV's and TBB's workers, the main thread's bookkeeping).
+    // calls (their parallel work on TBB's workers included), local mapping's thread, the densifier's background
+    // threads; `other` is the rest (reading and decoding frames, OpenCV's and TBB's workers, the main thread's
+    // bookkeeping).
     const double process = process_cpu_ms();
     const double densify = dense.enabled() ? dense.stats().background_cpu_ms : 0.0;
     const double other = std::max(0.0, process - t.tracking_cpu_ms - t.mapping_thread_cpu_ms - densify);
