@@ -8,3 +8,8 @@ find_library(QDSLAM_ZSTD_LIBRARY zstd REQUIRED)
 find_path(QDSLAM_ZSTD_INCLUDE_DIR zstd.h REQUIRED)
 target_link_libraries(qdslam_io PRIVATE ${QDSLAM_ZSTD_LIBRARY})
 target_include_directories(qdslam_io SYSTEM PRIVATE ${QDSLAM_ZSTD_INCLUDE_DIR})
+# PNG frames are inflated with libdeflate (Debian's libdeflate-dev; no CMake package): png_decode.hpp.
+find_library(QDSLAM_DEFLATE_LIBRARY deflate REQUIRED)
+find_path(QDSLAM_DEFLATE_INCLUDE_DIR libdeflate.h REQUIRED)
+target_link_libraries(qdslam_io PRIVATE ${QDSLAM_DEFLATE_LIBRARY})
+target_include_directories(qdslam_io SYSTEM PRIVATE ${QDSLAM_DEFLATE_INCLUDE_DIR})
