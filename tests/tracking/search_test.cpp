@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <limits>
 #include <random>
 
@@ -106,34 +107,29 @@ int search_in_order(const SearchScene& s, const ProjectionSearchOptions& o, std:
       if (view_cos < 0.5) continue;
       if (level < 0) level = static_cast<int>(std::ceil(std::log(lm.max_distance / dist) / log_scale));
     }
-    int lo = 0, hi = levels - 1;
-    double radius = o.radius_px;
-    if (level >= 0) {
-      level = std::clamp(level, 0, levels - 1);
-      lo = std::max(0, level - 1);
-      hi = std::min(levels - 1, level + 1);
-      radius *= f.level_scales[static_cast<std::size_t>(level)];
-    }
-    if (view_cos < 0.998) radius *= 1.25;
+    // A known level: the window scaled by it, and the levels next to it; else every level.
+    const bool known = level >= 0;
+    const int at = std::min(std::max(level, 0), levels - 1);
+    const int lo = known ? std::max(at - 1, 0) : 0, hi = known ? std::min(at + 1, levels - 1) : levels - 1;
+    const double radius =
+        o.radius_px * (known ? f.level_scales[static_cast<std::size_t>(at)] : 1.0) * (view_cos < 0.998 ? 1.25 : 1.0);
     f.grid.query({static_cast<float>(px->x()), static_cast<float>(px->y())}, static_cast<float>(radius), lo, hi, near);
-    int best = std::numeric_limits<int>::max(), second = best, best_k = -1, best_level = -1, second_level = -1;
-    for (int k : near) {
-      if (best_dist[static_cast<std::size_t>(k)] < 0) continue;
-      const int d = orb_distance(lm.descriptor.ptr<std::uint8_t>(), f.descriptors.ptr<std::uint8_t>(k));
-      const int kl = f.keypoints[static_cast<std::size_t>(k)].octave;
-      if (d < best) {
-        second = best;
-        second_level = best_level;
-        best = d;
-        best_k = k;
-        best_level = kl;
-      } else if (d < second) {
-        second = d;
-        second_level = kl;
-      }
-    }
-    if (best_k < 0 || best > o.max_distance) continue;
-    if (best_level == second_level && best > o.ratio * second) continue;
+    // The free keypoints in the window by descriptor distance, ties in window order: the first is
+    // the best, the next the second best.
+    struct Near {
+      int distance, keypoint, level;
+    };
+    std::vector<Near> ranked;
+    for (int k : near)
+      if (best_dist[static_cast<std::size_t>(k)] >= 0)
+        ranked.push_back({orb_distance(lm.descriptor.ptr<std::uint8_t>(), f.descriptors.ptr<std::uint8_t>(k)), k,
+                          f.keypoints[static_cast<std::size_t>(k)].octave});
+    std::stable_sort(ranked.begin(), ranked.end(),
+                     [](const Near& a, const Near& b) { return a.distance < b.distance; });
+    if (ranked.empty() || ranked[0].distance > o.max_distance) continue;
+    if (ranked.size() > 1 && ranked[0].level == ranked[1].level && ranked[0].distance > o.ratio * ranked[1].distance)
+      continue;
+    const int best = ranked[0].distance, best_k = ranked[0].keypoint;
     if (best < best_dist[static_cast<std::size_t>(best_k)]) {
       best_dist[static_cast<std::size_t>(best_k)] = best;
       winner[static_cast<std::size_t>(best_k)] = static_cast<int>(c);
