@@ -143,24 +143,21 @@ cv::Mat decode_png(std::span<const std::uint8_t> file, const std::string& name) 
   cv::Mat out(static_cast<int>(height), static_cast<int>(width), CV_8UC(channels));
   const std::vector<std::uint8_t> zeros(row_bytes, 0);
   const std::uint8_t* prior = zeros.data();
+  const auto c = static_cast<std::size_t>(channels);
   for (std::uint32_t y = 0; y < height; ++y) {
     std::uint8_t* filtered = raw.data() + static_cast<std::size_t>(y) * (row_bytes + 1);
     const std::uint8_t filter = filtered[0];
     if (filter > 4)
       throw damaged("row " + std::to_string(y) + " has the unknown filter type " + std::to_string(filter));
+    // Unfiltered in place (the next row's filter reads this one as the file has it), then copied
+    // into the Mat while it is in the cache, red and blue swapped as OpenCV orders colour.
     std::uint8_t* row = filtered + 1;
-    unfilter(filter, row, prior, row_bytes, static_cast<std::size_t>(channels));
+    unfilter(filter, row, prior, row_bytes, c);
     prior = row;
-  }
-  // Into the Mat, red and blue swapped as OpenCV orders colour (the rows stay in `raw` until then:
-  // each row's filter read the row above it unfiltered).
-  for (std::uint32_t y = 0; y < height; ++y) {
-    const std::uint8_t* row = raw.data() + static_cast<std::size_t>(y) * (row_bytes + 1) + 1;
     std::uint8_t* dst = out.ptr<std::uint8_t>(static_cast<int>(y));
-    if (channels == 1) {
+    if (c == 1) {
       std::memcpy(dst, row, row_bytes);
     } else {
-      const auto c = static_cast<std::size_t>(channels);
       for (std::size_t x = 0; x < row_bytes; x += c) {
         dst[x] = row[x + 2];
         dst[x + 1] = row[x + 1];
