@@ -51,7 +51,7 @@ class DenseController;
 struct FrameTiming {
   std::uint64_t sequence = 0;  // the source's frame number
   double track_ms = 0.0;       // SlamSystem::track, wall clock (sequential mapping: with the mapping it triggers)
-  double track_cpu_ms = 0.0;   // the same call, CPU time of the tracking thread
+  double track_cpu_ms = 0.0;   // the same call's CPU time (its parallel work on TBB's workers too)
   double publish_pose_ms = 0.0;  // the pose hand-off to the sink (0 when no pose)
   bool pose = false;           // a pose was published
 };
@@ -182,7 +182,7 @@ class ServerPipeline {
   StageStats capture_stats_{"capture"};
   StageStats decode_stats_{"preprocess"};
   StageStats tracking_stats_{"tracking"};
-  std::atomic<std::uint64_t> tracking_cpu_us_{0};  // thread CPU of every track() call (status: tracking cpu_s)
+  std::atomic<std::uint64_t> tracking_cpu_us_{0};  // CPU of every track() call (status: tracking cpu_s)
   StageStats pose_stats_{"publish_pose"};
   StageStats latency_stats_{"capture_to_pose"};
   StageStats postprocess_stats_{"postprocess"};
