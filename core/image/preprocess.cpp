@@ -232,11 +232,16 @@ void filter_near_edges(cv::Mat& image, int op, const cv::Mat& kernel) {
     const cv::Point at = block_at(i) + (grown.tl() - cv::Point(t.x - rx, t.y - ry));
     image(grown).copyTo(mosaic(cv::Rect(at, grown.size())));
   }
-  cv::Mat filtered;
-  cv::morphologyEx(mosaic, filtered, op, kernel);
+  // In place by running maxima of rows (dilate_in_place(): OpenCV's result, a fraction of its
+  // cost for a disc). An erosion is the dilation of the complement: the minimum over the kernel
+  // is the complement of the complement's maximum, and the margin an erosion reads as 255 becomes
+  // the 0 a dilation reads outside the image.
+  if (op == cv::MORPH_ERODE) cv::bitwise_not(mosaic, mosaic);
+  dilate_in_place(mosaic, kernel);
+  if (op == cv::MORPH_ERODE) cv::bitwise_not(mosaic, mosaic);
   for (int i = 0; i < n; ++i) {
     const cv::Rect& t = mixed[static_cast<std::size_t>(i)];
-    filtered(cv::Rect(block_at(i) + cv::Point(rx, ry), t.size())).copyTo(image(t));
+    mosaic(cv::Rect(block_at(i) + cv::Point(rx, ry), t.size())).copyTo(image(t));
   }
 }
 
