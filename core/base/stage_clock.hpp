@@ -2,8 +2,10 @@
 // time also counts the time other processes hold the core, CPU time of the stage's thread does not).
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <ctime>
+#include <thread>
 
 namespace qdslam {
 
@@ -46,6 +48,29 @@ class CpuLap {
 
  private:
   double t_;
+};
+
+// The CPU time that parallel work handed out by one thread took on other threads (TBB's
+// workers), which that thread's own CPU clock does not see: each piece of the work runs through
+// run(), which times it when it runs elsewhere than on the thread that constructed this.
+class OtherThreadsCpu {
+ public:
+  template <class F>
+  void run(F&& work) {
+    if (std::this_thread::get_id() == owner_) {
+      work();
+      return;
+    }
+    const double t0 = thread_cpu_ms();
+    work();
+    ms_.fetch_add(thread_cpu_ms() - t0, std::memory_order_relaxed);
+  }
+  // After the parallel work has ended (its join orders the additions before this read).
+  double ms() const { return ms_.load(std::memory_order_relaxed); }
+
+ private:
+  std::thread::id owner_ = std::this_thread::get_id();
+  std::atomic<double> ms_{0.0};
 };
 
 }  // namespace qdslam

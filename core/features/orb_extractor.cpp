@@ -9,7 +9,6 @@
 #include <numbers>
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
-#include <thread>
 
 #include "core/base/error.hpp"
 #include "core/base/stage_clock.hpp"
@@ -356,17 +355,15 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
     std::vector<cv::KeyPoint> keypoints;
     cv::Mat descriptors;
     OrbStepTimes times;
-    double cpu_ms = 0;
-    std::thread::id thread;
   };
   std::vector<Level> levels(static_cast<size_t>(config_.pyramid_levels));
+  OtherThreadsCpu helpers;
   auto run_level = [&](int l) {
     Level& lv = levels[static_cast<size_t>(l)];
-    const double t0 = thread_cpu_ms();
-    lv.thread = std::this_thread::get_id();
-    lv.keypoints = describe_level(lv.img, valid_mask, l, out.level_scales[static_cast<size_t>(l)], lv.descriptors,
-                                  times ? &lv.times : nullptr);
-    lv.cpu_ms = thread_cpu_ms() - t0;
+    helpers.run([&] {
+      lv.keypoints = describe_level(lv.img, valid_mask, l, out.level_scales[static_cast<size_t>(l)], lv.descriptors,
+                                    times ? &lv.times : nullptr);
+    });
   };
   tbb::task_group tasks;
   int built = 0;
@@ -406,17 +403,17 @@ FrameFeatures OrbExtractor::extract(const cv::Mat& gray, const cv::Mat& valid_ma
     }
   }
   tasks.wait();
-  if (times) clock.restart();
-  const std::thread::id caller = std::this_thread::get_id();
+  if (times) {
+    clock.restart();
+    times->other_threads_ms += helpers.ms();
+  }
   std::vector<cv::Mat> descriptors;
   for (int l = 0; l < built; ++l) {
     Level& lv = levels[static_cast<size_t>(l)];
-    if (times) {
+    if (times)
       for (double OrbStepTimes::*step : {&OrbStepTimes::fast_ms, &OrbStepTimes::spread_ms,
                                          &OrbStepTimes::orientation_ms, &OrbStepTimes::descriptor_ms})
         times->*step += lv.times.*step;
-      if (lv.thread != caller) times->other_threads_ms += lv.cpu_ms;
-    }
     if (lv.keypoints.empty()) continue;
     out.keypoints.insert(out.keypoints.end(), lv.keypoints.begin(), lv.keypoints.end());
     descriptors.push_back(lv.descriptors);

@@ -4,10 +4,8 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
-#include <atomic>
 #include <cmath>
 #include <limits>
-#include <thread>
 
 #include "core/base/stage_clock.hpp"
 #include "core/features/matching.hpp"
@@ -92,16 +90,14 @@ int search_by_projection(const FrameData& frame, const PinholeCamera& camera, co
   // candidates are searched in parallel; their claims are then settled in candidate order, as one
   // loop over them would (the same matches whatever ran where).
   std::vector<Proposal> best(candidates.size());
-  const std::thread::id caller = std::this_thread::get_id();
-  std::atomic<double> helpers_ms{0.0};
+  OtherThreadsCpu helpers;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, candidates.size(), kSearchGrain), [&](const auto& r) {
-    const bool helper = std::this_thread::get_id() != caller;
-    const double t0 = helper ? thread_cpu_ms() : 0.0;
-    std::vector<int> near;
-    for (std::size_t c = r.begin(); c != r.end(); ++c) best[c] = propose(c, near);
-    if (helper) helpers_ms.fetch_add(thread_cpu_ms() - t0);
+    helpers.run([&] {
+      std::vector<int> near;
+      for (std::size_t c = r.begin(); c != r.end(); ++c) best[c] = propose(c, near);
+    });
   });
-  if (other_threads_ms) *other_threads_ms += helpers_ms.load();
+  if (other_threads_ms) *other_threads_ms += helpers.ms();
   std::vector<int> best_dist(frame.size(), std::numeric_limits<int>::max());
   std::vector<std::pair<int, int>> proposals;  // (keypoint, candidate)
   proposals.reserve(candidates.size());
