@@ -2,8 +2,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <cstdio>
-#include <memory>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <string>
@@ -22,31 +20,18 @@ namespace qdslam::io_detail {
 
 namespace fs = std::filesystem;
 
-namespace {
-
-// A whole file's bytes (empty when it cannot be opened).
-std::vector<std::uint8_t> file_bytes(const std::string& path) {
-  std::vector<std::uint8_t> bytes;
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(path.c_str(), "rb"), &std::fclose);
-  if (!f) return bytes;
-  std::uint8_t block[1 << 16];
-  for (std::size_t n; (n = std::fread(block, 1, sizeof block, f.get())) > 0;)
-    bytes.insert(bytes.end(), block, block + n);
-  return bytes;
-}
-
-}  // namespace
-
 cv::Mat read_frame_image(const std::string& path) {
   cv::Mat img;
   try {
     // PNG frames (the generator's, most recordings' exports) through the fast path, the rest and
     // the PNG variants it leaves out through OpenCV: the same image either way.
     if (to_lower(fs::path(path).extension().string()) == ".png") {
-      const std::vector<std::uint8_t> bytes = file_bytes(path);
+      // A missing file is named below, as for the other formats.
+      std::string bytes = is_file(path) ? read_file(path) : std::string();
       if (!bytes.empty()) {
-        img = decode_png(bytes, path);
-        if (img.empty()) img = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+        const cv::Mat data(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());  // the bytes, not copied
+        img = decode_png({data.ptr<std::uint8_t>(), bytes.size()}, path);
+        if (img.empty()) img = cv::imdecode(data, cv::IMREAD_UNCHANGED);
       }
     } else {
       img = cv::imread(path, cv::IMREAD_UNCHANGED);
