@@ -41,7 +41,7 @@ struct StageOptions {
   LanePolicy policy = LanePolicy::kBlocking;  // of the input lane (threaded mode)
   std::size_t capacity = 1;                   // of the input lane (kLatestWins: always 1)
   RunMode mode = RunMode::kThreaded;
-  StageThreadOptions thread;  // of its thread (threaded mode): e.g. a lower priority
+  StageThreadOptions thread{};  // of its thread (threaded mode): e.g. a lower priority
 };
 
 template <class T>

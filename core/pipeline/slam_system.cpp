@@ -12,9 +12,8 @@ SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, 
       mode_(mode),
       tracker_(tracker_config(config), camera),
       mapper_(config.mapping, camera),
-      mapping_(
-          {"local_mapping", LanePolicy::kBlocking, static_cast<std::size_t>(config.mapping.queue_capacity), mode, {}},
-          [this](MappingRequest& req) { run_mapping(req); }) {
+      mapping_({"local_mapping", LanePolicy::kBlocking, static_cast<std::size_t>(config.mapping.queue_capacity), mode},
+               [this](MappingRequest& req) { run_mapping(req); }) {
   if (config_.loop.enabled || config_.loop.merge_maps) {
     if (config_.tracking.vocabulary.empty()) {
       log().warn(

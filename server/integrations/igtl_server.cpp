@@ -172,7 +172,7 @@ IgtlServer::IgtlServer(const OpenIgtlinkConfig& config) : config_(config) {
     throw IoError("openigtlink: eventfd failed: " + errno_text());
   }
   const auto encoder = [](const char* name) {
-    return StageOptions{name, LanePolicy::kLatestWins, 1, RunMode::kThreaded, {}};
+    return StageOptions{name, LanePolicy::kLatestWins, 1, RunMode::kThreaded};
   };
   dense_ = std::make_unique<Stage<Stamped>>(encoder("igtl_dense"), [this](Stamped& s) {
     broadcast(kDense,
@@ -324,10 +324,8 @@ void IgtlServer::accept_client() {
     Client* raw = c.get();
     c->out[static_cast<std::size_t>(ch)] = std::make_unique<Stage<igtl_wire::Bytes>>(
         StageOptions{"igtl client " + std::to_string(id) + " " + kNames[static_cast<std::size_t>(ch)],
-                     stream ? LanePolicy::kDropOldest : LanePolicy::kLatestWins,
-                     stream ? kStreamDepth : 1,
-                     RunMode::kThreaded,
-                     {}},
+                     stream ? LanePolicy::kDropOldest : LanePolicy::kLatestWins, stream ? kStreamDepth : 1,
+                     RunMode::kThreaded},
         [raw](igtl_wire::Bytes& m) { raw->send(m); });
   }
   {

@@ -84,7 +84,7 @@ ServerPipeline::ServerPipeline(ServerConfig config, std::unique_ptr<Reconnecting
   if (done_fd_ < 0) throw Error("eventfd failed");
   graph_ = std::make_unique<Graph>(*this, config_.source.decode_threads);
   publish_ = std::make_unique<Stage<std::function<void()>>>(
-      StageOptions{"publish_map", LanePolicy::kLatestWins, 1, RunMode::kThreaded, {}},
+      StageOptions{"publish_map", LanePolicy::kLatestWins, 1, RunMode::kThreaded},
       [](std::function<void()>& job) { job(); });
   commands_ = std::make_unique<ServerCommands>(*this);
   std::lock_guard lock(slam_mutex_);

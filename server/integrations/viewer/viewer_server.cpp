@@ -415,7 +415,7 @@ ViewerServer::Impl::Impl(const ViewerConfig& config, std::string mode_in, std::s
   port = acceptor.local_endpoint().port();
 
   const auto encoder = [](const char* name) {
-    return StageOptions{name, LanePolicy::kLatestWins, 1, RunMode::kThreaded, {}};
+    return StageOptions{name, LanePolicy::kLatestWins, 1, RunMode::kThreaded};
   };
   const auto max_dense = static_cast<std::size_t>(cfg.max_cloud_points);
   const auto max_sparse = static_cast<std::size_t>(cfg.max_sparse_points);
@@ -442,7 +442,7 @@ ViewerServer::Impl::Impl(const ViewerConfig& config, std::string mode_in, std::s
     broadcast(kFrame, binary_message(viewer_wire::frame(j.stamp, small.cols, small.rows, j.features, jpeg)));
   });
   command_stage = std::make_unique<Stage<CommandJob>>(
-      StageOptions{"viewer_commands", LanePolicy::kBlocking, 16, RunMode::kThreaded, {}}, [this](CommandJob& job) {
+      StageOptions{"viewer_commands", LanePolicy::kBlocking, 16, RunMode::kThreaded}, [this](CommandJob& job) {
         transport::CommandReply r;
         try {
           r = handler(job.parsed.command);
