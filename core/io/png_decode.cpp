@@ -79,6 +79,30 @@ void unfilter(std::uint8_t filter, std::uint8_t* row, const std::uint8_t* prior,
   }
 }
 
+// The Sub filter undone and the row copied out (red and blue swapped) in one pass, with the running
+// sums of each channel in registers: the in-place loop of unfilter() waits on the store of the byte
+// a pixel to the left before it can add it, which makes Sub, the filter most encoders choose for
+// photographs, the slowest part of decoding after the inflation.
+template <std::size_t C>
+void unfilter_sub_into(std::uint8_t* row, std::uint8_t* dst, std::size_t n) {
+  std::uint8_t sum[C];
+  for (std::size_t k = 0; k < C; ++k) sum[k] = 0;
+  for (std::size_t i = 0; i < n; i += C) {
+    for (std::size_t k = 0; k < C; ++k) {
+      sum[k] = static_cast<std::uint8_t>(sum[k] + row[i + k]);
+      row[i + k] = sum[k];
+    }
+    if constexpr (C == 1) {
+      dst[i] = sum[0];
+    } else {
+      dst[i] = sum[2];
+      dst[i + 1] = sum[1];
+      dst[i + 2] = sum[0];
+      if constexpr (C == 4) dst[i + 3] = sum[3];
+    }
+  }
+}
+
 }  // namespace
 
 cv::Mat decode_png(std::span<const std::uint8_t> file, const std::string& name) {
@@ -152,9 +176,19 @@ cv::Mat decode_png(std::span<const std::uint8_t> file, const std::string& name) 
     // Unfiltered in place (the next row's filter reads this one as the file has it), then copied
     // into the Mat while it is in the cache, red and blue swapped as OpenCV orders colour.
     std::uint8_t* row = filtered + 1;
-    unfilter(filter, row, prior, row_bytes, c);
-    prior = row;
     std::uint8_t* dst = out.ptr<std::uint8_t>(static_cast<int>(y));
+    const std::uint8_t* above = prior;
+    prior = row;
+    if (filter == 1) {
+      if (c == 1)
+        unfilter_sub_into<1>(row, dst, row_bytes);
+      else if (c == 3)
+        unfilter_sub_into<3>(row, dst, row_bytes);
+      else
+        unfilter_sub_into<4>(row, dst, row_bytes);
+      continue;
+    }
+    unfilter(filter, row, above, row_bytes, c);
     if (c == 1) {
       std::memcpy(dst, row, row_bytes);
     } else {
