@@ -45,6 +45,7 @@ class ImageListSource final : public FrameSource {
                   std::optional<CameraIntrinsics> calibration, double fps, cv::Mat mask = {});
 
   std::optional<Frame> next() override;
+  bool skip() override;
   std::size_t size() const override { return entries_.size(); }
   std::string description() const override { return description_; }
   std::optional<CameraIntrinsics> calibration() const override { return calibration_; }
@@ -58,7 +59,7 @@ class ImageListSource final : public FrameSource {
   double fps_ = 0.0;
   cv::Mat mask_;
   std::size_t next_ = 0;
-  cv::Size frame_size_;  // of the first frame; every later frame must match
+  cv::Size frame_size_;  // of the first frame decoded; every later frame must match
 };
 
 // The KITTI image folder of `dir` (image_l, image_0 or image_2 with images), if any.

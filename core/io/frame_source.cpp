@@ -18,6 +18,12 @@ DatasetFormat parse_dataset_format(const std::string& name) {
   throw ConfigError("dataset format '" + name + "' is not known; allowed: auto, synth, tum, kitti, video");
 }
 
+std::size_t skip_frames(FrameSource& source, std::size_t count) {
+  std::size_t skipped = 0;
+  while (skipped < count && source.skip()) ++skipped;
+  return skipped;
+}
+
 std::unique_ptr<FrameSource> open_dataset(const std::string& path, DatasetFormat format) {
   namespace fs = std::filesystem;
   const fs::path p(path);

@@ -32,6 +32,9 @@ class FrameSource {
   virtual ~FrameSource() = default;
   // Next frame, or nullopt at the end. A frame file that cannot be read throws IoError naming it.
   virtual std::optional<Frame> next() = 0;
+  // Moves past the next frame without decoding it where the source can (image files are not even
+  // read; a video's frame is grabbed, not converted); false at the end.
+  virtual bool skip() { return next().has_value(); }
   // Number of frames if known (0 = unknown, e.g. some video containers).
   virtual std::size_t size() const = 0;
   virtual std::string description() const = 0;
@@ -43,6 +46,9 @@ class FrameSource {
   // view, 0 = outside; same size as the frames), or an empty Mat when there is none.
   virtual cv::Mat fov_mask() const { return {}; }
 };
+
+// Skips up to `count` frames (skip()); returns how many there were.
+std::size_t skip_frames(FrameSource& source, std::size_t count);
 
 enum class DatasetFormat { kAuto, kSynth, kTum, kKitti, kVideo };
 

@@ -112,7 +112,7 @@ std::optional<Frame> ImageListSource::next() {
   f.image = read_frame_image(e.path);
   f.T_w_c_gt = e.T_w_c_gt;
   f.name = fs::path(e.path).filename().string();
-  if (next_ == 0) {
+  if (frame_size_.empty()) {
     frame_size_ = f.image.size();
   } else if (f.image.size() != frame_size_) {
     throw IoError(e.path + ": image is " + std::to_string(f.image.cols) + "x" + std::to_string(f.image.rows) +
@@ -121,6 +121,12 @@ std::optional<Frame> ImageListSource::next() {
   }
   ++next_;
   return f;
+}
+
+bool ImageListSource::skip() {
+  if (next_ >= entries_.size()) return false;
+  ++next_;
+  return true;
 }
 
 std::optional<fs::path> kitti_image_dir(const fs::path& dir) {

@@ -55,6 +55,17 @@ class VideoSource final : public FrameSource {
     return f;
   }
 
+  bool skip() override {
+    bool ok = false;
+    try {
+      ok = cap_.grab();
+    } catch (const cv::Exception& e) {
+      throw IoError(path_ + ": cannot read frame " + std::to_string(index_) + ": " + e.what());
+    }
+    if (ok) ++index_;
+    return ok;
+  }
+
   std::size_t size() const override { return size_; }
   std::string description() const override {
     return "video " + path_ + " (" + (size_ ? std::to_string(size_) + " frames" : std::string("length unknown")) +

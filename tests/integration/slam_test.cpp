@@ -302,6 +302,24 @@ TEST_F(SynthSlam, RelocalisesARolledCameraByItsWords) {
   EXPECT_LT(out.T_w_c->linear().col(0).dot(kf.T_w_c.linear().col(0)), -0.99) << "rolled by 180 degrees";
 }
 
+TEST_F(SynthSlam, ARunFromAStartFrameIsBackfilledFromIt) {
+  // --start-frame skips frames unread, in the run and in the back-fill: the poses are of the frames
+  // from it, each at its own time and place.
+  const std::string out_dir = dir_->str("start_frame");
+  const auto r = testing::run_program(QDSLAM_RUN_EXE, "--dataset " + dir_->str("seq") + " --output " + out_dir +
+                                                          " --no-dense --quiet --start-frame 20 --max-frames 50");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const Trajectory live = read_tum(out_dir + "/trajectory.tum");
+  const Trajectory full = read_tum(out_dir + "/trajectory_full.tum");
+  const Trajectory gt = read_tum(dir_->str("seq") + "/groundtruth.tum");
+  ASSERT_LT(live.size(), 50u) << "the first frames should have no live pose";
+  ASSERT_EQ(full.size(), 50u) << r.output;
+  for (std::size_t i = 0; i < full.size(); ++i) EXPECT_DOUBLE_EQ(full[i].timestamp, gt[20 + i].timestamp) << i;
+  const Trajectory gt_run(gt.begin() + 20, gt.begin() + 70);
+  EXPECT_LT(evaluate_trajectory(full, gt_run).ate_rmse_percent,
+            1.5 * evaluate_trajectory(live, gt_run).ate_rmse_percent + 0.1);
+}
+
 TEST_F(SynthSlam, FramesWithoutALivePoseAreBackfilled) {
   // Frames tracking cannot pose live (here those before initialisation) are localised afterwards
   // against the final map, and where they are is right.

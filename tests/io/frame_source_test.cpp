@@ -223,6 +223,27 @@ TEST(FrameSource, CorruptImageIsAnErrorNamingTheFile) {
   EXPECT_THAT(error_of([&] { src->next(); }), HasSubstr("000001.png"));
 }
 
+TEST(FrameSource, SkippedFramesAreNotRead) {
+  // A skipped frame is passed unread (its damage goes unnoticed), the next one keeps its index, and
+  // the size check starts at the first frame decoded.
+  test::TempDir dir;
+  write_image(dir.path() / "000000.png", test_image(0));
+  dir.write("000001.png", std::string("\x89PNG\r\n\x1a\n", 8) + "this is not image data");
+  write_image(dir.path() / "000002.png", test_image(2, {32, 16}));
+  write_image(dir.path() / "000003.png", test_image(3));
+  auto src = open_dataset(dir.path().string());
+  ASSERT_EQ(src->size(), 4u);
+  EXPECT_EQ(skip_frames(*src, 2), 2u);
+  auto f = src->next();
+  ASSERT_TRUE(f);
+  EXPECT_EQ(f->index, 2u);
+  EXPECT_EQ(cv::norm(f->image, test_image(2, {32, 16}), cv::NORM_INF), 0.0);
+  EXPECT_THAT(error_of([&] { src->next(); }), HasSubstr("but the sequence started at 32x16"));
+  EXPECT_TRUE(src->skip());
+  EXPECT_FALSE(src->skip());
+  EXPECT_EQ(skip_frames(*open_dataset(dir.path().string()), 10), 4u);
+}
+
 TEST(FrameSource, KittiLayout) {
   test::TempDir dir;
   for (int i = 0; i < 3; ++i) {
@@ -269,6 +290,17 @@ TEST(FrameSource, VideoRoundTrip) {
     cv::VideoWriter writer(path, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 25.0, size, true);
     ASSERT_TRUE(writer.isOpened()) << "OpenCV cannot write MJPG AVI";
     for (int i = 0; i < 12; ++i) writer.write(test_image(i, size));
+  }
+  {
+    // Skipping grabs frames without converting them; the next one is the one after.
+    auto src = open_dataset(path);
+    EXPECT_EQ(skip_frames(*src, 5), 5u);
+    const auto f = src->next();
+    ASSERT_TRUE(f);
+    EXPECT_EQ(f->index, 5u);
+    EXPECT_NEAR(f->timestamp, 5 / 25.0, 1e-9);
+    EXPECT_NEAR(cv::mean(f->image)[0], cv::mean(test_image(5, size))[0], 6.0);
+    EXPECT_EQ(skip_frames(*src, 100), 6u);
   }
   auto src = open_dataset(path);
   EXPECT_EQ(src->size(), 12u);

@@ -86,12 +86,19 @@ Backfilled backfill(const Options& opt, const SystemConfig& config, const Pinhol
   constexpr std::size_t kMaxHeldFrames = 300;
   const auto& lead = gaps.front().frames;
   const bool leading_reversed = lead.size() > 1 && lead.front() > lead.back() && lead.size() <= kMaxHeldFrames;
-  std::size_t n = 0;
-  while (auto frame = source->next()) {
-    if (frame->index < opt.start_frame) continue;
-    if (n++ >= posed.size()) break;
-    frame->index -= opt.start_frame;  // posed[] and the gaps count from the first frame of the run
-    if (frame->index >= posed.size() || gap_of[frame->index] < 0) continue;
+  // Only the gaps' frames are decoded: the others are skipped unread.
+  skip_frames(*source, opt.start_frame);
+  std::size_t end = 0;  // one past the last frame in a gap
+  for (std::size_t i = 0; i < posed.size(); ++i)
+    if (gap_of[i] >= 0) end = i + 1;
+  for (std::size_t i = 0; i < end; ++i) {
+    if (gap_of[i] < 0) {
+      if (!source->skip()) break;
+      continue;
+    }
+    auto frame = source->next();
+    if (!frame) break;
+    frame->index = i;  // posed[] and the gaps count from the first frame of the run
     if (leading_reversed && gap_of[frame->index] == 0) {
       held.push_back(std::move(*frame));
       if (held.size() == gaps.front().frames.size()) {
@@ -132,6 +139,7 @@ RefinedCalibration refine_calibration(const Options& opt, const SystemConfig& co
     const PinholeCamera camera(out.intrinsics);
     SlamSystem slam(pass_config, camera, RunMode::kSequential);
     auto source = open_dataset(opt.dataset, parse_dataset_format(opt.format));
+    skip_frames(*source, opt.start_frame);
     const cv::Mat mask = source->fov_mask();
     std::size_t frames = 0, tracked = 0;
     while (auto frame = source->next()) {
@@ -334,6 +342,7 @@ int run(const Options& opt) {
   std::vector<bool> posed;                // by frame index from --start-frame: has a live pose
   std::vector<std::size_t> live_frames;   // frame index of each live pose, in order
   const bool tty = isatty(STDERR_FILENO) && !opt.quiet;
+  skip_frames(*source, opt.start_frame);
   const auto start = std::chrono::steady_clock::now();
   while (auto frame = source->next()) {
     if (frame->index < opt.start_frame) continue;
