@@ -160,11 +160,17 @@ bool solve_step(const SchurProblem& p, const Linearization& L, const std::vector
     }
     for (std::size_t a = 0; a < Y.size(); ++a) {
       for (std::size_t c = 0; c <= a; ++c) {
-        // Only the lower triangle is filled: the Cholesky factorisation reads no other.
-        if (at[a] >= at[c])
-          S.block<6, 6>(at[a], at[c]).noalias() -= Y[a] * L.Hcl[obs[c]].transpose();
-        else
-          S.block<6, 6>(at[c], at[a]).noalias() -= L.Hcl[obs[c]] * Y[a].transpose();
+        // Only the lower triangle is filled: the Cholesky factorisation reads no other. The block
+        // is formed in a fixed-size temporary and subtracted once: Eigen evaluates a product into
+        // a block of the dynamic matrix as three rank-one updates, each a pass over the block in
+        // memory, which made this loop most of the solver's time.
+        if (at[a] >= at[c]) {
+          const Mat66 block = Y[a] * L.Hcl[obs[c]].transpose();
+          S.block<6, 6>(at[a], at[c]) -= block;
+        } else {
+          const Mat66 block = L.Hcl[obs[c]] * Y[a].transpose();
+          S.block<6, 6>(at[c], at[a]) -= block;
+        }
       }
     }
   }
