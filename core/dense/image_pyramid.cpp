@@ -24,6 +24,19 @@ inline int reflect(int i, int n) {
   return i;
 }
 
+// The horizontal pass of one row at the even columns x0 <= 2x < 2 x1, whose five taps all lie inside
+// the row (no border): with the channel count fixed the compiler unrolls and vectorises it, which
+// the border's index table prevents.
+template <int CH>
+void pyr_row_interior(const std::uint8_t* s, std::uint16_t* o, int x0, int x1) {
+  for (int x = x0; x < x1; ++x) {
+    const std::uint8_t* p = s + (2 * x - 2) * CH;
+    for (int q = 0; q < CH; ++q)
+      o[x * CH + q] =
+          static_cast<std::uint16_t>(p[q] + 4 * p[CH + q] + 6 * p[2 * CH + q] + 4 * p[3 * CH + q] + p[4 * CH + q]);
+  }
+}
+
 // One cv::pyrDown step of an 8-bit image with `ch` channels: dst(x, y) = the [1 4 6 4 1]^2 / 256
 // weighted sum around src(2x, 2y), rounded.
 cv::Mat pyr_down_once(const cv::Mat& src) {
@@ -35,10 +48,21 @@ cv::Mat pyr_down_once(const cv::Mat& src) {
   std::vector<int> cols(static_cast<std::size_t>(dw) * 5);
   for (int x = 0; x < dw; ++x)
     for (int k = -2; k <= 2; ++k) cols[static_cast<std::size_t>(x) * 5 + (k + 2)] = reflect(2 * x + k, w);
+  // The columns whose taps need no reflection: 2x - 2 >= 0 and 2x + 2 <= w - 1.
+  const int x0 = std::min(1, dw), x1 = std::max(x0, std::min(dw, (w - 3) / 2 + 1));
+  const bool fast = ch == 1 || ch == 3;
   for (int y = 0; y < h; ++y) {
     const std::uint8_t* s = src.ptr<std::uint8_t>(y);
     std::uint16_t* o = &hrow[static_cast<std::size_t>(y) * dw * ch];
     for (int x = 0; x < dw; ++x) {
+      if (fast && x == x0 && x1 > x0) {
+        if (ch == 1)
+          pyr_row_interior<1>(s, o, x0, x1);
+        else
+          pyr_row_interior<3>(s, o, x0, x1);
+        x = x1 - 1;
+        continue;
+      }
       const int* c = &cols[static_cast<std::size_t>(x) * 5];
       for (int q = 0; q < ch; ++q)
         o[x * ch + q] = static_cast<std::uint16_t>(s[c[0] * ch + q] + 4 * s[c[1] * ch + q] + 6 * s[c[2] * ch + q] +
@@ -60,25 +84,36 @@ cv::Mat pyr_down_once(const cv::Mat& src) {
 // border), subsampled at the even pixels, as 0 / 255.
 cv::Mat erode_and_subsample(const cv::Mat& m) {
   const int w = m.cols, h = m.rows, dw = (w + 1) / 2, dh = (h + 1) / 2;
-  // Horizontal minimum at the even columns.
+  // Horizontal minimum at the even columns; those whose five taps lie inside the row without a
+  // bound check each (x0 <= x < x1, as in pyr_down_once).
+  const int x0 = std::min(1, dw), x1 = std::max(x0, std::min(dw, (w - 3) / 2 + 1));
   std::vector<std::uint8_t> hmin(static_cast<std::size_t>(h) * dw);
   for (int y = 0; y < h; ++y) {
     const std::uint8_t* s = m.ptr<std::uint8_t>(y);
-    for (int x = 0; x < dw; ++x) {
+    std::uint8_t* o = &hmin[static_cast<std::size_t>(y) * dw];
+    const auto clipped = [&](int x) {
       std::uint8_t v = 255;
       for (int k = std::max(0, 2 * x - 2); k <= std::min(w - 1, 2 * x + 2); ++k) v = std::min(v, s[k]);
-      hmin[static_cast<std::size_t>(y) * dw + x] = v;
+      return v;
+    };
+    for (int x = 0; x < x0; ++x) o[x] = clipped(x);
+    for (int x = x0; x < x1; ++x) {
+      const std::uint8_t* p = s + 2 * x - 2;
+      o[x] = std::min({p[0], p[1], p[2], p[3], p[4]});
     }
+    for (int x = x1; x < dw; ++x) o[x] = clipped(x);
   }
+  // Vertical minimum at the even rows, a row at a time.
   cv::Mat d(dh, dw, CV_8UC1);
   for (int y = 0; y < dh; ++y) {
     std::uint8_t* o = d.ptr<std::uint8_t>(y);
-    for (int x = 0; x < dw; ++x) {
-      std::uint8_t v = 255;
-      for (int k = std::max(0, 2 * y - 2); k <= std::min(h - 1, 2 * y + 2); ++k)
-        v = std::min(v, hmin[static_cast<std::size_t>(k) * dw + x]);
-      o[x] = v == 0 ? 0 : 255;
+    const int k0 = std::max(0, 2 * y - 2), k1 = std::min(h - 1, 2 * y + 2);
+    std::copy_n(&hmin[static_cast<std::size_t>(k0) * dw], dw, o);
+    for (int k = k0 + 1; k <= k1; ++k) {
+      const std::uint8_t* r = &hmin[static_cast<std::size_t>(k) * dw];
+      for (int x = 0; x < dw; ++x) o[x] = std::min(o[x], r[x]);
     }
+    for (int x = 0; x < dw; ++x) o[x] = o[x] == 0 ? 0 : 255;
   }
   return d;
 }

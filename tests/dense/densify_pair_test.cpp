@@ -289,6 +289,38 @@ TEST(DensifyPair, PyramidMaskLeavesOutEveryPixelAMaskedPixelReaches) {
   EXPECT_EQ(pyramid_image(valid, 0).data, valid.data);
 }
 
+// The pyramid's images are cv::pyrDown's to the bit, borders included, for every small width (the
+// rows' interior and border columns are computed apart) and for grey, colour and four channels.
+TEST(DensifyPair, PyramidImageIsOpenCvsPyrDown) {
+  cv::RNG rng(11);
+  for (const int type : {CV_8UC1, CV_8UC3, CV_8UC4})
+    for (const cv::Size size : {cv::Size(1, 1), cv::Size(2, 3), cv::Size(3, 2), cv::Size(4, 5), cv::Size(5, 4),
+                                cv::Size(6, 7), cv::Size(9, 9), cv::Size(41, 17), cv::Size(64, 33)}) {
+      cv::Mat image(size, type);
+      rng.fill(image, cv::RNG::UNIFORM, 0, 256);
+      cv::Mat want = image;
+      for (int level = 1; level <= 2; ++level) {
+        cv::pyrDown(want, want);
+        const cv::Mat got = pyramid_image(image, level);
+        ASSERT_EQ(got.size(), want.size()) << size << " level " << level;
+        EXPECT_EQ(cv::norm(got, want, cv::NORM_INF), 0.0) << size << " type " << type << " level " << level;
+      }
+    }
+  // The valid mask's level: a 5 x 5 erosion (replicated border) taken at the even pixels, 0 / 255.
+  for (const cv::Size size : {cv::Size(1, 1), cv::Size(2, 3), cv::Size(5, 4), cv::Size(6, 7), cv::Size(41, 17)}) {
+    cv::Mat valid(size, CV_8UC1);
+    rng.fill(valid, cv::RNG::UNIFORM, 0, 256);
+    valid = valid > 20;  // mostly valid, a few holes
+    cv::Mat eroded;
+    cv::erode(valid, eroded, cv::Mat::ones(5, 5, CV_8UC1), {-1, -1}, 1, cv::BORDER_REPLICATE);
+    const cv::Mat got = pyramid_mask(valid, 1);
+    ASSERT_EQ(got.size(), cv::Size((size.width + 1) / 2, (size.height + 1) / 2));
+    for (int y = 0; y < got.rows; ++y)
+      for (int x = 0; x < got.cols; ++x)
+        EXPECT_EQ(got.at<std::uint8_t>(y, x), eroded.at<std::uint8_t>(2 * y, 2 * x)) << size << " " << x << " " << y;
+  }
+}
+
 // pyramid_image() computes cv::pyrDown's levels exactly (grey and colour, odd and even sizes).
 TEST(DensifyPair, PyramidImageEqualsPyrDown) {
   for (const cv::Size size : {cv::Size(64, 48), cv::Size(67, 45), cv::Size(5, 3)})
