@@ -57,6 +57,7 @@ mapping:
   ba_iterations: 10  # local bundle adjustment iterations (0 = off) — allowed [0, 200]
   ba_window_keyframes: 20  # covisible keyframes optimised by local BA (0 = all) — allowed [0, 1000]
   ba_window_min_weight: 15  # shared landmarks for a keyframe to join the local BA window — allowed [1, 10000]
+  ba_function_tolerance: 1e-04  # local bundle adjustment stops once a step lowers the cost by less than this fraction of it (Ceres' default: 1e-6) — allowed [0, 0.1]
   ba_solver: schur  # local bundle adjustment solver — allowed one of {schur, ceres}
   culling_min_found_ratio: 0.25  # found / visible ratio below which recent landmarks go — allowed [0, 1]
   redundant_keyframe_ratio: 0.9  # fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull) — allowed [0.5, 1]

@@ -223,7 +223,8 @@ SolveResult solve_with_schur(const std::vector<Observation>& obs, const PoseInde
     p.observations.push_back(
         {static_cast<std::uint32_t>(o.pose), static_cast<std::uint32_t>(o.point), o.xn, fx / o.sigma, fy / o.sigma});
   p.huber_delta = std::sqrt(options.huber_chi2);
-  const detail::SchurSummary s = detail::solve_schur(p, std::max(0, options.iterations), stop);
+  const detail::SchurSummary s =
+      detail::solve_schur(p, std::max(0, options.iterations), stop, options.function_tolerance);
   SolveResult out{s.usable, s.stopped, {}};
   if (!s.usable) {
     out.message = s.message;
@@ -271,6 +272,7 @@ SolveResult solve_with_ceres(const std::vector<Observation>& obs, const PoseInde
   configure_linear_solver(so, free_poses);
   so.linear_solver_ordering = ordering;
   so.max_num_iterations = std::max(0, options.iterations);
+  so.function_tolerance = options.function_tolerance;
   so.num_threads = std::max(1, options.num_threads);
   so.logging_type = ceres::SILENT;
   so.minimizer_progress_to_stdout = false;

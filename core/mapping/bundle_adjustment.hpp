@@ -27,6 +27,8 @@ struct BundleAdjustmentOptions {
   // `window_min_weight` landmarks with the new one are optimised.
   int window_keyframes = 0;
   int window_min_weight = 1;
+  // Converged once a step lowers the cost by less than this fraction of it (Ceres' default).
+  double function_tolerance = 1e-6;
 };
 
 struct BundleAdjustmentReport {

@@ -128,6 +128,7 @@ MappingOutput LocalMapper::insert_keyframe(KeyframeRequest& req, const std::atom
     o.iterations = config_.ba_iterations;
     o.window_keyframes = config_.ba_window_keyframes;
     o.window_min_weight = config_.ba_window_min_weight;
+    o.function_tolerance = config_.ba_function_tolerance;
     o.solver = config_.ba_solver == "ceres" ? BaSolver::kCeres : BaSolver::kSchur;
     out.ba = local_bundle_adjustment(map, kf, camera_, o, abort_ba);
   }

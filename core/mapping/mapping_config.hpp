@@ -65,6 +65,10 @@ struct MappingConfig {
   int ba_iterations = 10;                // local bundle adjustment
   int ba_window_keyframes = 20;          // covisible keyframes optimised with a new one (0 = all)
   int ba_window_min_weight = 15;         // shared landmarks for a keyframe to join the window (ORB-SLAM's 15)
+  // Local BA stops once an accepted step lowers the cost by less than this fraction of it. Ceres'
+  // default (1e-6) spent a third of local mapping's BA on the last percent of a decrease that the
+  // next keyframe's BA, over nearly the same window, goes on with anyway (docs/benchmarks.md).
+  double ba_function_tolerance = 1e-4;
   // "schur": our Levenberg-Marquardt with the points eliminated (core/mapping/schur_solver.hpp);
   // "ceres": Ceres' DENSE_SCHUR, the reference it replaced (docs/slam.md, "Local mapping").
   std::string ba_solver = "schur";
@@ -98,6 +102,10 @@ struct MappingConfig {
       in_range(0, 1000));
     v("ba_window_min_weight", ba_window_min_weight, "shared landmarks for a keyframe to join the local BA window",
       in_range(1, 10000));
+    v("ba_function_tolerance", ba_function_tolerance,
+      "local bundle adjustment stops once a step lowers the cost by less than this fraction of it (Ceres' default: "
+      "1e-6)",
+      in_range(0.0, 0.1));
     v("ba_solver", ba_solver, "local bundle adjustment solver", OneOf{"schur", "ceres"});
     v("culling_min_found_ratio", culling_min_found_ratio, "found / visible ratio below which recent landmarks go",
       in_range(0.0, 1.0));

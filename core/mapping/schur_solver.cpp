@@ -17,8 +17,8 @@ using Mat66 = Eigen::Matrix<double, 6, 6>;
 using Vec6 = Eigen::Matrix<double, 6, 1>;
 using Observation = SchurProblem::Observation;
 
-// Ceres' defaults, so that a switch of solver changes the arithmetic, not the stopping rule.
-constexpr double kFunctionTolerance = 1e-6;
+// Ceres' defaults, so that a switch of solver changes the arithmetic, not the stopping rule (the
+// function tolerance is the caller's: Ceres' 1e-6 by default).
 constexpr double kParameterTolerance = 1e-8;
 constexpr double kGradientTolerance = 1e-10;
 constexpr double kInitialLambda = 1e-4;  // 1 / Ceres' initial trust-region radius
@@ -230,7 +230,8 @@ double parameter_norm(const State& s) {
 
 }  // namespace
 
-SchurSummary solve_schur(SchurProblem& p, int max_iterations, const std::atomic<bool>* stop) {
+SchurSummary solve_schur(SchurProblem& p, int max_iterations, const std::atomic<bool>* stop,
+                         double function_tolerance) {
   SchurSummary sum;
   const std::size_t n_poses = p.R.size();
   if (p.t.size() != n_poses || p.constant.size() != n_poses) {
@@ -310,7 +311,7 @@ SchurSummary solve_schur(SchurProblem& p, int max_iterations, const std::atomic<
         accepted = true;
         lambda *= std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3));
         nu = 2;
-        if (decrease <= kFunctionTolerance * (cost + decrease)) {
+        if (decrease <= function_tolerance * (cost + decrease)) {
           sum.converged = true;
           sum.message = "function tolerance reached";
           break;

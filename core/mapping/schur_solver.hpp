@@ -39,10 +39,11 @@ struct SchurSummary {
 };
 
 // Minimises the robust reprojection cost over the non-constant poses and every point, in place.
-// Stops after `max_iterations` steps, on convergence (relative cost change below 1e-6, a step
-// below 1e-8 of the parameters, a vanishing gradient — Ceres' default tolerances), or once `stop`
-// is true. A step that puts a point behind a camera is rejected, as Ceres rejects a failed
-// evaluation. Deterministic; single-threaded.
-SchurSummary solve_schur(SchurProblem& problem, int max_iterations, const std::atomic<bool>* stop = nullptr);
+// Stops after `max_iterations` steps, on convergence (relative cost change below
+// `function_tolerance`, a step below 1e-8 of the parameters, a vanishing gradient — Ceres'
+// default tolerances and its rule), or once `stop` is true. A step that puts a point behind a
+// camera is rejected, as Ceres rejects a failed evaluation. Deterministic; single-threaded.
+SchurSummary solve_schur(SchurProblem& problem, int max_iterations, const std::atomic<bool>* stop = nullptr,
+                         double function_tolerance = 1e-6);
 
 }  // namespace qdslam::detail

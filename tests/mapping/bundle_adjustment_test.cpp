@@ -377,5 +377,37 @@ TEST(SchurSolver, ReachesZeroCostOnExactDataAndKeepsConstantPoses) {
   EXPECT_NE(bad.message.find("not contiguous"), std::string::npos) << bad.message;
 }
 
+// The function tolerance (mapping.ba_function_tolerance for local BA) ends the iterations once a
+// step lowers the cost by less than that fraction: a loose one stops sooner, near the same minimum.
+TEST(SchurSolver, ALooserFunctionToleranceStopsSoonerNearTheSameCost) {
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::normal_distribution<double> pixel(0.0, 1.0 / 500.0);  // one pixel at f = 500
+  detail::SchurProblem p;
+  for (int c = 0; c < 5; ++c) {
+    p.R.push_back(Eigen::AngleAxisd(0.05 * c, Eigen::Vector3d::UnitY()).toRotationMatrix());
+    p.t.emplace_back(-0.2 * c, 0.01 * c, 0);
+    p.constant.push_back(c < 2 ? 1 : 0);
+  }
+  for (std::uint32_t j = 0; j < 200; ++j) {
+    const Eigen::Vector3d X(u(rng), u(rng), 4 + u(rng));
+    for (std::uint32_t c = 0; c < 5; ++c) {
+      const Eigen::Vector2d xn = (p.R[c] * X + p.t[c]).hnormalized() + Eigen::Vector2d(pixel(rng), pixel(rng));
+      p.observations.push_back({c, j, xn, 500, 500});
+    }
+    p.points.push_back(X + 0.05 * Eigen::Vector3d(u(rng), u(rng), u(rng)));
+  }
+  for (int c = 2; c < 5; ++c) p.t[static_cast<std::size_t>(c)] += Eigen::Vector3d(0.02, -0.01, 0.03);
+  p.huber_delta = std::sqrt(5.991);
+  detail::SchurProblem loose = p;
+  const detail::SchurSummary tight_sum = detail::solve_schur(p, 50, nullptr, 1e-6);
+  const detail::SchurSummary loose_sum = detail::solve_schur(loose, 50, nullptr, 1e-2);
+  ASSERT_TRUE(tight_sum.usable && loose_sum.usable);
+  EXPECT_EQ(loose_sum.message, "function tolerance reached");
+  EXPECT_LT(loose_sum.iterations, tight_sum.iterations);
+  EXPECT_GT(loose_sum.initial_cost, 10 * tight_sum.final_cost);
+  EXPECT_LT(loose_sum.final_cost, 1.05 * tight_sum.final_cost);
+}
+
 }  // namespace
 }  // namespace qdslam
