@@ -167,7 +167,18 @@ int cull_redundant_keyframes(Map& map, KeyframeId kf, const MappingConfig& confi
     if (n == first || n == kf) continue;
     const Keyframe* k = reading.keyframe(n);
     if (!k) continue;
-    int total = 0, redundant = 0;
+    // Only a landmark seen by more than three keyframes can be redundant: a keyframe with too few
+    // of those cannot be culled, which is decided without the walk over their observations below
+    // (most of this function's time, for every covisible keyframe of every new one).
+    int total = 0, redundant = 0, candidates = 0;
+    for (LandmarkId l : k->landmarks) {
+      const Landmark* lm = reading.landmark(l);
+      if (!lm) continue;
+      ++total;
+      if (lm->observations.size() > 3) ++candidates;
+    }
+    if (total == 0 || !(candidates > config.redundant_keyframe_ratio * total)) continue;
+    total = 0;
     for (size_t i = 0; i < k->landmarks.size(); ++i) {
       const Landmark* lm = reading.landmark(k->landmarks[i]);
       if (!lm) continue;
