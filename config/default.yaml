@@ -62,6 +62,7 @@ mapping:
   culling_min_found_ratio: 0.25  # found / visible ratio below which recent landmarks go — allowed [0, 1]
   redundant_keyframe_ratio: 0.9  # fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull) — allowed [0.5, 1]
   queue_capacity: 1  # keyframe requests queued for local mapping — allowed [1, 64]
+  thread_nice: 0  # nice increment of the local mapping thread in threaded runs (0 = tracking's priority; higher: tracking gets the cores first when they are short) — allowed [0, 19]
   atlas_maps: 8  # inactive maps kept for merging when tracking starts a new one — allowed [0, 1000]
   self_calibration:
     focal: true  # estimate the focal length (fx and fy, ratio kept) — allowed true/false

@@ -79,6 +79,11 @@ struct MappingConfig {
   // a longer queue fills at 30 fps, queued keyframes are inserted against a map without the
   // previous one's landmarks and the backlog cuts BA short (docs/slam.md, "Threaded mode").
   int queue_capacity = 1;
+  // Nice increment of local mapping's thread in threaded runs. With densification on two cores
+  // (a 1280x720 sweep) 5 gives tracking the cores first and took its p99 from ~32 to ~25 ms; on
+  // the real 1920x1080 sinus sequence it did not help tracking and mapping fell behind more often
+  // (docs/benchmarks.md, session 30), hence 0.
+  int thread_nice = 0;
   // Inactive maps the atlas keeps (maps tracking lost and left, waiting to be recognised and
   // merged); the oldest goes when one more joins. 0: a new map replaces the lost one.
   int atlas_maps = 8;
@@ -113,6 +118,10 @@ struct MappingConfig {
       "fraction of a keyframe's landmarks seen by 3 others that makes it redundant (1 = never cull)",
       in_range(0.5, 1.0));
     v("queue_capacity", queue_capacity, "keyframe requests queued for local mapping", in_range(1, 64));
+    v("thread_nice", thread_nice,
+      "nice increment of the local mapping thread in threaded runs (0 = tracking's priority; higher: tracking gets "
+      "the cores first when they are short)",
+      in_range(0, 19));
     v("atlas_maps", atlas_maps, "inactive maps kept for merging when tracking starts a new one", in_range(0, 1000));
     v.section("self_calibration", self_calibration);
   }

@@ -12,7 +12,11 @@ SlamSystem::SlamSystem(const SystemConfig& config, const PinholeCamera& camera, 
       mode_(mode),
       tracker_(tracker_config(config), camera),
       mapper_(config.mapping, camera),
-      mapping_({"local_mapping", LanePolicy::kBlocking, static_cast<std::size_t>(config.mapping.queue_capacity), mode},
+      mapping_({"local_mapping",
+                LanePolicy::kBlocking,
+                static_cast<std::size_t>(config.mapping.queue_capacity),
+                mode,
+                {1, config.mapping.thread_nice, false}},
                [this](MappingRequest& req) { run_mapping(req); }) {
   if (config_.loop.enabled || config_.loop.merge_maps) {
     if (config_.tracking.vocabulary.empty()) {

@@ -1,6 +1,7 @@
 // The SLAM stages end to end: a small synthetic sweep (exact ground truth), the real KITTI and
 // sinus sequences, determinism of the sequential mode, the threaded mode, and bad input.
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 
 #include <chrono>
 #include <cstdio>
@@ -194,6 +195,28 @@ TEST_F(SynthSlam, ThreadedModeTracksToo) {
   ASSERT_TRUE(r.map);
   EXPECT_GE(r.map->keyframes.size(), 3u);
   expect_densification_masks(*r.map);
+}
+
+// mapping.thread_nice lowers the priority of local mapping's thread (named after its stage).
+TEST(ThreadedMode, LocalMappingRunsAtItsNiceIncrement) {
+  SystemConfig config;
+  config.mapping.thread_nice = 3;
+  const PinholeCamera camera(CameraIntrinsics{320, 240, 300, 300, 160, 120});
+  const int want = std::min(19, getpriority(PRIO_PROCESS, 0) + 3);
+  SlamSystem slam(config, camera, RunMode::kThreaded);
+  int seen = -100;
+  // The thread sets its own priority as it starts.
+  for (int attempt = 0; attempt < 200 && seen != want; ++attempt) {
+    for (const auto& task : fs::directory_iterator("/proc/self/task")) {
+      std::ifstream comm(task.path() / "comm");
+      std::string name;
+      std::getline(comm, name);
+      if (name == "qd:local_mappin")
+        seen = getpriority(PRIO_PROCESS, static_cast<id_t>(std::stoi(task.path().filename().string())));
+    }
+    if (seen != want) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(seen, want);
 }
 
 TEST_F(SynthSlam, BadFramesNeverCrashAndSayWhy) {
