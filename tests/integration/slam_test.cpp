@@ -325,15 +325,28 @@ TEST_F(SynthSlam, RelocalisesARolledCameraByItsWords) {
   EXPECT_LT(out.T_w_c->linear().col(0).dot(kf.T_w_c.linear().col(0)), -0.99) << "rolled by 180 degrees";
 }
 
+// qdslam-run --no-dense on the suite's sweep: its live and its back-filled (full) trajectory.
+struct BackfilledRun {
+  testing::ProgramResult program;
+  Trajectory live, full;
+};
+BackfilledRun run_backfilled(const std::string& dataset, const std::string& out_dir, const std::string& args = "") {
+  BackfilledRun r;
+  r.program = testing::run_program(QDSLAM_RUN_EXE,
+                                   "--dataset " + dataset + " --output " + out_dir + " --no-dense --quiet " + args);
+  if (r.program.exit_code == 0) {
+    r.live = read_tum(out_dir + "/trajectory.tum");
+    r.full = read_tum(out_dir + "/trajectory_full.tum");
+  }
+  return r;
+}
+
 TEST_F(SynthSlam, ARunFromAStartFrameIsBackfilledFromIt) {
   // --start-frame skips frames unread, in the run and in the back-fill: the poses are of the frames
   // from it, each at its own time and place.
-  const std::string out_dir = dir_->str("start_frame");
-  const auto r = testing::run_program(QDSLAM_RUN_EXE, "--dataset " + dir_->str("seq") + " --output " + out_dir +
-                                                          " --no-dense --quiet --start-frame 20 --max-frames 50");
+  const auto [r, live, full] =
+      run_backfilled(dir_->str("seq"), dir_->str("start_frame"), "--start-frame 20 --max-frames 50");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const Trajectory live = read_tum(out_dir + "/trajectory.tum");
-  const Trajectory full = read_tum(out_dir + "/trajectory_full.tum");
   const Trajectory gt = read_tum(dir_->str("seq") + "/groundtruth.tum");
   ASSERT_LT(live.size(), 50u) << "the first frames should have no live pose";
   ASSERT_EQ(full.size(), 50u) << r.output;
@@ -347,11 +360,8 @@ TEST_F(SynthSlam, FramesWithoutALivePoseAreBackfilled) {
   // Frames tracking cannot pose live (here those before initialisation) are localised afterwards
   // against the final map, and where they are is right.
   const std::string out_dir = dir_->str("backfill");
-  const auto r = testing::run_program(QDSLAM_RUN_EXE, "--dataset " + dir_->str("seq") + " --output " + out_dir +
-                                                          " --no-dense --quiet");
+  const auto [r, live, full] = run_backfilled(dir_->str("seq"), out_dir);
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const Trajectory live = read_tum(out_dir + "/trajectory.tum");
-  const Trajectory full = read_tum(out_dir + "/trajectory_full.tum");
   const Trajectory gt = read_tum(out_dir + "/groundtruth.tum");
   ASSERT_LT(live.size(), gt.size()) << "the first frames should have no live pose";
   EXPECT_EQ(full.size(), gt.size()) << r.output;
