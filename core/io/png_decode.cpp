@@ -81,8 +81,8 @@ void unfilter(std::uint8_t filter, std::uint8_t* row, const std::uint8_t* prior,
 
 // The Sub filter undone and the row copied out (red and blue swapped) in one pass, with the running
 // sums of each channel in registers: the in-place loop of unfilter() waits on the store of the byte
-// a pixel to the left before it can add it, which makes Sub, the filter most encoders choose for
-// photographs, the slowest part of decoding after the inflation.
+// a pixel to the left before it can add it, which made Sub rows (every row of the generator's, the
+// clinical preset's and KITTI's frames) the slowest part of decoding after the inflation.
 template <std::size_t C>
 void unfilter_sub_into(std::uint8_t* row, std::uint8_t* dst, std::size_t n) {
   std::uint8_t sum[C];

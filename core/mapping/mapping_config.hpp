@@ -66,8 +66,8 @@ struct MappingConfig {
   int ba_window_keyframes = 20;          // covisible keyframes optimised with a new one (0 = all)
   int ba_window_min_weight = 15;         // shared landmarks for a keyframe to join the window (ORB-SLAM's 15)
   // Local BA stops once an accepted step lowers the cost by less than this fraction of it. Ceres'
-  // default (1e-6) spent a third of local mapping's BA on the last percent of a decrease that the
-  // next keyframe's BA, over nearly the same window, goes on with anyway (docs/benchmarks.md).
+  // default (1e-6) spends iterations on the last sliver of a decrease that the next keyframe's BA,
+  // over nearly the same window, goes on with anyway (docs/slam.md, "Local mapping").
   double ba_function_tolerance = 1e-4;
   // "schur": our Levenberg-Marquardt with the points eliminated (core/mapping/schur_solver.hpp);
   // "ceres": Ceres' DENSE_SCHUR, the reference it replaced (docs/slam.md, "Local mapping").
@@ -79,10 +79,10 @@ struct MappingConfig {
   // a longer queue fills at 30 fps, queued keyframes are inserted against a map without the
   // previous one's landmarks and the backlog cuts BA short (docs/slam.md, "Threaded mode").
   int queue_capacity = 1;
-  // Nice increment of local mapping's thread in threaded runs. With densification on two cores
-  // (a 1280x720 sweep) 5 gives tracking the cores first and took its p99 from ~32 to ~25 ms; on
-  // the real 1920x1080 sinus sequence it did not help tracking and mapping fell behind more often
-  // (docs/benchmarks.md, session 30), hence 0.
+  // Nice increment of local mapping's thread in threaded runs: above 0, tracking gets the cores
+  // first when densification keeps both busy, which lowers its p99 on 1280x720 sweeps; on the real
+  // 1920x1080 sinus sequence it brought tracking nothing and left mapping behind more often, hence
+  // 0 by default (docs/server.md).
   int thread_nice = 0;
   // Inactive maps the atlas keeps (maps tracking lost and left, waiting to be recognised and
   // merged); the oldest goes when one more joins. 0: a new map replaces the lost one.

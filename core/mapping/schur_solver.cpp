@@ -163,7 +163,7 @@ bool solve_step(const SchurProblem& p, const Linearization& L, const std::vector
         // Only the lower triangle is filled: the Cholesky factorisation reads no other. The block
         // is formed in a fixed-size temporary and subtracted once: Eigen evaluates a product into
         // a block of the dynamic matrix as three rank-one updates, each a pass over the block in
-        // memory, which made this loop most of the solver's time.
+        // memory, which made this loop the slowest part of solve_step().
         if (at[a] >= at[c]) {
           const Mat66 block = Y[a] * L.Hcl[obs[c]].transpose();
           S.block<6, 6>(at[a], at[c]) -= block;
