@@ -178,12 +178,9 @@ int cull_redundant_keyframes(Map& map, KeyframeId kf, const MappingConfig& confi
       if (lm->observations.size() > 3) ++candidates;
     }
     if (total == 0 || !(candidates > config.redundant_keyframe_ratio * total)) continue;
-    total = 0;
     for (size_t i = 0; i < k->landmarks.size(); ++i) {
       const Landmark* lm = reading.landmark(k->landmarks[i]);
-      if (!lm) continue;
-      ++total;
-      if (lm->observations.size() <= 3) continue;
+      if (!lm || lm->observations.size() <= 3) continue;
       const int level = k->frame->keypoints[i].octave;
       int others = 0;
       for (const auto& [oid, okp] : lm->observations) {
@@ -193,7 +190,7 @@ int cull_redundant_keyframes(Map& map, KeyframeId kf, const MappingConfig& confi
       }
       if (others >= 3) ++redundant;
     }
-    if (total > 0 && redundant > config.redundant_keyframe_ratio * total) {
+    if (redundant > config.redundant_keyframe_ratio * total) {
       map.erase_keyframe(n);
       ++culled;
     }
