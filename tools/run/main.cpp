@@ -143,7 +143,6 @@ RefinedCalibration refine_calibration(const Options& opt, const SystemConfig& co
     const cv::Mat mask = source->fov_mask();
     std::size_t frames = 0, tracked = 0;
     while (auto frame = source->next()) {
-      if (frame->index < opt.start_frame) continue;
       if (opt.max_frames && frames >= opt.max_frames) break;
       if (frames == 0) check_frame_size(opt, frame->image, camera);
       ++frames;
@@ -345,7 +344,6 @@ int run(const Options& opt) {
   skip_frames(*source, opt.start_frame);
   const auto start = std::chrono::steady_clock::now();
   while (auto frame = source->next()) {
-    if (frame->index < opt.start_frame) continue;
     if (opt.max_frames && frames >= opt.max_frames) break;
     if (opt.realtime) {
       // A recording without a rate (frames numbered, not timed) plays at --fps.
