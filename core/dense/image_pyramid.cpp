@@ -54,20 +54,22 @@ cv::Mat pyr_down_once(const cv::Mat& src) {
   for (int y = 0; y < h; ++y) {
     const std::uint8_t* s = src.ptr<std::uint8_t>(y);
     std::uint16_t* o = &hrow[static_cast<std::size_t>(y) * dw * ch];
-    for (int x = 0; x < dw; ++x) {
-      if (fast && x == x0 && x1 > x0) {
-        if (ch == 1)
-          pyr_row_interior<1>(s, o, x0, x1);
-        else
-          pyr_row_interior<3>(s, o, x0, x1);
-        x = x1 - 1;
-        continue;
-      }
+    const auto through_table = [&](int x) {
       const int* c = &cols[static_cast<std::size_t>(x) * 5];
       for (int q = 0; q < ch; ++q)
         o[x * ch + q] = static_cast<std::uint16_t>(s[c[0] * ch + q] + 4 * s[c[1] * ch + q] + 6 * s[c[2] * ch + q] +
                                                    4 * s[c[3] * ch + q] + s[c[4] * ch + q]);
+    };
+    int x = 0;
+    if (fast) {
+      for (; x < x0; ++x) through_table(x);
+      if (ch == 1)
+        pyr_row_interior<1>(s, o, x0, x1);
+      else
+        pyr_row_interior<3>(s, o, x0, x1);
+      x = x1;
     }
+    for (; x < dw; ++x) through_table(x);
   }
   const std::size_t n = static_cast<std::size_t>(dw) * ch;
   for (int y = 0; y < dh; ++y) {
