@@ -13,15 +13,16 @@
 #include <vector>
 
 #include "core/base/error.hpp"
+#include "core/io/byte_order.hpp"
 
 namespace qdslam {
 namespace {
 
 constexpr std::array<std::uint8_t, 8> kSignature{0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
 
+// PNG's integers are big-endian.
 std::uint32_t be32(const std::uint8_t* p) {
-  return (static_cast<std::uint32_t>(p[0]) << 24) | (static_cast<std::uint32_t>(p[1]) << 16) |
-         (static_cast<std::uint32_t>(p[2]) << 8) | static_cast<std::uint32_t>(p[3]);
+  return io_detail::load_value<std::uint32_t>(reinterpret_cast<const char*>(p), true);
 }
 
 bool is_type(const std::uint8_t* p, const char* type) { return std::memcmp(p, type, 4) == 0; }
