@@ -52,13 +52,10 @@ std::uint8_t paeth(int a, int b, int c) {
 }
 
 // Undoes row filter `filter` in place; `prior` is the unfiltered row above (zeros for the first),
-// `bpp` the bytes per pixel.
+// `bpp` the bytes per pixel. Sub (1) is undone by unfilter_sub_into() instead.
 void unfilter(std::uint8_t filter, std::uint8_t* row, const std::uint8_t* prior, std::size_t n, std::size_t bpp) {
   switch (filter) {
     case 0:
-      return;
-    case 1:  // Sub: each byte adds the byte a pixel to its left
-      for (std::size_t i = bpp; i < n; ++i) row[i] = static_cast<std::uint8_t>(row[i] + row[i - bpp]);
       return;
     case 2:  // Up
       for (std::size_t i = 0; i < n; ++i) row[i] = static_cast<std::uint8_t>(row[i] + prior[i]);
